@@ -1,0 +1,1 @@
+"""Benchmarks: scripts that print measured figures (run with ``python -m enquery.bench.NAME``)."""

@@ -1,0 +1,198 @@
+"""The simulator core: B robots stepped together, each in its own (possibly shared) scene.
+
+:class:`NavBatch` is the one implementation of the task's dynamics, sensing and rewards. The
+gymnasium env is a batch of one, and evaluation, query generation and the stream plot use larger
+batches, so single and batched rollouts agree by construction (and a test checks it).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from enquery.envs.config import EnvConfig
+from enquery.envs.geometry import disc_box_distance, path_touches_itself, polar, unicycle_step
+from enquery.envs.scene import Scene, validate_scene
+from enquery.envs.world import RoomKey, WorldPool, min_pool, room_key
+
+
+@dataclass(frozen=True)
+class StepInfo:
+    """Per-robot facts of one step, each an array of shape (B,)."""
+
+    goal_distance: np.ndarray
+    human_distance: np.ndarray
+    collision: np.ndarray
+    success: np.ndarray
+    loop: np.ndarray
+    timeout: np.ndarray
+    steps: np.ndarray
+
+    def row(self, i: int) -> dict[str, float | bool | int]:
+        return {
+            "goal_distance": float(self.goal_distance[i]),
+            "human_distance": float(self.human_distance[i]),
+            "collision": bool(self.collision[i]),
+            "success": bool(self.success[i]),
+            "loop": bool(self.loop[i]),
+            "timeout": bool(self.timeout[i]),
+            "steps": int(self.steps[i]),
+        }
+
+
+class NavBatch:
+    """Robots navigating scenes. Robots that finished stay put and get zero reward."""
+
+    def __init__(self, config: EnvConfig | None = None) -> None:
+        self.config = config or EnvConfig()
+        self.worlds = WorldPool(self.config)
+        self.size = 0
+
+    # -- set-up -----------------------------------------------------------------------------
+    def reset(self, scenes: Sequence[Scene]) -> np.ndarray:
+        """Place one robot at the start of each scene; return the observations (B, obs_dim)."""
+        cfg = self.config
+        if len(scenes) == 0:
+            raise ValueError("NavBatch.reset needs at least one scene")
+        for scene in dict.fromkeys(scenes):
+            validate_scene(scene, cfg)
+        keys = [room_key(s) for s in scenes]
+        self.worlds.retain(set(keys))
+        self.scenes = list(scenes)
+        b = self.size = len(scenes)
+        groups: dict[RoomKey, list[int]] = {}
+        for i, (scene, key) in enumerate(zip(scenes, keys, strict=True)):
+            self.worlds.room(scene)
+            groups.setdefault(key, []).append(i)
+        self._groups = {key: np.array(members) for key, members in groups.items()}
+        start = np.array([s.start for s in scenes], dtype=float)
+        self.x, self.y, self.heading = start[:, 0].copy(), start[:, 1].copy(), start[:, 2].copy()
+        self.goal = np.array([s.goal for s in scenes], dtype=float)
+        self.human = np.array([s.human for s in scenes], dtype=float)
+        k = max(len(s.obstacles) for s in scenes)
+        # Obstacles padded to (B, K); padding boxes sit far away with zero size and never touch.
+        boxes = np.zeros((b, k, 4))
+        boxes[:, :, 0] = 1e9
+        for i, s in enumerate(scenes):
+            for j, o in enumerate(s.obstacles):
+                boxes[i, j] = (o.x, o.y, o.half_size, o.yaw)
+        self._boxes = boxes
+        self.steps = np.zeros(b, dtype=np.int64)
+        self.active = np.ones(b, dtype=bool)
+        self.path = np.zeros((b, cfg.max_steps + 1, 2))
+        self.path[:, 0, 0] = self.x
+        self.path[:, 0, 1] = self.y
+        self.obs = np.zeros((b, cfg.obs_dim), dtype=np.float32)
+        self._observe(np.arange(b))
+        return self.obs.copy()
+
+    # -- sensing ----------------------------------------------------------------------------
+    def goal_distance(self) -> np.ndarray:
+        return np.hypot(self.goal[:, 0] - self.x, self.goal[:, 1] - self.y)
+
+    def human_distance(self) -> np.ndarray:
+        return np.hypot(self.human[:, 0] - self.x, self.human[:, 1] - self.y)
+
+    def lidar(self, rows: np.ndarray) -> np.ndarray:
+        """Raw ray ranges (len(rows), raw_rays), casting each scene's rays in one pybullet call."""
+        out = np.empty((rows.size, self.config.lidar_raw_rays))
+        mask = np.zeros(self.size, dtype=bool)
+        mask[rows] = True
+        position = np.full(self.size, -1)
+        position[rows] = np.arange(rows.size)
+        for key, members in self._groups.items():
+            members = members[mask[members]]
+            if members.size:
+                ranges = self.worlds.rooms[key].raw_lidar(
+                    self.x[members], self.y[members], self.heading[members]
+                )
+                out[position[members]] = ranges
+        return out
+
+    def _observe(self, rows: np.ndarray) -> None:
+        cfg = self.config
+        if rows.size == 0:
+            return
+        dg, bg = polar(self.goal[rows, 0] - self.x[rows], self.goal[rows, 1] - self.y[rows],
+                       self.heading[rows])
+        dh, bh = polar(self.human[rows, 0] - self.x[rows], self.human[rows, 1] - self.y[rows],
+                       self.heading[rows])
+        obs = np.empty((rows.size, cfg.obs_dim))
+        obs[:, 0] = np.minimum(dg / cfg.distance_scale, cfg.distance_clip)
+        obs[:, 1] = bg / np.pi
+        obs[:, 2] = np.minimum(dh / cfg.distance_scale, cfg.distance_clip)
+        obs[:, 3] = bh / np.pi
+        obs[:, cfg.polar_dim:] = min_pool(self.lidar(rows), cfg.lidar_rays) / cfg.lidar_range
+        self.obs[rows] = obs.astype(np.float32)
+
+    def collided(self) -> np.ndarray:
+        cfg = self.config
+        touch_human = self.human_distance() <= cfg.robot_radius + cfg.human_radius
+        box = self._boxes
+        d = disc_box_distance(self.x[:, None], self.y[:, None], box[..., 0], box[..., 1],
+                              box[..., 2], box[..., 3])
+        touch_box = (d <= cfg.robot_radius).any(axis=1) if box.shape[1] else np.zeros_like(touch_human)
+        return touch_human | touch_box
+
+    # -- dynamics ---------------------------------------------------------------------------
+    def action_to_velocity(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Normalised [-1, 1]^2 actions to (v, omega) in m/s and rad/s."""
+        a = np.clip(actions, -1.0, 1.0)
+        v = (a[:, 0] + 1.0) * 0.5 * self.config.max_linear_velocity
+        omega = a[:, 1] * self.config.max_angular_velocity
+        return v, omega
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, StepInfo]:
+        """Advance every active robot by one control period.
+
+        Returns (obs, reward, terminated, truncated, info); finished robots report zeros/False.
+        """
+        cfg = self.config
+        actions = np.asarray(actions, dtype=float)
+        if actions.shape != (self.size, 2):
+            raise ValueError(f"expected actions of shape ({self.size}, 2), got {actions.shape}")
+        if not np.isfinite(actions).all():
+            bad = np.flatnonzero(~np.isfinite(actions).all(axis=1)).tolist()
+            raise ValueError(f"non-finite actions (NaN or inf) for robots {bad}")
+        act = self.active.copy()
+        rows = np.flatnonzero(act)
+        old_goal_distance = self.goal_distance()
+        v, omega = self.action_to_velocity(actions)
+        nx, ny, nh = unicycle_step(self.x, self.y, self.heading, v, omega, cfg.dt)
+        self.x = np.where(act, nx, self.x)
+        self.y = np.where(act, ny, self.y)
+        self.heading = np.where(act, nh, self.heading)
+        self.steps[rows] += 1
+        self.path[rows, self.steps[rows], 0] = self.x[rows]
+        self.path[rows, self.steps[rows], 1] = self.y[rows]
+
+        dg = self.goal_distance()
+        dh = self.human_distance()
+        collision = act & self.collided()
+        success = act & ~collision & (dg <= cfg.goal_tolerance)
+        loop = np.zeros(self.size, dtype=bool)
+        loop[rows] = path_touches_itself(
+            self.path[rows], self.steps[rows] + 1, cfg.loop_min_age, cfg.loop_tolerance,
+            cfg.max_linear_velocity * cfg.dt,
+        )
+        terminated = collision | success
+        timeout = act & ~terminated & (self.steps >= cfg.max_steps)
+
+        r = cfg.rewards
+        reward = (r.goal * success + r.collision * collision + r.timeout * timeout
+                  + r.loop * loop).astype(float)
+        if r.progress_shaping:
+            # Phi(s) = -d_goal, and Phi = 0 at terminal states (keeps optimal policies, Ng 1999).
+            next_potential = np.where(terminated, 0.0, -dg)
+            reward += r.progress_shaping * (r.shaping_gamma * next_potential + old_goal_distance)
+        reward = np.where(act, reward, 0.0)
+
+        self.active = act & ~terminated & ~timeout
+        self._observe(rows)
+        info = StepInfo(dg, dh, collision, success, loop, timeout, self.steps.copy())
+        return self.obs.copy(), reward, terminated, timeout, info
+
+    def close(self) -> None:
+        self.worlds.close()
