@@ -43,6 +43,65 @@ def demo(
     typer.echo(f"wrote {figure} and {out / 'metrics.json'}")
 
 
+def _command_line() -> str:
+    import shlex
+    import sys
+
+    return "enquery " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+
+
+@app.command("train-raw")
+def train_raw_command(
+    out: Path = typer.Option(..., help="Run folder (state/, policy/, learning curve, buffer)."),
+    steps: int = typer.Option(60_000, min=1, help="Environment steps in total."),
+    seed: int = typer.Option(0, help="Training seed."),
+    resume: bool = typer.Option(False, help="Continue the run in --out from its last state."),
+    shaping: float = typer.Option(
+        1.0, min=0.0, help="Potential-based progress shaping weight (0 = the paper's sparse reward)."),
+    eval_every: int = typer.Option(5_000, min=1, help="Evaluate and checkpoint every N steps."),
+    eval_episodes: int = typer.Option(50, min=1, help="Validation scenes per evaluation."),
+    threads: int = typer.Option(1, min=1, help="torch threads."),
+) -> None:
+    """Train the raw TD3 policy pi_raw (resumable, with a learning curve and a model card)."""
+    import dataclasses
+
+    from enquery.agents.td3 import TD3Config
+    from enquery.agents.train_raw import TrainRawConfig, train_raw
+    from enquery.envs import EnvConfig, RewardConfig
+
+    env_cfg = dataclasses.replace(EnvConfig(), rewards=RewardConfig(progress_shaping=shaping))
+    cfg = TrainRawConfig(steps=steps, seed=seed, eval_every=eval_every,
+                         eval_episodes=eval_episodes, threads=threads)
+    policy = train_raw(out, cfg, env_cfg, TD3Config(), resume=resume, command=_command_line())
+    typer.echo(f"policy checkpoint: {policy}")
+
+
+@app.command()
+def evaluate(
+    policy: Path = typer.Argument(..., help="Policy checkpoint folder."),
+    episodes: int = typer.Option(100, min=1, help="Number of evaluation scenes."),
+    seed: int = typer.Option(2026, help="Seed of the evaluation scene set."),
+    json_out: Path | None = typer.Option(None, "--json", help="Write the metrics here."),
+) -> None:
+    """Evaluate a deterministic policy on the fixed scene set of --seed (batched)."""
+    from enquery.agents.policy_io import load_policy
+    from enquery.checkpoints import CheckpointError
+    from enquery.evaluate.runner import evaluate_policy
+
+    try:
+        loaded = load_policy(policy)
+    except CheckpointError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from exc
+    result, _ = evaluate_policy(loaded.act, loaded.env_config, seed, episodes)
+    report = {**result.to_dict(), "seed": seed, "policy": str(policy)}
+    text = json.dumps(report, indent=2)
+    if json_out is not None:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        json_out.write_text(text + "\n")
+    typer.echo(text)
+
+
 def main() -> None:
     app()
 

@@ -1,89 +1,182 @@
-"""Training of the raw policy pi_raw: SB3 TD3 with periodic batched evaluation."""
+"""Training of the raw policy pi_raw: SB3 TD3, periodic batched evaluation, resumable state.
+
+A run folder holds ``state/`` (the resumable training state, rewritten at every evaluation),
+``learning_curve.csv`` and ``.png``, ``policy/`` (the checkpoint of the best validation
+evaluation, with its card) and ``replay_buffer.parquet`` (written at the end).
+"""
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import torch
-from safetensors.torch import save_file
 from stable_baselines3 import TD3
 from stable_baselines3.common.callbacks import BaseCallback
 from tqdm import tqdm
 
-from enquery.agents.policy_fn import actor_policy
-from enquery.agents.td3 import TD3Config, make_td3
+from enquery.agents.policy_io import build_model, save_policy
+from enquery.agents.td3 import TD3Config
+from enquery.agents.training_state import load_training_state, save_training_state
+from enquery.checkpoints.card import ModelCard, render_card
+from enquery.datasets.replay_buffer import write_replay_buffer
+from enquery.envs.batch import NavBatch
 from enquery.envs.config import EnvConfig
-from enquery.envs.scene import evaluation_scenes
-from enquery.envs.social_nav import SocialNavEnv
-from enquery.evaluate.metrics import summarize
-from enquery.rollouts.rollout import rollout_scenes
+from enquery.evaluate.runner import evaluate_policy
+from enquery.viz.learning_curve import plot_learning_curve
+
+CURVE_COLUMNS = ["steps", "wall_s", "success_rate", "collision_rate", "timeout_rate",
+                 "mean_return", "min_human_distance"]
 
 
 @dataclass(frozen=True)
 class TrainRawConfig:
-    steps: int = 60_000
+    steps: int = 100_000
     seed: int = 0
     eval_every: int = 5_000
     eval_episodes: int = 50
-    eval_seed: int = 1_000  # validation scenes; final reports use an unseen seed
+    eval_seed: int = 1_000  # validation scenes for model selection; reports use another seed
+    threads: int = 1
 
 
-class _EvalCallback(BaseCallback):
-    def __init__(self, out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, bar: tqdm) -> None:
+def _actor_fn(model: TD3) -> Any:
+    actor = model.policy.actor
+
+    def act(obs: Any) -> Any:
+        with torch.no_grad():
+            return actor(torch.as_tensor(obs, dtype=torch.float32)).numpy()
+
+    return act
+
+
+def raw_policy_card(run: dict[str, Any], env_cfg: EnvConfig, td3_cfg: TD3Config,
+                    evaluation: dict[str, Any] | None = None) -> str:
+    metrics = {}
+    sections = {
+        "Training": (
+            f"Trained for {run['steps']} environment steps (seed {run['seed']}) in "
+            f"{run['wall_s'] / 60:.1f} min of wall time on a 2-core CPU machine. The checkpoint is "
+            f"the best of the periodic evaluations on {run['eval_episodes']} validation scenes "
+            f"(seed {run['eval_seed']}): step {run['best_step']}, validation SR "
+            f"{run['best_success_rate']:.2f}.\n\n![learning curve](learning_curve.png)"),
+        "Task": (
+            "`enquery/SocialNav-v0` (pybullet): paper rewards (+20 goal, -1.2 collision, -20 "
+            "timeout, -2 loop). Progress shaping weight "
+            f"{env_cfg.rewards.progress_shaping} (gamma {env_cfg.rewards.shaping_gamma})"
+            + (" is a deviation from the paper, which trains on sparse rewards only; see the"
+               " project README for why." if env_cfg.rewards.progress_shaping else ".")),
+    }
+    if evaluation is not None:
+        metrics = {k: evaluation[k] for k in ("success_rate", "collision_rate", "timeout_rate",
+                                              "min_human_distance", "path_length")}
+        sections["Evaluation protocol"] = (
+            f"Deterministic policy on {evaluation['episodes']} scenes of evaluation seed "
+            f"{evaluation['seed']} (not used in training or model selection):\n"
+            f"`enquery evaluate <this folder> --episodes {evaluation['episodes']} "
+            f"--seed {evaluation['seed']}`.")
+    card = ModelCard(
+        title="pi_raw: TD3 social-navigation policy",
+        summary=("The raw policy of EnQuery (de Heuvel et al., RO-MAN 2024): SB3 TD3 with the "
+                 "two-stream feature extractor (polar goal/human and 30-bin lidar, 2 x 64 each), "
+                 "actor and critics 400 x 300. Ensembles start from it and alignment relabels "
+                 "its replay buffer."),
+        tags=["td3", "pybullet"], metrics=metrics, command=run.get("command", ""),
+        hyperparameters={**td3_cfg.to_dict(), "steps": run["steps"], "seed": run["seed"]},
+        sections=sections,
+    )
+    return render_card(card)
+
+
+class _Trainer(BaseCallback):
+    def __init__(self, out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg: TD3Config,
+                 bar: tqdm, run: dict[str, Any]) -> None:
         super().__init__()
-        self.out, self.cfg, self.env_cfg, self.bar = out, cfg, env_cfg, bar
-        self.scenes = evaluation_scenes(cfg.eval_seed, cfg.eval_episodes, env_cfg)
-        self.best = -1.0
-        self.t0 = time.perf_counter()
-        self.curve = out / "learning_curve.csv"
-        with self.curve.open("w", newline="") as f:
-            csv.writer(f).writerow(["steps", "wall_s", "success_rate", "collision_rate",
-                                    "timeout_rate", "mean_return", "min_human_distance"])
+        self.out, self.cfg, self.env_cfg, self.td3_cfg, self.bar, self.run = (
+            out, cfg, env_cfg, td3_cfg, bar, run)
+        self.nav = NavBatch(env_cfg)
+        self.t0 = time.perf_counter() - run.get("wall_s", 0.0)
 
     def _on_step(self) -> bool:
         self.bar.update(1)
         if self.num_timesteps % self.cfg.eval_every == 0:
-            model = self.model
-            assert isinstance(model, TD3)
-            result = summarize(rollout_scenes(actor_policy(model), self.scenes, self.env_cfg))
-            with self.curve.open("a", newline="") as f:
-                csv.writer(f).writerow([self.num_timesteps, round(time.perf_counter() - self.t0, 1),
-                                        result.success_rate, result.collision_rate,
-                                        result.timeout_rate, result.mean_return,
-                                        result.min_human_distance])
-            self.bar.set_postfix(sr=result.success_rate, cr=result.collision_rate)
-            state = {k: v.contiguous() for k, v in self.model.policy.state_dict().items()}
-            save_file(state, str(self.out / "last.safetensors"))
-            if result.success_rate >= self.best:
-                self.best = result.success_rate
-                save_file(state, str(self.out / "best.safetensors"))
+            self.evaluate()
         return True
 
+    def evaluate(self) -> None:
+        model = self.model
+        assert isinstance(model, TD3)
+        result, _ = evaluate_policy(_actor_fn(model), self.env_cfg, self.cfg.eval_seed,
+                                    self.cfg.eval_episodes, batch=self.nav)
+        wall = time.perf_counter() - self.t0
+        row = [self.num_timesteps, round(wall, 1), result.success_rate, result.collision_rate,
+               result.timeout_rate, round(result.mean_return, 4),
+               round(result.min_human_distance, 4)]
+        with (self.out / "learning_curve.csv").open("a", newline="") as f:
+            csv.writer(f).writerow(row)
+        plot_learning_curve(self.out / "learning_curve.csv", self.out / "learning_curve.png",
+                            "pi_raw training")
+        self.bar.set_postfix(sr=result.success_rate, cr=result.collision_rate)
+        self.run["wall_s"] = wall
+        # Ties go to the later, longer-trained policy.
+        if result.success_rate >= self.run.get("best_success_rate", -1.0):
+            self.run.update(best_step=self.num_timesteps, best_success_rate=result.success_rate,
+                            steps=self.num_timesteps)
+            self.save_policy()
+        save_training_state(model, self.out / "state", {"run": self.run})
 
-def train_raw(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg: TD3Config) -> None:
+    def save_policy(self, evaluation: dict[str, Any] | None = None) -> None:
+        model = self.model
+        assert isinstance(model, TD3)
+        curve = (self.out / "learning_curve.png").read_bytes()
+        save_policy(model, self.out / "policy", self.env_cfg, self.td3_cfg,
+                    raw_policy_card(self.run, self.env_cfg, self.td3_cfg, evaluation),
+                    meta={"run": self.run}, extra_files={"learning_curve.png": curve})
+
+
+def _without_steps(settings: dict[str, Any]) -> dict[str, Any]:
+    return {**settings, "train": {k: v for k, v in settings["train"].items() if k != "steps"}}
+
+
+def train_raw(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg: TD3Config,
+              resume: bool = False, command: str = "") -> Path:
+    """Train pi_raw into ``out``; with ``resume`` continue from ``out/state``."""
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    torch.set_num_threads(1)
-    (out / "train_config.json").write_text(json.dumps(
-        {"train": cfg.__dict__, "env": env_cfg.to_dict(), "td3": td3_cfg.to_dict()}, indent=2))
-    env = SocialNavEnv(env_cfg)
-    env.reset(seed=cfg.seed)
-    model = make_td3(env, td3_cfg, cfg.seed, polar_dim=env_cfg.polar_dim)
-    with tqdm(total=cfg.steps, desc="train-raw", mininterval=5) as bar:
-        model.learn(cfg.steps, callback=_EvalCallback(out, cfg, env_cfg, bar))
+    torch.set_num_threads(cfg.threads)
+    settings = {"train": dataclasses.asdict(cfg), "env": env_cfg.to_dict(), "td3": td3_cfg.to_dict()}
+    model = build_model(env_cfg, td3_cfg, seed=cfg.seed)
+    run: dict[str, Any] = {"command": command, **dataclasses.asdict(cfg), "wall_s": 0.0}
+    state = out / "state"
+    if resume and state.is_dir():
+        saved = json.loads((out / "settings.json").read_text())
+        # --steps may grow on resume; everything else must match.
+        if _without_steps(saved) != _without_steps(json.loads(json.dumps(settings))):
+            raise ValueError(f"{out / 'settings.json'}: the run was started with other settings; "
+                             "resume with the same arguments or use a new --out")
+        run = load_training_state(model, state)["run"]
+    else:
+        (out / "settings.json").write_text(json.dumps(settings, indent=2))
+        with (out / "learning_curve.csv").open("w", newline="") as f:
+            csv.writer(f).writerow(CURVE_COLUMNS)
+    run["steps"] = cfg.steps
+    remaining = cfg.steps - model.num_timesteps
+    with tqdm(total=cfg.steps, initial=model.num_timesteps, desc="train-raw", mininterval=2) as bar:
+        trainer = _Trainer(out, cfg, env_cfg, td3_cfg, bar, run)
+        if remaining > 0:
+            model.learn(remaining, callback=trainer, reset_num_timesteps=False)
+        if model.num_timesteps % cfg.eval_every:
+            trainer.evaluate()
     buf = model.replay_buffer
     assert buf is not None
     n = buf.buffer_size if buf.full else buf.pos
-    import numpy as np
-
-    np.savez_compressed(
-        out / "replay_buffer.npz", observations=buf.observations[:n, 0],
-        actions=buf.actions[:n, 0], rewards=buf.rewards[:n, 0],
-        next_observations=buf.next_observations[:n, 0], dones=buf.dones[:n, 0],
-        timeouts=buf.timeouts[:n, 0],
-    )
-    save_file({k: v.contiguous() for k, v in model.policy.state_dict().items()},
-              str(out / "final.safetensors"))
+    write_replay_buffer(out / "replay_buffer.parquet", {
+        "observation": buf.observations[:n, 0], "action": buf.actions[:n, 0],
+        "reward": buf.rewards[:n, 0], "next_observation": buf.next_observations[:n, 0],
+        "done": buf.dones[:n, 0], "timeout": buf.timeouts[:n, 0],
+    }, env_cfg.to_dict())
+    return out / "policy"

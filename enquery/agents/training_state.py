@@ -1,0 +1,105 @@
+"""Resumable TD3 training state without pickle: weights, optimisers, replay buffer, counters.
+
+Layout of a state folder (written atomically, so a kill leaves the previous state intact):
+``policy.safetensors`` (actor, critics, targets), ``optimizers.safetensors`` (Adam moments and
+the torch RNG), ``buffer.npz`` (the filled part of the replay buffer; read with
+``allow_pickle=False``) and ``progress.json`` (counters, Adam hyperparameters, numpy RNG states).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, cast
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+from stable_baselines3 import TD3
+
+from enquery.checkpoints.folder import CheckpointError, atomic_folder
+
+_BUFFER_FIELDS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+
+
+def _flatten_optimizer(prefix: str, optimizer: torch.optim.Optimizer,
+                       tensors: dict[str, torch.Tensor]) -> list[dict[str, Any]]:
+    state = optimizer.state_dict()
+    for index, entries in state["state"].items():
+        for key, value in entries.items():
+            tensors[f"{prefix}.{index}.{key}"] = torch.as_tensor(value).clone()
+    return state["param_groups"]
+
+
+def _restore_optimizer(prefix: str, optimizer: torch.optim.Optimizer,
+                       tensors: dict[str, torch.Tensor], groups: list[dict[str, Any]]) -> None:
+    state: dict[int, dict[str, torch.Tensor]] = {}
+    for name, value in tensors.items():
+        if name.startswith(prefix + "."):
+            _, index, key = name.split(".", 2)
+            state.setdefault(int(index), {})[key] = value
+    optimizer.load_state_dict({"state": state, "param_groups": groups})
+
+
+def save_training_state(model: TD3, folder: Path, progress: dict[str, Any]) -> None:
+    buf = model.replay_buffer
+    if buf is None:
+        raise ValueError("model has no replay buffer")
+    filled = buf.buffer_size if buf.full else buf.pos
+    tensors: dict[str, torch.Tensor] = {"torch_rng": torch.get_rng_state()}
+    groups = {
+        "actor": _flatten_optimizer("actor", model.actor.optimizer, tensors),
+        "critic": _flatten_optimizer("critic", model.critic.optimizer, tensors),
+    }
+    np_state = cast(tuple[Any, ...], np.random.get_state(legacy=True))  # SB3's noise uses it
+    noise = model.action_noise
+    record = {
+        **progress,
+        "num_timesteps": model.num_timesteps,
+        "n_updates": model._n_updates,
+        "episode_num": model._episode_num,
+        "buffer_pos": int(buf.pos),
+        "buffer_full": bool(buf.full),
+        "buffer_filled": int(filled),
+        "optimizer_groups": groups,
+        "numpy_global_rng": [np_state[0], np_state[1].tolist(), *np_state[2:]],
+        "noise": type(noise).__name__ if noise is not None else None,
+    }
+    with atomic_folder(folder) as tmp:
+        save_file({k: v.contiguous() for k, v in model.policy.state_dict().items()},
+                  str(tmp / "policy.safetensors"))
+        save_file(tensors, str(tmp / "optimizers.safetensors"))
+        np.savez(tmp / "buffer.npz", **{f: getattr(buf, f)[:filled] for f in _BUFFER_FIELDS})
+        (tmp / "progress.json").write_text(json.dumps(record, indent=1))
+
+
+def load_training_state(model: TD3, folder: Path) -> dict[str, Any]:
+    """Restore ``model`` (built with the same configs) from ``folder``; return progress.json."""
+    folder = Path(folder)
+    try:
+        record = json.loads((folder / "progress.json").read_text())
+        model.policy.load_state_dict(load_file(str(folder / "policy.safetensors")))
+        tensors = load_file(str(folder / "optimizers.safetensors"))
+        with np.load(folder / "buffer.npz", allow_pickle=False) as data:
+            arrays = {f: data[f] for f in _BUFFER_FIELDS}
+    except (OSError, ValueError, RuntimeError, KeyError) as exc:
+        raise CheckpointError(f"{folder}: unreadable training state ({exc})") from exc
+    _restore_optimizer("actor", model.actor.optimizer, tensors, record["optimizer_groups"]["actor"])
+    _restore_optimizer("critic", model.critic.optimizer, tensors,
+                       record["optimizer_groups"]["critic"])
+    torch.set_rng_state(tensors["torch_rng"])
+    name, keys, pos, has_gauss, cached = record["numpy_global_rng"]
+    np.random.set_state((name, np.array(keys, dtype=np.uint32), pos, has_gauss, cached))
+    buf = model.replay_buffer
+    assert buf is not None
+    filled = record["buffer_filled"]
+    if filled > buf.buffer_size:
+        raise CheckpointError(f"{folder}: buffer holds {filled} > buffer_size {buf.buffer_size}")
+    for f in _BUFFER_FIELDS:
+        getattr(buf, f)[:filled] = arrays[f]
+    buf.pos = record["buffer_pos"]
+    buf.full = record["buffer_full"]
+    model.num_timesteps = record["num_timesteps"]
+    model._n_updates = record["n_updates"]
+    model._episode_num = record["episode_num"]
+    return record

@@ -1,0 +1,129 @@
+"""Reading and writing checkpoint folders atomically, with errors that name the file."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+
+CONFIG_FILE = "config.json"
+WEIGHTS_FILE = "model.safetensors"
+CARD_FILE = "README.md"
+FORMAT_VERSION = 1
+
+
+class CheckpointError(ValueError):
+    """A checkpoint folder is missing, incomplete, corrupt or for another model."""
+
+
+def _fsync_tree(path: Path) -> None:
+    for p in sorted(path.rglob("*")):
+        if p.is_file():
+            with p.open("rb") as f:
+                os.fsync(f.fileno())
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def atomic_folder(target: Path) -> Iterator[Path]:
+    """Yield a temporary folder beside ``target``; on success it replaces ``target`` whole.
+
+    A crash or Ctrl-C inside the block leaves ``target`` as it was (the old checkpoint, or
+    nothing) and removes the temporary folder.
+    """
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+    try:
+        yield tmp
+        _fsync_tree(tmp)
+        if target.exists():
+            old = target.with_name(f".{target.name}.old")
+            if old.exists():
+                shutil.rmtree(old)
+            target.rename(old)
+            tmp.rename(target)
+            shutil.rmtree(old)
+        else:
+            tmp.rename(target)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def write_checkpoint(target: Path, config: dict[str, Any], weights: dict[str, torch.Tensor],
+                     card: str, extra_files: dict[str, bytes] | None = None) -> Path:
+    """Write config.json + model.safetensors + README.md (+ extra files) atomically."""
+    config = {"format_version": FORMAT_VERSION, **config}
+    with atomic_folder(target) as tmp:
+        (tmp / CONFIG_FILE).write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
+        save_file({k: v.detach().contiguous().cpu() for k, v in weights.items()},
+                  str(tmp / WEIGHTS_FILE), metadata={"format": "pt"})
+        (tmp / CARD_FILE).write_text(card)
+        for name, data in (extra_files or {}).items():
+            path = tmp / name
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(data)
+    return Path(target)
+
+
+def read_config(folder: Path, kind: str | None = None) -> dict[str, Any]:
+    """``config.json`` of a checkpoint; ``kind`` checks the model kind it declares."""
+    folder = Path(folder)
+    path = folder / CONFIG_FILE
+    if not folder.is_dir():
+        raise CheckpointError(f"{folder}: not a checkpoint folder (it does not exist)")
+    if not path.is_file():
+        raise CheckpointError(f"{path}: missing; a checkpoint needs {CONFIG_FILE}")
+    try:
+        config = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise CheckpointError(f"{path}: not valid JSON ({exc})") from exc
+    if not isinstance(config, dict):
+        raise CheckpointError(f"{path}: expected a JSON object")
+    if config.get("format_version") != FORMAT_VERSION:
+        raise CheckpointError(
+            f"{path}: format_version {config.get('format_version')!r}, expected {FORMAT_VERSION}")
+    if kind is not None and config.get("kind") != kind:
+        raise CheckpointError(f"{path}: a {config.get('kind')!r} checkpoint, expected {kind!r}")
+    return config
+
+
+def read_weights(folder: Path) -> dict[str, torch.Tensor]:
+    """The tensors of ``model.safetensors`` (safetensors never executes code)."""
+    path = Path(folder) / WEIGHTS_FILE
+    if not path.is_file():
+        raise CheckpointError(f"{path}: missing; a checkpoint needs {WEIGHTS_FILE}")
+    try:
+        return load_file(str(path))
+    except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
+        raise CheckpointError(f"{path}: corrupt or truncated safetensors file ({exc})") from exc
+
+
+def check_state_dict(path: Path, expected: dict[str, torch.Tensor],
+                     found: dict[str, torch.Tensor]) -> None:
+    """Raise naming ``path`` when ``found`` does not fit a module whose state is ``expected``."""
+    missing = sorted(set(expected) - set(found))
+    unexpected = sorted(set(found) - set(expected))
+    if missing or unexpected:
+        raise CheckpointError(
+            f"{path}: weights do not fit the model in config.json "
+            f"(missing {missing[:5]}, unexpected {unexpected[:5]})")
+    for name, tensor in expected.items():
+        if tuple(found[name].shape) != tuple(tensor.shape):
+            raise CheckpointError(
+                f"{path}: tensor {name!r} has shape {tuple(found[name].shape)}, the model in "
+                f"config.json needs {tuple(tensor.shape)}")

@@ -1,0 +1,1 @@
+"""Datasets: Arrow/parquet files that tools we did not write can read."""
