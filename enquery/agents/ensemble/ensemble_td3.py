@@ -1,0 +1,116 @@
+"""TD3 updates for all ensemble members at once, with GMDR on the actor loss.
+
+The update is SB3's ``TD3.train`` step written for stacked members: the same target-policy
+smoothing, clipped double-Q target, summed MSE critic loss, delayed actor update and Polyak
+averaging. With kappa = 0 a member's update equals SB3's on the same batch (tested).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+from enquery.agents.ensemble.batched_nets import (
+    BatchedActor,
+    BatchedCritic,
+    StateDict,
+    layer_map,
+    member_state_dict,
+    stack_policies,
+)
+from enquery.agents.ensemble.gmdr import GMDRConfig, gmdr_loss
+from enquery.agents.td3 import TD3Config
+
+
+@dataclass(frozen=True)
+class Batch:
+    """One batch per member: tensors of shape (E, B, ...)."""
+
+    observations: torch.Tensor
+    actions: torch.Tensor
+    rewards: torch.Tensor  # (E, B, 1)
+    next_observations: torch.Tensor
+    dones: torch.Tensor  # (E, B, 1), terminal and not a time limit
+
+
+class EnsembleTD3:
+    def __init__(self, members: int, obs_dim: int, polar_dim: int, td3: TD3Config,
+                 gmdr: GMDRConfig, distance_scale: float) -> None:
+        self.members, self.td3, self.gmdr = members, td3, gmdr
+        self.distance_scale = distance_scale  # obs[..., 0] * scale = goal distance in metres
+        args = (members, obs_dim, polar_dim, td3.stream_width, td3.stream_layers, td3.net_arch)
+        self.actor, self.actor_target = BatchedActor(*args), BatchedActor(*args)
+        self.critic, self.critic_target = BatchedCritic(*args), BatchedCritic(*args)
+        self.layers = layer_map(self.actor, self.critic, self.actor_target, self.critic_target)
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=td3.learning_rate)
+        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=td3.learning_rate)
+        self.n_updates = 0
+
+    def load_members(self, states: list[StateDict]) -> None:
+        if len(states) != self.members:
+            raise ValueError(f"expected {self.members} member state dicts, got {len(states)}")
+        stack_policies(self.layers, states)
+
+    def member_state(self, member: int) -> StateDict:
+        return member_state_dict(self.layers, member)
+
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor) -> torch.Tensor:
+        """Deterministic actions: obs (E, N, obs_dim) -> (E, N, 2)."""
+        return self.actor(obs)
+
+    def update(self, batch: Batch, noise: torch.Tensor | None = None) -> dict[str, float]:
+        """One gradient step for every member. ``noise`` overrides the target smoothing noise."""
+        td3 = self.td3
+        self.n_updates += 1
+        with torch.no_grad():
+            if noise is None:
+                noise = batch.actions.clone().normal_(0, td3.target_policy_noise)
+            noise = noise.clamp(-td3.target_noise_clip, td3.target_noise_clip)
+            next_actions = (self.actor_target(batch.next_observations) + noise).clamp(-1, 1)
+            next_q = torch.cat(self.critic_target(batch.next_observations, next_actions), dim=-1)
+            next_q, _ = next_q.min(dim=-1, keepdim=True)
+            target = batch.rewards + (1 - batch.dones) * td3.gamma * next_q
+        current = self.critic(batch.observations, batch.actions)
+        # Per member: sum over the two critics of the batch-mean squared error, as SB3 does.
+        critic_loss = sum(((q - target) ** 2).mean(dim=(1, 2)) for q in current)
+        assert isinstance(critic_loss, torch.Tensor)
+        self.critic_optimizer.zero_grad()
+        critic_loss.sum().backward()
+        self.critic_optimizer.step()
+        out = {"critic_loss": float(critic_loss.detach().mean())}
+        if self.n_updates % td3.policy_delay == 0:
+            out.update(self._actor_step(batch))
+            self._polyak()
+        return out
+
+    def _actor_step(self, batch: Batch) -> dict[str, float]:
+        obs = batch.observations  # (E, B, D)
+        e, b, d = obs.shape
+        if self.gmdr.kappa > 0:
+            # Every actor on every member's states: (E_actor, E_states * B, D).
+            everyone = self.actor(obs.reshape(1, e * b, d).expand(e, e * b, d))
+            everyone = everyone.reshape(e, e, b, -1)  # (E_j, E_i, B, A)
+            own = everyone[torch.arange(e), torch.arange(e)]  # (E, B, A): member i on its batch
+            distance = obs[..., 0] * self.distance_scale
+            diversity = gmdr_loss(own, everyone, distance, self.gmdr)
+        else:
+            own = self.actor(obs)
+            diversity = torch.zeros(e)
+        q_loss = -self.critic.q1(obs, own).mean(dim=(1, 2))
+        loss = q_loss + diversity
+        self.actor_optimizer.zero_grad()
+        loss.sum().backward()
+        self.actor_optimizer.step()
+        return {"actor_loss": float(q_loss.detach().mean()),
+                "gmdr_loss": float(diversity.detach().mean())}
+
+    @torch.no_grad()
+    def _polyak(self) -> None:
+        tau = self.td3.tau
+        for net, target in ((self.critic, self.critic_target), (self.actor, self.actor_target)):
+            for p, t in zip(net.parameters(), target.parameters(), strict=True):
+                torch.mul(t.data, 1 - tau, out=t.data)
+                torch.add(t.data, p.data, alpha=tau, out=t.data)

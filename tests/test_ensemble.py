@@ -1,0 +1,89 @@
+import numpy as np
+import pytest
+import torch
+from stable_baselines3.common.type_aliases import ReplayBufferSamples
+
+from enquery.agents.ensemble.ensemble_td3 import Batch, EnsembleTD3
+from enquery.agents.ensemble.gmdr import GMDRConfig, gmdr_loss, pairwise_diversity
+from enquery.agents.policy_io import build_model
+from enquery.agents.td3 import TD3Config
+from enquery.envs import EnvConfig
+
+CFG = EnvConfig()
+TD3 = TD3Config(buffer_size=10, batch_size=16)
+
+
+def test_gmdr_matches_hand_computation():
+    # Two members, action dim 2, one state each; member 0 on its state: (0.5, 0),
+    # member 1 on member 0's state: (0, 0) -> diversity for member 0 = 0.25.
+    own = torch.tensor([[[0.5, 0.0]], [[1.0, 1.0]]])
+    others = torch.tensor([
+        [[[0.5, 0.0]], [[0.0, -1.0]]],  # member 0's actions on states of members 0, 1
+        [[[0.0, 0.0]], [[1.0, 1.0]]],   # member 1's actions on states of members 0, 1
+    ])
+    div = pairwise_diversity(own, others)
+    assert torch.allclose(div, torch.tensor([[0.25], [1.0 + 4.0]]))
+    cfg = GMDRConfig(kappa=0.0625)
+    d_goal = torch.tensor([[4.0], [0.0]])
+    loss = gmdr_loss(own, others, d_goal, cfg)
+    kt = 0.0625 / 4
+    assert torch.allclose(loss, torch.tensor([-kt * (4 / 8 + 0.25) * 0.25, -kt * 0.25 * 5.0]))
+
+
+def _batch(rng, members, b=16):
+    obs = torch.as_tensor(rng.uniform(0, 1, (members, b, CFG.obs_dim)), dtype=torch.float32)
+    return Batch(
+        observations=obs,
+        actions=torch.as_tensor(rng.uniform(-1, 1, (members, b, 2)), dtype=torch.float32),
+        rewards=torch.as_tensor(rng.normal(size=(members, b, 1)), dtype=torch.float32),
+        next_observations=torch.as_tensor(rng.uniform(0, 1, (members, b, CFG.obs_dim)),
+                                          dtype=torch.float32),
+        dones=torch.as_tensor(rng.random((members, b, 1)) < 0.2, dtype=torch.float32),
+    )
+
+
+def test_kappa_zero_member_update_equals_sb3_td3_update():
+    rng = np.random.default_rng(0)
+    model = build_model(CFG, TD3, seed=1)
+    ens = EnsembleTD3(1, CFG.obs_dim, CFG.polar_dim, TD3, GMDRConfig(kappa=0.0), CFG.distance_scale)
+    ens.load_members([model.policy.state_dict()])
+    batches = [_batch(rng, 1) for _ in range(4)]
+    samples = iter([ReplayBufferSamples(b.observations[0], b.actions[0], b.next_observations[0],
+                                        b.dones[0], b.rewards[0]) for b in batches])
+    model.replay_buffer.sample = lambda *a, **k: next(samples)  # the same batches for SB3
+    from stable_baselines3.common.logger import configure
+
+    model.set_logger(configure(None, []))
+    torch.manual_seed(7)
+    model.train(gradient_steps=4, batch_size=16)
+    torch.manual_seed(7)
+    for b in batches:
+        ens.update(b)
+    ours = ens.member_state(0)
+    for key, value in model.policy.state_dict().items():
+        assert torch.allclose(ours[key], value, atol=1e-6, rtol=1e-5), key
+
+
+def test_gmdr_pushes_members_apart():
+    rng = np.random.default_rng(1)
+    model = build_model(CFG, TD3, seed=2)
+    state = model.policy.state_dict()
+    runs = {}
+    batches = [_batch(rng, 3) for _ in range(40)]
+    for kappa in (0.0, 10.0):
+        ens = EnsembleTD3(3, CFG.obs_dim, CFG.polar_dim, TD3, GMDRConfig(kappa=kappa),
+                          CFG.distance_scale)
+        ens.load_members([state] * 3)
+        torch.manual_seed(0)
+        for batch in batches:  # the same batches and noise for both kappas
+            ens.update(batch)
+        probe = batches[0].observations.reshape(1, -1, CFG.obs_dim).expand(3, -1, -1)
+        acts = ens.act(probe)
+        runs[kappa] = float(((acts[:, None] - acts[None]) ** 2).sum(-1).mean())
+    assert runs[10.0] > runs[0.0] * 1.5, runs
+
+
+def test_member_count_must_match():
+    ens = EnsembleTD3(2, CFG.obs_dim, CFG.polar_dim, TD3, GMDRConfig(), CFG.distance_scale)
+    with pytest.raises(ValueError, match="expected 2 member"):
+        ens.load_members([build_model(CFG, TD3).policy.state_dict()])
