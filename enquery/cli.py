@@ -76,25 +76,64 @@ def train_raw_command(
     typer.echo(f"policy checkpoint: {policy}")
 
 
+@app.command("train-ensemble")
+def train_ensemble_command(
+    raw: Path = typer.Option(None, help="pi_raw checkpoint (default: the shipped one)."),
+    buffer: Path = typer.Option(None, help="pi_raw replay buffer parquet (default: shipped)."),
+    out: Path = typer.Option(..., help="Ensemble folder to write."),
+    members: int = typer.Option(4, min=2, help="N_E."),
+    steps: int = typer.Option(25_000, min=1, help="T: environment steps per member."),
+    kappa: float = typer.Option(0.0625, min=0.0, help="GMDR scaling factor."),
+    seed: int = typer.Option(0),
+    eval_seed: int = typer.Option(2026, help="Seed of the evaluation scenes for the card."),
+    eval_episodes: int = typer.Option(100, min=1),
+) -> None:
+    """Train an EnQuery ensemble with GMDR from pi_raw's weights and replay buffer."""
+    from enquery import paths
+    from enquery.agents.ensemble.gmdr import GMDRConfig
+    from enquery.agents.ensemble.run import run_train_ensemble
+    from enquery.agents.ensemble.train import EnsembleConfig
+
+    evaluation = run_train_ensemble(
+        raw or paths.RAW_POLICY, buffer or paths.RAW_REPLAY_BUFFER, out,
+        EnsembleConfig(members=members, steps=steps, seed=seed), GMDRConfig(kappa=kappa),
+        command=_command_line(), eval_seed=eval_seed, eval_episodes=eval_episodes)
+    typer.echo(json.dumps({"diversity": evaluation["diversity"], **evaluation["mean"]}, indent=2))
+
+
 @app.command()
 def evaluate(
     policy: Path = typer.Argument(..., help="Policy checkpoint folder."),
     episodes: int = typer.Option(100, min=1, help="Number of evaluation scenes."),
     seed: int = typer.Option(2026, help="Seed of the evaluation scene set."),
     json_out: Path | None = typer.Option(None, "--json", help="Write the metrics here."),
+    card: bool = typer.Option(False, help="Also write the results into the pi_raw model card."),
 ) -> None:
-    """Evaluate a deterministic policy on the fixed scene set of --seed (batched)."""
+    """Evaluate a deterministic policy (or every member of an ensemble) on the scenes of --seed."""
+    from enquery.agents.ensemble.io import is_ensemble, load_ensemble
+    from enquery.agents.ensemble.run import evaluate_members
     from enquery.agents.policy_io import load_policy
     from enquery.checkpoints import CheckpointError
     from enquery.evaluate.runner import evaluate_policy
 
+    report: dict[str, object]
     try:
-        loaded = load_policy(policy)
+        if is_ensemble(policy):
+            members, _ = load_ensemble(policy)
+            results, mean = evaluate_members(members, seed, episodes)
+            report = {**mean, "episodes": episodes, "seed": seed, "policy": str(policy),
+                      "members": [r.to_dict() for r in results]}
+        else:
+            loaded = load_policy(policy)
+            result, _ = evaluate_policy(loaded.act, loaded.env_config, seed, episodes)
+            report = {**result.to_dict(), "seed": seed, "policy": str(policy)}
+            if card:
+                from enquery.agents.train_raw import rewrite_raw_card
+
+                rewrite_raw_card(policy, loaded, report)
     except CheckpointError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from exc
-    result, _ = evaluate_policy(loaded.act, loaded.env_config, seed, episodes)
-    report = {**result.to_dict(), "seed": seed, "policy": str(policy)}
     text = json.dumps(report, indent=2)
     if json_out is not None:
         json_out.parent.mkdir(parents=True, exist_ok=True)

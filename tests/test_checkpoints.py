@@ -122,3 +122,13 @@ def test_missing_folder(tmp_path):
     with pytest.raises(CheckpointError, match="does not exist"):
         load_policy(tmp_path / "nothing")
     shutil.rmtree(tmp_path)
+
+
+def test_card_front_matter_is_valid_yaml(policy_dir):
+    import yaml
+
+    front = (policy_dir / "README.md").read_text().split("---\n")[1]
+    meta = yaml.safe_load(front)
+    assert meta["library_name"] == "stable-baselines3"
+    metrics = meta["model-index"][0]["results"][0]["metrics"]
+    assert metrics == [{"type": "success_rate", "name": "success_rate", "value": 0.5}]

@@ -87,3 +87,68 @@ def test_member_count_must_match():
     ens = EnsembleTD3(2, CFG.obs_dim, CFG.polar_dim, TD3, GMDRConfig(), CFG.distance_scale)
     with pytest.raises(ValueError, match="expected 2 member"):
         ens.load_members([build_model(CFG, TD3).policy.state_dict()])
+
+
+def _tiny_ensemble(tmp_path, members=2):
+    import shutil
+
+    from enquery.agents.ensemble.io import save_ensemble
+    from enquery.agents.policy_io import LoadedPolicy
+
+    model = build_model(CFG, TD3, seed=3)
+    raw = LoadedPolicy(model, CFG, TD3, {})
+    ens = EnsembleTD3(members, CFG.obs_dim, CFG.polar_dim, TD3, GMDRConfig(), CFG.distance_scale)
+    ens.load_members([model.policy.state_dict()] * members)
+    out = save_ensemble(ens, raw, tmp_path / "ens", {"note": 1}, "card", "member {member}")
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+    return out, shutil
+
+
+def test_ensemble_folder_round_trip(tmp_path):
+    from enquery.agents.ensemble.io import is_ensemble, load_ensemble
+
+    folder, _ = _tiny_ensemble(tmp_path)
+    members, config = load_ensemble(folder)
+    assert is_ensemble(folder) and len(members) == 2 and config["note"] == 1
+    obs = np.random.default_rng(0).uniform(0, 1, (5, CFG.obs_dim)).astype(np.float32)
+    assert np.array_equal(members[0].act(obs), members[1].act(obs))
+    assert (folder / "member_1" / "README.md").read_text() == "member 1"
+
+
+def test_member_of_another_observation_size_is_named(tmp_path):
+    import dataclasses
+
+    from enquery.agents.ensemble.io import load_ensemble
+    from enquery.agents.policy_io import save_policy
+    from enquery.checkpoints import CheckpointError
+
+    folder, shutil = _tiny_ensemble(tmp_path)
+    other = dataclasses.replace(EnvConfig(), lidar_rays=18)
+    shutil.rmtree(folder / "member_1")
+    save_policy(build_model(other, TD3), folder / "member_1", other, TD3, "card")
+    with pytest.raises(CheckpointError, match=r"member_1/config\.json: member observation size 22"):
+        load_ensemble(folder)
+
+
+def test_train_ensemble_smoke_members_diverge():
+    from enquery.agents.ensemble.train import EnsembleConfig, action_diversity, train_ensemble
+    from enquery.agents.policy_io import LoadedPolicy
+
+    rng = np.random.default_rng(0)
+    td3 = TD3Config(buffer_size=10, batch_size=32, train_freq=16)
+    raw = LoadedPolicy(build_model(CFG, td3, seed=5), CFG, td3, {})
+    n = 200
+    buffer = {
+        "observation": rng.uniform(0, 1, (n, CFG.obs_dim)).astype(np.float32),
+        "action": rng.uniform(-1, 1, (n, 2)).astype(np.float32),
+        "reward": rng.normal(size=n).astype(np.float32),
+        "next_observation": rng.uniform(0, 1, (n, CFG.obs_dim)).astype(np.float32),
+        "done": rng.random(n) < 0.05,
+        "timeout": np.zeros(n, dtype=bool),
+    }
+    ens, info = train_ensemble(raw, buffer, EnsembleConfig(members=3, steps=48, seed=1),
+                               GMDRConfig(kappa=0.0625), progress=False)
+    assert ens.n_updates == 48
+    obs = torch.as_tensor(buffer["observation"][:100]).expand(3, -1, -1)
+    assert action_diversity(ens.act(obs).numpy()) > 0  # own envs, noise and batches
+    assert sum(info["episodes"][k] for k in ("success", "collision", "timeout")) >= 0

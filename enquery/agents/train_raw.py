@@ -20,7 +20,7 @@ from stable_baselines3 import TD3
 from stable_baselines3.common.callbacks import BaseCallback
 from tqdm import tqdm
 
-from enquery.agents.policy_io import build_model, save_policy
+from enquery.agents.policy_io import LoadedPolicy, build_model, save_policy
 from enquery.agents.td3 import TD3Config
 from enquery.agents.training_state import load_training_state, save_training_state
 from enquery.checkpoints.card import ModelCard, render_card
@@ -90,6 +90,18 @@ def raw_policy_card(run: dict[str, Any], env_cfg: EnvConfig, td3_cfg: TD3Config,
         sections=sections,
     )
     return render_card(card)
+
+
+def rewrite_raw_card(policy_dir: Path, loaded: LoadedPolicy, evaluation: dict[str, Any]) -> None:
+    """Re-render the card of a pi_raw checkpoint with an evaluation (atomic file replace)."""
+    run = loaded.meta.get("run")
+    if not run:
+        raise ValueError(f"{policy_dir / 'config.json'}: no training record to render a card from")
+    text = raw_policy_card(run, loaded.env_config, loaded.td3_config, evaluation)
+    path = Path(policy_dir) / "README.md"
+    tmp = path.with_name(".README.md.tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
 
 
 class _Trainer(BaseCallback):

@@ -9,7 +9,9 @@ goes in from, and comes back out as, an ordinary SB3 policy (see :func:`stack_po
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
+from typing import cast
 
 import torch
 from torch import nn
@@ -34,7 +36,7 @@ class BatchedMLP(nn.Module):
     def __init__(self, members: int, sizes: Sequence[int], last_relu: bool) -> None:
         super().__init__()
         self.layers = nn.ModuleList(
-            BatchedLinear(members, a, b) for a, b in zip(sizes[:-1], sizes[1:], strict=True))
+            BatchedLinear(members, a, b) for a, b in itertools.pairwise(sizes))
         self.last_relu = last_relu
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -88,30 +90,28 @@ class BatchedCritic(nn.Module):
         return self.q[0](torch.cat([features, actions], dim=-1))
 
 
-def _pairs(prefix: str, batched: nn.Module, mlp_name: str) -> list[tuple[str, BatchedLinear]]:
+def _linears(prefix: str, mlp: nn.Module) -> list[tuple[str, BatchedLinear]]:
+    # SB3's Sequential interleaves ReLUs, so its linear layers sit at even indices.
+    assert isinstance(mlp, BatchedMLP)
+    return [(f"{prefix}.{2 * i}", cast(BatchedLinear, layer)) for i, layer in enumerate(mlp.layers)]
+
+
+def _pairs(prefix: str, batched: BatchedActor | BatchedCritic) -> list[tuple[str, BatchedLinear]]:
     """(SB3 key prefix, batched layer) for every linear layer of an actor or critic."""
-    out: list[tuple[str, BatchedLinear]] = []
     feats = batched.features
-    assert isinstance(feats, BatchedTwoStream)
-    for stream in ("polar", "lidar"):
-        mlp = getattr(feats, stream)
-        for i, layer in enumerate(mlp.layers):
-            out.append((f"{prefix}.features_extractor.{stream}.{2 * i}", layer))
+    out = (_linears(f"{prefix}.features_extractor.polar", feats.polar)
+           + _linears(f"{prefix}.features_extractor.lidar", feats.lidar))
     if isinstance(batched, BatchedActor):
-        out += [(f"{prefix}.mu.{2 * i}", layer) for i, layer in enumerate(batched.mu.layers)]
-    else:
-        assert isinstance(batched, BatchedCritic)
-        for q_index, q in enumerate(batched.q):
-            assert isinstance(q, BatchedMLP)
-            out += [(f"{prefix}.qf{q_index}.{2 * i}", layer) for i, layer in enumerate(q.layers)]
+        return out + _linears(f"{prefix}.mu", batched.mu)
+    for q_index, q in enumerate(batched.q):
+        out += _linears(f"{prefix}.qf{q_index}", q)
     return out
 
 
 def layer_map(actor: BatchedActor, critic: BatchedCritic, actor_target: BatchedActor,
               critic_target: BatchedCritic) -> list[tuple[str, BatchedLinear]]:
-    return (_pairs("actor", actor, "mu") + _pairs("critic", critic, "q")
-            + _pairs("actor_target", actor_target, "mu")
-            + _pairs("critic_target", critic_target, "q"))
+    return (_pairs("actor", actor) + _pairs("critic", critic)
+            + _pairs("actor_target", actor_target) + _pairs("critic_target", critic_target))
 
 
 @torch.no_grad()

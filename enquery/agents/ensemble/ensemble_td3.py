@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-import torch.nn.functional as F
 
 from enquery.agents.ensemble.batched_nets import (
     BatchedActor,

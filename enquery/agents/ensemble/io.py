@@ -1,0 +1,70 @@
+"""Ensemble folders: one policy checkpoint per member plus the ensemble's config and card.
+
+Layout: ``config.json`` (kind ``td3-ensemble``, the member folder names, GMDR and training
+settings), ``README.md`` (model card) and ``member_<i>/`` (ordinary policy checkpoints that
+``enquery evaluate`` and SB3 export accept on their own).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from enquery import __version__
+from enquery.agents.ensemble.ensemble_td3 import EnsembleTD3
+from enquery.agents.policy_io import LoadedPolicy, load_policy, policy_config
+from enquery.checkpoints.folder import (
+    CARD_FILE,
+    CONFIG_FILE,
+    FORMAT_VERSION,
+    CheckpointError,
+    atomic_folder,
+    read_config,
+    write_checkpoint,
+)
+from enquery.envs.config import EnvConfig
+
+ENSEMBLE_KIND = "td3-ensemble"
+
+
+def save_ensemble(ens: EnsembleTD3, raw: LoadedPolicy, target: Path, settings: dict[str, Any],
+                  card: str, member_card: str) -> Path:
+    members = [f"member_{i}" for i in range(ens.members)]
+    config = {
+        "format_version": FORMAT_VERSION, "kind": ENSEMBLE_KIND, "enquery_version": __version__,
+        "members": members, "observation_dim": raw.env_config.obs_dim,
+        "env": raw.env_config.to_dict(), **settings,
+    }
+    with atomic_folder(target) as tmp:
+        for i, name in enumerate(members):
+            meta = {"ensemble_member": i, **settings}
+            write_checkpoint(tmp / name, policy_config(raw.env_config, raw.td3_config, meta),
+                             ens.member_state(i), member_card.replace("{member}", str(i)))
+        (tmp / CONFIG_FILE).write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
+        (tmp / CARD_FILE).write_text(card)
+    return Path(target)
+
+
+def is_ensemble(folder: Path) -> bool:
+    path = Path(folder) / CONFIG_FILE
+    try:
+        return json.loads(path.read_text()).get("kind") == ENSEMBLE_KIND
+    except (OSError, json.JSONDecodeError, AttributeError):
+        return False
+
+
+def load_ensemble(folder: Path) -> tuple[list[LoadedPolicy], dict[str, Any]]:
+    """All members; each must be a valid policy for the ensemble's observation size."""
+    folder = Path(folder)
+    config = read_config(folder, kind=ENSEMBLE_KIND)
+    env_config = EnvConfig.from_dict(config["env"])
+    members = []
+    for name in config["members"]:
+        member = load_policy(folder / name)
+        if member.env_config.obs_dim != env_config.obs_dim:
+            raise CheckpointError(
+                f"{folder / name / CONFIG_FILE}: member observation size "
+                f"{member.env_config.obs_dim} differs from the ensemble's {env_config.obs_dim}")
+        members.append(member)
+    return members, config

@@ -1,0 +1,102 @@
+"""The train-ensemble job: train, measure diversity and success, save with a card."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from enquery.agents.ensemble.gmdr import GMDRConfig
+from enquery.agents.ensemble.io import save_ensemble
+from enquery.agents.ensemble.train import EnsembleConfig, action_diversity, train_ensemble
+from enquery.agents.policy_io import LoadedPolicy, load_policy
+from enquery.checkpoints.card import ModelCard, render_card
+from enquery.datasets.replay_buffer import read_replay_buffer
+from enquery.evaluate.metrics import EvaluationResult
+from enquery.evaluate.runner import evaluate_policy
+
+
+def diversity_states(buffer: dict[str, np.ndarray], count: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng([seed, 0xD1])
+    idx = rng.choice(len(buffer["reward"]), size=min(count, len(buffer["reward"])), replace=False)
+    return buffer["observation"][idx]
+
+
+def member_actions(members: list[LoadedPolicy], states: np.ndarray) -> np.ndarray:
+    return np.stack([m.act(states) for m in members])
+
+
+def evaluate_members(members: list[LoadedPolicy], seed: int,
+                     episodes: int) -> tuple[list[EvaluationResult], dict[str, float]]:
+    results = [evaluate_policy(m.act, m.env_config, seed, episodes)[0] for m in members]
+    mean = {k: float(np.mean([getattr(r, k) for r in results]))
+            for k in ("success_rate", "collision_rate", "timeout_rate", "min_human_distance",
+                      "path_length")}
+    return results, mean
+
+
+def ensemble_card(settings: dict[str, Any], evaluation: dict[str, Any], command: str) -> str:
+    per_member = "\n".join(
+        f"| {i} | {r['success_rate']:.2f} | {r['collision_rate']:.2f} | {r['timeout_rate']:.2f} | "
+        f"{r['min_human_distance']:.2f} |" for i, r in enumerate(evaluation["members"]))
+    card = ModelCard(
+        title=f"EnQuery ensemble (N_E = {settings['ensemble']['members']}, "
+              f"kappa = {settings['gmdr']['kappa']})",
+        summary=("TD3 policy ensemble trained with the goal-modulated diversity regulariser "
+                 "(GMDR) of EnQuery (de Heuvel et al., RO-MAN 2024). Every member starts from "
+                 "pi_raw's weights and replay buffer and collects in its own env instance."),
+        tags=["td3", "ensemble", "gmdr"],
+        metrics={"mean_success_rate": evaluation["mean"]["success_rate"],
+                 "mean_collision_rate": evaluation["mean"]["collision_rate"],
+                 "action_diversity": evaluation["diversity"]},
+        command=command,
+        hyperparameters={**settings["gmdr"], **settings["ensemble"],
+                         "wall_s": settings["training"]["wall_s"]},
+        sections={
+            "Evaluation": (
+                f"Deterministic members on {evaluation['episodes']} scenes of seed "
+                f"{evaluation['seed']}; action diversity = mean over members i of "
+                f"sum_(j != i) |a_i - a_j|^2 on {evaluation['diversity_states']} states sampled "
+                "from pi_raw's replay buffer.\n\n| member | SR | CR | TR | min d_h [m] |\n"
+                "| --- | --- | --- | --- | --- |\n" + per_member),
+            "Training episodes": str(settings["training"]["episodes"]),
+        },
+    )
+    return render_card(card)
+
+
+def run_train_ensemble(raw_dir: Path, buffer_path: Path, out: Path, cfg: EnsembleConfig,
+                       gmdr: GMDRConfig, command: str = "", eval_seed: int = 2026,
+                       eval_episodes: int = 100, n_diversity: int = 1000,
+                       progress: bool = True) -> dict[str, Any]:
+    raw = load_policy(raw_dir)
+    buffer, _buffer_env = read_replay_buffer(buffer_path)
+    if buffer["observation"].shape[1] != raw.env_config.obs_dim:
+        raise ValueError(f"{buffer_path}: observations of size {buffer['observation'].shape[1]}, "
+                         f"the policy in {raw_dir} expects {raw.env_config.obs_dim}")
+    ens, info = train_ensemble(raw, buffer, cfg, gmdr, progress=progress)
+    settings = {"ensemble": dataclasses.asdict(cfg), "gmdr": dataclasses.asdict(gmdr),
+                "training": info, "raw_policy": str(raw_dir), "buffer": str(buffer_path)}
+    states = diversity_states(buffer, n_diversity, cfg.seed)
+    with torch.no_grad():
+        acts = ens.act(torch.as_tensor(states).expand(cfg.members, -1, -1)).numpy()
+    diversity = action_diversity(acts)
+    members = []
+    for i in range(cfg.members):
+        member = load_policy(raw_dir)
+        member.model.policy.load_state_dict(ens.member_state(i))
+        members.append(member)
+    results, mean = evaluate_members(members, eval_seed, eval_episodes)
+    evaluation = {"seed": eval_seed, "episodes": eval_episodes, "diversity": diversity,
+                  "diversity_states": len(states), "mean": mean,
+                  "members": [r.to_dict() for r in results]}
+    settings["evaluation"] = evaluation
+    member_card = render_card(ModelCard(
+        title="EnQuery ensemble member {member}",
+        summary="One TD3 member of an EnQuery ensemble; see the ensemble folder's card."))
+    save_ensemble(ens, raw, out, settings, ensemble_card(settings, evaluation, command),
+                  member_card)
+    return evaluation
