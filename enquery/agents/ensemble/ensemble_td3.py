@@ -88,15 +88,15 @@ class EnsembleTD3:
     def _actor_step(self, batch: Batch) -> dict[str, float]:
         obs = batch.observations  # (E, B, D)
         e, b, d = obs.shape
+        own = self.actor(obs)  # (E, B, A): member i on its own batch, with gradient
         if self.gmdr.kappa > 0:
-            # Every actor on every member's states: (E_actor, E_states * B, D).
-            everyone = self.actor(obs.reshape(1, e * b, d).expand(e, e * b, d))
-            everyone = everyone.reshape(e, e, b, -1)  # (E_j, E_i, B, A)
-            own = everyone[torch.arange(e), torch.arange(e)]  # (E, B, A): member i on its batch
+            # The others' actions are fixed targets: one gradient-free pass of every actor over
+            # every member's states, (E_j, E_i * B, D) -> (E_j, E_i, B, A).
+            with torch.no_grad():
+                everyone = self.actor(obs.reshape(1, e * b, d).expand(e, e * b, d))
             distance = obs[..., 0] * self.distance_scale
-            diversity = gmdr_loss(own, everyone, distance, self.gmdr)
+            diversity = gmdr_loss(own, everyone.reshape(e, e, b, -1), distance, self.gmdr)
         else:
-            own = self.actor(obs)
             diversity = torch.zeros(e)
         q_loss = -self.critic.q1(obs, own).mean(dim=(1, 2))
         loss = q_loss + diversity

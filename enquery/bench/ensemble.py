@@ -1,0 +1,88 @@
+"""Ensemble training cost: N_E members updated together against one after another, in one run.
+
+    python -m enquery.bench.ensemble [--members 4] [--updates 200]
+
+Times GMDR TD3 gradient steps (batch 128) for: all members in one batched EnsembleTD3; the
+same members as separate single-member EnsembleTD3s run in sequence (GMDR needs the others'
+actions, so each also evaluates the other actors); and SB3's own TD3.train, once per member.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+from stable_baselines3.common.logger import configure
+
+from enquery.agents.ensemble.ensemble_td3 import Batch, EnsembleTD3
+from enquery.agents.ensemble.gmdr import GMDRConfig
+from enquery.agents.policy_io import build_model
+from enquery.agents.td3 import TD3Config
+from enquery.envs import shaped_config
+
+
+def _batch(rng: np.random.Generator, members: int, size: int, obs_dim: int) -> Batch:
+    def t(*shape: int) -> torch.Tensor:
+        return torch.as_tensor(rng.uniform(0, 1, shape), dtype=torch.float32)
+
+    return Batch(t(members, size, obs_dim), t(members, size, 2) * 2 - 1, t(members, size, 1),
+                 t(members, size, obs_dim), (t(members, size, 1) < 0.05).float())
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--members", type=int, default=4)
+    parser.add_argument("--updates", type=int, default=200)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    env_cfg, td3 = shaped_config(), TD3Config()
+    e, n = args.members, args.updates
+    rng = np.random.default_rng(0)
+    state = build_model(env_cfg, TD3Config(buffer_size=10)).policy.state_dict()
+    gmdr = GMDRConfig()
+
+    together = EnsembleTD3(e, env_cfg.obs_dim, env_cfg.polar_dim, td3, gmdr, env_cfg.distance_scale)
+    together.load_members([state] * e)
+    batch = _batch(rng, e, td3.batch_size, env_cfg.obs_dim)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        together.update(batch)
+    batched = (time.perf_counter() - t0) / n
+
+    singles = []
+    for _ in range(e):
+        single = EnsembleTD3(1, env_cfg.obs_dim, env_cfg.polar_dim, td3, GMDRConfig(kappa=0.0),
+                             env_cfg.distance_scale)
+        single.load_members([state])
+        singles.append(single)
+    one = _batch(rng, 1, td3.batch_size, env_cfg.obs_dim)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        for i, single in enumerate(singles):
+            single.update(one)
+            if single.n_updates % td3.policy_delay == 0:  # the others' actions for GMDR
+                with torch.no_grad():
+                    for j, other in enumerate(singles):
+                        if j != i:
+                            other.act(one.observations)
+    sequential = (time.perf_counter() - t0) / n
+
+    sb3 = build_model(env_cfg, TD3Config(buffer_size=10_000, learning_starts=0), seed=0)
+    sb3.set_logger(configure(None, []))
+    sb3.learn(td3.batch_size + 64)
+    t0 = time.perf_counter()
+    sb3.train(gradient_steps=n, batch_size=td3.batch_size)
+    sb3_time = (time.perf_counter() - t0) / n * e
+
+    print(f"{e} members, batch {td3.batch_size}, one torch thread; ms per ensemble update")
+    print(f"{'setting':<48}{'ms':>8}{'x batched':>11}")
+    for name, value in (("batched EnsembleTD3 (all members at once)", batched),
+                        ("members one after another (GMDR)", sequential),
+                        ("SB3 TD3.train once per member (no GMDR)", sb3_time)):
+        print(f"{name:<48}{value * 1e3:>8.1f}{value / batched:>11.2f}")
+
+
+if __name__ == "__main__":
+    main()
