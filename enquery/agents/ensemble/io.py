@@ -29,7 +29,8 @@ ENSEMBLE_KIND = "td3-ensemble"
 
 
 def save_ensemble(ens: EnsembleTD3, raw: LoadedPolicy, target: Path, settings: dict[str, Any],
-                  card: str, member_card: str) -> Path:
+                  card: str, member_card: str,
+                  extra_files: dict[str, bytes] | None = None) -> Path:
     members = [f"member_{i}" for i in range(ens.members)]
     config = {
         "format_version": FORMAT_VERSION, "kind": ENSEMBLE_KIND, "enquery_version": __version__,
@@ -43,6 +44,8 @@ def save_ensemble(ens: EnsembleTD3, raw: LoadedPolicy, target: Path, settings: d
                              ens.member_state(i), member_card.replace("{member}", str(i)))
         (tmp / CONFIG_FILE).write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
         (tmp / CARD_FILE).write_text(card)
+        for name, data in (extra_files or {}).items():
+            (tmp / name).write_bytes(data)
     return Path(target)
 
 

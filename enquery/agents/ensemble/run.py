@@ -15,6 +15,7 @@ from enquery.agents.ensemble.train import EnsembleConfig, action_diversity, trai
 from enquery.agents.policy_io import LoadedPolicy, load_policy
 from enquery.checkpoints.card import ModelCard, render_card
 from enquery.datasets.replay_buffer import read_replay_buffer
+from enquery.envs.config import EnvConfig
 from enquery.evaluate.metrics import EvaluationResult
 from enquery.evaluate.runner import evaluate_policy
 
@@ -62,6 +63,7 @@ def ensemble_card(settings: dict[str, Any], evaluation: dict[str, Any], command:
                 f"sum_(j != i) |a_i - a_j|^2 on {evaluation['diversity_states']} states sampled "
                 "from pi_raw's replay buffer.\n\n| member | SR | CR | TR | min d_h [m] |\n"
                 "| --- | --- | --- | --- | --- |\n" + per_member),
+            "Trajectories": "![members from three starts](trajectories.png)",
             "Training episodes": str(settings["training"]["episodes"]),
         },
     )
@@ -94,9 +96,32 @@ def run_train_ensemble(raw_dir: Path, buffer_path: Path, out: Path, cfg: Ensembl
                   "diversity_states": len(states), "mean": mean,
                   "members": [r.to_dict() for r in results]}
     settings["evaluation"] = evaluation
+    figure = _trajectory_figure(members, raw.env_config, eval_seed)
     member_card = render_card(ModelCard(
         title="EnQuery ensemble member {member}",
         summary="One TD3 member of an EnQuery ensemble; see the ensemble folder's card."))
     save_ensemble(ens, raw, out, settings, ensemble_card(settings, evaluation, command),
-                  member_card)
+                  member_card, extra_files={"trajectories.png": figure})
     return evaluation
+
+
+def _trajectory_figure(members: list[LoadedPolicy], config: EnvConfig, seed: int) -> bytes:
+    """Paper figure "a3" as PNG bytes: every member from three starts in one room."""
+    import io
+
+    import matplotlib.pyplot as plt
+
+    from enquery.envs.scene import evaluation_scenes
+    from enquery.viz.ensemble_plot import plot_ensemble_trajectories, three_starts
+
+    room = evaluation_scenes(seed, 1, config)[0]
+    starts = three_starts(room, np.random.default_rng(seed), config)
+    axes = plot_ensemble_trajectories([m.act for m in members], starts, config,
+                                      title="ensemble members from three starts")
+    buf = io.BytesIO()
+    fig = axes.flat[0].get_figure(root=True)
+    assert fig is not None
+    fig.tight_layout()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return buf.getvalue()
