@@ -49,6 +49,7 @@ def atomic_folder(target: Path) -> Iterator[Path]:
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
     try:
         yield tmp
+        tmp.chmod(0o755)  # mkdtemp makes it private; a published checkpoint is readable
         _fsync_tree(tmp)
         if target.exists():
             old = target.with_name(f".{target.name}.old")
