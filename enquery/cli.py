@@ -101,6 +101,27 @@ def train_ensemble_command(
     typer.echo(json.dumps({"diversity": evaluation["diversity"], **evaluation["mean"]}, indent=2))
 
 
+@app.command("ensemble-grid")
+def ensemble_grid_command(
+    out: Path = typer.Option(..., help="Folder for grid.json and the two heat maps."),
+    kappas: str = typer.Option("0,0.03,0.05,0.0625,0.07,0.1", help="Comma-separated kappas."),
+    steps: str = typer.Option("5000,10000,25000", help="Comma-separated T values."),
+    seed: int = typer.Option(0),
+    eval_episodes: int = typer.Option(50, min=1),
+    workers: int = typer.Option(0, help="Processes (0 = one per core)."),
+) -> None:
+    """Paper figure a1: diversity and success rate over kappa x T (parallel over cores)."""
+    from enquery import paths
+    from enquery.experiments.ensemble_grid import run_grid
+
+    result = run_grid(paths.RAW_POLICY, paths.RAW_REPLAY_BUFFER, out,
+                      [float(k) for k in kappas.split(",")], [int(t) for t in steps.split(",")],
+                      seed=seed, eval_episodes=eval_episodes, workers=workers or None)
+    for row in result["rows"]:
+        typer.echo(f"kappa {row['kappa']:<7} T {row['steps']:>6}: diversity "
+                   f"{row['diversity']:.3f}, SR {row['success_rate']:.2f}")
+
+
 @app.command()
 def evaluate(
     policy: Path = typer.Argument(..., help="Policy checkpoint folder."),

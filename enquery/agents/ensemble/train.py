@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -74,8 +75,14 @@ class MemberBuffers:
 
 
 def train_ensemble(raw: LoadedPolicy, buffer: dict[str, np.ndarray], cfg: EnsembleConfig,
-                   gmdr: GMDRConfig, progress: bool = True) -> tuple[EnsembleTD3, dict[str, Any]]:
-    """Train ``cfg.members`` members from ``raw`` for ``cfg.steps`` env steps each."""
+                   gmdr: GMDRConfig, progress: bool = True,
+                   on_step: Callable[[int, EnsembleTD3], None] | None = None,
+                   ) -> tuple[EnsembleTD3, dict[str, Any]]:
+    """Train ``cfg.members`` members from ``raw`` for ``cfg.steps`` env steps each.
+
+    ``on_step(step, ensemble)`` is called after every env step (and its updates), e.g. to take
+    snapshots at intermediate T.
+    """
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
@@ -116,6 +123,8 @@ def train_ensemble(raw: LoadedPolicy, buffer: dict[str, np.ndarray], cfg: Ensemb
             bar.set_postfix(critic=round(losses["critic_loss"], 3),
                             gmdr=round(losses.get("gmdr_loss", 0.0), 4))
         bar.update(1)
+        if on_step is not None:
+            on_step(step, ens)
     bar.close()
     for env in envs:
         env.close()

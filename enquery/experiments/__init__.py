@@ -1,0 +1,1 @@
+"""Experiment runners: one readable module per paper experiment, run outside CI."""

@@ -1,0 +1,97 @@
+"""Paper figure "a1": ensemble action diversity and success rate over kappa and T.
+
+One training run per kappa goes to the largest T and is measured at every smaller T on the way
+(the members at step T of a longer run are exactly the members of a run of length T with the
+same seed), so the grid costs one run per kappa. Runs go in parallel over a process pool.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from enquery.agents.ensemble.ensemble_td3 import EnsembleTD3
+from enquery.agents.ensemble.gmdr import GMDRConfig
+from enquery.agents.ensemble.run import diversity_states
+from enquery.agents.ensemble.train import EnsembleConfig, action_diversity, train_ensemble
+from enquery.agents.policy_io import load_policy
+from enquery.datasets.replay_buffer import read_replay_buffer
+from enquery.evaluate.runner import evaluate_policy
+
+
+def _grid_cell(args: tuple[str, str, float, list[int], int, int, int]) -> list[dict[str, Any]]:
+    raw_dir, buffer_path, kappa, steps, seed, eval_seed, eval_episodes = args
+    raw = load_policy(Path(raw_dir))
+    buffer, _ = read_replay_buffer(Path(buffer_path))
+    states = diversity_states(buffer, 1000, seed)
+    rows: list[dict[str, Any]] = []
+
+    def measure(step: int, ens: EnsembleTD3) -> None:
+        if step not in steps:
+            return
+        acts = ens.act(torch.as_tensor(states).expand(ens.members, -1, -1)).numpy()
+        rates = []
+        for i in range(ens.members):
+            member = load_policy(Path(raw_dir))
+            member.model.policy.load_state_dict(ens.member_state(i))
+            result, _ = evaluate_policy(member.act, member.env_config, eval_seed, eval_episodes)
+            rates.append(result.success_rate)
+        rows.append({"kappa": kappa, "steps": step, "diversity": action_diversity(acts),
+                     "success_rate": float(np.mean(rates)), "member_success": rates})
+
+    train_ensemble(raw, buffer, EnsembleConfig(steps=max(steps), seed=seed),
+                   GMDRConfig(kappa=kappa), progress=False, on_step=measure)
+    return rows
+
+
+def run_grid(raw_dir: Path, buffer_path: Path, out: Path, kappas: list[float], steps: list[int],
+             seed: int = 0, eval_seed: int = 2026, eval_episodes: int = 50,
+             workers: int | None = None) -> dict[str, Any]:
+    from tqdm import tqdm
+
+    jobs = [(str(raw_dir), str(buffer_path), k, sorted(steps), seed, eval_seed, eval_episodes)
+            for k in kappas]
+    rows: list[dict[str, Any]] = []
+    workers = workers or os.cpu_count() or 1
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        for cell in tqdm(pool.map(_grid_cell, jobs), total=len(jobs), desc="kappa runs"):
+            rows.extend(cell)
+    result = {"kappas": kappas, "steps": sorted(steps), "seed": seed, "eval_seed": eval_seed,
+              "eval_episodes": eval_episodes, "rows": rows}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "grid.json").write_text(json.dumps(result, indent=2) + "\n")
+    plot_grid(result, out)
+    return result
+
+
+def plot_grid(result: dict[str, Any], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    kappas, steps = result["kappas"], result["steps"]
+    for key, label in (("diversity", "action diversity"), ("success_rate", "mean success rate")):
+        grid = np.full((len(steps), len(kappas)), np.nan)
+        for row in result["rows"]:
+            grid[steps.index(row["steps"]), kappas.index(row["kappa"])] = row[key]
+        fig, ax = plt.subplots(figsize=(1.3 * len(kappas) + 2, 1.1 * len(steps) + 1.5))
+        image = ax.imshow(grid, cmap="viridis", aspect="auto", origin="lower")
+        for (r, c), v in np.ndenumerate(grid):
+            ax.text(c, r, f"{v:.2f}", ha="center", va="center", color="w" if v < np.nanmean(grid) else "k")
+        ax.set_xticks(range(len(kappas)), [str(k) for k in kappas])
+        ax.set_yticks(range(len(steps)), [f"{s // 1000}k" for s in steps])
+        ax.set_xlabel("kappa")
+        ax.set_ylabel("training steps T")
+        ax.set_title(label)
+        fig.colorbar(image, ax=ax)
+        fig.tight_layout()
+        fig.savefig(out / f"grid_{key}.png", dpi=110)
+        plt.close(fig)

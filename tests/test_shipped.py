@@ -1,0 +1,35 @@
+"""The artefacts shipped in the repository load and do what their cards say."""
+
+import json
+
+import numpy as np
+import pytest
+
+from enquery import paths
+from enquery.agents.policy_io import load_policy
+from enquery.datasets.replay_buffer import read_replay_buffer
+from enquery.evaluate.runner import evaluate_policy
+
+pytestmark = pytest.mark.skipif(not paths.RAW_POLICY.is_dir(), reason="no shipped pi_raw")
+
+
+def test_shipped_pi_raw_navigates():
+    policy = load_policy(paths.RAW_POLICY)
+    card = json.loads((paths.RAW_POLICY / "evaluation_seed2026.json").read_text())
+    # A 30-scene subset of the card's evaluation set: same seed, so the same first scenes.
+    result, _ = evaluate_policy(policy.act, policy.env_config, seed=card["seed"], episodes=30)
+    assert result.success_rate >= 0.9
+    assert card["success_rate"] >= 0.94 and card["collision_rate"] <= 0.06
+
+
+def test_shipped_replay_buffer_fits_pi_raw():
+    from datasets import Dataset
+
+    arrays, env_config = read_replay_buffer(paths.RAW_REPLAY_BUFFER)
+    policy = load_policy(paths.RAW_POLICY)
+    assert env_config == policy.env_config.to_dict()
+    assert arrays["observation"].shape == (80_000, policy.env_config.obs_dim)
+    assert np.isfinite(arrays["reward"]).all()
+    ds = Dataset.from_parquet(str(paths.RAW_REPLAY_BUFFER))
+    assert ds.num_rows == 80_000
+    assert np.allclose(ds[123]["observation"], arrays["observation"][123])
