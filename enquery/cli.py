@@ -21,21 +21,23 @@ def demo(
     out: Path = typer.Option(Path("runs/demo"), help="Folder for the plot and the metrics."),
     seed: int = typer.Option(0, help="Seed of the demo scenes."),
     scenes: int = typer.Option(4, min=1, help="Number of scenes to roll out."),
+    policy: Path | None = typer.Option(None, help="Policy checkpoint (default: shipped pi_raw)."),
 ) -> None:
-    """Roll out a driver on seeded scenes and write a trajectory plot (the main job, for now)."""
-    from enquery.envs import EnvConfig, evaluation_scenes
+    """Roll out pi_raw on seeded scenes and write a trajectory plot (the main job, for now)."""
+    from enquery import paths
+    from enquery.agents.policy_io import load_policy
+    from enquery.envs import evaluation_scenes
     from enquery.evaluate import summarize
     from enquery.rollouts import rollout
-    from enquery.rollouts.scripted import GoToGoalController
     from enquery.viz.trajectory_plot import plot_grid, save_grid
 
-    config = EnvConfig()
+    loaded = load_policy(policy or paths.RAW_POLICY)
+    config = loaded.env_config
     scene_list = evaluation_scenes(seed, scenes, config)
-    trajectories = rollout(GoToGoalController(config), scene_list, config,
-                           policy_id="scripted-go-to-goal")
+    trajectories = rollout(loaded.act, scene_list, config, policy_id="pi_raw")
     result = summarize(trajectories)
     out.mkdir(parents=True, exist_ok=True)
-    figure = save_grid(plot_grid(trajectories, config, title="scripted go-to-goal driver"),
+    figure = save_grid(plot_grid(trajectories, config, title="pi_raw on seeded scenes"),
                        out / "trajectories.png")
     (out / "metrics.json").write_text(json.dumps(result.to_dict(), indent=2) + "\n")
     typer.echo(f"SR {result.success_rate:.2f}  CR {result.collision_rate:.2f}  "

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from stable_baselines3 import TD3
 
@@ -25,9 +26,21 @@ from enquery.checkpoints.folder import (
 )
 from enquery.envs.config import EnvConfig
 from enquery.envs.social_nav import SocialNavEnv
+from enquery.rollouts.rollout import PolicyFn
 
 POLICY_KIND = "td3-policy"
 _SB3_CONFIG = "enquery_config.json"  # our config, carried inside exported SB3 zips
+
+
+def actor_fn(model: TD3) -> PolicyFn:
+    """The deterministic actor of ``model`` as a batched numpy policy."""
+    actor = model.policy.actor
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return actor(torch.as_tensor(obs, dtype=torch.float32)).numpy()
+
+    return act
 
 
 @dataclass
@@ -37,10 +50,9 @@ class LoadedPolicy:
     td3_config: TD3Config
     meta: dict[str, Any] = field(default_factory=dict)
 
-    def act(self, obs: Any) -> Any:
+    def act(self, obs: np.ndarray) -> np.ndarray:
         """Deterministic normalised actions for a batch of observations (numpy in, numpy out)."""
-        with torch.no_grad():
-            return self.model.policy.actor(torch.as_tensor(obs, dtype=torch.float32)).numpy()
+        return actor_fn(self.model)(obs)
 
 
 def policy_config(env_config: EnvConfig, td3_config: TD3Config,

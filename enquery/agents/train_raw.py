@@ -20,7 +20,7 @@ from stable_baselines3 import TD3
 from stable_baselines3.common.callbacks import BaseCallback
 from tqdm import tqdm
 
-from enquery.agents.policy_io import LoadedPolicy, build_model, save_policy
+from enquery.agents.policy_io import LoadedPolicy, actor_fn, build_model, save_policy
 from enquery.agents.td3 import TD3Config
 from enquery.agents.training_state import load_training_state, save_training_state
 from enquery.checkpoints.card import ModelCard, render_card
@@ -42,16 +42,6 @@ class TrainRawConfig:
     eval_episodes: int = 50
     eval_seed: int = 1_000  # validation scenes for model selection; reports use another seed
     threads: int = 1
-
-
-def _actor_fn(model: TD3) -> Any:
-    actor = model.policy.actor
-
-    def act(obs: Any) -> Any:
-        with torch.no_grad():
-            return actor(torch.as_tensor(obs, dtype=torch.float32)).numpy()
-
-    return act
 
 
 def raw_policy_card(run: dict[str, Any], env_cfg: EnvConfig, td3_cfg: TD3Config,
@@ -122,7 +112,7 @@ class _Trainer(BaseCallback):
     def evaluate(self) -> None:
         model = self.model
         assert isinstance(model, TD3)
-        result, _ = evaluate_policy(_actor_fn(model), self.env_cfg, self.cfg.eval_seed,
+        result, _ = evaluate_policy(actor_fn(model), self.env_cfg, self.cfg.eval_seed,
                                     self.cfg.eval_episodes, batch=self.nav)
         wall = time.perf_counter() - self.t0
         row = [self.num_timesteps, round(wall, 1), result.success_rate, result.collision_rate,
