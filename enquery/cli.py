@@ -45,6 +45,55 @@ def demo(
     typer.echo(f"wrote {figure} and {out / 'metrics.json'}")
 
 
+datasets_app = typer.Typer(no_args_is_help=True, help="Inspect versioned datasets.")
+app.add_typer(datasets_app, name="datasets")
+
+
+@datasets_app.command("list")
+def datasets_list(path: Path = typer.Argument(..., help="Dataset folder.")) -> None:
+    """The versions of a dataset, oldest first."""
+    from enquery.datasets.versions import LATEST, open_version, version_names
+
+    latest = (path / LATEST).read_text().strip() if (path / LATEST).is_file() else None
+    for name in version_names(path):
+        v = open_version(path, name)
+        mark = "*" if name == latest else " "
+        typer.echo(f"{mark} {name}  {v.manifest['created']}  {v.manifest['kind']}  "
+                   f"{v.content_hash[:12]}  parent {v.manifest['parent']}")
+
+
+@datasets_app.command("show")
+def datasets_show(path: Path = typer.Argument(...),
+                  version: str | None = typer.Option(None, help="Pin a version (default latest).")
+                  ) -> None:
+    """The manifest of one version."""
+    from enquery.datasets.versions import open_version
+
+    typer.echo(json.dumps(open_version(path, version).manifest, indent=2))
+
+
+@datasets_app.command("verify")
+def datasets_verify(path: Path = typer.Argument(...)) -> None:
+    """Check every file of every version against its manifest; non-zero exit on a problem."""
+    from enquery.datasets.replay_buffer import DatasetError
+    from enquery.datasets.versions import open_version, verify_version, version_names
+
+    problems = []
+    names = version_names(path)
+    if not names:
+        problems.append(f"{path}: no dataset versions")
+    for name in names:
+        try:
+            problems += verify_version(open_version(path, name))
+        except DatasetError as exc:
+            problems.append(str(exc))
+    for problem in problems:
+        typer.echo(f"error: {problem}", err=True)
+    if problems:
+        raise typer.Exit(1)
+    typer.echo(f"{path}: {len(names)} version(s) verified")
+
+
 def _command_line() -> str:
     import shlex
     import sys

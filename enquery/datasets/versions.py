@@ -1,0 +1,195 @@
+"""Versioned, immutable dataset snapshots with content-hash manifests.
+
+A dataset is a folder::
+
+    DATASET/
+      LATEST                  name of the newest version (replaced atomically)
+      versions/v0001/         one immutable snapshot: the dataset's files + manifest.json
+      versions/v0002/ ...
+
+Every write builds the new version in a hidden temporary folder beside the others, fsyncs it
+and renames it into place, so a reader never sees a partial version and a crash or kill never
+touches older ones. ``manifest.json`` records the version, its parent, the creating command,
+the enquery version, and the SHA-256 of every file; ``content_hash`` covers the files only (not
+the time or command), so the same inputs give the same hash.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as dt
+import hashlib
+import json
+import os
+import re
+import shutil
+import tempfile
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from enquery import __version__
+from enquery.datasets.replay_buffer import DatasetError
+
+MANIFEST = "manifest.json"
+LATEST = "LATEST"
+VERSIONS = "versions"
+_NAME = re.compile(r"^v(\d{4,})$")
+
+
+@dataclass(frozen=True)
+class Version:
+    root: Path  # the dataset folder
+    name: str  # e.g. "v0003"
+    manifest: dict[str, Any]
+
+    @property
+    def path(self) -> Path:
+        return self.root / VERSIONS / self.name
+
+    @property
+    def content_hash(self) -> str:
+        return str(self.manifest["content_hash"])
+
+    def file(self, relative: str) -> Path:
+        return self.path / relative
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _files(folder: Path) -> dict[str, dict[str, Any]]:
+    out = {}
+    for p in sorted(folder.rglob("*")):
+        if p.is_file() and p.name != MANIFEST:
+            out[p.relative_to(folder).as_posix()] = {"sha256": _sha256(p), "bytes": p.stat().st_size}
+    return out
+
+
+def content_hash(files: dict[str, dict[str, Any]]) -> str:
+    h = hashlib.sha256()
+    for rel in sorted(files):
+        h.update(f"{rel}\0{files[rel]['sha256']}\n".encode())
+    return h.hexdigest()
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def version_names(root: Path) -> list[str]:
+    folder = Path(root) / VERSIONS
+    if not folder.is_dir():
+        return []
+    names = [p.name for p in folder.iterdir() if p.is_dir() and _NAME.match(p.name)]
+    return sorted(names, key=lambda n: int(n[1:]))
+
+
+def _read_manifest(root: Path, name: str) -> dict[str, Any]:
+    path = Path(root) / VERSIONS / name / MANIFEST
+    if not path.is_file():
+        raise DatasetError(f"{path}: missing; not a dataset version")
+    try:
+        manifest = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise DatasetError(f"{path}: not valid JSON ({exc})") from exc
+    if not isinstance(manifest, dict) or manifest.get("version") != name:
+        raise DatasetError(f"{path}: manifest does not describe version {name}")
+    return manifest
+
+
+def open_version(root: Path, version: str | None = None) -> Version:
+    """The pinned ``version`` (e.g. "v0002"), or the latest one. Checks that files are there."""
+    root = Path(root)
+    names = version_names(root)
+    if not names:
+        raise DatasetError(f"{root}: no dataset versions (expected {root / VERSIONS}/v0001/...)")
+    if version is None:
+        latest = root / LATEST
+        version = latest.read_text().strip() if latest.is_file() else names[-1]
+    if version not in names:
+        raise DatasetError(f"{root}: no version {version!r}; versions are {names}")
+    manifest = _read_manifest(root, version)
+    for rel, entry in manifest["files"].items():
+        path = root / VERSIONS / version / rel
+        if not path.is_file():
+            raise DatasetError(f"{path}: listed in the manifest but missing")
+        if path.stat().st_size != entry["bytes"]:
+            raise DatasetError(f"{path}: {path.stat().st_size} bytes, the manifest says "
+                               f"{entry['bytes']} (truncated or replaced)")
+    return Version(root, version, manifest)
+
+
+def verify_version(version: Version) -> list[str]:
+    """Every problem of a version: missing, extra or changed files, a wrong content hash."""
+    problems = []
+    actual = _files(version.path)
+    listed = version.manifest["files"]
+    for rel in sorted(set(listed) - set(actual)):
+        problems.append(f"{version.path / rel}: missing")
+    for rel in sorted(set(actual) - set(listed)):
+        problems.append(f"{version.path / rel}: not in the manifest")
+    for rel in sorted(set(listed) & set(actual)):
+        if listed[rel]["sha256"] != actual[rel]["sha256"]:
+            problems.append(f"{version.path / rel}: content differs from the manifest's sha256")
+    if content_hash(listed) != version.manifest["content_hash"]:
+        problems.append(f"{version.path / MANIFEST}: content_hash does not match its file list")
+    return problems
+
+
+@contextlib.contextmanager
+def _staging(root: Path) -> Iterator[Path]:
+    (root / VERSIONS).mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".staging-", dir=root / VERSIONS))
+    try:
+        yield tmp
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def write_version(root: Path, build: Callable[[Path], dict[str, Any] | None], kind: str,
+                  command: str = "", parent: str | None = "latest") -> Version:
+    """Make a new version: ``build(folder)`` writes the files; its return joins the manifest.
+
+    ``parent="latest"`` records the current latest version (if any) as the parent.
+    """
+    root = Path(root)
+    names = version_names(root)
+    if parent == "latest":
+        parent = names[-1] if names else None
+    with _staging(root) as tmp:
+        extra = build(tmp) or {}
+        files = _files(tmp)
+        if not files:
+            raise DatasetError(f"{root}: refusing to write an empty version")
+        number = int(names[-1][1:]) + 1 if names else 1
+        name = f"v{number:04d}"
+        manifest = {
+            "version": name, "parent": parent, "kind": kind, "command": command,
+            "enquery_version": __version__,
+            "created": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+            "files": files, "content_hash": content_hash(files), **extra,
+        }
+        (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+        for p in tmp.rglob("*"):
+            if p.is_file():
+                with p.open("rb") as f:
+                    os.fsync(f.fileno())
+        tmp.chmod(0o755)
+        final = root / VERSIONS / name
+        tmp.rename(final)  # fails if another writer took the name: never overwrites
+        _fsync_dir(root / VERSIONS)
+    latest_tmp = root / f".{LATEST}.tmp"
+    latest_tmp.write_text(name + "\n")
+    latest_tmp.replace(root / LATEST)
+    return Version(root, name, manifest)
