@@ -2,9 +2,10 @@
 
     python -m enquery.bench.ensemble [--members 4] [--updates 200]
 
-Times GMDR TD3 gradient steps (batch 128) for: all members in one batched EnsembleTD3; the
-same members as separate single-member EnsembleTD3s run in sequence (GMDR needs the others'
-actions, so each also evaluates the other actors); and SB3's own TD3.train, once per member.
+Times GMDR TD3 gradient steps (batch 128, ``--threads`` torch threads) for: all members in one
+batched EnsembleTD3; the same members as separate single-member EnsembleTD3s run in sequence
+(GMDR needs the others' actions, so each also evaluates the other actors); and SB3's own
+TD3.train, once per member.
 """
 
 from __future__ import annotations
@@ -35,8 +36,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--members", type=int, default=4)
     parser.add_argument("--updates", type=int, default=200)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads for all settings")
     args = parser.parse_args()
-    torch.set_num_threads(1)
+    torch.set_num_threads(args.threads)
     env_cfg, td3 = shaped_config(), TD3Config()
     e, n = args.members, args.updates
     rng = np.random.default_rng(0)
@@ -76,7 +78,8 @@ def main() -> None:
     sb3.train(gradient_steps=n, batch_size=td3.batch_size)
     sb3_time = (time.perf_counter() - t0) / n * e
 
-    print(f"{e} members, batch {td3.batch_size}, one torch thread; ms per ensemble update")
+    print(f"{e} members, batch {td3.batch_size}, {args.threads} torch thread(s); "
+          "ms per ensemble update")
     print(f"{'setting':<48}{'ms':>8}{'x batched':>11}")
     for name, value in (("batched EnsembleTD3 (all members at once)", batched),
                         ("members one after another (GMDR)", sequential),
