@@ -190,9 +190,8 @@ def write_dataset(root: Path, frames: dict[str, np.ndarray], plain_lists: bool =
 
 
 def check(root: Path, frames: dict[str, np.ndarray]) -> None:
-    import torch
-
     import huggingface_hub.constants as hfc
+    import torch
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     assert hfc.HF_HUB_OFFLINE, "HF_HUB_OFFLINE was not picked up"

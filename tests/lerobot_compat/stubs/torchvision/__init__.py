@@ -4,7 +4,7 @@ against the CPU torch 2.13.0+cpu on this machine). lerobot.datasets only needs
 `torchvision.io.VideoReader` (pyav/video_reader video decoding); neither is used for a dataset
 without image/video features."""
 __version__ = "0.0.0+stub"
-from . import io, transforms  # noqa: E402,F401
+from . import io, transforms  # noqa: F401
 
 
 def set_video_backend(backend):
