@@ -1,0 +1,171 @@
+"""Query-pair and preference-label datasets: versioned parquet tables that reference a pool.
+
+A query dataset version holds ``queries.parquet`` (query_id, a_episode, a_start, a_stop,
+b_episode, b_start, b_stop) and its manifest names the pool (path relative to the query
+dataset), the pool version and its content hash. A label dataset version holds
+``labels.parquet`` (query_id, preference, teacher) with preference 1 = A preferred, 0 = B,
+0.5 = equal, and references the query dataset the same way. Readers check every reference.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from enquery.datasets.pool import read_pool
+from enquery.datasets.replay_buffer import DatasetError
+from enquery.datasets.versions import Version, open_version, write_version
+from enquery.queries.types import QueryPair, SegmentRef
+from enquery.rollouts.trajectory import Trajectory
+
+QUERY_KIND = "query-pairs"
+LABEL_KIND = "preference-labels"
+_Q_COLUMNS = ("query_id", "a_episode", "a_start", "a_stop", "b_episode", "b_start", "b_stop")
+
+
+def _relative(target: Path, start: Path) -> str:
+    return os.path.relpath(Path(target).resolve(), Path(start).resolve())
+
+
+def write_queries(root: Path, pool: Version, pairs: Sequence[QueryPair], method: str,
+                  command: str = "", metadata: dict[str, Any] | None = None) -> Version:
+    if not pairs:
+        raise DatasetError(f"{root}: no query pairs to write")
+    table = pa.table({
+        "query_id": [p.query_id for p in pairs],
+        "a_episode": [p.a.episode for p in pairs], "a_start": [p.a.start for p in pairs],
+        "a_stop": [p.a.stop for p in pairs],
+        "b_episode": [p.b.episode for p in pairs], "b_start": [p.b.start for p in pairs],
+        "b_stop": [p.b.stop for p in pairs],
+    })
+
+    def build(folder: Path) -> dict[str, Any]:
+        pq.write_table(table, folder / "queries.parquet", compression="zstd")
+        return {"method": method, "queries": len(pairs),
+                "pool": {"path": _relative(pool.root, root), "version": pool.name,
+                         "content_hash": pool.content_hash},
+                **(metadata or {})}
+
+    Path(root).mkdir(parents=True, exist_ok=True)
+    return write_version(root, build, kind=QUERY_KIND, command=command)
+
+
+@dataclass(frozen=True)
+class QuerySet:
+    version: Version
+    pairs: list[QueryPair]
+    pool: list[Trajectory]
+    pool_version: Version
+
+    def segment(self, ref: SegmentRef) -> Trajectory:
+        return slice_trajectory(self.pool[ref.episode], ref.start, ref.stop)
+
+
+def slice_trajectory(t: Trajectory, start: int, stop: int) -> Trajectory:
+    """Steps [start, stop) of ``t`` with the states start .. stop."""
+    return Trajectory(
+        scene=t.scene, observations=t.observations[start:stop + 1], actions=t.actions[start:stop],
+        rewards=t.rewards[start:stop], poses=t.poses[start:stop + 1],
+        human_distance=t.human_distance[start:stop + 1],
+        goal_distance=t.goal_distance[start:stop + 1], loops=t.loops[start:stop],
+        outcome=t.outcome if stop == len(t) else "unfinished", policy_id=t.policy_id)
+
+
+def _referenced(owner: Version, ref: dict[str, Any], what: str) -> Version:
+    path = (owner.root / ref["path"]).resolve()
+    try:
+        target = open_version(path, ref["version"])
+    except DatasetError as exc:
+        raise DatasetError(f"{owner.path / 'manifest.json'}: its {what} {ref['path']}@"
+                           f"{ref['version']} cannot be opened ({exc})") from exc
+    if target.content_hash != ref["content_hash"]:
+        raise DatasetError(f"{owner.path / 'manifest.json'}: references {what} "
+                           f"{ref['path']}@{ref['version']} with content hash "
+                           f"{ref['content_hash'][:12]}, found {target.content_hash[:12]}")
+    return target
+
+
+def read_queries(root: Path, version: str | None = None) -> QuerySet:
+    v = open_version(root, version)
+    if v.manifest.get("kind") != QUERY_KIND:
+        raise DatasetError(f"{v.path / 'manifest.json'}: not a query dataset")
+    pool_version = _referenced(v, v.manifest["pool"], "pool")
+    pool, _ = read_pool(pool_version.root, pool_version.name)
+    path = v.file("queries.parquet")
+    try:
+        table = pq.read_table(path).to_pydict()
+    except (pa.ArrowInvalid, OSError) as exc:
+        raise DatasetError(f"{path}: not a readable parquet file ({exc})") from exc
+    pairs = []
+    for row in zip(*(table[c] for c in _Q_COLUMNS), strict=True):
+        qid, ae, a0, a1, be, b0, b1 = (int(x) for x in row)
+        for episode, stop in ((ae, a1), (be, b1)):
+            if not 0 <= episode < len(pool) or stop > len(pool[episode]):
+                raise DatasetError(f"{path}: query {qid} references episode {episode} frames up "
+                                   f"to {stop}, which pool {pool_version.name} does not have "
+                                   f"({len(pool)} episodes)")
+        pairs.append(QueryPair(qid, SegmentRef(ae, a0, a1), SegmentRef(be, b0, b1)))
+    return QuerySet(v, pairs, pool, pool_version)
+
+
+def write_labels(root: Path, queries: QuerySet, labels: dict[int, float], teacher: str,
+                 command: str = "", metadata: dict[str, Any] | None = None) -> Version:
+    if not labels:
+        raise DatasetError(f"{root}: no labels to write")
+    known = {p.query_id for p in queries.pairs}
+    unknown = sorted(set(labels) - known)
+    if unknown:
+        raise DatasetError(f"{root}: labels for queries {unknown[:5]} that "
+                           f"{queries.version.path} does not have")
+    ids = sorted(labels)
+    table = pa.table({"query_id": ids, "preference": [float(labels[i]) for i in ids],
+                      "teacher": [teacher] * len(ids)})
+
+    def build(folder: Path) -> dict[str, Any]:
+        pq.write_table(table, folder / "labels.parquet", compression="zstd")
+        return {"teacher": teacher, "labels": len(ids),
+                "queries": {"path": _relative(queries.version.root, root),
+                            "version": queries.version.name,
+                            "content_hash": queries.version.content_hash},
+                **(metadata or {})}
+
+    Path(root).mkdir(parents=True, exist_ok=True)
+    return write_version(root, build, kind=LABEL_KIND, command=command)
+
+
+@dataclass(frozen=True)
+class PreferenceSet:
+    version: Version
+    queries: QuerySet
+    preferences: dict[int, float]
+
+    def pairs(self) -> list[tuple[Trajectory, Trajectory, float]]:
+        by_id = {p.query_id: p for p in self.queries.pairs}
+        return [(self.queries.segment(by_id[q].a), self.queries.segment(by_id[q].b), pref)
+                for q, pref in sorted(self.preferences.items())]
+
+
+def read_labels(root: Path, version: str | None = None) -> PreferenceSet:
+    v = open_version(root, version)
+    if v.manifest.get("kind") != LABEL_KIND:
+        raise DatasetError(f"{v.path / 'manifest.json'}: not a preference-label dataset")
+    qv = _referenced(v, v.manifest["queries"], "query dataset")
+    queries = read_queries(qv.root, qv.name)
+    path = v.file("labels.parquet")
+    table = pq.read_table(path).to_pydict()
+    prefs = {int(q): float(p) for q, p in zip(table["query_id"], table["preference"], strict=True)}
+    known = {p.query_id for p in queries.pairs}
+    missing = sorted(set(prefs) - known)
+    if missing:
+        raise DatasetError(f"{path}: labels for queries {missing[:5]} not in {qv.path}")
+    bad = [q for q, p in prefs.items() if not np.isfinite(p) or not 0.0 <= p <= 1.0]
+    if bad:
+        raise DatasetError(f"{path}: preferences of queries {bad[:5]} are outside [0, 1]")
+    return PreferenceSet(v, queries, prefs)

@@ -1,0 +1,33 @@
+"""Frozen, validated references from queries into a trajectory pool."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class SegmentRef:
+    """Frames [start, stop) of episode ``episode`` of a pool version."""
+
+    episode: int
+    start: int
+    stop: int
+
+    def __post_init__(self) -> None:
+        if self.episode < 0 or not 0 <= self.start < self.stop:
+            raise ValueError(f"invalid segment reference {self}")
+
+    @property
+    def length(self) -> int:
+        return self.stop - self.start
+
+
+@dataclass(frozen=True)
+class QueryPair:
+    query_id: int
+    a: SegmentRef
+    b: SegmentRef
+
+    def __post_init__(self) -> None:
+        if self.a == self.b:
+            raise ValueError(f"query {self.query_id} compares a segment with itself")

@@ -1,0 +1,109 @@
+"""Simulated teachers. Each maps a pair of segments to a preference: 1 (A), 0 (B), 0.5 (equal)
+or None (skip).
+
+- :class:`Oracle`: the paper's, prefers the higher minimum human distance.
+- :class:`ScriptedTeacher`: a deterministic preference on one segment statistic (shorter path,
+  smoother path, passing the human on the left or right).
+- :class:`BPrefTeacher`: the simulated-teacher family of B-Pref (Lee et al. 2021) on per-step
+  utilities: myopic weighting gamma^(H-1-t), Boltzmann rationality beta (inf = perfectly
+  rational), a mistake rate, and skip and equal thresholds.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from enquery.rollouts.trajectory import Trajectory
+
+Preference = float | None
+
+
+def _human_on_right(t: Trajectory) -> float:
+    """Sum over steps of -(step x vector to the human): > 0 while the human is on the robot's
+    right, i.e. the robot passes to the left of the human."""
+    step = np.diff(t.poses[:, :2], axis=0)
+    to_human = np.asarray(t.scene.human) - t.poses[:-1, :2]
+    cross = step[:, 0] * to_human[:, 1] - step[:, 1] * to_human[:, 0]
+    return float(-cross.sum())
+
+
+STATISTICS: dict[str, Callable[[Trajectory], float]] = {
+    "min-human-distance": lambda t: t.min_human_distance,
+    "shorter-path": lambda t: -t.path_length,
+    "smoother-path": lambda t: -float(np.abs(np.diff(np.unwrap(t.poses[:, 2]))).sum()),
+    "pass-left": _human_on_right,
+    "pass-right": lambda t: -_human_on_right(t),
+}
+
+
+@dataclass(frozen=True)
+class ScriptedTeacher:
+    statistic: str
+    equal_margin: float = 1e-6
+
+    def __call__(self, a: Trajectory, b: Trajectory, rng: np.random.Generator) -> Preference:
+        fa, fb = STATISTICS[self.statistic](a), STATISTICS[self.statistic](b)
+        if abs(fa - fb) <= self.equal_margin:
+            return 0.5
+        return 1.0 if fa > fb else 0.0
+
+
+def Oracle() -> ScriptedTeacher:  # noqa: N802  (reads as the paper's name for it)
+    """The paper's oracle: the trajectory of higher minimum human distance is preferred."""
+    return ScriptedTeacher("min-human-distance")
+
+
+@dataclass(frozen=True)
+class BPrefTeacher:
+    """B-Pref simulated teacher on the per-step utility u_t = human distance at step t."""
+
+    beta: float = math.inf
+    gamma: float = 1.0
+    mistake: float = 0.0
+    skip_threshold: float | None = None
+    equal_threshold: float = 0.0
+
+    def utility(self, t: Trajectory) -> float:
+        u = t.human_distance[1:]  # distance after each step
+        weights = self.gamma ** np.arange(len(u) - 1, -1, -1)
+        return float((weights * u).sum())
+
+    def __call__(self, a: Trajectory, b: Trajectory, rng: np.random.Generator) -> Preference:
+        ra, rb = self.utility(a), self.utility(b)
+        if self.skip_threshold is not None and max(ra, rb) < self.skip_threshold:
+            return None
+        if abs(ra - rb) < self.equal_threshold:
+            return 0.5
+        if math.isinf(self.beta):
+            label = 1.0 if ra > rb else 0.0
+        else:
+            p = 1.0 / (1.0 + math.exp(-self.beta * (ra - rb)))
+            label = float(rng.random() < p)
+        if self.mistake and rng.random() < self.mistake:
+            label = 1.0 - label
+        return label
+
+
+TEACHERS: dict[str, Callable[[], Callable[[Trajectory, Trajectory, np.random.Generator], Preference]]] = {
+    "oracle": Oracle,
+    "shorter-path": lambda: ScriptedTeacher("shorter-path"),
+    "smoother-path": lambda: ScriptedTeacher("smoother-path"),
+    "pass-left": lambda: ScriptedTeacher("pass-left"),
+    "pass-right": lambda: ScriptedTeacher("pass-right"),
+    "bpref-oracle": BPrefTeacher,
+    "bpref-stoc": lambda: BPrefTeacher(beta=1.0),
+    "bpref-mistake": lambda: BPrefTeacher(mistake=0.1),
+    "bpref-myopic": lambda: BPrefTeacher(gamma=0.9),
+    "bpref-skip": lambda: BPrefTeacher(skip_threshold=20.0),
+    "bpref-equal": lambda: BPrefTeacher(equal_threshold=1.0),
+}
+
+
+def make_teacher(name: str) -> Callable[[Trajectory, Trajectory, np.random.Generator], Preference]:
+    if name not in TEACHERS:
+        raise ValueError(f"unknown teacher {name!r}; known: {sorted(TEACHERS)} (and 'human')")
+    return TEACHERS[name]()
