@@ -94,6 +94,69 @@ def datasets_verify(path: Path = typer.Argument(...)) -> None:
     typer.echo(f"{path}: {len(names)} version(s) verified")
 
 
+query_app = typer.Typer(no_args_is_help=True, help="Generate query datasets.")
+app.add_typer(query_app, name="query")
+
+
+@query_app.command("ensemble")
+def query_ensemble(
+    ensemble: Path = typer.Option(None, help="Ensemble folder (default: the shipped one)."),
+    queries: int = typer.Option(200, min=1),
+    seed: int = typer.Option(0),
+    out: Path = typer.Option(..., help="Query dataset folder."),
+    pool: Path | None = typer.Option(None, help="Trajectory pool folder (default: OUT-pool)."),
+) -> None:
+    """EnQ queries: all members from the same start, usable trajectories paired at random."""
+    from enquery import paths
+    from enquery.queries.jobs import make_ensemble_queries
+
+    pv, qv = make_ensemble_queries(ensemble or paths.ENSEMBLE, queries, seed, out,
+                                   pool or out.with_name(out.name + "-pool"), _command_line())
+    typer.echo(f"pool {pv.root}@{pv.name} ({pv.manifest['episodes']} episodes); "
+               f"queries {qv.root}@{qv.name} ({qv.manifest['queries']})")
+
+
+@query_app.command("segments")
+def query_segments(
+    policy: Path = typer.Option(None, help="pi_raw checkpoint (default: the shipped one)."),
+    queries: int = typer.Option(200, min=1),
+    segment_length: int = typer.Option(20, min=1),
+    episodes: int = typer.Option(100, min=1, help="pi_raw trajectories in the pool."),
+    seed: int = typer.Option(0),
+    out: Path = typer.Option(..., help="Query dataset folder."),
+    pool: Path | None = typer.Option(None, help="Trajectory pool folder (default: OUT-pool)."),
+) -> None:
+    """BL queries (Christiano et al. 2017): uniform k-step segment pairs of a pi_raw pool."""
+    from enquery import paths
+    from enquery.queries.jobs import make_segment_queries
+
+    pv, qv = make_segment_queries(policy or paths.RAW_POLICY, queries, segment_length, episodes,
+                                  seed, out, pool or out.with_name(out.name + "-pool"),
+                                  _command_line())
+    typer.echo(f"pool {pv.root}@{pv.name} ({pv.manifest['episodes']} episodes); "
+               f"queries {qv.root}@{qv.name} ({qv.manifest['queries']})")
+
+
+@app.command()
+def label(
+    queries: Path = typer.Option(..., help="Query dataset folder."),
+    teacher: str = typer.Option("oracle", help="oracle, shorter-path, smoother-path, pass-left, "
+                                "pass-right, bpref-oracle/-stoc/-mistake/-myopic/-skip/-equal"),
+    seed: int = typer.Option(0),
+    out: Path = typer.Option(..., help="Label dataset folder."),
+) -> None:
+    """Label every query of a dataset with a simulated teacher."""
+    from enquery.datasets.replay_buffer import DatasetError
+    from enquery.queries.jobs import label_queries
+
+    try:
+        v = label_queries(queries, teacher, seed, out, _command_line())
+    except (DatasetError, ValueError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from exc
+    typer.echo(f"labels {v.root}@{v.name} ({v.manifest['labels']} by {teacher})")
+
+
 def _command_line() -> str:
     import shlex
     import sys
