@@ -22,6 +22,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from enquery.datasets.card import write_dataset_card
 from enquery.datasets.replay_buffer import DatasetError
 from enquery.datasets.versions import Version, open_version, write_version
 from enquery.envs.scene import Scene
@@ -174,7 +175,9 @@ def write_pool(root: Path, trajectories: Sequence[Trajectory], command: str = ""
         return {"episodes": len(trajectories), "frames": len(frames["index"]),
                 "observation_dim": obs_dim, **(metadata or {})}
 
-    return write_version(root, build, kind=POOL_KIND, command=command)
+    version = write_version(root, build, kind=POOL_KIND, command=command)
+    write_dataset_card(root, "enquery trajectory pool")
+    return version
 
 
 def _read_parquet(path: Path) -> pa.Table:

@@ -19,6 +19,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from enquery.datasets.card import write_dataset_card
 from enquery.datasets.pool import read_pool
 from enquery.datasets.replay_buffer import DatasetError
 from enquery.datasets.versions import Version, open_version, write_version
@@ -54,7 +55,9 @@ def write_queries(root: Path, pool: Version, pairs: Sequence[QueryPair], method:
                 **(metadata or {})}
 
     Path(root).mkdir(parents=True, exist_ok=True)
-    return write_version(root, build, kind=QUERY_KIND, command=command)
+    version = write_version(root, build, kind=QUERY_KIND, command=command)
+    write_dataset_card(root, f"enquery {method.upper()} query pairs")
+    return version
 
 
 @dataclass(frozen=True)
@@ -137,7 +140,9 @@ def write_labels(root: Path, queries: QuerySet, labels: dict[int, float], teache
                 **(metadata or {})}
 
     Path(root).mkdir(parents=True, exist_ok=True)
-    return write_version(root, build, kind=LABEL_KIND, command=command)
+    version = write_version(root, build, kind=LABEL_KIND, command=command)
+    write_dataset_card(root, f"enquery preference labels ({teacher})")
+    return version
 
 
 @dataclass(frozen=True)
