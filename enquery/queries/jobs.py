@@ -36,10 +36,23 @@ def make_ensemble_queries(ensemble_dir: Path, count: int, seed: int, out: Path, 
         for p in chunk_pairs[: count - len(pairs)]:
             pairs.append(QueryPair(len(pairs), SegmentRef(p.a.episode + offset, p.a.start, p.a.stop),
                                    SegmentRef(p.b.episode + offset, p.b.start, p.b.stop)))
+    pool, pairs = _queried_only(pool, pairs)
     pool_version = write_pool(pool_dir, pool, command=command,
                               metadata={"source": str(ensemble_dir), "seed": seed})
     return pool_version, write_queries(out, pool_version, pairs, method="enq", command=command,
                                        metadata={"seed": seed})
+
+
+def _queried_only(pool: list[Trajectory], pairs: list[QueryPair]
+                  ) -> tuple[list[Trajectory], list[QueryPair]]:
+    """Keep the trajectories that queries use (published pools stay small), renumbered."""
+    used = sorted({p.a.episode for p in pairs} | {p.b.episode for p in pairs})
+    new = {old: i for i, old in enumerate(used)}
+
+    def ref(r: SegmentRef) -> SegmentRef:
+        return SegmentRef(new[r.episode], r.start, r.stop)
+
+    return [pool[i] for i in used], [QueryPair(p.query_id, ref(p.a), ref(p.b)) for p in pairs]
 
 
 def make_segment_queries(policy_dir: Path, count: int, length: int, episodes: int, seed: int,
