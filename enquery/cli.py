@@ -144,12 +144,23 @@ def label(
                                 "pass-right, bpref-oracle/-stoc/-mistake/-myopic/-skip/-equal"),
     seed: int = typer.Option(0),
     out: Path = typer.Option(..., help="Label dataset folder."),
+    port: int = typer.Option(8765, help="With --teacher human: port on 127.0.0.1 (0 = any)."),
+    journal: Path | None = typer.Option(None, help="With --teacher human: the answer journal "
+                                        "(default OUT.journal.jsonl); a restart resumes it."),
 ) -> None:
-    """Label every query of a dataset with a simulated teacher."""
+    """Label every query of a dataset with a simulated teacher, or a person in the browser."""
     from enquery.datasets.replay_buffer import DatasetError
-    from enquery.queries.jobs import label_queries
+    from enquery.queries.jobs import label_by_human, label_queries
 
     try:
+        if teacher == "human":
+            def ready(url: str) -> None:
+                typer.echo(f"open {url} in a browser; Ctrl-C stops (answers are kept)", err=True)
+
+            human = label_by_human(queries, out, port, journal, _command_line(), on_ready=ready)
+            typer.echo(f"labels {human.root}@{human.name} ({human.manifest['labels']} by a person)"
+                       if human else "no answers yet; nothing written")
+            return
         v = label_queries(queries, teacher, seed, out, _command_line())
     except (DatasetError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)

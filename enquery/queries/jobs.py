@@ -81,3 +81,21 @@ def label_queries(queries_dir: Path, teacher_name: str, seed: int, out: Path,
             labels[p.query_id] = pref
     return write_labels(out, queries, labels, teacher=teacher_name, command=command,
                         metadata={"seed": seed})
+
+
+def label_by_human(queries_dir: Path, out: Path, port: int = 0, journal: Path | None = None,
+                   command: str = "", on_ready: object = None) -> Version | None:
+    """Serve the labelling page until all queries are answered or Ctrl-C; the journal keeps
+    every answer, so a restart continues. Writes a label dataset when there are answers."""
+    from enquery.teachers.human import Journal, LabelApp, serve_until_done
+
+    queries = read_queries(queries_dir)
+    journal_path = journal or out.with_name(out.name + ".journal.jsonl")
+    app = LabelApp(queries, Journal(journal_path))
+    serve_until_done(app, port, on_ready=on_ready)
+    prefs = app.journal.preferences()
+    if not prefs:
+        return None
+    return write_labels(out, queries, prefs, teacher="human", command=command,
+                        metadata={"journal": str(journal_path),
+                                  "skipped": len(app.journal.answers) - len(prefs)})
