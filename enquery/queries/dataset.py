@@ -20,7 +20,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from enquery.datasets.card import write_dataset_card
-from enquery.datasets.pool import read_pool
+from enquery.datasets.pool import EPISODES_FILE, read_pool
 from enquery.datasets.replay_buffer import DatasetError
 from enquery.datasets.versions import Version, open_version, write_version
 from enquery.queries.types import QueryPair, SegmentRef
@@ -39,6 +39,14 @@ def write_queries(root: Path, pool: Version, pairs: Sequence[QueryPair], method:
                   command: str = "", metadata: dict[str, Any] | None = None) -> Version:
     if not pairs:
         raise DatasetError(f"{root}: no query pairs to write")
+    lengths = pq.read_table(pool.file(EPISODES_FILE), columns=["length"]).column("length")
+    lengths = lengths.to_pylist()
+    for p in pairs:
+        for ref in (p.a, p.b):
+            if ref.episode >= len(lengths) or ref.stop > lengths[ref.episode]:
+                raise DatasetError(
+                    f"{root}: query {p.query_id} references episode {ref.episode} frames "
+                    f"{ref.start}:{ref.stop}, which pool {pool.root}@{pool.name} does not have")
     table = pa.table({
         "query_id": [p.query_id for p in pairs],
         "a_episode": [p.a.episode for p in pairs], "a_start": [p.a.start for p in pairs],
