@@ -168,6 +168,52 @@ def label(
     typer.echo(f"labels {v.root}@{v.name} ({v.manifest['labels']} by {teacher})")
 
 
+@app.command("train-reward")
+def train_reward_command(
+    preferences: str = typer.Option(..., help="Label dataset, optionally pinned: DATASET@v0001."),
+    out: Path = typer.Option(..., help="Reward-model checkpoint folder."),
+    seed: int = typer.Option(0),
+    test_preferences: str | None = typer.Option(None, help="Test on this label dataset instead "
+                                                "of a held-out 20 %."),
+) -> None:
+    """Train the Bradley-Terry reward model R_hat(s, a) on a preference dataset."""
+    from enquery.checkpoints import CheckpointError
+    from enquery.datasets.replay_buffer import DatasetError
+    from enquery.reward.jobs import run_train_reward
+
+    try:
+        report = run_train_reward(preferences, out, seed, test_preferences,
+                                  command=_command_line())
+    except (DatasetError, CheckpointError, ValueError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from exc
+    typer.echo(json.dumps(report, indent=2))
+
+
+@app.command()
+def score(
+    reward_model: Path = typer.Argument(..., help="Reward-model checkpoint folder."),
+    trajectories: str = typer.Argument(..., help="Trajectory pool, optionally DATASET@v0001."),
+    json_out: Path | None = typer.Option(None, "--json", help="Write per-step rewards here."),
+) -> None:
+    """Per-step rewards and per-episode returns of a trajectory pool under a reward model."""
+    from enquery.checkpoints import CheckpointError
+    from enquery.datasets.replay_buffer import DatasetError
+    from enquery.reward.jobs import run_score
+
+    try:
+        report = run_score(reward_model, trajectories)
+    except (DatasetError, CheckpointError, ValueError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from exc
+    text = json.dumps(report)
+    if json_out is not None:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        json_out.write_text(text + "\n")
+    returns = [e["return"] for e in report["episodes"]]
+    typer.echo(f"{len(returns)} episodes, mean return {sum(returns) / len(returns):.3f}")
+
+
 def _command_line() -> str:
     import shlex
     import sys

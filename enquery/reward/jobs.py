@@ -1,0 +1,74 @@
+"""The train-reward and score jobs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from enquery.checkpoints.card import ModelCard, render_card
+from enquery.datasets.pool import read_pool
+from enquery.queries.dataset import read_labels
+from enquery.reward.model import RewardModel
+from enquery.reward.train import RewardTrainConfig, evaluate, split, train_reward_model
+
+
+def _ref(spec: str) -> tuple[Path, str | None]:
+    """DATASET or DATASET@vNNNN."""
+    path, _, version = spec.partition("@")
+    return Path(path), version or None
+
+
+def run_train_reward(preferences: str, out: Path, seed: int, test_preferences: str | None = None,
+                     test_fraction: float = 0.2, command: str = "") -> dict[str, Any]:
+    path, version = _ref(preferences)
+    prefs = read_labels(path, version)
+    pairs = prefs.pairs()
+    if not pairs:
+        raise ValueError(f"{prefs.version.path}: no labelled pairs")
+    if test_preferences:
+        tpath, tversion = _ref(test_preferences)
+        test = read_labels(tpath, tversion).pairs()
+        train = pairs
+    else:
+        train, test = split(pairs, test_fraction, np.random.default_rng([seed, 0x7E]))
+    source = {"dataset": str(path), "version": prefs.version.name,
+              "content_hash": prefs.version.content_hash}
+    model, history = train_reward_model(train, RewardTrainConfig(seed=seed), meta={"trained_on": source})
+    result = evaluate(model.net, test) if test else {"loss": float("nan"), "accuracy": float("nan")}
+    model.meta.update(test_accuracy=result["accuracy"], test_pairs=len(test))
+    card = render_card(ModelCard(
+        title="EnQuery reward model R_hat(s, a)", library="enquery",
+        summary=("Bradley-Terry reward model with the critic's architecture (two-stream "
+                 "extractor, 400 x 300, one output), output normalised to mean 0, std 1 over the "
+                 "training states."),
+        tags=["reward-model", "bradley-terry"],
+        datasets=[f"{path}@{prefs.version.name}"],
+        metrics={"test_accuracy": result["accuracy"]}, metrics_dataset=str(test_preferences or
+                                                                           "held-out 20 %"),
+        command=command,
+        hyperparameters={"epochs": 10, "learning_rate": 1e-4, "batch_pairs": 16, "seed": seed,
+                         "best_epoch": model.meta["best_epoch"], "train_pairs": len(train)},
+        sections={"Training history": "```json\n" + json.dumps(history, indent=1) + "\n```"},
+    ))
+    model.save(out, card)
+    return {"test_accuracy": result["accuracy"], "test_pairs": len(test),
+            "best_epoch": model.meta["best_epoch"], "trained_on": source}
+
+
+def run_score(model_dir: Path, trajectories: str) -> dict[str, Any]:
+    model = RewardModel.load(model_dir)
+    path, version = _ref(trajectories)
+    pool, v = read_pool(path, version)
+    obs_dim = pool[0].observations.shape[1]
+    if obs_dim != model.net.config.obs_dim:
+        raise ValueError(f"{v.path}: observations of size {obs_dim}; the reward model in "
+                         f"{model_dir} expects {model.net.config.obs_dim}")
+    episodes = []
+    for i, t in enumerate(pool):
+        r = model.score(t)
+        episodes.append({"episode": i, "return": float(r.sum()), "rewards": r.round(5).tolist()})
+    return {"reward_model": str(model_dir), "pool": str(path), "version": v.name,
+            "episodes": episodes}

@@ -1,0 +1,128 @@
+"""Training R_hat on preferences (paper: 10 epochs, learning rate 1e-4, best validation epoch)."""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from enquery.reward.bradley_terry import bradley_terry_loss, preference_accuracy, segment_returns
+from enquery.reward.model import RewardModel, RewardNet, RewardNetConfig
+from enquery.rollouts.trajectory import Trajectory
+
+LabelledPair = tuple[Trajectory, Trajectory, float]
+
+
+@dataclass(frozen=True)
+class RewardTrainConfig:
+    epochs: int = 10
+    learning_rate: float = 1e-4
+    batch_pairs: int = 16
+    val_fraction: float = 0.2
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class EncodedPairs:
+    """All steps of all A and B segments, with the segment each step belongs to."""
+
+    obs_a: torch.Tensor
+    act_a: torch.Tensor
+    seg_a: torch.Tensor
+    obs_b: torch.Tensor
+    act_b: torch.Tensor
+    seg_b: torch.Tensor
+    labels: torch.Tensor
+
+    def __len__(self) -> int:
+        return int(self.labels.shape[0])
+
+
+def encode(pairs: Sequence[LabelledPair]) -> EncodedPairs:
+    if not pairs:
+        raise ValueError("no labelled pairs: a reward model needs at least one preference")
+
+    def side(k: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        segs = [p[0] if k == 0 else p[1] for p in pairs]
+        obs = np.concatenate([s.observations[:-1] for s in segs])
+        act = np.concatenate([s.actions for s in segs])
+        ids = np.concatenate([np.full(len(s), i) for i, s in enumerate(segs)])
+        return (torch.as_tensor(obs, dtype=torch.float32), torch.as_tensor(act, dtype=torch.float32),
+                torch.as_tensor(ids, dtype=torch.long))
+
+    labels = torch.tensor([float(p[2]) for p in pairs], dtype=torch.float32)
+    return EncodedPairs(*side(0), *side(1), labels)
+
+
+def returns(net: RewardNet, data: EncodedPairs) -> tuple[torch.Tensor, torch.Tensor]:
+    n = len(data)
+    ra = segment_returns(net(data.obs_a, data.act_a), data.seg_a, n)
+    rb = segment_returns(net(data.obs_b, data.act_b), data.seg_b, n)
+    return ra, rb
+
+
+def evaluate(net: RewardNet, pairs: Sequence[LabelledPair]) -> dict[str, float]:
+    data = encode(pairs)
+    with torch.no_grad():
+        ra, rb = returns(net, data)
+        return {"loss": float(bradley_terry_loss(ra, rb, data.labels)),
+                "accuracy": preference_accuracy(ra, rb, data.labels)}
+
+
+def split(pairs: Sequence[LabelledPair], fraction: float,
+          rng: np.random.Generator) -> tuple[list[LabelledPair], list[LabelledPair]]:
+    order = rng.permutation(len(pairs))
+    n_val = round(fraction * len(pairs)) if len(pairs) > 1 else 0
+    n_val = min(max(n_val, 1 if len(pairs) > 1 else 0), len(pairs) - 1)
+    return [pairs[i] for i in order[n_val:]], [pairs[i] for i in order[:n_val]]
+
+
+def train_reward_model(pairs: Sequence[LabelledPair], config: RewardTrainConfig | None = None,
+                       net_config: RewardNetConfig | None = None,
+                       meta: dict[str, object] | None = None
+                       ) -> tuple[RewardModel, list[dict[str, Any]]]:
+    """Train on ``pairs`` (a validation split held out) and keep the best validation epoch."""
+    cfg = config or RewardTrainConfig()
+    if not pairs:
+        raise ValueError("no labelled pairs: a reward model needs at least one preference")
+    obs_dim = pairs[0][0].observations.shape[1]
+    net_cfg = net_config or RewardNetConfig(obs_dim=obs_dim)
+    if net_cfg.obs_dim != obs_dim:
+        raise ValueError(f"preferences have observations of size {obs_dim}, the reward net "
+                         f"expects {net_cfg.obs_dim}")
+    rng = np.random.default_rng(cfg.seed)
+    torch.manual_seed(cfg.seed)
+    train, val = split(pairs, cfg.val_fraction, rng)
+    net = RewardNet(net_cfg)
+    optimizer = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
+    history: list[dict[str, Any]] = []
+    best: tuple[float, dict[str, torch.Tensor]] | None = None
+    for epoch in range(1, cfg.epochs + 1):
+        order = rng.permutation(len(train))
+        for lo in range(0, len(train), cfg.batch_pairs):
+            batch = encode([train[i] for i in order[lo: lo + cfg.batch_pairs]])
+            ra, rb = returns(net, batch)
+            loss = bradley_terry_loss(ra, rb, batch.labels)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        val_metrics = evaluate(net, val) if val else evaluate(net, train)
+        history.append({"epoch": epoch, "train": evaluate(net, train), "val": val_metrics})
+        score = val_metrics["loss"]
+        if best is None or score < best[0]:
+            best = (score, copy.deepcopy(net.state_dict()))
+    assert best is not None
+    net.load_state_dict(best[1])
+    net.eval()
+    with torch.no_grad():
+        states = encode(train)
+        raw = torch.cat([net(states.obs_a, states.act_a), net(states.obs_b, states.act_b)])
+    mean, std = float(raw.mean()), float(raw.std()) if raw.numel() > 1 else 1.0
+    best_epoch = min(history, key=lambda r: r["val"]["loss"])["epoch"]
+    info = {"best_epoch": best_epoch, "train_pairs": len(train), "val_pairs": len(val),
+            **(meta or {})}
+    return RewardModel(net, mean, max(std, 1e-8), info), history

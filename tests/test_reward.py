@@ -1,0 +1,97 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from enquery.checkpoints import CheckpointError
+from enquery.envs import evaluation_scenes
+from enquery.queries.segments import segment_queries
+from enquery.reward.bradley_terry import bradley_terry_loss, preference_accuracy, segment_returns
+from enquery.reward.model import RewardModel
+from enquery.reward.train import RewardTrainConfig, evaluate, train_reward_model
+from enquery.rollouts import rollout
+from enquery.rollouts.scripted import GoToGoalController
+from enquery.teachers import Oracle
+
+
+def test_loss_and_accuracy_match_hand_computation():
+    # 3 pairs with step rewards: A = [1, 2], [0], [1]; B = [0], [1, 1], [1].
+    steps_a = torch.tensor([1.0, 2.0, 0.0, 1.0])
+    ids_a = torch.tensor([0, 0, 1, 2])
+    steps_b = torch.tensor([0.0, 1.0, 1.0, 1.0])
+    ids_b = torch.tensor([0, 1, 1, 2])
+    ra, rb = segment_returns(steps_a, ids_a, 3), segment_returns(steps_b, ids_b, 3)
+    assert ra.tolist() == [3.0, 0.0, 1.0] and rb.tolist() == [0.0, 2.0, 1.0]
+    labels = torch.tensor([1.0, 1.0, 0.5])
+    sig = lambda x: 1 / (1 + math.exp(-x))  # noqa: E731
+    expected = -(math.log(sig(3)) + math.log(sig(-2)) + (0.5 * math.log(0.5) * 2)) / 3
+    assert float(bradley_terry_loss(ra, rb, labels)) == pytest.approx(expected, rel=1e-6)
+    # Equal labels do not count for accuracy: pair 0 right, pair 1 wrong.
+    assert preference_accuracy(ra, rb, labels) == 0.5
+
+
+def _oracle_pairs(seed, count):
+    rng = np.random.default_rng(seed)
+    pool = rollout(GoToGoalController(), evaluation_scenes(seed, 12))
+    oracle = Oracle()
+    out = []
+    from enquery.queries.dataset import slice_trajectory
+
+    for p in segment_queries(pool, count, 20, rng):
+        a = slice_trajectory(pool[p.a.episode], p.a.start, p.a.stop)
+        b = slice_trajectory(pool[p.b.episode], p.b.start, p.b.stop)
+        pref = oracle(a, b, rng)
+        if pref != 0.5:
+            out.append((a, b, pref))
+    return out
+
+
+@pytest.fixture(scope="module")
+def trained():
+    train = _oracle_pairs(1, 120)
+    model, history = train_reward_model(train, RewardTrainConfig(epochs=10, learning_rate=1e-3))
+    return model, history
+
+
+def test_oracle_preference_is_learned_well_above_chance(trained):
+    model, history = trained
+    held_out = _oracle_pairs(2, 120)  # other scenes, other segments
+    correct = sum((model.score(a).sum() > model.score(b).sum()) == (p == 1.0)
+                  for a, b, p in held_out)
+    n = len(held_out)
+    # One-sided binomial test against chance (p = 0.5): z > 3.
+    z = (correct - n / 2) / math.sqrt(n / 4)
+    assert z > 3, (correct, n)
+    assert history[0]["epoch"] == 1 and 1 <= model.meta["best_epoch"] <= 10
+
+
+def test_normalised_to_zero_mean_unit_std_on_training_states(trained):
+    model, _ = trained
+    pairs = _oracle_pairs(1, 120)
+    obs = np.concatenate([s.observations[:-1] for a, b, _ in pairs for s in (a, b)])
+    act = np.concatenate([s.actions for a, b, _ in pairs for s in (a, b)])
+    scores = model.rewards(obs, act)
+    # The training split holds 80 % of these pairs, so the statistics are close, not exact.
+    assert abs(scores.mean()) < 0.2 and 0.8 < scores.std() < 1.2
+
+
+def test_save_load_score_identical(tmp_path, trained):
+    model, _ = trained
+    model.save(tmp_path / "rm", card="card")
+    loaded = RewardModel.load(tmp_path / "rm")
+    traj = rollout(GoToGoalController(), evaluation_scenes(3, 1))[0]
+    assert np.array_equal(model.score(traj), loaded.score(traj))
+    assert evaluate(loaded.net, _oracle_pairs(2, 20)) == evaluate(model.net, _oracle_pairs(2, 20))
+
+
+def test_bad_inputs(tmp_path, trained):
+    with pytest.raises(ValueError, match="at least one preference"):
+        train_reward_model([])
+    model, _ = trained
+    with pytest.raises(ValueError, match=r"expects \(N, 34\)"):
+        model.rewards(np.zeros((3, 22)), np.zeros((3, 2)))
+    model.save(tmp_path / "rm", card="card")
+    (tmp_path / "rm" / "model.safetensors").write_bytes(b"junk")
+    with pytest.raises(CheckpointError, match=r"model\.safetensors"):
+        RewardModel.load(tmp_path / "rm")
