@@ -95,3 +95,28 @@ def test_bad_inputs(tmp_path, trained):
     (tmp_path / "rm" / "model.safetensors").write_bytes(b"junk")
     with pytest.raises(CheckpointError, match=r"model\.safetensors"):
         RewardModel.load(tmp_path / "rm")
+
+
+def test_score_cli_and_wrong_observation_size(tmp_path):
+    from typer.testing import CliRunner
+
+    from enquery import paths
+    from enquery.cli import app
+    from enquery.reward.model import RewardNet, RewardNetConfig
+
+    runner = CliRunner()
+    RewardModel(RewardNet(RewardNetConfig()), 0.0, 1.0, {}).save(tmp_path / "ok", card="c")
+    out = tmp_path / "scores.json"
+    result = runner.invoke(app, ["score", str(tmp_path / "ok"), f"{paths.DATASETS / 'bl_pool'}@v0001",
+                                 "--json", str(out)])
+    assert result.exit_code == 0, result.output
+    import json
+
+    report = json.loads(out.read_text())
+    assert len(report["episodes"]) == 100
+    first = report["episodes"][0]
+    assert first["return"] == pytest.approx(sum(first["rewards"]), abs=1e-3)
+    RewardModel(RewardNet(RewardNetConfig(obs_dim=22)), 0.0, 1.0, {}).save(tmp_path / "bad", card="c")
+    result = runner.invoke(app, ["score", str(tmp_path / "bad"), str(paths.DATASETS / "bl_pool")])
+    assert result.exit_code == 2 and "observations of size 34" in result.output
+    assert "expects 22" in result.output
