@@ -293,6 +293,29 @@ def ensemble_grid_command(
                    f"{row['diversity']:.3f}, SR {row['success_rate']:.2f}")
 
 
+@app.command("query-efficiency")
+def query_efficiency_command(
+    out: Path = typer.Option(..., help="Folder for query_efficiency.json and the plot."),
+    enq: Path = typer.Option(None, help="EnQ label dataset (default: the published one)."),
+    bl: Path = typer.Option(None, help="BL label dataset (default: the published one)."),
+    counts: str = typer.Option("3,6,9,12,15,18,24,30,45,60", help="N_Q values."),
+    repeats: int = typer.Option(10, min=1),
+    seed: int = typer.Option(0),
+    workers: int = typer.Option(0, help="Processes (0 = one per core)."),
+) -> None:
+    """Paper figure b2: reward-model accuracy vs N_Q for EnQ and BL, native and cross-tested."""
+    from enquery import paths
+    from enquery.experiments.query_efficiency import run_query_efficiency
+
+    labels = {"enq": str(enq or paths.DATASETS / "enq_labels_oracle"),
+              "bl": str(bl or paths.DATASETS / "bl_labels_oracle")}
+    result = run_query_efficiency(labels, out, [int(c) for c in counts.split(",")], repeats,
+                                  seed, workers or None)
+    for row in result["summary"]:
+        typer.echo(f"{row['method']:>3} on {row['test']:>3}  N_Q {row['n_queries']:>3}: "
+                   f"{row['mean']:.3f} +/- {row['std']:.3f}")
+
+
 @app.command()
 def evaluate(
     policy: Path = typer.Argument(..., help="Policy checkpoint folder."),

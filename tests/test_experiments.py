@@ -16,3 +16,17 @@ def test_tiny_ensemble_grid_writes_figures(tmp_path):
     assert json.loads((tmp_path / "grid.json").read_text())["rows"] == result["rows"]
     for name in ("grid_diversity.png", "grid_success_rate.png"):
         assert (tmp_path / name).stat().st_size > 1000
+
+
+@pytest.mark.slow
+def test_tiny_query_efficiency_writes_figures(tmp_path):
+    from enquery.experiments.query_efficiency import run_query_efficiency
+
+    labels = {"enq": str(paths.DATASETS / "enq_labels_oracle"),
+              "bl": str(paths.DATASETS / "bl_labels_oracle")}
+    result = run_query_efficiency(labels, tmp_path, counts=[3, 6], repeats=2, workers=2)
+    assert len(result["rows"]) == 2 * 2 * 2
+    assert result["test_sizes"] == {"enq": 100, "bl": 100}
+    for row in result["rows"]:
+        assert 0.0 <= row["accuracy_on_enq"] <= 1.0 and 0.0 <= row["accuracy_on_bl"] <= 1.0
+    assert (tmp_path / "query_efficiency.png").stat().st_size > 1000

@@ -1,0 +1,116 @@
+"""Paper figure "b2": reward-model test accuracy against the number of queries, EnQ vs BL.
+
+Each method's labelled queries are split once into a test half and a training half. For every
+N_Q and repeat, N_Q queries are drawn from the training half, a reward model is trained on
+them (paper settings: 10 epochs, lr 1e-4, best validation epoch) and tested on its own test
+half (native) and on the other method's (cross). Runs go in parallel over a process pool.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from enquery.queries.dataset import read_labels
+from enquery.reward.train import LabelledPair, RewardTrainConfig, evaluate, train_reward_model
+
+_DATA: dict[str, tuple[list[LabelledPair], list[LabelledPair]]] = {}
+
+
+def _load(labels: dict[str, str], seed: int) -> dict[str, tuple[list[LabelledPair], list[LabelledPair]]]:
+    out = {}
+    for method, path in labels.items():
+        pairs = read_labels(Path(path)).pairs()
+        order = np.random.default_rng([seed, 0xEF]).permutation(len(pairs))
+        half = len(pairs) // 2
+        out[method] = ([pairs[i] for i in order[half:]], [pairs[i] for i in order[:half]])
+    return out
+
+
+def _init(labels: dict[str, str], seed: int) -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    _DATA.update(_load(labels, seed))
+
+
+def _cell(job: tuple[str, int, int, int]) -> dict[str, Any]:
+    method, n_queries, repeat, seed = job
+    train_pool, _ = _DATA[method]
+    rng = np.random.default_rng([seed, repeat, n_queries, 0 if method == "enq" else 1])
+    chosen = [train_pool[i] for i in rng.choice(len(train_pool), n_queries, replace=False)]
+    model, _ = train_reward_model(chosen, RewardTrainConfig(seed=repeat))
+    row: dict[str, Any] = {"method": method, "n_queries": n_queries, "repeat": repeat}
+    for other, (_, test) in _DATA.items():
+        row[f"accuracy_on_{other}"] = evaluate(model.net, test)["accuracy"]
+    return row
+
+
+def run_query_efficiency(labels: dict[str, str], out: Path, counts: list[int], repeats: int = 10,
+                         seed: int = 0, workers: int | None = None) -> dict[str, Any]:
+    from tqdm import tqdm
+
+    jobs = [(m, n, r, seed) for m in labels for n in counts for r in range(repeats)]
+    rows = []
+    with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
+                             mp_context=get_context("spawn"), initializer=_init,
+                             initargs=(labels, seed)) as pool:
+        for row in tqdm(pool.map(_cell, jobs), total=len(jobs), desc="reward models"):
+            rows.append(row)
+    data = _load(labels, seed)
+    result = {"labels": labels, "counts": counts, "repeats": repeats, "seed": seed,
+              "test_sizes": {m: len(t) for m, (_, t) in data.items()},
+              "train_pool_sizes": {m: len(p) for m, (p, _) in data.items()}, "rows": rows,
+              "summary": summarise(rows, list(labels), counts)}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "query_efficiency.json").write_text(json.dumps(result, indent=2) + "\n")
+    plot(result, out / "query_efficiency.png")
+    return result
+
+
+def summarise(rows: list[dict[str, Any]], methods: list[str], counts: list[int]) -> list[dict]:
+    out = []
+    for m in methods:
+        for test in methods:
+            for n in counts:
+                acc = [r[f"accuracy_on_{test}"] for r in rows
+                       if r["method"] == m and r["n_queries"] == n]
+                out.append({"method": m, "test": test, "n_queries": n,
+                            "mean": float(np.nanmean(acc)), "std": float(np.nanstd(acc))})
+    return out
+
+
+def plot(result: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    styles = {("enq", "enq"): ("tab:blue", "-"), ("enq", "bl"): ("tab:blue", "--"),
+              ("bl", "bl"): ("tab:orange", "-"), ("bl", "enq"): ("tab:orange", "--")}
+    for (m, t), (color, ls) in styles.items():
+        rows = [r for r in result["summary"] if r["method"] == m and r["test"] == t]
+        if not rows:
+            continue
+        n = np.array([r["n_queries"] for r in rows])
+        mean = np.array([r["mean"] for r in rows])
+        std = np.array([r["std"] for r in rows])
+        name = f"{m.upper()} on D_{'ens' if t == 'enq' else 'seg'}"
+        ax.plot(n, mean, color=color, ls=ls, marker="o", label=name)
+        ax.fill_between(n, mean - std, mean + std, color=color, alpha=0.12)
+    ax.set_xlabel("number of queries N_Q")
+    ax.set_ylabel("reward-model test accuracy")
+    ax.axhline(0.5, color="0.6", lw=0.8)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title(f"mean +/- std over {result['repeats']} query samples")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
