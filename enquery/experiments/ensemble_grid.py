@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import os
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -56,13 +56,28 @@ def run_grid(raw_dir: Path, buffer_path: Path, out: Path, kappas: list[float], s
              workers: int | None = None) -> dict[str, Any]:
     from tqdm import tqdm
 
-    jobs = [(str(raw_dir), str(buffer_path), k, sorted(steps), seed, eval_seed, eval_episodes)
-            for k in kappas]
-    rows: list[dict[str, Any]] = []
+    # Each kappa run is saved as it finishes, so a killed grid restarted with the same
+    # arguments only runs what is missing.
+    cells = out / "cells"
+    cells.mkdir(parents=True, exist_ok=True)
+
+    def cell_file(kappa: float) -> Path:
+        return cells / f"kappa_{kappa:g}_T{max(steps)}_seed{seed}_eval{eval_episodes}.json"
+
+    todo = [k for k in kappas if not cell_file(k).exists()]
+    jobs = {k: (str(raw_dir), str(buffer_path), k, sorted(steps), seed, eval_seed, eval_episodes)
+            for k in todo}
     workers = workers or os.cpu_count() or 1
     with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-        for cell in tqdm(pool.map(_grid_cell, jobs), total=len(jobs), desc="kappa runs"):
-            rows.extend(cell)
+        futures = {pool.submit(_grid_cell, job): k for k, job in jobs.items()}
+        for future in tqdm(as_completed(futures), total=len(futures), desc="kappa runs"):
+            path = cell_file(futures[future])
+            tmp = path.with_suffix(".tmp")
+            tmp.write_text(json.dumps(future.result(), indent=1))
+            tmp.replace(path)
+    rows: list[dict[str, Any]] = []
+    for k in kappas:
+        rows.extend(json.loads(cell_file(k).read_text()))
     result = {"kappas": kappas, "steps": sorted(steps), "seed": seed, "eval_seed": eval_seed,
               "eval_episodes": eval_episodes, "rows": rows}
     out.mkdir(parents=True, exist_ok=True)
