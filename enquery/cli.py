@@ -175,6 +175,7 @@ def train_reward_command(
     seed: int = typer.Option(0),
     test_preferences: str | None = typer.Option(None, help="Test on this label dataset instead "
                                                 "of a held-out 20 %."),
+    ensemble: int = typer.Option(1, min=1, help="Reward nets in an ensemble (1 = off)."),
 ) -> None:
     """Train the Bradley-Terry reward model R_hat(s, a) on a preference dataset."""
     from enquery.checkpoints import CheckpointError
@@ -183,7 +184,7 @@ def train_reward_command(
 
     try:
         report = run_train_reward(preferences, out, seed, test_preferences,
-                                  command=_command_line())
+                                  command=_command_line(), ensemble=ensemble)
     except (DatasetError, CheckpointError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from exc

@@ -82,7 +82,7 @@ def test_save_load_score_identical(tmp_path, trained):
     loaded = RewardModel.load(tmp_path / "rm")
     traj = rollout(GoToGoalController(), evaluation_scenes(3, 1))[0]
     assert np.array_equal(model.score(traj), loaded.score(traj))
-    assert evaluate(loaded.net, _oracle_pairs(2, 20)) == evaluate(model.net, _oracle_pairs(2, 20))
+    assert evaluate(loaded, _oracle_pairs(2, 20)) == evaluate(model, _oracle_pairs(2, 20))
 
 
 def test_bad_inputs(tmp_path, trained):
@@ -105,7 +105,7 @@ def test_score_cli_and_wrong_observation_size(tmp_path):
     from enquery.reward.model import RewardNet, RewardNetConfig
 
     runner = CliRunner()
-    RewardModel(RewardNet(RewardNetConfig()), 0.0, 1.0, {}).save(tmp_path / "ok", card="c")
+    RewardModel([RewardNet(RewardNetConfig())], [0.0], [1.0], {}).save(tmp_path / "ok", card="c")
     out = tmp_path / "scores.json"
     result = runner.invoke(app, ["score", str(tmp_path / "ok"), f"{paths.DATASETS / 'bl_pool'}@v0001",
                                  "--json", str(out)])
@@ -116,7 +116,19 @@ def test_score_cli_and_wrong_observation_size(tmp_path):
     assert len(report["episodes"]) == 100
     first = report["episodes"][0]
     assert first["return"] == pytest.approx(sum(first["rewards"]), abs=1e-3)
-    RewardModel(RewardNet(RewardNetConfig(obs_dim=22)), 0.0, 1.0, {}).save(tmp_path / "bad", card="c")
+    RewardModel([RewardNet(RewardNetConfig(obs_dim=22))], [0.0], [1.0], {}).save(
+        tmp_path / "bad", card="c")
     result = runner.invoke(app, ["score", str(tmp_path / "bad"), str(paths.DATASETS / "bl_pool")])
     assert result.exit_code == 2 and "observations of size 34" in result.output
     assert "expects 22" in result.output
+
+
+def test_reward_ensemble_option(tmp_path):
+    pairs = _oracle_pairs(1, 40)
+    model, _ = train_reward_model(pairs, RewardTrainConfig(epochs=2, ensemble=3))
+    assert len(model.nets) == 3 and len(model.meta["best_epoch"]) == 3
+    traj = rollout(GoToGoalController(), evaluation_scenes(3, 1))[0]
+    spread = model.uncertainty(traj.observations[:-1], traj.actions)
+    assert spread.shape == (len(traj),) and (spread > 0).all()
+    model.save(tmp_path / "ens", card="c")
+    assert np.array_equal(RewardModel.load(tmp_path / "ens").score(traj), model.score(traj))

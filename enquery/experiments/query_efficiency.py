@@ -48,7 +48,7 @@ def _cell(job: tuple[str, int, int, int]) -> dict[str, Any]:
     model, _ = train_reward_model(chosen, RewardTrainConfig(seed=repeat))
     row: dict[str, Any] = {"method": method, "n_queries": n_queries, "repeat": repeat}
     for other, (_, test) in _DATA.items():
-        row[f"accuracy_on_{other}"] = evaluate(model.net, test)["accuracy"]
+        row[f"accuracy_on_{other}"] = evaluate(model, test)["accuracy"]
     return row
 
 

@@ -22,7 +22,8 @@ def _ref(spec: str) -> tuple[Path, str | None]:
 
 
 def run_train_reward(preferences: str, out: Path, seed: int, test_preferences: str | None = None,
-                     test_fraction: float = 0.2, command: str = "") -> dict[str, Any]:
+                     test_fraction: float = 0.2, command: str = "",
+                     ensemble: int = 1) -> dict[str, Any]:
     path, version = _ref(preferences)
     prefs = read_labels(path, version)
     pairs = prefs.pairs()
@@ -36,8 +37,9 @@ def run_train_reward(preferences: str, out: Path, seed: int, test_preferences: s
         train, test = split(pairs, test_fraction, np.random.default_rng([seed, 0x7E]))
     source = {"dataset": str(path), "version": prefs.version.name,
               "content_hash": prefs.version.content_hash}
-    model, history = train_reward_model(train, RewardTrainConfig(seed=seed), meta={"trained_on": source})
-    result = evaluate(model.net, test) if test else {"loss": float("nan"), "accuracy": float("nan")}
+    model, history = train_reward_model(train, RewardTrainConfig(seed=seed, ensemble=ensemble),
+                                        meta={"trained_on": source})
+    result = evaluate(model, test) if test else {"loss": float("nan"), "accuracy": float("nan")}
     model.meta.update(test_accuracy=result["accuracy"], test_pairs=len(test))
     card = render_card(ModelCard(
         title="EnQuery reward model R_hat(s, a)", library="enquery",
@@ -50,6 +52,7 @@ def run_train_reward(preferences: str, out: Path, seed: int, test_preferences: s
                                                                            "held-out 20 %"),
         command=command,
         hyperparameters={"epochs": 10, "learning_rate": 1e-4, "batch_pairs": 16, "seed": seed,
+                         "ensemble": ensemble,
                          "best_epoch": model.meta["best_epoch"], "train_pairs": len(train)},
         sections={"Training history": "```json\n" + json.dumps(history, indent=1) + "\n```"},
     ))
@@ -63,9 +66,9 @@ def run_score(model_dir: Path, trajectories: str) -> dict[str, Any]:
     path, version = _ref(trajectories)
     pool, v = read_pool(path, version)
     obs_dim = pool[0].observations.shape[1]
-    if obs_dim != model.net.config.obs_dim:
+    if obs_dim != model.obs_dim:
         raise ValueError(f"{v.path}: observations of size {obs_dim}; the reward model in "
-                         f"{model_dir} expects {model.net.config.obs_dim}")
+                         f"{model_dir} expects {model.obs_dim}")
     episodes = []
     for i, t in enumerate(pool):
         r = model.score(t)

@@ -68,32 +68,60 @@ class RewardNet(nn.Module):
 
 @dataclass
 class RewardModel:
-    """A trained R_hat with its output normalisation: score = (raw - mean) / std."""
+    """A trained R_hat: one net, or an ensemble whose members' normalised outputs are averaged
+    (their spread is an uncertainty, as in B-Pref/PEBBLE). Member k scores
+    (raw_k - mean[k]) / std[k]."""
 
-    net: RewardNet
-    mean: float
-    std: float
+    nets: list[RewardNet]
+    mean: list[float]
+    std: list[float]
     meta: dict[str, Any]
 
-    def rewards(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    @property
+    def obs_dim(self) -> int:
+        return self.nets[0].config.obs_dim
+
+    def __call__(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """Normalised per-step rewards (N,), averaged over members."""
+        outs = [(net(obs, actions) - m) / s for net, m, s in zip(self.nets, self.mean, self.std,
+                                                                  strict=True)]
+        return torch.stack(outs).mean(dim=0)
+
+    def _check(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float32)
-        if obs.ndim != 2 or obs.shape[1] != self.net.config.obs_dim:
+        if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
             raise ValueError(f"observations of shape {obs.shape}; this reward model expects "
-                             f"(N, {self.net.config.obs_dim})")
+                             f"(N, {self.obs_dim})")
+        return obs
+
+    def rewards(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        obs = self._check(obs)
         with torch.no_grad():
-            raw = self.net(torch.tensor(obs), torch.tensor(np.asarray(actions), dtype=torch.float32))
-        return ((raw.numpy() - self.mean) / self.std).astype(np.float64)
+            out = self(torch.tensor(obs), torch.tensor(np.asarray(actions), dtype=torch.float32))
+        return out.numpy().astype(np.float64)
+
+    def uncertainty(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """Per-step standard deviation of the members' normalised rewards (0 for one net)."""
+        obs = self._check(obs)
+        o, a = torch.tensor(obs), torch.tensor(np.asarray(actions), dtype=torch.float32)
+        with torch.no_grad():
+            outs = torch.stack([(net(o, a) - m) / s for net, m, s in
+                                zip(self.nets, self.mean, self.std, strict=True)])
+        return outs.std(dim=0, unbiased=False).numpy().astype(np.float64)
 
     def score(self, trajectory: Trajectory) -> np.ndarray:
         """Per-step rewards of a trajectory: R_hat(s_t, a_t) for t < T."""
         return self.rewards(trajectory.observations[:-1], trajectory.actions)
 
     def save(self, path: Path, card: str) -> Path:
+        cfg = self.nets[0].config
         config = {"kind": REWARD_KIND, "enquery_version": __version__,
-                  "net": {**asdict(self.net.config), "net_arch": list(self.net.config.net_arch)},
-                  "observation_dim": self.net.config.obs_dim,
+                  "net": {**asdict(cfg), "net_arch": list(cfg.net_arch)},
+                  "members": len(self.nets), "observation_dim": cfg.obs_dim,
                   "normalisation": {"mean": self.mean, "std": self.std}, "meta": self.meta}
-        return write_checkpoint(path, config, dict(self.net.state_dict()), card)
+        weights = {f"member{k}.{name}": t for k, net in enumerate(self.nets)
+                   for name, t in net.state_dict().items()}
+        return write_checkpoint(path, config, weights, card)
 
     @classmethod
     def load(cls, path: Path) -> RewardModel:
@@ -101,14 +129,21 @@ class RewardModel:
         config = read_config(path, kind=REWARD_KIND)
         try:
             net_cfg = RewardNetConfig(**{**config["net"], "net_arch": tuple(config["net"]["net_arch"])})
-            mean, std = float(config["normalisation"]["mean"]), float(config["normalisation"]["std"])
+            members = int(config["members"])
+            mean = [float(v) for v in config["normalisation"]["mean"]]
+            std = [float(v) for v in config["normalisation"]["std"]]
         except (KeyError, TypeError, ValueError) as exc:
             raise CheckpointError(f"{path / 'config.json'}: invalid reward-model config ({exc})") from exc
-        if not std > 0:
-            raise CheckpointError(f"{path / 'config.json'}: normalisation std must be > 0")
-        net = RewardNet(net_cfg)
+        if len(mean) != members or len(std) != members or not all(s > 0 for s in std):
+            raise CheckpointError(f"{path / 'config.json'}: normalisation needs {members} "
+                                  "means and positive stds")
         weights = read_weights(path)
-        check_state_dict(path / WEIGHTS_FILE, net.state_dict(), weights)
-        net.load_state_dict(weights)
-        net.eval()
-        return cls(net, mean, std, config.get("meta", {}))
+        nets = [RewardNet(net_cfg) for _ in range(members)]
+        expected = {f"member{k}.{n}": t for k, net in enumerate(nets)
+                    for n, t in net.state_dict().items()}
+        check_state_dict(path / WEIGHTS_FILE, expected, weights)
+        for k, net in enumerate(nets):
+            prefix = f"member{k}."
+            net.load_state_dict({n[len(prefix):]: t for n, t in weights.items() if n.startswith(prefix)})
+            net.eval()
+        return cls(nets, mean, std, config.get("meta", {}))

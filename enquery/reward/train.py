@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import copy
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -24,6 +24,7 @@ class RewardTrainConfig:
     batch_pairs: int = 16
     val_fraction: float = 0.2
     seed: int = 0
+    ensemble: int = 1  # > 1: that many nets, each from its own seed (B-Pref/PEBBLE style)
 
 
 @dataclass(frozen=True)
@@ -58,14 +59,17 @@ def encode(pairs: Sequence[LabelledPair]) -> EncodedPairs:
     return EncodedPairs(*side(0), *side(1), labels)
 
 
-def returns(net: RewardNet, data: EncodedPairs) -> tuple[torch.Tensor, torch.Tensor]:
+RewardFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+
+
+def returns(net: RewardFn, data: EncodedPairs) -> tuple[torch.Tensor, torch.Tensor]:
     n = len(data)
     ra = segment_returns(net(data.obs_a, data.act_a), data.seg_a, n)
     rb = segment_returns(net(data.obs_b, data.act_b), data.seg_b, n)
     return ra, rb
 
 
-def evaluate(net: RewardNet, pairs: Sequence[LabelledPair]) -> dict[str, float]:
+def evaluate(net: RewardFn, pairs: Sequence[LabelledPair]) -> dict[str, float]:
     data = encode(pairs)
     with torch.no_grad():
         ra, rb = returns(net, data)
@@ -85,7 +89,8 @@ def train_reward_model(pairs: Sequence[LabelledPair], config: RewardTrainConfig 
                        net_config: RewardNetConfig | None = None,
                        meta: dict[str, object] | None = None
                        ) -> tuple[RewardModel, list[dict[str, Any]]]:
-    """Train on ``pairs`` (a validation split held out) and keep the best validation epoch."""
+    """Train on ``pairs`` (a validation split held out), keeping each net's best validation
+    epoch; with ``config.ensemble`` > 1 the members differ by seed (init and batch order)."""
     cfg = config or RewardTrainConfig()
     if not pairs:
         raise ValueError("no labelled pairs: a reward model needs at least one preference")
@@ -94,13 +99,31 @@ def train_reward_model(pairs: Sequence[LabelledPair], config: RewardTrainConfig 
     if net_cfg.obs_dim != obs_dim:
         raise ValueError(f"preferences have observations of size {obs_dim}, the reward net "
                          f"expects {net_cfg.obs_dim}")
-    rng = np.random.default_rng(cfg.seed)
-    torch.manual_seed(cfg.seed)
-    train, val = split(pairs, cfg.val_fraction, rng)
+    train, val = split(pairs, cfg.val_fraction, np.random.default_rng(cfg.seed))
+    nets, means, stds, histories, best_epochs = [], [], [], [], []
+    for member in range(cfg.ensemble):
+        net, history, best_epoch = _train_one(train, val, cfg, net_cfg, cfg.seed + 1000 * member)
+        with torch.no_grad():
+            states = encode(train)
+            raw = torch.cat([net(states.obs_a, states.act_a), net(states.obs_b, states.act_b)])
+        nets.append(net)
+        means.append(float(raw.mean()))
+        stds.append(max(float(raw.std()) if raw.numel() > 1 else 1.0, 1e-8))
+        histories.append(history)
+        best_epochs.append(best_epoch)
+    info = {"best_epoch": best_epochs[0] if cfg.ensemble == 1 else best_epochs,
+            "train_pairs": len(train), "val_pairs": len(val), **(meta or {})}
+    return RewardModel(nets, means, stds, info), histories[0]
+
+
+def _train_one(train: list[LabelledPair], val: list[LabelledPair], cfg: RewardTrainConfig,
+               net_cfg: RewardNetConfig, seed: int) -> tuple[RewardNet, list[dict[str, Any]], int]:
+    rng = np.random.default_rng(seed)
+    torch.manual_seed(seed)
     net = RewardNet(net_cfg)
     optimizer = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
     history: list[dict[str, Any]] = []
-    best: tuple[float, dict[str, torch.Tensor]] | None = None
+    best: tuple[float, int, dict[str, torch.Tensor]] | None = None
     for epoch in range(1, cfg.epochs + 1):
         order = rng.permutation(len(train))
         for lo in range(0, len(train), cfg.batch_pairs):
@@ -112,17 +135,9 @@ def train_reward_model(pairs: Sequence[LabelledPair], config: RewardTrainConfig 
             optimizer.step()
         val_metrics = evaluate(net, val) if val else evaluate(net, train)
         history.append({"epoch": epoch, "train": evaluate(net, train), "val": val_metrics})
-        score = val_metrics["loss"]
-        if best is None or score < best[0]:
-            best = (score, copy.deepcopy(net.state_dict()))
+        if best is None or val_metrics["loss"] < best[0]:
+            best = (val_metrics["loss"], epoch, copy.deepcopy(net.state_dict()))
     assert best is not None
-    net.load_state_dict(best[1])
+    net.load_state_dict(best[2])
     net.eval()
-    with torch.no_grad():
-        states = encode(train)
-        raw = torch.cat([net(states.obs_a, states.act_a), net(states.obs_b, states.act_b)])
-    mean, std = float(raw.mean()), float(raw.std()) if raw.numel() > 1 else 1.0
-    best_epoch = min(history, key=lambda r: r["val"]["loss"])["epoch"]
-    info = {"best_epoch": best_epoch, "train_pairs": len(train), "val_pairs": len(val),
-            **(meta or {})}
-    return RewardModel(net, mean, max(std, 1e-8), info), history
+    return net, history, best[1]
