@@ -33,3 +33,20 @@ def test_shipped_replay_buffer_fits_pi_raw():
     ds = Dataset.from_parquet(str(paths.RAW_REPLAY_BUFFER))
     assert ds.num_rows == 80_000
     assert np.allclose(ds[123]["observation"], arrays["observation"][123])
+
+
+def test_shipped_reward_model_scores_the_published_pool():
+    from enquery.datasets.pool import read_pool
+    from enquery.reward import RewardModel
+
+    model = RewardModel.load(paths.CARDS / "reward_enq_oracle")
+    pool, _ = read_pool(paths.DATASETS / "bl_pool")
+    rewards = model.score(pool[0])
+    assert rewards.shape == (len(pool[0]),) and np.isfinite(rewards).all()
+
+
+def test_shipped_ensemble_loads_four_members():
+    from enquery.agents.ensemble.io import load_ensemble
+
+    members, config = load_ensemble(paths.ENSEMBLE)
+    assert len(members) == 4 and config["gmdr"]["kappa"] == 0.0625
