@@ -194,7 +194,8 @@ def train_reward_command(
 @app.command()
 def score(
     reward_model: Path = typer.Argument(..., help="Reward-model checkpoint folder."),
-    trajectories: str = typer.Argument(..., help="Trajectory pool, optionally DATASET@v0001."),
+    trajectories: str = typer.Argument(..., help="Trajectory pool (DATASET or DATASET@v0001) or "
+                                       "a single .parquet file of frames."),
     json_out: Path | None = typer.Option(None, "--json", help="Write per-step rewards here."),
 ) -> None:
     """Per-step rewards and per-episode returns of a trajectory pool under a reward model."""

@@ -116,6 +116,13 @@ def test_score_cli_and_wrong_observation_size(tmp_path):
     assert len(report["episodes"]) == 100
     first = report["episodes"][0]
     assert first["return"] == pytest.approx(sum(first["rewards"]), abs=1e-3)
+    frames = paths.DATASETS / "bl_pool" / "versions" / "v0001" / "data" / "chunk-000" / "file-000.parquet"
+    single = runner.invoke(app, ["score", str(tmp_path / "ok"), str(frames), "--json",
+                                 str(tmp_path / "single.json")])
+    assert single.exit_code == 0, single.output
+    by_file = json.loads((tmp_path / "single.json").read_text())["episodes"]
+    assert [e["return"] for e in by_file] == pytest.approx([e["return"] for e in report["episodes"]],
+                                                           abs=1e-3)
     RewardModel([RewardNet(RewardNetConfig(obs_dim=22))], [0.0], [1.0], {}).save(
         tmp_path / "bad", card="c")
     result = runner.invoke(app, ["score", str(tmp_path / "bad"), str(paths.DATASETS / "bl_pool")])

@@ -61,8 +61,43 @@ def run_train_reward(preferences: str, out: Path, seed: int, test_preferences: s
             "best_epoch": model.meta["best_epoch"], "trained_on": source}
 
 
+def _score_frames_file(model: RewardModel, path: Path) -> dict[str, Any]:
+    """A single parquet file of frames (``observation.state``, ``action``, optional
+    ``episode_index``), e.g. one exported trajectory or a pool's data file."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from enquery.datasets.replay_buffer import DatasetError
+
+    try:
+        table = pq.read_table(path)
+    except (pa.ArrowInvalid, OSError) as exc:
+        raise DatasetError(f"{path}: not a readable parquet file ({exc})") from exc
+    missing = [c for c in ("observation.state", "action") if c not in table.column_names]
+    if missing:
+        raise DatasetError(f"{path}: missing columns {missing}")
+
+    def fixed(name: str) -> np.ndarray:
+        col = table.column(name).combine_chunks()
+        return col.flatten().to_numpy(zero_copy_only=False).reshape(len(col), -1)
+
+    obs, act = fixed("observation.state"), fixed("action")
+    if obs.shape[1] != model.obs_dim:
+        raise ValueError(f"{path}: observations of size {obs.shape[1]}; the reward model "
+                         f"expects {model.obs_dim}")
+    episode = (table.column("episode_index").to_numpy() if "episode_index" in table.column_names
+               else np.zeros(len(obs), dtype=np.int64))
+    rewards = model.rewards(obs, act)
+    episodes = [{"episode": int(e), "return": float(rewards[episode == e].sum()),
+                 "rewards": rewards[episode == e].round(5).tolist()} for e in np.unique(episode)]
+    return {"trajectories": str(path), "episodes": episodes}
+
+
 def run_score(model_dir: Path, trajectories: str) -> dict[str, Any]:
+    """Score a pool (DATASET or DATASET@vNNNN) or a single parquet file of frames."""
     model = RewardModel.load(model_dir)
+    if trajectories.endswith(".parquet"):
+        return {"reward_model": str(model_dir), **_score_frames_file(model, Path(trajectories))}
     path, version = _ref(trajectories)
     pool, v = read_pool(path, version)
     obs_dim = pool[0].observations.shape[1]
