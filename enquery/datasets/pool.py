@@ -22,6 +22,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from enquery.datasets.arrow import column_matrix, fixed_size_list
 from enquery.datasets.card import write_dataset_card
 from enquery.datasets.replay_buffer import DatasetError
 from enquery.datasets.versions import Version, open_version, write_version
@@ -82,12 +83,6 @@ def _frame_columns(trajectories: Sequence[Trajectory]) -> dict[str, np.ndarray]:
     }
 
 
-def _arrow(column: np.ndarray) -> pa.Array:
-    if column.ndim == 2:
-        return pa.FixedSizeListArray.from_arrays(pa.array(column.ravel()), column.shape[1])
-    return pa.array(column)
-
-
 def _stats(column: np.ndarray) -> dict[str, list[Any]]:
     values = column.reshape(len(column), -1)
     as_float = values.astype(np.float64)
@@ -124,9 +119,9 @@ def _episode_table(trajectories: Sequence[Trajectory], frames: dict[str, np.ndar
     columns["enquery/scene"] = pa.array([t.scene.to_json() for t in trajectories])
     columns["enquery/policy_id"] = pa.array([t.policy_id for t in trajectories])
     columns["enquery/outcome"] = pa.array([t.outcome for t in trajectories])
-    columns["enquery/final_state"] = _arrow(np.stack([t.observations[-1] for t in trajectories]))
+    columns["enquery/final_state"] = fixed_size_list(np.stack([t.observations[-1] for t in trajectories]))
     # float32 like the frames: a pool stores poses and distances at float32 precision.
-    columns["enquery/final_pose"] = _arrow(
+    columns["enquery/final_pose"] = fixed_size_list(
         np.stack([t.poses[-1] for t in trajectories]).astype(np.float32))
     columns["enquery/final_human_distance"] = pa.array(
         np.array([t.human_distance[-1] for t in trajectories], dtype=np.float32))
@@ -156,7 +151,7 @@ def write_pool(root: Path, trajectories: Sequence[Trajectory], command: str = ""
     def build(folder: Path) -> dict[str, Any]:
         (folder / "data/chunk-000").mkdir(parents=True)
         (folder / "meta/episodes/chunk-000").mkdir(parents=True)
-        table = pa.table({name: _arrow(col) for name, col in frames.items()})
+        table = pa.table({name: fixed_size_list(col) for name, col in frames.items()})
         pq.write_table(table, folder / DATA_FILE, compression="zstd")
         pq.write_table(_episode_table(trajectories, frames, extra), folder / EPISODES_FILE,
                        compression="zstd")
@@ -189,11 +184,6 @@ def _read_parquet(path: Path) -> pa.Table:
         raise DatasetError(f"{path}: not a readable parquet file ({exc})") from exc
 
 
-def _fixed(table: pa.Table, name: str) -> np.ndarray:
-    col = table.column(name).combine_chunks()
-    return col.flatten().to_numpy(zero_copy_only=False).reshape(len(col), -1)
-
-
 def read_pool(root: Path, version: str | None = None) -> tuple[list[Trajectory], Version]:
     """Every trajectory of a pool version (the latest unless pinned), as written."""
     v = open_version(root, version)
@@ -209,16 +199,16 @@ def read_pool(root: Path, version: str | None = None) -> tuple[list[Trajectory],
     missing = [f for f in info["features"] if f not in data.column_names]
     if missing:
         raise DatasetError(f"{v.file(DATA_FILE)}: columns {missing} of meta/info.json are missing")
-    obs = _fixed(data, "observation.state")
-    pose = _fixed(data, "observation.pose").astype(np.float64)
-    act = _fixed(data, "action")
+    obs = column_matrix(data, "observation.state")
+    pose = column_matrix(data, "observation.pose").astype(np.float64)
+    act = column_matrix(data, "action")
     reward = data.column("next.reward").to_numpy().astype(np.float64)
     loop = data.column("next.loop").to_numpy(zero_copy_only=False)
     d_h = data.column("observation.human_distance").to_numpy().astype(np.float64)
     d_g = data.column("observation.goal_distance").to_numpy().astype(np.float64)
     ep = episodes.to_pydict()
-    final_state = _fixed(episodes, "enquery/final_state")
-    final_pose = _fixed(episodes, "enquery/final_pose")
+    final_state = column_matrix(episodes, "enquery/final_state")
+    final_pose = column_matrix(episodes, "enquery/final_pose")
     out = []
     for i in range(episodes.num_rows):
         lo, hi = ep["dataset_from_index"][i], ep["dataset_to_index"][i]

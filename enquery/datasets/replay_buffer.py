@@ -28,6 +28,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from enquery import __version__
+from enquery.datasets.arrow import column_matrix, fixed_size_list
 
 FIELDS = ("observation", "action", "reward", "next_observation", "done", "timeout")
 
@@ -36,9 +37,8 @@ class DatasetError(ValueError):
     """A dataset file is missing, corrupt, or does not fit what reads it."""
 
 
-def _fixed(array: np.ndarray) -> pa.FixedSizeListArray:
-    array = np.ascontiguousarray(array, dtype=np.float32)
-    return pa.FixedSizeListArray.from_arrays(pa.array(array.ravel()), array.shape[1])
+def _fixed(array: np.ndarray) -> pa.Array:
+    return fixed_size_list(np.asarray(array, dtype=np.float32))
 
 
 def write_replay_buffer(path: Path, arrays: dict[str, np.ndarray], env_config: dict[str, Any]) -> Path:
@@ -89,9 +89,7 @@ def read_replay_buffer(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any
     env_config = json.loads(meta.get(b"enquery.env_config", b"{}"))
 
     def fixed(name: str) -> np.ndarray:
-        col = table.column(name).combine_chunks()
-        width = col.type.list_size
-        return col.flatten().to_numpy().reshape(-1, width)
+        return column_matrix(table, name)
 
     arrays = {
         "observation": fixed("observation"),

@@ -67,6 +67,7 @@ def _score_frames_file(model: RewardModel, path: Path) -> dict[str, Any]:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
+    from enquery.datasets.arrow import column_matrix
     from enquery.datasets.replay_buffer import DatasetError
 
     try:
@@ -77,11 +78,7 @@ def _score_frames_file(model: RewardModel, path: Path) -> dict[str, Any]:
     if missing:
         raise DatasetError(f"{path}: missing columns {missing}")
 
-    def fixed(name: str) -> np.ndarray:
-        col = table.column(name).combine_chunks()
-        return col.flatten().to_numpy(zero_copy_only=False).reshape(len(col), -1)
-
-    obs, act = fixed("observation.state"), fixed("action")
+    obs, act = column_matrix(table, "observation.state"), column_matrix(table, "action")
     if obs.shape[1] != model.obs_dim:
         raise ValueError(f"{path}: observations of size {obs.shape[1]}; the reward model "
                          f"expects {model.obs_dim}")
