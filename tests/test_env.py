@@ -104,8 +104,10 @@ def test_bad_actions_raise(open_scene):
         env.step(np.array([np.nan, 0.0]))
     with pytest.raises(ValueError, match="shape"):
         env.step(np.zeros(3))
-    with pytest.raises(ValueError, match="shape"):
-        NavBatch().reset([open_scene]) is not None and NavBatch().step(np.zeros((2, 2)))
+    nav = NavBatch()
+    nav.reset([open_scene])
+    with pytest.raises(ValueError, match=r"shape \(1, 2\)"):
+        nav.step(np.zeros((2, 2)))
 
 
 def test_batched_rollout_matches_single_env(config):
