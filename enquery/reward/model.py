@@ -13,11 +13,13 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import torch
 from torch import nn
 
 from enquery import __version__
+from enquery.agents.networks import TwoStreamExtractor
 from enquery.checkpoints.folder import (
     WEIGHTS_FILE,
     CheckpointError,
@@ -41,29 +43,29 @@ class RewardNetConfig:
     net_arch: tuple[int, ...] = (400, 300)
 
 
-def _mlp(sizes: list[int], last_relu: bool) -> nn.Sequential:
+def _head(sizes: list[int]) -> nn.Sequential:
     layers: list[nn.Module] = []
     for i, (a, b) in enumerate(itertools.pairwise(sizes)):
         layers.append(nn.Linear(a, b))
-        if i < len(sizes) - 2 or last_relu:
+        if i < len(sizes) - 2:
             layers.append(nn.ReLU())
     return nn.Sequential(*layers)
 
 
 class RewardNet(nn.Module):
+    """The critic's network: the policies' own two-stream extractor, then 400 x 300 to one."""
+
     def __init__(self, config: RewardNetConfig) -> None:
         super().__init__()
         c = config
         self.config = c
-        self.polar = _mlp([c.polar_dim] + [c.stream_width] * c.stream_layers, last_relu=True)
-        self.lidar = _mlp([c.obs_dim - c.polar_dim] + [c.stream_width] * c.stream_layers, True)
-        self.head = _mlp([2 * c.stream_width + c.action_dim, *c.net_arch, 1], last_relu=False)
+        space = gym.spaces.Box(-np.inf, np.inf, shape=(c.obs_dim,), dtype=np.float32)
+        self.features = TwoStreamExtractor(space, c.polar_dim, c.stream_width, c.stream_layers)
+        self.head = _head([2 * c.stream_width + c.action_dim, *c.net_arch, 1])
 
     def forward(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """Raw (unnormalised) per-step rewards, shape (N,)."""
-        p = self.config.polar_dim
-        features = torch.cat([self.polar(obs[:, :p]), self.lidar(obs[:, p:])], dim=1)
-        return self.head(torch.cat([features, actions], dim=1)).squeeze(-1)
+        return self.head(torch.cat([self.features(obs), actions], dim=1)).squeeze(-1)
 
 
 @dataclass
