@@ -11,6 +11,7 @@ import torch
 
 from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.ensemble.io import save_ensemble
+from enquery.agents.ensemble.selection import BestMembers, SelectionConfig
 from enquery.agents.ensemble.train import EnsembleConfig, action_diversity, train_ensemble
 from enquery.agents.policy_io import LoadedPolicy, load_policy
 from enquery.checkpoints.card import ModelCard, render_card
@@ -63,6 +64,7 @@ def ensemble_card(settings: dict[str, Any], evaluation: dict[str, Any], command:
                 f"sum_(j != i) |a_i - a_j|^2 on {evaluation['diversity_states']} states sampled "
                 "from pi_raw's replay buffer.\n\n| member | SR | CR | TR | min d_h [m] |\n"
                 "| --- | --- | --- | --- | --- |\n" + per_member),
+            "Model selection": _selection_text(settings["training"].get("selection")),
             "Trajectories": "![members from three starts](trajectories.png)",
             "Training episodes": str(settings["training"]["episodes"]),
         },
@@ -70,16 +72,37 @@ def ensemble_card(settings: dict[str, Any], evaluation: dict[str, Any], command:
     return render_card(card)
 
 
+def _selection_text(selection: dict[str, Any] | None) -> str:
+    if not selection or not selection["curve"]:
+        return "None: the members after the last training step."
+    rows = "\n".join(f"| {c['step']} | " + " | ".join(f"{r:.2f}" for r in c["success_rate"]) + " |"
+                     for c in selection["curve"])
+    n = len(selection["best_step"])
+    return (f"Each member keeps its snapshot of best success rate on {selection['episodes']} "
+            f"validation scenes (seed {selection['seed']}, checked every {selection['every']} "
+            f"steps; ties to the later one). Selected steps: {selection['best_step']}.\n\n"
+            "| step | " + " | ".join(f"member {i}" for i in range(n)) + " |\n"
+            "| --- |" + " --- |" * n + "\n" + rows)
+
+
 def run_train_ensemble(raw_dir: Path, buffer_path: Path, out: Path, cfg: EnsembleConfig,
                        gmdr: GMDRConfig, command: str = "", eval_seed: int = 2026,
                        eval_episodes: int = 100, n_diversity: int = 1000,
-                       progress: bool = True) -> dict[str, Any]:
+                       progress: bool = True,
+                       selection: SelectionConfig | None = None) -> dict[str, Any]:
     raw = load_policy(raw_dir)
     buffer, _buffer_env = read_replay_buffer(buffer_path)
     if buffer["observation"].shape[1] != raw.env_config.obs_dim:
         raise ValueError(f"{buffer_path}: observations of size {buffer['observation'].shape[1]}, "
                          f"the policy in {raw_dir} expects {raw.env_config.obs_dim}")
-    ens, info = train_ensemble(raw, buffer, cfg, gmdr, progress=progress)
+    selection = selection or SelectionConfig()
+    if selection.seed == eval_seed:
+        raise ValueError(f"validation seed {selection.seed} equals the evaluation seed; "
+                         "model selection must not see the reported scenes")
+    best = BestMembers(selection, raw.env_config)
+    ens, info = train_ensemble(raw, buffer, cfg, gmdr, progress=progress, on_step=best)
+    best.apply(ens)
+    info["selection"] = best.record()
     settings = {"ensemble": dataclasses.asdict(cfg), "gmdr": dataclasses.asdict(gmdr),
                 "training": info, "raw_policy": str(raw_dir), "buffer": str(buffer_path)}
     states = diversity_states(buffer, n_diversity, cfg.seed)

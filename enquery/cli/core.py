@@ -1,4 +1,5 @@
-"""The ``enquery`` command line: thin commands that parse arguments and call the library."""
+"""The commands of the first stages: demo, datasets, queries, labels, reward models, training
+and evaluation of policies."""
 
 from __future__ import annotations
 
@@ -7,13 +8,8 @@ from pathlib import Path
 
 import typer
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
-                  help="EnQuery: ensemble queries for preference alignment of navigation policies.")
-
-
-@app.callback()
-def _root() -> None:
-    """EnQuery: ensemble queries for preference alignment of navigation policies."""
+from enquery.cli.app import app
+from enquery.cli.app import command_line as _command_line
 
 
 @app.command()
@@ -216,13 +212,6 @@ def score(
     typer.echo(f"{len(returns)} episodes, mean return {sum(returns) / len(returns):.3f}")
 
 
-def _command_line() -> str:
-    import shlex
-    import sys
-
-    return "enquery " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-
-
 @app.command("train-raw")
 def train_raw_command(
     out: Path = typer.Option(..., help="Run folder (state/, policy/, learning curve, buffer)."),
@@ -260,17 +249,21 @@ def train_ensemble_command(
     seed: int = typer.Option(0),
     eval_seed: int = typer.Option(2026, help="Seed of the evaluation scenes for the card."),
     eval_episodes: int = typer.Option(100, min=1),
+    select_every: int = typer.Option(
+        2500, min=0, help="Validate every N steps; each member keeps its best (0 = off)."),
 ) -> None:
     """Train an EnQuery ensemble with GMDR from pi_raw's weights and replay buffer."""
     from enquery import paths
     from enquery.agents.ensemble.gmdr import GMDRConfig
     from enquery.agents.ensemble.run import run_train_ensemble
+    from enquery.agents.ensemble.selection import SelectionConfig
     from enquery.agents.ensemble.train import EnsembleConfig
 
     evaluation = run_train_ensemble(
         raw or paths.RAW_POLICY, buffer or paths.RAW_REPLAY_BUFFER, out,
         EnsembleConfig(members=members, steps=steps, seed=seed), GMDRConfig(kappa=kappa),
-        command=_command_line(), eval_seed=eval_seed, eval_episodes=eval_episodes)
+        command=_command_line(), eval_seed=eval_seed, eval_episodes=eval_episodes,
+        selection=SelectionConfig(every=select_every))
     typer.echo(json.dumps({"diversity": evaluation["diversity"], **evaluation["mean"]}, indent=2))
 
 
@@ -356,11 +349,3 @@ def evaluate(
         json_out.parent.mkdir(parents=True, exist_ok=True)
         json_out.write_text(text + "\n")
     typer.echo(text)
-
-
-def main() -> None:
-    app()
-
-
-if __name__ == "__main__":
-    main()

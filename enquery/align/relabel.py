@@ -1,0 +1,100 @@
+"""r* = lambda * R_hat(s, a) + (1 - lambda) * r on a replay buffer, and the buffer it fills."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from enquery.agents.ensemble.ensemble_td3 import Batch
+from enquery.datasets.replay_buffer import DatasetError, read_replay_buffer
+from enquery.datasets.versions import open_version
+from enquery.reward.model import RewardModel
+
+BUFFER_FILE = "replay_buffer.parquet"
+
+
+def mix_rewards(task: np.ndarray, learned: np.ndarray, lam: float) -> np.ndarray:
+    """The paper's r*_t = lambda * R_hat(s_t, a_t) + (1 - lambda) * r_t."""
+    if not 0.0 <= lam <= 1.0:
+        raise ValueError(f"lambda must lie in [0, 1], got {lam}")
+    task, learned = np.asarray(task, dtype=np.float64), np.asarray(learned, dtype=np.float64)
+    if task.shape != learned.shape:
+        raise ValueError(f"task rewards {task.shape} and learned rewards {learned.shape} differ")
+    return lam * learned + (1.0 - lam) * task
+
+
+NORMALISATIONS = ("buffer", "preferences")
+
+
+def learned_rewards(model: RewardModel, obs: np.ndarray, actions: np.ndarray,
+                    normalisation: str = "buffer", chunk: int = 8192) -> np.ndarray:
+    """R_hat(s, a) for every transition, in chunks to bound memory.
+
+    The model's output is normalised (mean 0, std 1) over the states of its preference pairs.
+    With ``normalisation="buffer"`` it is re-normalised over the buffer it relabels: a per-step
+    reward whose mean is not zero on the buffer is a living bonus or penalty, which pays the
+    policy for long (timeouts) or short episodes regardless of the preference.
+    """
+    if normalisation not in NORMALISATIONS:
+        raise ValueError(f"normalisation must be one of {NORMALISATIONS}, got {normalisation!r}")
+    out = [model.rewards(obs[i:i + chunk], actions[i:i + chunk]) for i in range(0, len(obs), chunk)]
+    r = np.concatenate(out) if out else np.zeros(0)
+    if normalisation == "buffer" and len(r) > 1:
+        r = (r - r.mean()) / max(float(r.std()), 1e-8)
+    return r
+
+
+def resolve_buffer(spec: str | Path) -> tuple[Path, str]:
+    """A parquet file, or DATASET[@vNNNN] holding ``replay_buffer.parquet``; returns the file
+    and a label naming the version (for cards)."""
+    path, _, version = str(spec).partition("@")
+    p = Path(path)
+    if p.is_file() and not version:
+        return p, str(p)
+    if not p.is_dir():
+        raise DatasetError(f"{p}: no replay buffer file or dataset folder")
+    v = open_version(p, version or None)
+    file = v.file(BUFFER_FILE)
+    if not file.is_file():
+        raise DatasetError(f"{file}: dataset {p} version {v.name} holds no {BUFFER_FILE}")
+    return file, f"{p}@{v.name} (content {v.content_hash[:12]})"
+
+
+def check_compatible(buffer_file: Path, obs_dim: int, model: RewardModel, model_dir: Path) -> None:
+    if model.obs_dim != obs_dim:
+        raise ValueError(f"{model_dir / 'config.json'}: the reward model expects observations of "
+                         f"size {model.obs_dim}, the buffer {buffer_file} holds size {obs_dim}")
+
+
+def load_buffer(spec: str | Path) -> tuple[dict[str, np.ndarray], Path, str]:
+    file, label = resolve_buffer(spec)
+    arrays, _ = read_replay_buffer(file)
+    return arrays, file, label
+
+
+class RelabelledBuffer:
+    """One set of transitions, K reward columns: alignment run k samples its own batches with
+    rewards ``rewards[k]``. Observations are stored once for all runs."""
+
+    def __init__(self, arrays: dict[str, np.ndarray], rewards: np.ndarray) -> None:
+        rewards = np.atleast_2d(np.asarray(rewards, dtype=np.float32))
+        n = len(arrays["reward"])
+        if rewards.shape[1] != n:
+            raise ValueError(f"{rewards.shape[1]} relabelled rewards for {n} transitions")
+        self.obs = torch.from_numpy(np.array(arrays["observation"], dtype=np.float32))
+        self.next_obs = torch.from_numpy(
+            np.array(arrays["next_observation"], dtype=np.float32))
+        self.actions = torch.from_numpy(np.array(arrays["action"], dtype=np.float32))
+        done = arrays["done"].ravel() & ~arrays["timeout"].ravel()  # bootstrap through time limits
+        self.dones = torch.from_numpy(done.astype(np.float32))
+        self.rewards = torch.from_numpy(rewards)
+        self.runs, self.size = rewards.shape
+
+    def sample(self, rng: np.random.Generator, batch_size: int) -> Batch:
+        idx = torch.from_numpy(rng.integers(0, self.size, size=(self.runs, batch_size)))
+        rows = torch.arange(self.runs)[:, None]
+        return Batch(observations=self.obs[idx], actions=self.actions[idx],
+                     rewards=self.rewards[rows, idx][..., None],
+                     next_observations=self.next_obs[idx], dones=self.dones[idx][..., None])

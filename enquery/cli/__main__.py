@@ -1,0 +1,3 @@
+from enquery.cli import main
+
+main()

@@ -1,0 +1,69 @@
+"""Alignment commands: align one policy, and the paper's Table II."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+from enquery.cli.app import app, command_line
+
+
+@app.command()
+def align(
+    out: Path = typer.Option(..., help="Folder of the aligned policy checkpoint."),
+    reward_model: Path = typer.Option(..., "--reward-model", help="Reward-model folder."),
+    policy: Path = typer.Option(None, help="Policy to align (default: the shipped pi_raw)."),
+    buffer: str = typer.Option(None, help="Replay buffer: DATASET[@vNNNN] or a parquet file "
+                                          "(default: pi_raw's shipped buffer)."),
+    lam: float = typer.Option(0.06, "--lambda", min=0.0, max=1.0, help="Weight of R_hat in r*."),
+    epochs: int = typer.Option(3, min=1),
+    updates_per_epoch: int = typer.Option(10_000, min=1),
+    normalisation: str = typer.Option("buffer", help="R_hat normalised over the 'buffer' or its "
+                                                     "'preferences' states."),
+    val_episodes: int = typer.Option(100, min=1, help="Validation scenes for the epoch choice."),
+    eval_episodes: int = typer.Option(100, min=1),
+    eval_seed: int = typer.Option(2026),
+    seed: int = typer.Option(0),
+) -> None:
+    """Relabel the buffer with r* = lambda R_hat + (1 - lambda) r and align by batch TD3 updates."""
+    from enquery import paths
+    from enquery.align.job import run_align
+    from enquery.align.trainer import AlignConfig
+
+    cfg = AlignConfig(lam=lam, epochs=epochs, updates_per_epoch=updates_per_epoch,
+                      normalisation=normalisation, val_episodes=val_episodes, seed=seed)
+    result = run_align(policy or paths.RAW_POLICY,
+                       buffer or str(paths.DATASETS / "pi_raw_replay_buffer"), reward_model, out,
+                       cfg, eval_seed=eval_seed, eval_episodes=eval_episodes,
+                       command=command_line())
+    typer.echo(json.dumps({"best_epoch": result["best_epoch"], **result["evaluation"]}, indent=2))
+
+
+@app.command("alignment-table")
+def alignment_table(
+    out: Path = typer.Option(..., help="Folder for table.md, table.json, cells and policies."),
+    repeats: int = typer.Option(10, min=1, help="Alignment runs per configuration."),
+    queries: str = typer.Option("15,60", help="Comma-separated N_Q values."),
+    epochs: int = typer.Option(4, min=1),
+    updates_per_epoch: int = typer.Option(2_500, min=1),
+    val_episodes: int = typer.Option(50, min=1),
+    eval_episodes: int = typer.Option(100, min=1),
+    runs_per_task: int = typer.Option(5, min=1, help="Runs batched in one process."),
+    seed: int = typer.Option(0),
+    workers: int = typer.Option(0, help="Processes (0 = one per core)."),
+    ray: str = typer.Option(None, help="Ray cluster address (needs the 'ray' extra)."),
+) -> None:
+    """Paper Table II: EnQ/BL at each N_Q aligned --repeats times, and RAW (resumable)."""
+    from enquery import paths
+    from enquery.align.trainer import AlignConfig
+    from enquery.experiments.alignment_table import TableConfig, render_markdown, run_table
+
+    cfg = TableConfig(queries=tuple(int(q) for q in queries.split(",")), repeats=repeats,
+                      runs_per_task=runs_per_task, eval_episodes=eval_episodes, seed=seed,
+                      align=AlignConfig(epochs=epochs, updates_per_epoch=updates_per_epoch,
+                                        val_episodes=val_episodes, seed=seed))
+    table = run_table(out, cfg, paths.RAW_POLICY, str(paths.DATASETS / "pi_raw_replay_buffer"),
+                      paths.DATASETS, workers=workers or None, ray_address=ray)
+    typer.echo(render_markdown(table))

@@ -1,0 +1,115 @@
+"""Alignment by relabelling: the formula, lambda = 0, bad input, the table summary."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from enquery import paths
+from enquery.agents.policy_io import load_policy
+from enquery.align.job import run_align
+from enquery.align.relabel import RelabelledBuffer, learned_rewards, load_buffer, mix_rewards
+from enquery.align.trainer import AlignConfig, align_policies
+from enquery.evaluate.runner import evaluate_policy
+from enquery.reward.model import RewardModel, RewardNet, RewardNetConfig
+
+
+def toy_buffer(n: int = 6, obs_dim: int = 34) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(0)
+    return {"observation": rng.normal(size=(n, obs_dim)).astype(np.float32),
+            "next_observation": rng.normal(size=(n, obs_dim)).astype(np.float32),
+            "action": rng.uniform(-1, 1, (n, 2)).astype(np.float32),
+            "reward": np.arange(n, dtype=np.float32),
+            "done": np.array([0, 0, 1, 0, 0, 1], dtype=bool)[:n],
+            "timeout": np.array([0, 0, 0, 0, 0, 1], dtype=bool)[:n]}
+
+
+def test_mix_rewards_is_the_papers_formula() -> None:
+    task = np.array([1.0, -1.2, 20.0, 0.0])
+    learned = np.array([0.5, 2.0, -1.0, 3.0])
+    out = mix_rewards(task, learned, 0.06)
+    assert np.allclose(out, [0.06 * 0.5 + 0.94 * 1.0, 0.06 * 2.0 - 0.94 * 1.2,
+                             -0.06 + 0.94 * 20.0, 0.18])
+    assert np.array_equal(mix_rewards(task, learned, 0.0), task)
+    with pytest.raises(ValueError, match="lambda"):
+        mix_rewards(task, learned, 1.5)
+
+
+def test_relabelled_toy_buffer_samples_each_runs_rewards() -> None:
+    arrays = toy_buffer()
+    net = RewardNet(RewardNetConfig())
+    model = RewardModel([net], [0.0], [1.0], {})
+    r_hat = learned_rewards(model, arrays["observation"], arrays["action"], "preferences")
+    with torch.no_grad():
+        direct = net(torch.from_numpy(arrays["observation"]), torch.from_numpy(arrays["action"]))
+    assert np.allclose(r_hat, direct.numpy(), atol=1e-6)
+    normed = learned_rewards(model, arrays["observation"], arrays["action"], "buffer")
+    assert abs(normed.mean()) < 1e-6 and abs(normed.std() - 1) < 1e-6
+    columns = np.stack([mix_rewards(arrays["reward"], normed, lam) for lam in (0.0, 0.5)])
+    buffer = RelabelledBuffer(arrays, columns)
+    batch = buffer.sample(np.random.default_rng(1), 32)
+    assert batch.rewards.shape == (2, 32, 1)
+    obs = batch.observations.numpy()
+    for run in range(2):
+        idx = [int(np.flatnonzero((arrays["observation"] == o).all(1))[0]) for o in obs[run]]
+        assert np.allclose(batch.rewards[run, :, 0].numpy(), columns[run][idx], atol=1e-5)
+        # Time limits bootstrap: only terminal, non-timeout transitions are done.
+        assert np.array_equal(batch.dones[run, :, 0].numpy(), [float(i == 2) for i in idx])
+
+
+def test_reward_model_of_other_observation_size_fails_before_any_work(tmp_path: Path) -> None:
+    model = RewardModel([RewardNet(RewardNetConfig(obs_dim=20))], [0.0], [1.0], {})
+    model.save(tmp_path / "rm20", card="# test\n")
+    with pytest.raises(ValueError, match=r"rm20/config\.json.*size 20.*size 34"):
+        run_align(paths.RAW_POLICY, str(paths.DATASETS / "pi_raw_replay_buffer"), tmp_path / "rm20",
+                  tmp_path / "out", AlignConfig(epochs=1, updates_per_epoch=1, val_episodes=1))
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.slow
+def test_lambda_zero_changes_nothing_material() -> None:
+    """With lambda = 0 the relabelled buffer is pi_raw's own, and a few hundred TD3 updates on
+    it keep the success rate (30 scenes; a broken update drives it far down)."""
+    raw = load_policy(paths.RAW_POLICY)
+    arrays, _, _ = load_buffer(str(paths.DATASETS / "pi_raw_replay_buffer"))
+    scenes = 30
+    before, _ = evaluate_policy(raw.act, raw.env_config, 2026, scenes)
+    rewards = mix_rewards(arrays["reward"], np.zeros(len(arrays["reward"])), 0.0)
+    cfg = AlignConfig(lam=0.0, epochs=1, updates_per_epoch=300, val_episodes=5)
+    runs, _ = align_policies(raw, RelabelledBuffer(arrays, rewards[None]), cfg, progress=False)
+    raw.model.policy.load_state_dict(runs[0].state)
+    after, _ = evaluate_policy(raw.act, raw.env_config, 2026, scenes)
+    assert before.success_rate >= 0.9
+    assert after.success_rate >= before.success_rate - 0.1
+    assert runs[0].best_epoch == 1 and len(runs[0].history) == 1
+
+
+def test_table_summary_marks_and_means(tmp_path: Path) -> None:
+    from enquery.experiments.alignment_table import TableConfig, render_markdown, summarise
+
+    rng = np.random.default_rng(0)
+
+    def cell(method: str, n: int, mean: float, runs: int) -> dict:
+        rows = []
+        for r in range(runs):
+            d = rng.normal(mean, 0.3, 100)
+            rows.append({"repeat": r, "best_epoch": 1, "episode_min_human_distance": d.tolist(),
+                         "evaluation": {"min_human_distance": float(d.mean()), "success_rate": 0.9,
+                                        "collision_rate": 0.05, "timeout_rate": 0.05,
+                                        "path_length": 5.0}})
+        return {"method": method, "queries": n, "runs": rows}
+
+    for name, data in {"EnQ-15": cell("EnQ", 15, 3.0, 2), "EnQ-60": cell("EnQ", 60, 2.99, 2),
+                       "BL-15": cell("BL", 15, 1.0, 2), "BL-60": cell("BL", 60, 1.0, 2),
+                       "RAW": cell("RAW", 0, 1.2, 1)}.items():
+        (tmp_path / f"{name}.json").write_text(json.dumps(data))
+    table = summarise(tmp_path, TableConfig())
+    rows = {r["name"]: r for r in table["rows"]}
+    assert rows["BL-15"]["significance"] == "***" and rows["RAW"]["significance"] == "***"
+    assert rows["EnQ-60"]["p_value"] > 0.05
+    assert abs(rows["EnQ-15"]["min_human_distance"] - 3.0) < 0.1
+    assert "| EnQ-15 |" in render_markdown(table)
