@@ -14,6 +14,7 @@ import numpy as np
 
 from enquery.envs.config import EnvConfig
 from enquery.envs.geometry import disc_box_distance, path_touches_itself, polar, unicycle_step
+from enquery.envs.lidar import planar_lidar
 from enquery.envs.scene import Scene, validate_scene
 from enquery.envs.world import RoomKey, WorldPool, min_pool, room_key
 
@@ -42,11 +43,19 @@ class StepInfo:
         }
 
 
+LIDAR_BACKENDS = ("pybullet", "planar")
+
+
 class NavBatch:
     """Robots navigating scenes. Robots that finished stay put and get zero reward."""
 
-    def __init__(self, config: EnvConfig | None = None) -> None:
+    def __init__(self, config: EnvConfig | None = None, lidar: str = "pybullet") -> None:
+        """``lidar``: "pybullet" (the reference) or "planar" (:mod:`enquery.envs.lidar`, exact
+        2D casting in numpy, for many robots in one scene)."""
+        if lidar not in LIDAR_BACKENDS:
+            raise ValueError(f"lidar backend must be one of {LIDAR_BACKENDS}, got {lidar!r}")
         self.config = config or EnvConfig()
+        self.lidar_backend = lidar
         self.worlds = WorldPool(self.config)
         self.size = 0
 
@@ -64,7 +73,8 @@ class NavBatch:
         b = self.size = len(scenes)
         groups: dict[RoomKey, list[int]] = {}
         for i, (scene, key) in enumerate(zip(scenes, keys, strict=True)):
-            self.worlds.room(scene)
+            if self.lidar_backend == "pybullet":
+                self.worlds.room(scene)
             groups.setdefault(key, []).append(i)
         self._groups = {key: np.array(members) for key, members in groups.items()}
         start = np.array([s.start for s in scenes], dtype=float)
@@ -104,11 +114,13 @@ class NavBatch:
         position[rows] = np.arange(rows.size)
         for key, members in self._groups.items():
             members = members[mask[members]]
-            if members.size:
-                ranges = self.worlds.rooms[key].raw_lidar(
-                    self.x[members], self.y[members], self.heading[members]
-                )
-                out[position[members]] = ranges
+            if not members.size:
+                continue
+            pose = self.x[members], self.y[members], self.heading[members]
+            if self.lidar_backend == "planar":
+                out[position[members]] = planar_lidar(self.scenes[members[0]], self.config, *pose)
+            else:
+                out[position[members]] = self.worlds.rooms[key].raw_lidar(*pose)
         return out
 
     def _observe(self, rows: np.ndarray) -> None:

@@ -1,0 +1,57 @@
+"""A second lidar backend: exact 2D ray casting against the scene's cubes and human in numpy.
+
+The lidar plane (height 0.25 m) cuts every cube (edge >= 0.5 m, standing on the floor) in its
+square footprint and the human's cylinder in a circle, so planar ray casting is exact; it agrees
+with pybullet's ``rayTestBatch`` to float precision (tested). pybullet stays the reference and
+the default; this backend serves jobs that cast millions of rays in one scene (stream plots),
+where pybullet's ~1 us per ray is the floor.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from enquery.envs.config import EnvConfig
+from enquery.envs.scene import Scene
+
+
+def ray_offsets(config: EnvConfig) -> np.ndarray:
+    """Ray angles relative to the heading: ray 0 points backwards, rays go anticlockwise."""
+    n = config.lidar_raw_rays
+    return np.arange(n) * (2 * math.pi / n) - math.pi
+
+
+def planar_lidar(scene: Scene, config: EnvConfig, x: np.ndarray, y: np.ndarray,
+                 heading: np.ndarray) -> np.ndarray:
+    """Ranges in metres (N, raw_rays) for robots at (x, y, heading) in ``scene``."""
+    reach = config.lidar_range
+    angles = heading[:, None] + ray_offsets(config)[None, :]
+    dx, dy = np.cos(angles), np.sin(angles)
+    ox, oy = x[:, None], y[:, None]
+    best = np.full(angles.shape, reach)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for o in scene.obstacles:
+            c, s = math.cos(o.yaw), math.sin(o.yaw)
+            # Ray origin and direction in the box frame, then the slab test on both axes.
+            lx, ly = c * (ox - o.x) + s * (oy - o.y), -s * (ox - o.x) + c * (oy - o.y)
+            ldx, ldy = c * dx + s * dy, -s * dx + c * dy
+            t_near = np.full(angles.shape, -np.inf)
+            t_far = np.full(angles.shape, np.inf)
+            for p, d in ((lx, ldx), (ly, ldy)):
+                t1, t2 = (-o.half_size - p) / d, (o.half_size - p) / d
+                parallel = d == 0
+                inside = np.abs(p) <= o.half_size
+                lo = np.where(parallel, np.where(inside, -np.inf, np.inf), np.minimum(t1, t2))
+                hi = np.where(parallel, np.where(inside, np.inf, -np.inf), np.maximum(t1, t2))
+                t_near, t_far = np.maximum(t_near, lo), np.minimum(t_far, hi)
+            hit = (t_far >= t_near) & (t_far >= 0)
+            best = np.where(hit, np.minimum(best, np.maximum(t_near, 0.0)), best)
+        hx, hy = ox - scene.human[0], oy - scene.human[1]
+        b = dx * hx + dy * hy
+        disc = b * b - (hx * hx + hy * hy - config.human_radius**2)
+        t = -b - np.sqrt(np.maximum(disc, 0.0))
+        hit = (disc >= 0) & (t >= 0)
+        best = np.where(hit, np.minimum(best, t), best)
+    return best
