@@ -58,3 +58,23 @@ def streamplot(
         fields[name or Path(folder).name] = flow_field(loaded.act, room, config, spec)  # type: ignore[arg-type]
     plot_stream_plots(fields, room, config, out)  # type: ignore[arg-type]
     typer.echo(f"wrote {out} ({len(fields)} panels, {time.perf_counter() - t0:.1f} s)")
+
+
+@app.command()
+def record(
+    source: str = typer.Argument(..., help="Policy or ensemble folder, or DATASET[@vNNNN] "
+                                           "(trajectory pool, query pairs or labels)."),
+    out: Path = typer.Option(Path("recording.rrd"), help="The .rrd file to write."),
+    episodes: int = typer.Option(10, min=1, help="Episodes (or query pairs) to record."),
+    seed: int = typer.Option(2026, help="Evaluation scenes for policy rollouts."),
+    reward_model: Path = typer.Option(None, "--reward-model", help="Also log R_hat per step."),
+    streamplot: bool = typer.Option(False, help="Also log the stream plot (policies)."),
+    spawn: bool = typer.Option(False, help="Open the rerun viewer on the file."),
+) -> None:
+    """Write a rerun recording of rollouts, query pairs or a stream plot (view: rerun FILE)."""
+    from enquery.viz.record_job import run_record
+
+    result = run_record(source, out, episodes=episodes, seed=seed, reward_model=reward_model,
+                        streamplot=streamplot, spawn=spawn)
+    typer.echo(f"wrote {result['out']} ({result['kind']}, {len(result['entities'])} entities); "
+               f"open it with: rerun {result['out']}")

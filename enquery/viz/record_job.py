@@ -1,0 +1,90 @@
+"""The record job: turn a policy, an ensemble or a published dataset into a rerun recording."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from enquery.datasets.replay_buffer import DatasetError
+from enquery.datasets.versions import open_version
+
+
+def _kind(source: Path, version: str | None) -> str:
+    config = source / "config.json"
+    if config.is_file():
+        try:
+            return str(json.loads(config.read_text()).get("kind", ""))
+        except json.JSONDecodeError as exc:
+            raise DatasetError(f"{config}: not valid JSON ({exc})") from exc
+    if (source / "versions").is_dir():
+        return str(open_version(source, version).manifest.get("kind", ""))
+    raise DatasetError(f"{source}: neither a checkpoint folder (config.json) nor a versioned "
+                       "dataset (versions/)")
+
+
+def run_record(source: str, out: Path, episodes: int = 10, seed: int = 2026,
+               reward_model: Path | None = None, streamplot: bool = False,
+               spawn: bool = False) -> dict[str, Any]:
+    """Write ``out`` (.rrd) from SOURCE = policy / ensemble folder or DATASET[@vNNNN]."""
+    from enquery.datasets.pool import POOL_KIND, read_pool
+    from enquery.queries.dataset import LABEL_KIND, QUERY_KIND, read_labels, read_queries
+    from enquery.viz.recording import log_flow_field, log_query_pair, log_rollouts, recording
+
+    path_text, _, version = source.partition("@")
+    path = Path(path_text)
+    kind = _kind(path, version or None)
+    score = None
+    if reward_model is not None:
+        from enquery.reward.model import RewardModel
+
+        score = RewardModel.load(reward_model).score
+    logged: list[str] = []
+    with recording(out, name=f"enquery:{path.name}", spawn=spawn) as rec:
+        if kind in ("td3-policy", "td3-ensemble"):
+            from enquery.agents.ensemble.io import load_ensemble
+            from enquery.agents.policy_io import load_policy
+            from enquery.envs.scene import evaluation_scenes
+            from enquery.rollouts.rollout import rollout
+
+            members = (load_ensemble(path)[0] if kind == "td3-ensemble" else [load_policy(path)])
+            config = members[0].env_config
+            scenes = evaluation_scenes(seed, episodes, config)
+            for m, member in enumerate(members):
+                root = f"member_{m}" if len(members) > 1 else "episodes"
+                logged += log_rollouts(rec, rollout(member.act, scenes, config), config, score, root)
+            if streamplot:
+                from enquery.explain.flow_field import flow_field
+
+                field = flow_field(members[0].act, scenes[0], config)
+                log_flow_field(rec, "streamplot", field, scenes[0], config)
+                logged.append("streamplot")
+        elif kind == POOL_KIND:
+            pool, _v = read_pool(path, version or None)
+            config = _pool_config(pool)
+            logged += log_rollouts(rec, pool[:episodes], config, score)
+        elif kind in (QUERY_KIND, LABEL_KIND):
+            queries = (read_labels(path, version or None).queries if kind == LABEL_KIND
+                       else read_queries(path, version or None))
+            config = _pool_config(queries.pool)
+            for pair in queries.pairs[:episodes]:
+                log_query_pair(rec, pair.query_id, queries.segment(pair.a),
+                               queries.segment(pair.b), config, score)
+                logged.append(f"query_{pair.query_id}")
+        else:
+            raise DatasetError(f"{path}: cannot record a {kind!r}")
+    return {"out": str(out), "kind": kind, "entities": logged}
+
+
+def _pool_config(pool: list[Any]) -> Any:
+    from enquery.envs.config import EnvConfig
+
+    if not pool:
+        raise DatasetError("the dataset holds no trajectories")
+    # Pools store normalised observations; their env settings are the defaults this package
+    # was trained with (obs size checked).
+    config = EnvConfig()
+    if pool[0].observations.shape[1] != config.obs_dim:
+        raise DatasetError(f"observations of size {pool[0].observations.shape[1]}, expected "
+                           f"{config.obs_dim}")
+    return config
