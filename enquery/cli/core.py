@@ -275,6 +275,7 @@ def ensemble_grid_command(
     seed: int = typer.Option(0),
     eval_episodes: int = typer.Option(50, min=1),
     workers: int = typer.Option(0, help="Processes (0 = one per core)."),
+    ray: str = typer.Option(None, help="Ray cluster address (needs the 'ray' extra)."),
 ) -> None:
     """Paper figure a1: diversity and success rate over kappa x T (parallel over cores)."""
     from enquery import paths
@@ -282,7 +283,8 @@ def ensemble_grid_command(
 
     result = run_grid(paths.RAW_POLICY, paths.RAW_REPLAY_BUFFER, out,
                       [float(k) for k in kappas.split(",")], [int(t) for t in steps.split(",")],
-                      seed=seed, eval_episodes=eval_episodes, workers=workers or None)
+                      seed=seed, eval_episodes=eval_episodes, workers=workers or None,
+                      ray_address=ray)
     for row in result["rows"]:
         typer.echo(f"kappa {row['kappa']:<7} T {row['steps']:>6}: diversity "
                    f"{row['diversity']:.3f}, SR {row['success_rate']:.2f}")

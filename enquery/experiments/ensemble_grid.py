@@ -8,9 +8,6 @@ same seed), so the grid costs one run per kappa. Runs go in parallel over a proc
 from __future__ import annotations
 
 import json
-import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -24,10 +21,11 @@ from enquery.agents.ensemble.train import EnsembleConfig, action_diversity, trai
 from enquery.agents.policy_io import load_policy
 from enquery.datasets.replay_buffer import read_replay_buffer
 from enquery.evaluate.runner import evaluate_policy
+from enquery.experiments.parallel import run_tasks
 
 
-def _grid_cell(args: tuple[str, str, float, list[int], int, int, int]) -> list[dict[str, Any]]:
-    raw_dir, buffer_path, kappa, steps, seed, eval_seed, eval_episodes = args
+def _grid_cell(raw_dir: str, buffer_path: str, kappa: float, steps: list[int], seed: int,
+               eval_seed: int, eval_episodes: int) -> list[dict[str, Any]]:
     raw = load_policy(Path(raw_dir))
     buffer, _ = read_replay_buffer(Path(buffer_path))
     states = diversity_states(buffer, 1000, seed)
@@ -53,7 +51,7 @@ def _grid_cell(args: tuple[str, str, float, list[int], int, int, int]) -> list[d
 
 def run_grid(raw_dir: Path, buffer_path: Path, out: Path, kappas: list[float], steps: list[int],
              seed: int = 0, eval_seed: int = 2026, eval_episodes: int = 50,
-             workers: int | None = None) -> dict[str, Any]:
+             workers: int | None = None, ray_address: str | None = None) -> dict[str, Any]:
     from tqdm import tqdm
 
     # Each kappa run is saved as it finishes, so a killed grid restarted with the same
@@ -67,14 +65,12 @@ def run_grid(raw_dir: Path, buffer_path: Path, out: Path, kappas: list[float], s
     todo = [k for k in kappas if not cell_file(k).exists()]
     jobs = {k: (str(raw_dir), str(buffer_path), k, sorted(steps), seed, eval_seed, eval_episodes)
             for k in todo}
-    workers = workers or os.cpu_count() or 1
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-        futures = {pool.submit(_grid_cell, job): k for k, job in jobs.items()}
-        for future in tqdm(as_completed(futures), total=len(futures), desc="kappa runs"):
-            path = cell_file(futures[future])
-            tmp = path.with_suffix(".tmp")
-            tmp.write_text(json.dumps(future.result(), indent=1))
-            tmp.replace(path)
+    done = run_tasks(_grid_cell, dict(jobs), workers, ray_address)  # type: ignore[arg-type]
+    for kappa, rows_of_kappa in tqdm(done, total=len(jobs), desc="kappa runs"):
+        path = cell_file(float(kappa))
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(rows_of_kappa, indent=1))
+        tmp.replace(path)
     rows: list[dict[str, Any]] = []
     for k in kappas:
         rows.extend(json.loads(cell_file(k).read_text()))
