@@ -1,0 +1,67 @@
+"""The main job end to end on the tiny preset; kill-and-resume; start from published labels."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from enquery import paths
+from enquery.pipeline.config import preset
+from enquery.pipeline.run import Interrupted, run_pipeline
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("pipe") / "run"
+    result = run_pipeline(out, preset("tiny"), progress=False)
+    assert result["skipped"] == []
+    return out
+
+
+@pytest.mark.slow
+def test_tiny_pipeline_writes_every_artefact(uninterrupted: Path) -> None:
+    report = (uninterrupted / "report.md").read_text()
+    for row in ("| RAW |", "| EnQ |", "| BL |"):
+        assert row in report
+    for name in ("streamplots.png", "trajectories.png", "recording.rrd"):
+        assert (uninterrupted / name).stat().st_size > 1000, name
+    evaluation = json.loads((uninterrupted / "evaluation.json").read_text())
+    assert set(evaluation["policies"]) == {"RAW", "EnQ", "BL"} and evaluation["episodes"] == 6
+    for name in ("enq_pool", "enq_queries", "enq_labels", "bl_pool", "bl_queries", "bl_labels"):
+        assert (uninterrupted / "datasets" / name / "LATEST").read_text().strip() == "v0001"
+    for name in ("reward_EnQ", "reward_BL", "aligned_EnQ", "aligned_BL"):
+        assert (uninterrupted / "models" / name / "model.safetensors").is_file()
+        assert (uninterrupted / "models" / name / "README.md").read_text().startswith("---")
+
+
+@pytest.mark.slow
+def test_killed_pipeline_resumes_to_the_same_results(uninterrupted: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    with pytest.raises(Interrupted):
+        run_pipeline(out, preset("tiny"), stop_after="enq_labels", progress=False)
+    assert not (out / "evaluation.json").exists()
+    # A half-written later stage (as a kill would leave) is cleaned and redone.
+    (out / "datasets" / "bl_labels").mkdir(parents=True)
+    (out / "datasets" / "bl_labels" / "junk").write_text("partial")
+    result = run_pipeline(out, preset("tiny"), progress=False)
+    assert result["skipped"] == ["enq_queries", "bl_queries", "enq_labels"]
+    assert "bl_labels" in result["ran"] and not (out / "datasets/bl_labels/junk").exists()
+    again = json.loads((out / "evaluation.json").read_text())
+    assert again == json.loads((uninterrupted / "evaluation.json").read_text())
+    # Finished: a third run does nothing.
+    assert run_pipeline(out, preset("tiny"), progress=False)["ran"] == []
+
+
+@pytest.mark.slow
+def test_pipeline_from_published_preferences(tmp_path: Path) -> None:
+    labels = f"{paths.DATASETS / 'enq_labels_oracle'}@v0001"
+    result = run_pipeline(tmp_path / "run", preset("tiny"), preferences=labels, progress=False)
+    assert "enq_queries" not in result["ran"] and "reward_PREF" in result["ran"]
+    assert "| PREF |" in (tmp_path / "run" / "report.md").read_text()
+
+
+def test_unknown_preset_is_named() -> None:
+    with pytest.raises(ValueError, match="unknown preset 'huge'"):
+        preset("huge")
