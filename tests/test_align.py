@@ -113,3 +113,24 @@ def test_table_summary_marks_and_means(tmp_path: Path) -> None:
     assert rows["EnQ-60"]["p_value"] > 0.05
     assert abs(rows["EnQ-15"]["min_human_distance"] - 3.0) < 0.1
     assert "| EnQ-15 |" in render_markdown(table)
+
+
+@pytest.mark.slow
+def test_tiny_table_end_to_end_and_resume(tmp_path: Path) -> None:
+    from enquery.experiments.alignment_table import TableConfig, run_table
+
+    cfg = TableConfig(queries=(4,), repeats=2, runs_per_task=2, eval_episodes=4,
+                      align=AlignConfig(epochs=2, updates_per_epoch=10, val_episodes=3))
+    args = (tmp_path, cfg, paths.RAW_POLICY, str(paths.DATASETS / "pi_raw_replay_buffer"),
+            paths.DATASETS)
+    table = run_table(*args, workers=1, progress=False, figures=False)
+    assert [r["name"] for r in table["rows"]] == ["EnQ-4", "BL-4", "RAW"]
+    assert all(r["runs"] == (1 if r["name"] == "RAW" else 2) for r in table["rows"])
+    assert (tmp_path / "policies" / "EnQ-4_r1" / "model.safetensors").is_file()
+    cells = sorted(p.name for p in (tmp_path / "cells" / cfg.key()).glob("*.json"))
+    assert cells == ["BL-4_r0-1.json", "EnQ-4_r0-1.json", "RAW.json", "config.json"]
+    stamp = {p: p.stat().st_mtime_ns for p in (tmp_path / "cells" / cfg.key()).glob("*.json")
+             if p.name != "config.json"}
+    again = run_table(*args, workers=1, progress=False, figures=False)  # resumes: nothing to do
+    assert again == table
+    assert all(p.stat().st_mtime_ns == t for p, t in stamp.items())

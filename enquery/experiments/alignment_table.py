@@ -114,7 +114,7 @@ def _raw_task(raw_dir: str, cfg_dict: dict[str, Any]) -> dict[str, Any]:
 
 def run_table(out: Path, cfg: TableConfig, raw_dir: Path, buffer: str, datasets_root: Path,
               workers: int | None = None, ray_address: str | None = None,
-              progress: bool = True) -> dict[str, Any]:
+              progress: bool = True, figures: bool = True) -> dict[str, Any]:
     from tqdm import tqdm
 
     from enquery.experiments.parallel import run_tasks
@@ -146,6 +146,10 @@ def run_table(out: Path, cfg: TableConfig, raw_dir: Path, buffer: str, datasets_
     out.mkdir(parents=True, exist_ok=True)
     (out / "table.json").write_text(json.dumps(table, indent=2) + "\n")
     (out / "table.md").write_text(render_markdown(table) + "\n")
+    if figures:
+        from enquery.experiments.alignment_figures import write_figures
+
+        write_figures(out, raw_dir, [f"{m}-{n}" for m, n in configurations(cfg)], cfg.eval_seed)
     return table
 
 
