@@ -152,3 +152,36 @@ def test_train_ensemble_smoke_members_diverge():
     obs = torch.as_tensor(buffer["observation"][:100]).expand(3, -1, -1)
     assert action_diversity(ens.act(obs).numpy()) > 0  # own envs, noise and batches
     assert sum(info["episodes"][k] for k in ("success", "collision", "timeout")) >= 0
+
+
+def test_member_selection_keeps_each_members_best_snapshot():
+    from enquery.agents.ensemble.selection import BestMembers, SelectionConfig, member_policy
+    from enquery.agents.ensemble.train import EnsembleConfig, train_ensemble
+    from enquery.agents.policy_io import LoadedPolicy
+    from enquery.evaluate.runner import evaluate_policy
+
+    rng = np.random.default_rng(0)
+    td3 = TD3Config(buffer_size=10, batch_size=32, train_freq=16)
+    raw = LoadedPolicy(build_model(CFG, td3, seed=5), CFG, td3, {})
+    n = 100
+    buffer = {
+        "observation": rng.uniform(0, 1, (n, CFG.obs_dim)).astype(np.float32),
+        "action": rng.uniform(-1, 1, (n, 2)).astype(np.float32),
+        "reward": rng.normal(size=n).astype(np.float32),
+        "next_observation": rng.uniform(0, 1, (n, CFG.obs_dim)).astype(np.float32),
+        "done": rng.random(n) < 0.05, "timeout": np.zeros(n, dtype=bool),
+    }
+    best = BestMembers(SelectionConfig(every=16, episodes=3, seed=7), CFG)
+    ens, _ = train_ensemble(raw, buffer, EnsembleConfig(members=2, steps=32, seed=1),
+                            GMDRConfig(), progress=False, on_step=best)
+    record = best.record()
+    assert [c["step"] for c in record["curve"]] == [16, 32]
+    for i in range(2):
+        rates = [c["success_rate"][i] for c in record["curve"]]
+        assert record["best_validation_success"][i] == max(rates)
+        # Ties go to the later snapshot.
+        assert record["best_step"][i] == max(16 * (k + 1) for k, r in enumerate(rates) if r == max(rates))
+    best.apply(ens)
+    for i in range(2):
+        result, _ = evaluate_policy(member_policy(ens, i), CFG, 7, 3)
+        assert result.success_rate == record["best_validation_success"][i]

@@ -58,7 +58,7 @@ def ensemble_card(settings: dict[str, Any], evaluation: dict[str, Any], command:
         hyperparameters={**settings["gmdr"], **settings["ensemble"],
                          "wall_s": settings["training"]["wall_s"]},
         sections={
-            "Evaluation": (
+            "Per-member evaluation": (
                 f"Deterministic members on {evaluation['episodes']} scenes of seed "
                 f"{evaluation['seed']}; action diversity = mean over members i of "
                 f"sum_(j != i) |a_i - a_j|^2 on {evaluation['diversity_states']} states sampled "
