@@ -50,7 +50,7 @@ def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, comman
         title="EnQuery preference-aligned TD3 policy",
         summary=("pi_raw aligned to a learned Bradley-Terry reward by replay-buffer relabelling "
                  "(de Heuvel et al., RO-MAN 2024, section Policy Alignment)."),
-        tags=["td3", "aligned", "rlhf"], datasets=[meta["buffer"]], metrics=metrics,
+        tags=["td3", "aligned", "preference-alignment"], datasets=[meta["buffer"]], metrics=metrics,
         command=command, hyperparameters={**cfg, "wall_s": round(meta["wall_s"], 1)},
         sections=sections))
 
