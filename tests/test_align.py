@@ -117,12 +117,12 @@ def test_table_summary_marks_and_means(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_tiny_table_end_to_end_and_resume(tmp_path: Path) -> None:
-    from enquery.experiments.alignment_table import TableConfig, run_table
+    from enquery.experiments.alignment_table import TableConfig, published_labels, run_table
 
     cfg = TableConfig(queries=(4,), repeats=2, runs_per_task=2, eval_episodes=4,
                       align=AlignConfig(epochs=2, updates_per_epoch=10, val_episodes=3))
     args = (tmp_path, cfg, paths.RAW_POLICY, str(paths.DATASETS / "pi_raw_replay_buffer"),
-            paths.DATASETS)
+            published_labels(paths.DATASETS))
     table = run_table(*args, workers=1, progress=False, figures=False)
     assert [r["name"] for r in table["rows"]] == ["EnQ-4", "BL-4", "RAW"]
     assert all(r["runs"] == (1 if r["name"] == "RAW" else 2) for r in table["rows"])

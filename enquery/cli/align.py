@@ -58,12 +58,17 @@ def alignment_table(
     """Paper Table II: EnQ/BL at each N_Q aligned --repeats times, and RAW (resumable)."""
     from enquery import paths
     from enquery.align.trainer import AlignConfig
-    from enquery.experiments.alignment_table import TableConfig, render_markdown, run_table
+    from enquery.experiments.alignment_table import (
+        TableConfig,
+        published_labels,
+        render_markdown,
+        run_table,
+    )
 
     cfg = TableConfig(queries=tuple(int(q) for q in queries.split(",")), repeats=repeats,
                       runs_per_task=runs_per_task, eval_episodes=eval_episodes, seed=seed,
                       align=AlignConfig(epochs=epochs, updates_per_epoch=updates_per_epoch,
                                         val_episodes=val_episodes, seed=seed))
     table = run_table(out, cfg, paths.RAW_POLICY, str(paths.DATASETS / "pi_raw_replay_buffer"),
-                      paths.DATASETS, workers=workers or None, ray_address=ray)
+                      published_labels(paths.DATASETS), workers=workers or None, ray_address=ray)
     typer.echo(render_markdown(table))

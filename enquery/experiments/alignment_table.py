@@ -112,7 +112,12 @@ def _raw_task(raw_dir: str, cfg_dict: dict[str, Any]) -> dict[str, Any]:
         "outcomes": [t.outcome for t in trajectories]}]}
 
 
-def run_table(out: Path, cfg: TableConfig, raw_dir: Path, buffer: str, datasets_root: Path,
+def published_labels(datasets_root: Path) -> dict[str, str]:
+    """The label dataset of each method among the published datasets."""
+    return {m: str(datasets_root / name) for m, name in METHODS.items()}
+
+
+def run_table(out: Path, cfg: TableConfig, raw_dir: Path, buffer: str, labels: dict[str, str],
               workers: int | None = None, ray_address: str | None = None,
               progress: bool = True, figures: bool = True) -> dict[str, Any]:
     from tqdm import tqdm
@@ -131,8 +136,8 @@ def run_table(out: Path, cfg: TableConfig, raw_dir: Path, buffer: str, datasets_
             repeats = list(range(start, min(start + cfg.runs_per_task, cfg.repeats)))
             key = f"{method}-{n}_r{repeats[0]}-{repeats[-1]}"
             if not (cells / f"{key}.json").exists():
-                labels = str(datasets_root / METHODS[method])
-                tasks[key] = (method, n, repeats, labels, str(raw_dir), buffer, cfg_dict, str(out))
+                tasks[key] = (method, n, repeats, labels[method], str(raw_dir), buffer, cfg_dict,
+                              str(out))
     bar = tqdm(total=len(tasks), desc="table tasks", disable=not progress)
     for done, result in run_tasks(_dispatch, {k: (k, *v) for k, v in tasks.items()}, workers,
                                   ray_address):

@@ -25,6 +25,10 @@ class PipelineConfig:
     stream_size: float = 12.0
     stream_max_steps: int = 500
     record_episodes: int = 4
+    # Table II (EnQ/BL at each N_Q, repeated) on this run's own label datasets.
+    table: bool = False
+    table_queries: tuple[int, ...] = (15, 60)
+    table_repeats: int = 10
     # --from-scratch with the paper preset: train pi_raw and the ensemble first.
     raw_steps: int = 80_000
     ensemble_steps: int = 25_000
@@ -41,7 +45,8 @@ PRESETS: dict[str, PipelineConfig] = {
         record_episodes=1, raw_steps=200, ensemble_steps=64),
     "quick": PipelineConfig(),
     "paper": PipelineConfig(
-        name="paper", align=AlignConfig(epochs=3, updates_per_epoch=10_000, val_episodes=100)),
+        name="paper", enq_queries=200, bl_queries=200,
+        align=AlignConfig(epochs=3, updates_per_epoch=10_000, val_episodes=100), table=True),
 }
 
 

@@ -26,6 +26,10 @@ def write_report(run_dir: Path, cfg: PipelineConfig, names: list[str]) -> Path:
     datasets = sorted(str(p.relative_to(run_dir)) for p in (run_dir / "datasets").glob("*")
                       ) if (run_dir / "datasets").is_dir() else []
     a = cfg.align
+    table_md = run_dir / "table" / "table.md"
+    table = ("\n## Table II (repeated alignment per configuration)\n\n" + table_md.read_text()
+             + "\n![c2](table/c2_trajectories.png)\n\n![c1](table/c1_streamplots.png)\n"
+             if table_md.is_file() else "")
     text = f"""# EnQuery pipeline report (preset `{cfg.name}`, seed {cfg.seed})
 
 RAW is the shipped pi_raw; each other row is pi_raw aligned with a reward model learned from
@@ -38,7 +42,7 @@ Evaluation: {ev['episodes']} scenes of seed {ev['seed']}, the same scenes for ev
 ![trajectories of RAW and the aligned policies from three starts](trajectories.png)
 
 ![stream plots: settled driving direction over the traversal heat map](streamplots.png)
-
+{table}
 ## Artefacts
 
 - Datasets (versioned, LeRobot/Arrow): {", ".join(f"`{d}`" for d in datasets) or "none (given preferences)"}

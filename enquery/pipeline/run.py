@@ -87,6 +87,11 @@ def _stages(run_dir: Path, cfg: PipelineConfig, preferences: str | None,
             f"reward_{name}", {"labels": spec, "seed": cfg.seed, "test": others},
             (f"models/reward_{name}",),
             lambda name=name, spec=spec, others=others: _reward(run_dir, name, spec, others, cfg)))  # type: ignore[misc]
+    if cfg.table and not preferences:
+        stages.append(Stage(
+            "table", {"queries": list(cfg.table_queries), "repeats": cfg.table_repeats,
+                      "align": c["align"], "seed": cfg.seed}, ("table",),
+            lambda: _table(run_dir, raw_dir, buffer, labels, cfg)))
     stages += [
         Stage("align", {"align": c["align"], "rewards": sorted(labels), "policy": str(raw_dir),
                         "buffer": buffer, "eval": [cfg.eval_seed, cfg.eval_episodes]},
@@ -207,6 +212,18 @@ def _align(run_dir: Path, raw_dir: Path, buffer: str, names: list[str],
         out[name] = {"best_epoch": run.best_epoch, "success_rate": result.success_rate,
                      "min_human_distance": result.min_human_distance}
     return out
+
+
+def _table(run_dir: Path, raw_dir: Path, buffer: str, labels: dict[str, str],
+           cfg: PipelineConfig) -> dict[str, Any]:
+    from enquery.experiments.alignment_table import TableConfig, run_table
+
+    table_cfg = TableConfig(queries=cfg.table_queries, repeats=cfg.table_repeats, seed=cfg.seed,
+                            eval_seed=cfg.eval_seed, eval_episodes=cfg.eval_episodes,
+                            align=cfg.align)
+    table = run_table(run_dir / "table", table_cfg, raw_dir, buffer, labels)
+    return {r["name"]: {k: r[k] for k in ("min_human_distance", "success_rate")}
+            for r in table["rows"]}
 
 
 def _policies(run_dir: Path, raw_dir: Path, names: list[str]) -> dict[str, Any]:
