@@ -130,14 +130,12 @@ def test_member_of_another_observation_size_is_named(tmp_path):
         load_ensemble(folder)
 
 
-def test_train_ensemble_smoke_members_diverge():
-    from enquery.agents.ensemble.train import EnsembleConfig, action_diversity, train_ensemble
+def _tiny_raw_and_buffer(n):
     from enquery.agents.policy_io import LoadedPolicy
 
     rng = np.random.default_rng(0)
     td3 = TD3Config(buffer_size=10, batch_size=32, train_freq=16)
     raw = LoadedPolicy(build_model(CFG, td3, seed=5), CFG, td3, {})
-    n = 200
     buffer = {
         "observation": rng.uniform(0, 1, (n, CFG.obs_dim)).astype(np.float32),
         "action": rng.uniform(-1, 1, (n, 2)).astype(np.float32),
@@ -146,6 +144,13 @@ def test_train_ensemble_smoke_members_diverge():
         "done": rng.random(n) < 0.05,
         "timeout": np.zeros(n, dtype=bool),
     }
+    return raw, buffer
+
+
+def test_train_ensemble_smoke_members_diverge():
+    from enquery.agents.ensemble.train import EnsembleConfig, action_diversity, train_ensemble
+
+    raw, buffer = _tiny_raw_and_buffer(200)
     ens, info = train_ensemble(raw, buffer, EnsembleConfig(members=3, steps=48, seed=1),
                                GMDRConfig(kappa=0.0625), progress=False)
     assert ens.n_updates == 48
@@ -157,20 +162,9 @@ def test_train_ensemble_smoke_members_diverge():
 def test_member_selection_keeps_each_members_best_snapshot():
     from enquery.agents.ensemble.selection import BestMembers, SelectionConfig, member_policy
     from enquery.agents.ensemble.train import EnsembleConfig, train_ensemble
-    from enquery.agents.policy_io import LoadedPolicy
     from enquery.evaluate.runner import evaluate_policy
 
-    rng = np.random.default_rng(0)
-    td3 = TD3Config(buffer_size=10, batch_size=32, train_freq=16)
-    raw = LoadedPolicy(build_model(CFG, td3, seed=5), CFG, td3, {})
-    n = 100
-    buffer = {
-        "observation": rng.uniform(0, 1, (n, CFG.obs_dim)).astype(np.float32),
-        "action": rng.uniform(-1, 1, (n, 2)).astype(np.float32),
-        "reward": rng.normal(size=n).astype(np.float32),
-        "next_observation": rng.uniform(0, 1, (n, CFG.obs_dim)).astype(np.float32),
-        "done": rng.random(n) < 0.05, "timeout": np.zeros(n, dtype=bool),
-    }
+    raw, buffer = _tiny_raw_and_buffer(100)
     best = BestMembers(SelectionConfig(every=16, episodes=3, seed=7), CFG)
     ens, _ = train_ensemble(raw, buffer, EnsembleConfig(members=2, steps=32, seed=1),
                             GMDRConfig(), progress=False, on_step=best)
