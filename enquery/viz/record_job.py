@@ -29,7 +29,13 @@ def run_record(source: str, out: Path, episodes: int = 10, seed: int = 2026,
     """Write ``out`` (.rrd) from SOURCE = policy / ensemble folder or DATASET[@vNNNN]."""
     from enquery.datasets.pool import POOL_KIND, read_pool
     from enquery.queries.dataset import LABEL_KIND, QUERY_KIND, read_labels, read_queries
-    from enquery.viz.recording import log_flow_field, log_query_pair, log_rollouts, recording
+    from enquery.viz.recording import (
+        log_flow_field,
+        log_query_pair,
+        log_rollouts,
+        recording,
+        send_layout,
+    )
 
     path_text, _, version = source.partition("@")
     path = Path(path_text)
@@ -41,6 +47,7 @@ def run_record(source: str, out: Path, episodes: int = 10, seed: int = 2026,
         score = RewardModel.load(reward_model).score
     logged: list[str] = []
     with recording(out, name=f"enquery:{path.name}", spawn=spawn) as rec:
+        send_layout(rec)
         if kind in ("td3-policy", "td3-ensemble"):
             from enquery.agents.ensemble.io import load_ensemble
             from enquery.agents.policy_io import load_policy

@@ -54,6 +54,19 @@ def recording(out: Path, name: str = "enquery", spawn: bool = False) -> Iterator
         subprocess.Popen(["rerun", str(out)])
 
 
+def send_layout(rec: object, time_series: bool = True) -> None:
+    """A default viewer layout: the 2D scene big, the per-step scalars below it."""
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    assert isinstance(rec, rr.RecordingStream)
+    views: list[rrb.View] = [rrb.Spatial2DView(origin="/", name="scene")]
+    if time_series:
+        views.append(rrb.TimeSeriesView(origin="/", name="reward and R_hat per step"))
+    rec.send_blueprint(rrb.Blueprint(rrb.Vertical(*views, row_shares=[3, 1][: len(views)]),
+                                     collapse_panels=True))
+
+
 def log_scene(rec: object, root: str, scene: Scene, config: EnvConfig,
               offset: tuple[float, float] = (0.0, 0.0)) -> None:
     import rerun as rr
