@@ -7,13 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from enquery.agents.policy_io import LoadedPolicy, load_policy, save_policy
-from enquery.align.relabel import (
-    RelabelledBuffer,
-    check_compatible,
-    learned_rewards,
-    load_buffer,
-    mix_rewards,
-)
+from enquery.align.relabel import check_compatible, load_buffer, relabel
 from enquery.align.trainer import AlignConfig, AlignedRun, align_policies
 from enquery.checkpoints.card import ModelCard, render_card
 from enquery.evaluate.runner import evaluate_policy
@@ -79,9 +73,7 @@ def run_align(policy_dir: Path, buffer: str, reward_model_dir: Path, out: Path, 
                          f"policy in {policy_dir} expects {raw.env_config.obs_dim}")
     if cfg.val_seed == eval_seed:
         raise ValueError(f"validation seed {cfg.val_seed} equals the evaluation seed")
-    r_hat = learned_rewards(model, arrays["observation"], arrays["action"],
-                            cfg.normalisation)
-    relabelled = RelabelledBuffer(arrays, mix_rewards(arrays["reward"], r_hat, cfg.lam)[None])
+    relabelled = relabel(arrays, [model], cfg.lam, cfg.normalisation)
     runs, wall = align_policies(raw, relabelled, cfg, progress=progress)
     run = runs[0]
     raw.model.policy.load_state_dict(run.state)

@@ -107,3 +107,12 @@ class RelabelledBuffer:
         return Batch(observations=self.obs[idx], actions=self.actions[idx],
                      rewards=self.rewards[rows, idx][..., None],
                      next_observations=self.next_obs[idx], dones=self.dones[idx][..., None])
+
+
+def relabel(arrays: dict[str, np.ndarray], models: list[RewardModel], lam: float,
+            normalisation: str = "buffer") -> RelabelledBuffer:
+    """One reward column r* per reward model, over the same transitions."""
+    columns = [mix_rewards(arrays["reward"], learned_rewards(m, arrays["observation"],
+                                                             arrays["action"], normalisation), lam)
+               for m in models]
+    return RelabelledBuffer(arrays, np.stack(columns))

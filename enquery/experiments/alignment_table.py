@@ -54,7 +54,7 @@ def _task(method: str, n_queries: int, repeats: list[int], labels: str, raw_dir:
     """One process: train ``len(repeats)`` reward models, align that many runs together."""
     from enquery.agents.policy_io import load_policy
     from enquery.align.job import save_aligned
-    from enquery.align.relabel import RelabelledBuffer, learned_rewards, load_buffer, mix_rewards
+    from enquery.align.relabel import load_buffer, relabel
     from enquery.align.trainer import align_policies
     from enquery.evaluate.runner import evaluate_policy
     from enquery.queries.dataset import read_labels
@@ -67,17 +67,13 @@ def _task(method: str, n_queries: int, repeats: list[int], labels: str, raw_dir:
     pairs = prefs.pairs()
     raw = load_policy(Path(raw_dir))
     arrays, _file, buffer_label = load_buffer(buffer)
-    columns, models = [], []
+    models = []
     for r in repeats:
         subset = sample_pairs(pairs, n_queries, cfg.seed, method, r)
-        model, _ = train_reward_model(subset, RewardTrainConfig(seed=cfg.seed * 1000 + r))
-        r_hat = learned_rewards(model, arrays["observation"], arrays["action"],
-                            cfg.align.normalisation)
-        columns.append(mix_rewards(arrays["reward"], r_hat, cfg.align.lam))
-        models.append(model)
+        models.append(train_reward_model(subset, RewardTrainConfig(seed=cfg.seed * 1000 + r))[0])
     name = f"{method}-{n_queries}"
-    runs, wall = align_policies(raw, RelabelledBuffer(arrays, np.stack(columns)), cfg.align,
-                                progress=False, desc=name)
+    buffer_k = relabel(arrays, models, cfg.align.lam, cfg.align.normalisation)
+    runs, wall = align_policies(raw, buffer_k, cfg.align, progress=False, desc=name)
     rows = []
     for r, run, model in zip(repeats, runs, models, strict=True):
         raw.model.policy.load_state_dict(run.state)

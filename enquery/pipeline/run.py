@@ -175,30 +175,21 @@ def _align(run_dir: Path, raw_dir: Path, buffer: str, names: list[str],
            cfg: PipelineConfig) -> dict[str, Any]:
     from enquery.agents.policy_io import load_policy
     from enquery.align.job import save_aligned
-    from enquery.align.relabel import (
-        RelabelledBuffer,
-        check_compatible,
-        learned_rewards,
-        load_buffer,
-        mix_rewards,
-    )
+    from enquery.align.relabel import check_compatible, load_buffer, relabel
     from enquery.align.trainer import align_policies
     from enquery.evaluate.runner import evaluate_policy
     from enquery.reward.model import RewardModel
 
     raw = load_policy(raw_dir)
     arrays, file, label = load_buffer(buffer)
-    columns, models = [], []
+    models = []
     for name in names:
         model_dir = run_dir / f"models/reward_{name}"
         model = RewardModel.load(model_dir)
         check_compatible(file, arrays["observation"].shape[1], model, model_dir)
-        r_hat = learned_rewards(model, arrays["observation"], arrays["action"],
-                                cfg.align.normalisation)
-        columns.append(mix_rewards(arrays["reward"], r_hat, cfg.align.lam))
         models.append(model)
-    runs, wall = align_policies(raw, RelabelledBuffer(arrays, np.stack(columns)), cfg.align,
-                                desc="align " + "+".join(names))
+    buffer_k = relabel(arrays, models, cfg.align.lam, cfg.align.normalisation)
+    runs, wall = align_policies(raw, buffer_k, cfg.align, desc="align " + "+".join(names))
     out = {}
     for name, run, model in zip(names, runs, models, strict=True):
         raw.model.policy.load_state_dict(run.state)
