@@ -19,7 +19,7 @@ def demo(
     scenes: int = typer.Option(4, min=1, help="Number of scenes to roll out."),
     policy: Path | None = typer.Option(None, help="Policy checkpoint (default: shipped pi_raw)."),
 ) -> None:
-    """Roll out pi_raw on seeded scenes and write a trajectory plot (the main job, for now)."""
+    """Roll out pi_raw (or --policy) on seeded scenes and write a trajectory plot."""
     from enquery import paths
     from enquery.agents.policy_io import load_policy
     from enquery.envs import evaluation_scenes
