@@ -134,3 +134,21 @@ def test_tiny_table_end_to_end_and_resume(tmp_path: Path) -> None:
     again = run_table(*args, workers=1, progress=False, figures=False)  # resumes: nothing to do
     assert again == table
     assert all(p.stat().st_mtime_ns == t for p, t in stamp.items())
+
+
+def test_align_command_writes_a_card_naming_its_inputs(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from enquery.cli import app
+
+    out = tmp_path / "aligned"
+    result = CliRunner().invoke(app, [
+        "align", "--reward-model", str(paths.CARDS / "reward_enq_oracle"), "--out", str(out),
+        "--epochs", "2", "--updates-per-epoch", "5", "--val-episodes", "2", "--eval-episodes", "2"])
+    assert result.exit_code == 0, result.output
+    card = (out / "README.md").read_text()
+    assert "datasets/pi_raw_replay_buffer@v0001" in card and "reward_enq_oracle" in card
+    assert "0.06 * R_hat" in card and "Chosen epoch" in card
+    policy = load_policy(out)
+    assert policy.meta["best_epoch"] in (1, 2) and len(policy.meta["history"]) == 2
+    assert json.loads((out / "evaluation.json").read_text())["episodes"] == 2

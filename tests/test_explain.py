@@ -114,3 +114,18 @@ def test_grid_is_centred_on_the_scene(wall_scene: Scene) -> None:
     assert (grid.nx, grid.ny) == (48, 48)
     x0, x1, y0, y1 = grid.extent
     assert x0 < wall_scene.start[0] < x1 and y0 < wall_scene.human[1] < y1
+
+
+def test_streamplot_command(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from enquery import paths
+    from enquery.cli import app
+
+    out = tmp_path / "sp.png"
+    result = CliRunner().invoke(app, ["streamplot", f"RAW={paths.RAW_POLICY}", "--scene", "2026:0",
+                                      "--resolution", "1.0", "--size", "4", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert out.stat().st_size > 10_000
+    bad = CliRunner().invoke(app, ["streamplot", "--scene", "nonsense", "--out", str(out)])
+    assert bad.exit_code != 0 and "neither a scene file nor SEED:INDEX" in bad.output
