@@ -70,3 +70,54 @@ def test_build_model_has_the_papers_network():
     assert q[0].in_features == 128 + 2
     assert model.gamma == 0.98
     assert json.loads(json.dumps(TD3Config().to_dict()))["buffer_size"] == 1_000_000
+
+
+def trivial_env(config, seed):
+    """A SocialNavEnv that resets to a trivial scene: the goal 0.58 m ahead (0.18 m beyond the
+    tolerance), heading jitter 0.2 rad, no obstacle, the human 4 m away, 3 steps to get there.
+    Full speed reaches it in 2 steps; the untrained policy (v about 0.25 m/s) never does."""
+    import gymnasium as gym
+
+    from enquery.envs import Scene
+    from enquery.envs.social_nav import SocialNavEnv
+
+    rng = np.random.default_rng(seed)
+
+    class TrivialScenes(gym.Wrapper):
+        def reset(self, *, seed=None, options=None):
+            scene = Scene(start=(0.0, 0.0, float(rng.uniform(-0.2, 0.2))), goal=(0.58, 0.0),
+                          human=(1.0, 4.0), obstacles=())
+            return self.env.reset(seed=seed, options={"scene": scene})
+
+    return TrivialScenes(SocialNavEnv(config))
+
+
+@pytest.mark.slow
+def test_policy_trained_a_few_hundred_steps_on_a_trivial_scene_improves():
+    """Five seeds, 600 steps each: the success rate on 16 fixed trivial scenes rises from 0 to
+    (nearly) 1 in at least four. Without learning it stays 0, so this is no luck."""
+    from enquery.agents.policy_io import actor_fn
+    from enquery.agents.td3 import make_td3
+    from enquery.envs import Scene
+    from enquery.rollouts.rollout import rollout
+
+    config = dataclasses.replace(SHAPED, max_steps=3, rewards=RewardConfig(
+        progress_shaping=1.0, shaping_gamma=1.0))
+    scenes = [Scene(start=(0.0, 0.0, float(h)), goal=(0.58, 0.0), human=(1.0, 4.0), obstacles=())
+              for h in np.linspace(-0.2, 0.2, 16)]
+    td3 = TD3Config(learning_starts=100, train_freq=8, batch_size=64, buffer_size=10_000,
+                    exploration_noise=0.3, actor_learning_rate=1e-5)
+
+    def success(model):
+        return np.mean([t.outcome == "success" for t in rollout(actor_fn(model), scenes, config)])
+
+    before, after = [], []
+    for seed in range(5):
+        model = make_td3(trivial_env(config, seed), td3, seed)
+        before.append(success(model))
+        model.learn(600)
+        assert model.actor.optimizer.param_groups[0]["lr"] == 1e-5  # kept through SB3's train()
+        after.append(success(model))
+    print(f"success before {before}, after 600 steps {after}")
+    assert max(before) <= 0.1, before
+    assert sum(a >= 0.9 for a in after) >= 4, after

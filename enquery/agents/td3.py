@@ -34,6 +34,12 @@ class TD3Config:
     stream_width: int = 64
     stream_layers: int = 2
     net_arch: tuple[int, ...] = (400, 300)
+    # The actor's own learning rate (None: learning_rate). Adam moves every weight of the
+    # actor's last layer by about lr per step whatever the gradient's size, so 300 hidden units
+    # shift the pre-tanh output by ~300 * lr per update: at 1e-3 a young, uninformed critic
+    # saturates the tanh in an action corner within a few hundred updates, where its gradient
+    # vanishes. A small actor rate (1e-5) learns a trivial scene in 600 steps (tested).
+    actor_learning_rate: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -57,6 +63,22 @@ def policy_kwargs(config: TD3Config, polar_dim: int = 4) -> dict[str, Any]:
     }
 
 
+class TD3WithActorRate(TD3):
+    """SB3's TD3 with its actor on its own learning rate.
+
+    SB3 resets every optimiser to the one schedule at each ``train`` call, so setting the
+    actor optimiser's rate from outside does nothing; this keeps it.
+    """
+
+    actor_learning_rate: float | None = None
+
+    def _update_learning_rate(self, optimizers: Any) -> None:
+        super()._update_learning_rate(optimizers)
+        if self.actor_learning_rate is not None:
+            for group in self.actor.optimizer.param_groups:
+                group["lr"] = self.actor_learning_rate
+
+
 def make_td3(env: gym.Env, config: TD3Config, seed: int, polar_dim: int = 4,
              verbose: int = 0) -> TD3:
     """An SB3 TD3 with the paper's two-stream networks on the CPU."""
@@ -65,7 +87,8 @@ def make_td3(env: gym.Env, config: TD3Config, seed: int, polar_dim: int = 4,
         raise ValueError("TD3 needs a Box action space")
     n_actions = int(np.prod(shape))
     noise = NormalActionNoise(np.zeros(n_actions), config.exploration_noise * np.ones(n_actions))
-    return TD3(
+    cls = TD3 if config.actor_learning_rate is None else TD3WithActorRate
+    model = cls(
         "MlpPolicy", env, learning_rate=config.learning_rate, buffer_size=config.buffer_size,
         learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
         gamma=config.gamma, train_freq=config.train_freq, gradient_steps=config.train_freq,
@@ -74,3 +97,6 @@ def make_td3(env: gym.Env, config: TD3Config, seed: int, polar_dim: int = 4,
         target_noise_clip=config.target_noise_clip,
         policy_kwargs=policy_kwargs(config, polar_dim), seed=seed, device="cpu", verbose=verbose,
     )
+    if isinstance(model, TD3WithActorRate):
+        model.actor_learning_rate = config.actor_learning_rate
+    return model
