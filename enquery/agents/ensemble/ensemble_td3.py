@@ -43,7 +43,8 @@ class EnsembleTD3:
         self.actor, self.actor_target = BatchedActor(*args), BatchedActor(*args)
         self.critic, self.critic_target = BatchedCritic(*args), BatchedCritic(*args)
         self.layers = layer_map(self.actor, self.critic, self.actor_target, self.critic_target)
-        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=td3.learning_rate)
+        actor_lr = td3.learning_rate if td3.actor_learning_rate is None else td3.actor_learning_rate
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=actor_lr)
         self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=td3.learning_rate)
         self.n_updates = 0
 
