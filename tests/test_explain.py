@@ -109,6 +109,21 @@ def test_heat_map_counts_equal_traversals(config: EnvConfig, wall_scene: Scene, 
     assert out.stat().st_size > 10_000
 
 
+def test_traversable_cells_are_exactly_the_valid_starts(config: EnvConfig) -> None:
+    from dataclasses import replace
+
+    from enquery.envs.scene import scene_problems
+    from enquery.explain.flow_field import traversable
+
+    scene = evaluation_scenes(2026, 1, config)[0]
+    grid = make_grid(scene, GridSpec(resolution=0.25, size=12.0))
+    mask = traversable(scene, grid, config)
+    xs, ys = grid.centres
+    expected = np.array([[not scene_problems(replace(scene, start=(float(x), float(y), 0.0)), config)
+                          for x in xs] for y in ys])
+    assert np.array_equal(mask, expected) and 0 < mask.sum() < mask.size
+
+
 def test_grid_is_centred_on_the_scene(wall_scene: Scene) -> None:
     grid = make_grid(wall_scene, GridSpec(resolution=0.25, size=12.0))
     assert (grid.nx, grid.ny) == (48, 48)

@@ -12,6 +12,7 @@ from enquery.align.trainer import AlignConfig, AlignedRun, align_policies
 from enquery.checkpoints.card import ModelCard, render_card
 from enquery.evaluate.runner import evaluate_policy
 from enquery.reward.model import RewardModel
+from enquery.rollouts.trajectory import Trajectory
 
 
 def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, command: str) -> str:
@@ -60,6 +61,18 @@ def save_aligned(raw: LoadedPolicy, run: AlignedRun, out: Path, meta: dict[str, 
                        aligned_card(meta, evaluation, command), meta=meta, extra_files=extra)
 
 
+def evaluate_and_save(raw: LoadedPolicy, run: AlignedRun, out: Path, meta: dict[str, Any],
+                      eval_seed: int, eval_episodes: int,
+                      command: str) -> tuple[dict[str, Any], list[Trajectory]]:
+    """Evaluate the run's chosen epoch on the scenes of ``eval_seed`` and save it with its card;
+    returns the evaluation and the trajectories (for per-episode figures)."""
+    raw.model.policy.load_state_dict(run.state)
+    result, trajectories = evaluate_policy(raw.act, raw.env_config, eval_seed, eval_episodes)
+    evaluation = {"seed": eval_seed, **result.to_dict()}
+    save_aligned(raw, run, out, meta, evaluation, command)
+    return evaluation, trajectories
+
+
 def run_align(policy_dir: Path, buffer: str, reward_model_dir: Path, out: Path, cfg: AlignConfig,
               eval_seed: int = 2026, eval_episodes: int = 100, command: str = "",
               progress: bool = True) -> dict[str, Any]:
@@ -76,10 +89,7 @@ def run_align(policy_dir: Path, buffer: str, reward_model_dir: Path, out: Path, 
     relabelled = relabel(arrays, [model], cfg.lam, cfg.normalisation)
     runs, wall = align_policies(raw, relabelled, cfg, progress=progress)
     run = runs[0]
-    raw.model.policy.load_state_dict(run.state)
-    result, _ = evaluate_policy(raw.act, raw.env_config, eval_seed, eval_episodes)
-    evaluation = {"seed": eval_seed, **result.to_dict()}
     meta = {"raw_policy": str(policy_dir), "buffer": label, "reward_model": str(reward_model_dir),
             "reward_model_meta": model.meta, "align": cfg.to_dict(), "wall_s": wall}
-    save_aligned(raw, run, out, meta, evaluation, command)
+    evaluation, _ = evaluate_and_save(raw, run, out, meta, eval_seed, eval_episodes, command)
     return {"best_epoch": run.best_epoch, "history": run.history, "evaluation": evaluation}

@@ -53,10 +53,9 @@ def _task(method: str, n_queries: int, repeats: list[int], labels: str, raw_dir:
           buffer: str, cfg_dict: dict[str, Any], out: str) -> dict[str, Any]:
     """One process: train ``len(repeats)`` reward models, align that many runs together."""
     from enquery.agents.policy_io import load_policy
-    from enquery.align.job import save_aligned
+    from enquery.align.job import evaluate_and_save
     from enquery.align.relabel import load_buffer, relabel
     from enquery.align.trainer import align_policies
-    from enquery.evaluate.runner import evaluate_policy
     from enquery.queries.dataset import read_labels
     from enquery.reward.train import RewardTrainConfig, train_reward_model
 
@@ -76,16 +75,13 @@ def _task(method: str, n_queries: int, repeats: list[int], labels: str, raw_dir:
     runs, wall = align_policies(raw, buffer_k, cfg.align, progress=False, desc=name)
     rows = []
     for r, run, model in zip(repeats, runs, models, strict=True):
-        raw.model.policy.load_state_dict(run.state)
-        result, trajectories = evaluate_policy(raw.act, raw.env_config, cfg.eval_seed,
-                                               cfg.eval_episodes)
-        evaluation = {"seed": cfg.eval_seed, **result.to_dict()}
         meta = {"raw_policy": raw_dir, "buffer": buffer_label,
                 "reward_model": f"trained on {n_queries} pairs of {prefs.version.root}@"
                                 f"{prefs.version.name}, repeat {r}",
                 "reward_model_meta": model.meta, "align": cfg.align.to_dict(), "wall_s": wall}
-        save_aligned(raw, run, Path(out) / "policies" / f"{name}_r{r}", meta, evaluation,
-                     command="enquery alignment-table (see the table card)")
+        evaluation, trajectories = evaluate_and_save(
+            raw, run, Path(out) / "policies" / f"{name}_r{r}", meta, cfg.eval_seed,
+            cfg.eval_episodes, command="enquery alignment-table (see the table card)")
         rows.append({"repeat": r, "best_epoch": run.best_epoch, "history": run.history,
                      "evaluation": evaluation,
                      "episode_min_human_distance": [round(t.min_human_distance, 4)

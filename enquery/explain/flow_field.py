@@ -17,7 +17,8 @@ import numpy as np
 
 from enquery.envs.batch import NavBatch
 from enquery.envs.config import EnvConfig
-from enquery.envs.scene import Scene, scene_problems
+from enquery.envs.geometry import disc_box_distance
+from enquery.envs.scene import Scene, validate_scene
 from enquery.rollouts.rollout import PolicyFn, rollout
 from enquery.rollouts.trajectory import Trajectory
 
@@ -87,19 +88,29 @@ def make_grid(scene: Scene, spec: GridSpec) -> Grid:
     return Grid(float(centre[0] - half), float(centre[1] - half), spec.resolution, n, n)
 
 
+def traversable(scene: Scene, grid: Grid, config: EnvConfig) -> np.ndarray:
+    """(ny, nx): cells whose centre is a valid robot start in ``scene`` (the start checks of
+    :func:`scene_problems`, for all cells at once; the scene itself must be valid)."""
+    validate_scene(scene, config)
+    xs, ys = grid.centres
+    gx, gy = np.meshgrid(xs, ys)
+    r = config.robot_radius
+    ok = np.hypot(gx - scene.human[0], gy - scene.human[1]) > r + config.human_radius
+    ok &= np.hypot(gx - scene.goal[0], gy - scene.goal[1]) > config.goal_tolerance
+    for o in scene.obstacles:
+        ok &= disc_box_distance(gx, gy, *np.array([o.x, o.y, o.half_size, o.yaw])) > r
+    return ok
+
+
 def cell_scenes(scene: Scene, grid: Grid, config: EnvConfig) -> tuple[list[Scene], np.ndarray]:
     """A scene per traversable cell (robot at the centre, facing the goal) and the mask."""
+    mask = traversable(scene, grid, config)
     xs, ys = grid.centres
-    mask = np.zeros((grid.ny, grid.nx), dtype=bool)
-    scenes = []
-    for iy, y in enumerate(ys):
-        for ix, x in enumerate(xs):
-            heading = math.atan2(scene.goal[1] - y, scene.goal[0] - x)
-            cell = Scene(start=(float(x), float(y), heading), goal=scene.goal, human=scene.human,
-                         obstacles=scene.obstacles)
-            if not scene_problems(cell, config):
-                mask[iy, ix] = True
-                scenes.append(cell)
+    iy, ix = np.nonzero(mask)
+    x, y = xs[ix], ys[iy]
+    headings = np.arctan2(scene.goal[1] - y, scene.goal[0] - x)
+    scenes = [replace(scene, start=(float(a), float(b), float(h)))
+              for a, b, h in zip(x, y, headings, strict=True)]
     return scenes, mask
 
 

@@ -174,10 +174,9 @@ def _reward(run_dir: Path, name: str, labels: str, others: list[str],
 def _align(run_dir: Path, raw_dir: Path, buffer: str, names: list[str],
            cfg: PipelineConfig) -> dict[str, Any]:
     from enquery.agents.policy_io import load_policy
-    from enquery.align.job import save_aligned
+    from enquery.align.job import evaluate_and_save
     from enquery.align.relabel import check_compatible, load_buffer, relabel
     from enquery.align.trainer import align_policies
-    from enquery.evaluate.runner import evaluate_policy
     from enquery.reward.model import RewardModel
 
     raw = load_policy(raw_dir)
@@ -192,16 +191,14 @@ def _align(run_dir: Path, raw_dir: Path, buffer: str, names: list[str],
     runs, wall = align_policies(raw, buffer_k, cfg.align, desc="align " + "+".join(names))
     out = {}
     for name, run, model in zip(names, runs, models, strict=True):
-        raw.model.policy.load_state_dict(run.state)
-        result, _ = evaluate_policy(raw.act, raw.env_config, cfg.eval_seed, cfg.eval_episodes)
-        evaluation = {"seed": cfg.eval_seed, **result.to_dict()}
         meta = {"raw_policy": str(raw_dir), "buffer": label,
                 "reward_model": str(run_dir / f"models/reward_{name}"),
                 "reward_model_meta": model.meta, "align": cfg.align.to_dict(), "wall_s": wall}
-        save_aligned(raw, run, run_dir / f"models/aligned_{name}", meta, evaluation,
-                     command=f"enquery pipeline --preset {cfg.name}")
-        out[name] = {"best_epoch": run.best_epoch, "success_rate": result.success_rate,
-                     "min_human_distance": result.min_human_distance}
+        evaluation, _ = evaluate_and_save(raw, run, run_dir / f"models/aligned_{name}", meta,
+                                          cfg.eval_seed, cfg.eval_episodes,
+                                          command=f"enquery pipeline --preset {cfg.name}")
+        out[name] = {"best_epoch": run.best_epoch, "success_rate": evaluation["success_rate"],
+                     "min_human_distance": evaluation["min_human_distance"]}
     return out
 
 
