@@ -35,6 +35,12 @@ def _relative(target: Path, start: Path) -> str:
     return os.path.relpath(Path(target).resolve(), Path(start).resolve())
 
 
+def _reference(version: Version, root: Path) -> dict[str, str]:
+    """How a dataset names another one's version: path relative to itself, name, content hash."""
+    return {"path": _relative(version.root, root), "version": version.name,
+            "content_hash": version.content_hash}
+
+
 def write_queries(root: Path, pool: Version, pairs: Sequence[QueryPair], method: str,
                   command: str = "", metadata: dict[str, Any] | None = None) -> Version:
     if not pairs:
@@ -58,8 +64,7 @@ def write_queries(root: Path, pool: Version, pairs: Sequence[QueryPair], method:
     def build(folder: Path) -> dict[str, Any]:
         pq.write_table(table, folder / "queries.parquet", compression="zstd")
         return {"method": method, "queries": len(pairs),
-                "pool": {"path": _relative(pool.root, root), "version": pool.name,
-                         "content_hash": pool.content_hash},
+                "pool": _reference(pool, root),
                 **(metadata or {})}
 
     Path(root).mkdir(parents=True, exist_ok=True)
@@ -142,9 +147,7 @@ def write_labels(root: Path, queries: QuerySet, labels: dict[int, float], teache
     def build(folder: Path) -> dict[str, Any]:
         pq.write_table(table, folder / "labels.parquet", compression="zstd")
         return {"teacher": teacher, "labels": len(ids),
-                "queries": {"path": _relative(queries.version.root, root),
-                            "version": queries.version.name,
-                            "content_hash": queries.version.content_hash},
+                "queries": _reference(queries.version, root),
                 **(metadata or {})}
 
     Path(root).mkdir(parents=True, exist_ok=True)
