@@ -1,10 +1,60 @@
-"""Where the shipped artefacts live in a source checkout (the main job's embedded defaults)."""
+"""Where the shipped artefacts live (the main job's embedded defaults).
 
+The home is ``$ENQUERY_HOME`` when set (any folder holding ``cards/`` and ``datasets/``: a
+checkout, or a copy of them beside an installed wheel), else the source checkout this package
+runs from. Names resolve on access (``paths.RAW_POLICY``), so setting ``ENQUERY_HOME`` after
+import works too.
+"""
+
+from __future__ import annotations
+
+import os
 from pathlib import Path
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-CARDS = REPO_ROOT / "cards"
-DATASETS = REPO_ROOT / "datasets"
-RAW_POLICY = CARDS / "pi_raw"
-RAW_REPLAY_BUFFER = DATASETS / "pi_raw_replay_buffer" / "versions" / "v0001" / "replay_buffer.parquet"
-ENSEMBLE = CARDS / "enquery_ensemble"
+_CHECKOUT = Path(__file__).resolve().parents[1]
+
+
+class ArtefactsNotFoundError(FileNotFoundError):
+    """Neither ``$ENQUERY_HOME`` nor a source checkout holds the shipped artefacts."""
+
+
+def home() -> Path:
+    env = os.environ.get("ENQUERY_HOME")
+    if env:
+        root = Path(env).expanduser()
+        if not ((root / "cards").is_dir() and (root / "datasets").is_dir()):
+            raise ArtefactsNotFoundError(f"ENQUERY_HOME={env}: expected a folder holding cards/ and "
+                                    "datasets/ (the shipped artefacts of the enquery repository)")
+        return root.resolve()
+    if (_CHECKOUT / "cards").is_dir() and (_CHECKOUT / "datasets").is_dir():
+        return _CHECKOUT
+    raise ArtefactsNotFoundError(
+        "the shipped artefacts (cards/, datasets/) were not found beside the installed package; "
+        "set ENQUERY_HOME to a checkout of the enquery repository, or pass the inputs explicitly")
+
+
+_NAMES = {
+    "REPO_ROOT": (),
+    "CARDS": ("cards",),
+    "DATASETS": ("datasets",),
+    "RAW_POLICY": ("cards", "pi_raw"),
+    "RAW_BUFFER_DATASET": ("datasets", "pi_raw_replay_buffer"),
+    "RAW_REPLAY_BUFFER": ("datasets", "pi_raw_replay_buffer", "versions", "v0001",
+                          "replay_buffer.parquet"),
+    "ENSEMBLE": ("cards", "enquery_ensemble"),
+}
+
+
+def __getattr__(name: str) -> Path:
+    if name in _NAMES:
+        return home().joinpath(*_NAMES[name])
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def shown(path: Path) -> str:
+    """A path as cards and run records show it: relative to the home when inside it (so
+    records do not name this machine's folders), else as given."""
+    try:
+        return Path(path).resolve().relative_to(home()).as_posix()
+    except (ValueError, ArtefactsNotFoundError):
+        return str(path)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -11,10 +12,10 @@ import torch
 
 from enquery import paths
 from enquery.agents.policy_io import load_policy
-from enquery.align.job import run_align
 from enquery.align.relabel import RelabelledBuffer, learned_rewards, load_buffer, mix_rewards
 from enquery.align.trainer import AlignConfig, align_policies
 from enquery.evaluate.runner import evaluate_policy
+from enquery.jobs.align import run_align
 from enquery.reward.model import RewardModel, RewardNet, RewardNetConfig
 
 
@@ -103,11 +104,9 @@ def test_table_summary_marks_and_means(tmp_path: Path) -> None:
                                         "path_length": 5.0}})
         return {"method": method, "queries": n, "runs": rows}
 
-    for name, data in {"EnQ-15": cell("EnQ", 15, 3.0, 2), "EnQ-60": cell("EnQ", 60, 2.99, 2),
-                       "BL-15": cell("BL", 15, 1.0, 2), "BL-60": cell("BL", 60, 1.0, 2),
-                       "RAW": cell("RAW", 0, 1.2, 1)}.items():
-        (tmp_path / f"{name}.json").write_text(json.dumps(data))
-    table = summarise(tmp_path, TableConfig())
+    cells = [cell("EnQ", 15, 3.0, 2), cell("EnQ", 60, 2.99, 2), cell("BL", 15, 1.0, 2),
+             cell("BL", 60, 1.0, 2), cell("RAW", 0, 1.2, 1)]
+    table = summarise(json.loads(json.dumps(cells)), TableConfig())
     rows = {r["name"]: r for r in table["rows"]}
     assert rows["BL-15"]["significance"] == "***" and rows["RAW"]["significance"] == "***"
     assert rows["EnQ-60"]["p_value"] > 0.05
@@ -127,13 +126,26 @@ def test_tiny_table_end_to_end_and_resume(tmp_path: Path) -> None:
     assert [r["name"] for r in table["rows"]] == ["EnQ-4", "BL-4", "RAW"]
     assert all(r["runs"] == (1 if r["name"] == "RAW" else 2) for r in table["rows"])
     assert (tmp_path / "policies" / "EnQ-4_r1" / "model.safetensors").is_file()
-    cells = sorted(p.name for p in (tmp_path / "cells" / cfg.key()).glob("*.json"))
-    assert cells == ["BL-4_r0-1.json", "EnQ-4_r0-1.json", "RAW.json", "config.json"]
-    stamp = {p: p.stat().st_mtime_ns for p in (tmp_path / "cells" / cfg.key()).glob("*.json")
-             if p.name != "config.json"}
+    cells = sorted(p.name for p in (tmp_path / "cells").glob("*.json"))
+    assert cells == ["BL-4_r0-1.json", "EnQ-4_r0-1.json", "RAW.json"]
+    stamp = {p: p.stat().st_mtime_ns for p in (tmp_path / "cells").glob("*.json")}
     again = run_table(*args, workers=1, progress=False, figures=False)  # resumes: nothing to do
     assert again == table
     assert all(p.stat().st_mtime_ns == t for p, t in stamp.items())
+    # A damaged cell record is redone, and only that one.
+    damaged = tmp_path / "cells" / "BL-4_r0-1.json"
+    damaged.write_text(damaged.read_text().replace('"repeat": 1', '"repeat": 7', 1))
+    third = run_table(*args, workers=1, progress=False, figures=False)
+    assert third == table
+    assert damaged.stat().st_mtime_ns != stamp[damaged]
+    assert all(p.stat().st_mtime_ns == t for p, t in stamp.items() if p != damaged)
+    # Another setting reruns the cells it touches (here every aligned cell, not RAW).
+    changed = replace(cfg, align=replace(cfg.align, lam=0.5))
+    run_table(tmp_path, changed, *args[2:], workers=1, progress=False, figures=False)
+    raw_cell = tmp_path / "cells" / "RAW.json"
+    assert raw_cell.stat().st_mtime_ns == stamp[raw_cell]
+    assert (tmp_path / "cells" / "EnQ-4_r0-1.json").stat().st_mtime_ns != stamp[
+        tmp_path / "cells" / "EnQ-4_r0-1.json"]
 
 
 def test_align_command_writes_a_card_naming_its_inputs(tmp_path: Path) -> None:

@@ -14,8 +14,8 @@ from enquery.envs.lidar import planar_lidar
 from enquery.envs.scene import evaluation_scenes
 from enquery.envs.world import WorldPool
 from enquery.explain.flow_field import GridSpec, flow_field, make_grid
-from enquery.explain.stream_plot import plot_stream_plots
 from enquery.rollouts.scripted import GoToGoalController
+from enquery.viz.stream_plot import plot_stream_plots
 
 
 def test_planar_lidar_agrees_with_pybullet(config: EnvConfig) -> None:

@@ -8,8 +8,8 @@ from enquery import paths
 from enquery.cli import app
 from enquery.datasets.pool import read_pool
 from enquery.datasets.versions import open_version
+from enquery.jobs.queries import SegmentQueryConfig, make_segment_queries
 from enquery.queries.dataset import read_labels
-from enquery.queries.jobs import make_segment_queries
 
 PUBLISHED = sorted(p for p in paths.DATASETS.iterdir() if (p / "versions").is_dir()) \
     if paths.DATASETS.is_dir() else []
@@ -52,7 +52,7 @@ def test_pool_frames_equal_what_datasets_reads():
 def test_same_seed_same_content_hash(tmp_path):
     hashes = []
     for run in ("a", "b"):
-        pool, queries = make_segment_queries(paths.RAW_POLICY, 10, 20, 4, 7,
+        pool, queries = make_segment_queries(paths.RAW_POLICY, SegmentQueryConfig(10, 20, 4, 7),
                                              tmp_path / run / "q", tmp_path / run / "p")
         hashes.append((pool.content_hash, queries.content_hash))
     assert hashes[0] == hashes[1]

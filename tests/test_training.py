@@ -7,9 +7,9 @@ import pytest
 
 from enquery.agents.policy_io import build_model, load_policy
 from enquery.agents.td3 import TD3Config
-from enquery.agents.train_raw import TrainRawConfig, train_raw
 from enquery.datasets.replay_buffer import DatasetError, read_replay_buffer, write_replay_buffer
 from enquery.envs import EnvConfig, RewardConfig
+from enquery.jobs.train_raw import TrainRawConfig, train_raw
 
 SHAPED = dataclasses.replace(EnvConfig(), rewards=RewardConfig(progress_shaping=1.0))
 

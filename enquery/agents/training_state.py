@@ -65,7 +65,7 @@ def save_training_state(model: TD3, folder: Path, progress: dict[str, Any]) -> N
         "numpy_global_rng": [np_state[0], np_state[1].tolist(), *np_state[2:]],
         "noise": type(noise).__name__ if noise is not None else None,
     }
-    with atomic_folder(folder) as tmp:
+    with atomic_folder(folder, kind="training-state") as tmp:
         save_file({k: v.contiguous() for k, v in model.policy.state_dict().items()},
                   str(tmp / "policy.safetensors"))
         save_file(tensors, str(tmp / "optimizers.safetensors"))

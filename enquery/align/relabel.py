@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from enquery import paths
 from enquery.agents.ensemble.ensemble_td3 import Batch
 from enquery.datasets.replay_buffer import DatasetError, read_replay_buffer
-from enquery.datasets.versions import open_version
-from enquery.paths import REPO_ROOT
+from enquery.datasets.versions import open_version, parse_ref
 from enquery.reward.model import RewardModel
 
 BUFFER_FILE = "replay_buffer.parquet"
@@ -47,28 +47,19 @@ def learned_rewards(model: RewardModel, obs: np.ndarray, actions: np.ndarray,
     return r
 
 
-def _shown(path: Path) -> str:
-    """Paths inside the repository relative to it (cards must not name this machine's paths)."""
-    try:
-        return str(path.resolve().relative_to(REPO_ROOT))
-    except ValueError:
-        return str(path)
-
-
 def resolve_buffer(spec: str | Path) -> tuple[Path, str]:
     """A parquet file, or DATASET[@vNNNN] holding ``replay_buffer.parquet``; returns the file
     and a label naming the version (for cards)."""
-    path, _, version = str(spec).partition("@")
-    p = Path(path)
+    p, version = parse_ref(spec)
     if p.is_file() and not version:
-        return p, _shown(p)
+        return p, paths.shown(p)
     if not p.is_dir():
         raise DatasetError(f"{p}: no replay buffer file or dataset folder")
-    v = open_version(p, version or None)
+    v = open_version(p, version)
     file = v.file(BUFFER_FILE)
     if not file.is_file():
         raise DatasetError(f"{file}: dataset {p} version {v.name} holds no {BUFFER_FILE}")
-    return file, f"{_shown(p)}@{v.name}"
+    return file, f"{paths.shown(p)}@{v.name}"
 
 
 def check_compatible(buffer_file: Path, obs_dim: int, model: RewardModel, model_dir: Path) -> None:

@@ -21,6 +21,7 @@ from enquery.agents.ensemble.ensemble_td3 import EnsembleTD3
 from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.ensemble.selection import member_policy
 from enquery.agents.policy_io import LoadedPolicy
+from enquery.agents.threads import torch_threads
 from enquery.align.relabel import RelabelledBuffer
 from enquery.envs.batch import NavBatch
 from enquery.evaluate.runner import evaluate_policy
@@ -57,7 +58,12 @@ class AlignedRun:
 def align_policies(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig,
                    progress: bool = True, desc: str = "align") -> tuple[list[AlignedRun], float]:
     """Align ``buffer.runs`` copies of ``raw``, one per reward column; returns runs and wall s."""
-    torch.set_num_threads(cfg.threads)
+    with torch_threads(cfg.threads):
+        return _align(raw, buffer, cfg, progress, desc)
+
+
+def _align(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig, progress: bool,
+           desc: str) -> tuple[list[AlignedRun], float]:
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng([cfg.seed, 0xA11])
     env_cfg, td3 = raw.env_config, raw.td3_config

@@ -37,18 +37,82 @@ def _fsync_tree(path: Path) -> None:
         os.close(fd)
 
 
+STATE_FILE = "progress.json"  # the marker of a resumable training-state folder
+RUN_MARKER = "enquery-run.json"  # the marker of a run folder (pipeline, training run, table)
+
+
+def folder_kind(folder: Path) -> str | None:
+    """What enquery wrote here: a checkpoint's ``kind``, ``"training-state"`` or a run folder's
+    kind; None for anything else (a user's folder). Never raises."""
+    folder = Path(folder)
+    for name in (CONFIG_FILE, RUN_MARKER):
+        try:
+            kind = json.loads((folder / name).read_text()).get("kind")
+        except (OSError, ValueError, AttributeError):
+            continue
+        if isinstance(kind, str):
+            return kind
+    return "training-state" if (folder / STATE_FILE).is_file() else None
+
+
+def _is_empty_dir(folder: Path) -> bool:
+    return folder.is_dir() and not any(folder.iterdir())
+
+
+def check_target(target: Path, kind: str, overwrite: bool = False) -> None:
+    """Refuse to write an artefact of ``kind`` to ``target`` unless that replaces nothing but an
+    artefact of the same kind, and only with ``overwrite``. Call before the work starts."""
+    target = Path(target)
+    if not target.exists() or _is_empty_dir(target):
+        return
+    if not target.is_dir():
+        raise CheckpointError(f"{target}: exists and is not a folder; choose another output path")
+    found = folder_kind(target)
+    if found != kind:
+        what = f"a {found!r} artefact" if found else "files enquery did not write"
+        raise CheckpointError(f"{target}: holds {what}; enquery writes a {kind!r} only to a new "
+                              "or empty folder or over one of the same kind; choose another "
+                              "output folder")
+    if not overwrite:
+        raise CheckpointError(f"{target}: already holds a {kind!r}; pass --overwrite to replace it")
+
+
+def claim_run_folder(folder: Path, kind: str) -> Path:
+    """Create (or reopen) a run folder of ``kind``: a folder holding anything else is refused."""
+    folder = Path(folder)
+    if folder.exists() and not _is_empty_dir(folder):
+        if not folder.is_dir():
+            raise CheckpointError(f"{folder}: exists and is not a folder")
+        found = folder_kind(folder)
+        if found != kind:
+            what = f"a {found!r} artefact" if found else "files enquery did not write"
+            raise CheckpointError(f"{folder}: holds {what}, not a {kind!r} run folder; choose a "
+                                  "new or empty folder")
+        return folder
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / RUN_MARKER).write_text(json.dumps({"kind": kind}) + "\n")
+    return folder
+
+
 @contextlib.contextmanager
-def atomic_folder(target: Path) -> Iterator[Path]:
+def atomic_folder(target: Path, kind: str | None = None) -> Iterator[Path]:
     """Yield a temporary folder beside ``target``; on success it replaces ``target`` whole.
 
     A crash or Ctrl-C inside the block leaves ``target`` as it was (the old checkpoint, or
-    nothing) and removes the temporary folder.
+    nothing) and removes the temporary folder. An existing ``target`` is replaced only when it
+    is empty or an artefact of ``kind`` (whatever ``kind`` the new folder declares, when None):
+    a user's folder is never deleted.
     """
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
     try:
         yield tmp
+        if target.exists() and not _is_empty_dir(target):
+            expected = kind or folder_kind(tmp)
+            if not target.is_dir() or folder_kind(target) != expected:
+                raise CheckpointError(f"{target}: holds files enquery did not write (or another "
+                                      f"kind of artefact than {expected!r}); not replaced")
         tmp.chmod(0o755)  # mkdtemp makes it private; a published checkpoint is readable
         _fsync_tree(tmp)
         if target.exists():
@@ -69,7 +133,7 @@ def write_checkpoint(target: Path, config: dict[str, Any], weights: dict[str, to
                      card: str, extra_files: dict[str, bytes] | None = None) -> Path:
     """Write config.json + model.safetensors + README.md (+ extra files) atomically."""
     config = {"format_version": FORMAT_VERSION, **config}
-    with atomic_folder(target) as tmp:
+    with atomic_folder(target, kind=config.get("kind")) as tmp:
         (tmp / CONFIG_FILE).write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
         save_file({k: v.detach().contiguous().cpu() for k, v in weights.items()},
                   str(tmp / WEIGHTS_FILE), metadata={"format": "pt"})

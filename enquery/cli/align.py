@@ -7,7 +7,9 @@ from pathlib import Path
 
 import typer
 
-from enquery.cli.app import app, command_line
+from enquery.align.trainer import AlignConfig
+from enquery.cli.app import OVERWRITE_HELP, app, command_line, default, user_errors
+from enquery.jobs.evaluate import EvaluateConfig
 
 
 @app.command()
@@ -17,31 +19,41 @@ def align(
     policy: Path = typer.Option(None, help="Policy to align (default: the shipped pi_raw)."),
     buffer: str = typer.Option(None, help="Replay buffer: DATASET[@vNNNN] or a parquet file "
                                           "(default: pi_raw's shipped buffer)."),
-    lam: float = typer.Option(0.06, "--lambda", min=0.0, max=1.0, help="Weight of R_hat in r*."),
-    epochs: int = typer.Option(3, min=1),
-    updates_per_epoch: int = typer.Option(10_000, min=1),
-    normalisation: str = typer.Option("buffer", help="R_hat normalised over the 'buffer' or its "
-                                                     "'preferences' states."),
-    val_episodes: int = typer.Option(100, min=1, help="Validation scenes for the epoch choice."),
-    eval_episodes: int = typer.Option(100, min=1),
-    eval_seed: int = typer.Option(2026),
-    seed: int = typer.Option(0),
+    lam: float = typer.Option(default(AlignConfig, "lam"), "--lambda", min=0.0, max=1.0,
+                              help="Weight of R_hat in r*."),
+    epochs: int = typer.Option(default(AlignConfig, "epochs"), min=1),
+    updates_per_epoch: int = typer.Option(default(AlignConfig, "updates_per_epoch"), min=1),
+    normalisation: str = typer.Option(default(AlignConfig, "normalisation"),
+                                      help="R_hat normalised over the 'buffer' or its "
+                                           "'preferences' states."),
+    val_episodes: int = typer.Option(default(AlignConfig, "val_episodes"), min=1,
+                                     help="Validation scenes for the epoch choice."),
+    eval_episodes: int = typer.Option(default(EvaluateConfig, "episodes"), min=1),
+    eval_seed: int = typer.Option(default(EvaluateConfig, "seed"), min=0),
+    seed: int = typer.Option(default(AlignConfig, "seed"), min=0),
+    overwrite: bool = typer.Option(False, help=OVERWRITE_HELP),
 ) -> None:
     """Relabel the buffer with r* = lambda R_hat + (1 - lambda) r and align by batch TD3 updates."""
     from enquery import paths
-    from enquery.align.job import run_align
-    from enquery.align.trainer import AlignConfig
+    from enquery.checkpoints import CheckpointError
+    from enquery.datasets.replay_buffer import DatasetError
+    from enquery.jobs.align import run_align
 
-    cfg = AlignConfig(lam=lam, epochs=epochs, updates_per_epoch=updates_per_epoch,
-                      normalisation=normalisation, val_episodes=val_episodes, seed=seed)
-    result = run_align(policy or paths.RAW_POLICY,
-                       buffer or str(paths.DATASETS / "pi_raw_replay_buffer"), reward_model, out,
-                       cfg, eval_seed=eval_seed, eval_episodes=eval_episodes,
-                       command=command_line())
-    typer.echo(json.dumps({"best_epoch": result["best_epoch"], **result["evaluation"]}, indent=2))
+    try:
+        cfg = AlignConfig(lam=lam, epochs=epochs, updates_per_epoch=updates_per_epoch,
+                          normalisation=normalisation, val_episodes=val_episodes, seed=seed)
+        result = run_align(policy or paths.RAW_POLICY, buffer or str(paths.RAW_BUFFER_DATASET),
+                           reward_model, out, cfg, eval_seed=eval_seed,
+                           eval_episodes=eval_episodes, command=command_line(),
+                           overwrite=overwrite)
+    except (CheckpointError, DatasetError, ValueError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from exc
+    typer.echo(json.dumps({"best_epoch": result.best_epoch, **result.evaluation}, indent=2))
 
 
 @app.command("alignment-table")
+@user_errors
 def alignment_table(
     out: Path = typer.Option(..., help="Folder for table.md, table.json, cells and policies."),
     repeats: int = typer.Option(10, min=1, help="Alignment runs per configuration."),
@@ -57,7 +69,6 @@ def alignment_table(
 ) -> None:
     """Paper Table II: EnQ/BL at each N_Q aligned --repeats times, and RAW (resumable)."""
     from enquery import paths
-    from enquery.align.trainer import AlignConfig
     from enquery.experiments.alignment_table import (
         TableConfig,
         published_labels,
@@ -69,6 +80,6 @@ def alignment_table(
                       runs_per_task=runs_per_task, eval_episodes=eval_episodes, seed=seed,
                       align=AlignConfig(epochs=epochs, updates_per_epoch=updates_per_epoch,
                                         val_episodes=val_episodes, seed=seed))
-    table = run_table(out, cfg, paths.RAW_POLICY, str(paths.DATASETS / "pi_raw_replay_buffer"),
+    table = run_table(out, cfg, paths.RAW_POLICY, str(paths.RAW_BUFFER_DATASET),
                       published_labels(paths.DATASETS), workers=workers or None, ray_address=ray)
     typer.echo(render_markdown(table))

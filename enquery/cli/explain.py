@@ -6,7 +6,8 @@ from pathlib import Path
 
 import typer
 
-from enquery.cli.app import app
+from enquery.cli.app import app, default, user_errors
+from enquery.jobs.streamplot import StreamPlotConfig
 
 
 def _scene(spec: str, config: object) -> object:
@@ -29,38 +30,36 @@ def _scene(spec: str, config: object) -> object:
 
 
 @app.command()
+@user_errors
 def streamplot(
     policy: list[str] = typer.Argument(None, help="Policy folders, optionally NAME=FOLDER "
                                                   "(default: the shipped pi_raw)."),
     scene: str = typer.Option("2026:0", help="Scene JSON file or SEED:INDEX of evaluation scenes."),
-    resolution: float = typer.Option(0.25, min=0.05),
-    size: float = typer.Option(12.0, min=1.0, help="Grid edge in metres, centred on the scene."),
-    lidar: str = typer.Option("planar", help="'planar' (fast, numpy) or 'pybullet'."),
+    resolution: float = typer.Option(default(StreamPlotConfig, "resolution"), min=0.05),
+    size: float = typer.Option(default(StreamPlotConfig, "size"), min=1.0,
+                               help="Grid edge in metres, centred on the scene."),
+    lidar: str = typer.Option(default(StreamPlotConfig, "lidar"),
+                              help="'planar' (fast, numpy) or 'pybullet'."),
     out: Path = typer.Option(Path("streamplot.png")),
 ) -> None:
     """Paper figure c1: settled driving directions over a traversal heat map, per policy."""
-    import time
-
     from enquery import paths
     from enquery.agents.policy_io import load_policy
-    from enquery.explain.flow_field import GridSpec, flow_field
-    from enquery.explain.stream_plot import plot_stream_plots
+    from enquery.jobs.streamplot import run_streamplot
 
     specs = policy or [f"RAW={paths.RAW_POLICY}"]
-    spec = GridSpec(resolution=resolution, size=size, lidar=lidar)
-    fields, config, room = {}, None, None
-    t0 = time.perf_counter()
+    folders = {}
     for item in specs:
         name, _, folder = item.rpartition("=")
-        loaded = load_policy(Path(folder))
-        config = config or loaded.env_config
-        room = room or _scene(scene, config)
-        fields[name or Path(folder).name] = flow_field(loaded.act, room, config, spec)  # type: ignore[arg-type]
-    plot_stream_plots(fields, room, config, out)  # type: ignore[arg-type]
-    typer.echo(f"wrote {out} ({len(fields)} panels, {time.perf_counter() - t0:.1f} s)")
+        folders[name or Path(folder).name] = Path(folder)
+    cfg = StreamPlotConfig(resolution=resolution, size=size, lidar=lidar)
+    room = _scene(scene, load_policy(next(iter(folders.values()))).env_config)
+    result = run_streamplot(folders, room, cfg, out)  # type: ignore[arg-type]
+    typer.echo(f"wrote {out} ({result.panels} panels, {result.wall_s:.1f} s)")
 
 
 @app.command()
+@user_errors
 def record(
     source: str = typer.Argument(..., help="Policy or ensemble folder, or DATASET[@vNNNN] "
                                            "(trajectory pool, query pairs or labels)."),
@@ -72,7 +71,7 @@ def record(
     spawn: bool = typer.Option(False, help="Open the rerun viewer on the file."),
 ) -> None:
     """Write a rerun recording of rollouts, query pairs or a stream plot (view: rerun FILE)."""
-    from enquery.viz.record_job import run_record
+    from enquery.jobs.record import run_record
 
     result = run_record(source, out, episodes=episodes, seed=seed, reward_model=reward_model,
                         streamplot=streamplot, spawn=spawn)

@@ -1,4 +1,4 @@
-"""The main job's command."""
+"""The main job's command: a preset, a seed, and any config field as ``--section.field VALUE``."""
 
 from __future__ import annotations
 
@@ -7,26 +7,55 @@ from pathlib import Path
 import typer
 
 from enquery.cli.app import app
+from enquery.configuration import config_fields
+from enquery.pipeline.config import PipelineConfig
+
+_FIELDS = "\n\n".join(f"--{name} ({kind}, quick: {value!r})"
+                      for name, kind, value in config_fields(PipelineConfig())
+                      if name not in ("name", "seed"))
 
 
-@app.command()
+@app.command(context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
+             epilog="Overridable config fields (any of them, after the options above):\n\n"
+                    + _FIELDS)
 def pipeline(
+    ctx: typer.Context,
     out: Path = typer.Option(Path("runs/quick"), help="Run folder (resumable)."),
     preset: str = typer.Option("quick", help="tiny | quick | paper"),
-    seed: int = typer.Option(0),
+    seed: int = typer.Option(0, min=0, help="Every stage's seed (before overrides)."),
     preferences: str = typer.Option(None, help="Start from a published preference dataset "
                                                "DATASET@VERSION instead of generating queries."),
     from_scratch: bool = typer.Option(False, help="Train pi_raw and the ensemble first."),
+    show_config: bool = typer.Option(False, help="Print the resolved config and exit."),
 ) -> None:
-    """The main job: queries, labels, reward models, alignment, evaluation, report."""
-    from enquery.pipeline.config import preset as get_preset
+    """The main job: queries, labels, reward models, alignment, evaluation, report.
+
+    Any config field can be set after the options, e.g. --align.lam 0.1 --enq.queries 30
+    --labels.teacher shorter-path; the resolved config is stored in OUT/config.json.
+    """
+    from enquery.checkpoints import CheckpointError
+    from enquery.configuration import ConfigError, parse_override_args, to_json
+    from enquery.datasets.replay_buffer import DatasetError
+    from enquery.pipeline.config import resolve
     from enquery.pipeline.run import run_pipeline
 
-    result = run_pipeline(out, get_preset(preset, seed), preferences=preferences,
-                          from_scratch=from_scratch)
+    try:
+        cfg = resolve(preset, seed, parse_override_args(list(ctx.args)))
+    except (ConfigError, ValueError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from exc
+    if show_config:
+        typer.echo(to_json(cfg), nl=False)
+        return
+    try:
+        result = run_pipeline(out, cfg, preferences=preferences, from_scratch=from_scratch)
+    except (CheckpointError, DatasetError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from exc
     typer.echo(f"\npipeline finished in {result['wall_s']:.0f} s "
                f"(ran {len(result['ran'])} stages, skipped {len(result['skipped'])})")
-    for name in ("report.md", "evaluation.json", "streamplots.png", "trajectories.png"):
+    for name in ("report.md", "config.json", "evaluation.json", "streamplots.png",
+                 "trajectories.png"):
         typer.echo(f"  {out / name}")
     typer.echo(f"  models in {out / 'models'}, datasets in {out / 'datasets'}")
     typer.echo(f"  browse the rollouts: rerun {out / 'recording.rrd'}")

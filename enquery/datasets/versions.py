@@ -56,6 +56,14 @@ class Version:
         return self.path / relative
 
 
+def parse_ref(spec: str | Path) -> tuple[Path, str | None]:
+    """``DATASET`` or ``DATASET@vNNNN`` -> (folder, pinned version or None for the latest)."""
+    path, _, version = str(spec).partition("@")
+    if version and not _NAME.match(version):
+        raise DatasetError(f"{spec}: {version!r} is not a version name (expected e.g. v0001)")
+    return Path(path), version or None
+
+
 def _sha256(path: Path) -> str:
     h = hashlib.sha256()
     with path.open("rb") as f:
@@ -147,6 +155,25 @@ def verify_version(version: Version) -> list[str]:
     return problems
 
 
+def check_dataset_target(root: Path, kind: str) -> None:
+    """A new version of ``kind`` may go only into a new or empty folder or a dataset of the same
+    kind: a user's folder, or a dataset of another kind, is refused (and left as it is)."""
+    root = Path(root)
+    if not root.exists() or (root.is_dir() and not any(root.iterdir())):
+        return
+    if not root.is_dir():
+        raise DatasetError(f"{root}: exists and is not a folder; choose another output folder")
+    names = version_names(root)
+    if not names:
+        raise DatasetError(f"{root}: holds files that are not a versioned dataset; enquery "
+                           "writes datasets only to a new or empty folder or a dataset of the "
+                           "same kind")
+    found = _read_manifest(root, names[-1]).get("kind")
+    if found != kind:
+        raise DatasetError(f"{root}: a {found!r} dataset; refusing to add a {kind!r} version to "
+                           "it; choose another output folder")
+
+
 @contextlib.contextmanager
 def _staging(root: Path) -> Iterator[Path]:
     (root / VERSIONS).mkdir(parents=True, exist_ok=True)
@@ -164,6 +191,7 @@ def write_version(root: Path, build: Callable[[Path], dict[str, Any] | None], ki
     ``parent="latest"`` records the current latest version (if any) as the parent.
     """
     root = Path(root)
+    check_dataset_target(root, kind)
     names = version_names(root)
     if parent == "latest":
         parent = names[-1] if names else None

@@ -14,8 +14,8 @@ import numpy as np
 from enquery.agents.policy_io import LoadedPolicy, load_policy
 from enquery.envs.scene import evaluation_scenes
 from enquery.explain.flow_field import GridSpec, flow_field
-from enquery.explain.stream_plot import plot_stream_plots
 from enquery.viz.ensemble_plot import plot_ensemble_trajectories, three_starts
+from enquery.viz.stream_plot import plot_stream_plots
 from enquery.viz.trajectory_plot import save_grid
 
 

@@ -3,21 +3,26 @@
 Each configuration is aligned ``repeats`` times; repeat r draws its own N_Q preference pairs
 from the published label dataset, trains a reward model on them, relabels pi_raw's buffer and
 aligns. Runs are batched ``runs_per_task`` at a time in one process (stacked networks) and the
-tasks spread over cores (or Ray); every finished task is saved at once, so a killed table
-restarted with the same arguments only runs what is missing.
+tasks spread over cores (or Ray); every finished task is recorded at once (as a resumable
+stage: its key covers the table config and the content of the policy, buffer and labels it
+reads), so a killed table restarted with the same inputs only runs what is missing, and a
+change of any input reruns exactly the cells it touches.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from enquery.align.trainer import AlignConfig
+from enquery.checkpoints.folder import claim_run_folder
+from enquery.configuration import from_dict
+from enquery.jobs.resume import Stage, StageRunner
+from enquery.reward.train import RewardTrainConfig
 
 METHODS = {"EnQ": "enq_labels_oracle", "BL": "bl_labels_oracle"}
 
@@ -29,13 +34,10 @@ class TableConfig:
     runs_per_task: int = 5
     align: AlignConfig = field(default_factory=lambda: AlignConfig(
         epochs=4, updates_per_epoch=2_500, val_episodes=50))
+    reward: RewardTrainConfig = field(default_factory=RewardTrainConfig)  # seed set per repeat
     eval_seed: int = 2026
     eval_episodes: int = 100
     seed: int = 0
-
-    def key(self) -> str:
-        blob = json.dumps(asdict(self), sort_keys=True).encode()
-        return hashlib.sha256(blob).hexdigest()[:10]
 
 
 def configurations(cfg: TableConfig) -> list[tuple[str, int]]:
@@ -52,43 +54,33 @@ def sample_pairs(pairs: list[Any], n: int, seed: int, method: str, repeat: int) 
 def _task(method: str, n_queries: int, repeats: list[int], labels: str, raw_dir: str,
           buffer: str, cfg_dict: dict[str, Any], out: str) -> dict[str, Any]:
     """One process: train ``len(repeats)`` reward models, align that many runs together."""
-    from enquery.agents.policy_io import load_policy
-    from enquery.align.job import evaluate_and_save
-    from enquery.align.relabel import load_buffer, relabel
-    from enquery.align.trainer import align_policies
+    from enquery.datasets.versions import parse_ref
+    from enquery.jobs.align import align_with_models
     from enquery.queries.dataset import read_labels
-    from enquery.reward.train import RewardTrainConfig, train_reward_model
+    from enquery.reward.train import train_reward_model
 
-    cfg = TableConfig(**{**cfg_dict, "queries": tuple(cfg_dict["queries"]),
-                         "align": AlignConfig(**cfg_dict["align"])})
-    path, _, version = labels.partition("@")
-    prefs = read_labels(Path(path), version or None)
+    cfg = from_dict(TableConfig, cfg_dict)
+    prefs = read_labels(*parse_ref(labels))
     pairs = prefs.pairs()
-    raw = load_policy(Path(raw_dir))
-    arrays, _file, buffer_label = load_buffer(buffer)
+    label_ref = f"{prefs.version.root}@{prefs.version.name}"
+    name = f"{method}-{n_queries}"
     models = []
     for r in repeats:
         subset = sample_pairs(pairs, n_queries, cfg.seed, method, r)
-        models.append(train_reward_model(subset, RewardTrainConfig(seed=cfg.seed * 1000 + r))[0])
-    name = f"{method}-{n_queries}"
-    buffer_k = relabel(arrays, models, cfg.align.lam, cfg.align.normalisation)
-    runs, wall = align_policies(raw, buffer_k, cfg.align, progress=False, desc=name)
-    rows = []
-    for r, run, model in zip(repeats, runs, models, strict=True):
-        meta = {"raw_policy": raw_dir, "buffer": buffer_label,
-                "reward_model": f"trained on {n_queries} pairs of {prefs.version.root}@"
-                                f"{prefs.version.name}, repeat {r}",
-                "reward_model_meta": model.meta, "align": cfg.align.to_dict(), "wall_s": wall}
-        evaluation, trajectories = evaluate_and_save(
-            raw, run, Path(out) / "policies" / f"{name}_r{r}", meta, cfg.eval_seed,
-            cfg.eval_episodes, command="enquery alignment-table (see the table card)")
-        rows.append({"repeat": r, "best_epoch": run.best_epoch, "history": run.history,
-                     "evaluation": evaluation,
-                     "episode_min_human_distance": [round(t.min_human_distance, 4)
-                                                    for t in trajectories],
-                     "outcomes": [t.outcome for t in trajectories]})
-    return {"method": method, "queries": n_queries, "labels": f"{prefs.version.root}@"
-            f"{prefs.version.name}", "wall_s": wall, "runs": rows}
+        model = train_reward_model(subset, replace(cfg.reward, seed=cfg.seed * 1000 + r))[0]
+        models.append((f"{name}_r{r}", model,
+                       f"trained on {n_queries} pairs of {label_ref}, repeat {r}"))
+    results = align_with_models(Path(raw_dir), buffer, models,
+                                [Path(out) / "policies" / m[0] for m in models], cfg.align,
+                                cfg.eval_seed, cfg.eval_episodes,
+                                command="enquery alignment-table (see the table card)",
+                                progress=False)
+    rows = [{"repeat": r, "best_epoch": res.best_epoch, "history": res.history,
+             "evaluation": res.evaluation,
+             "episode_min_human_distance": res.episode_min_human_distance,
+             "outcomes": res.outcomes} for r, res in zip(repeats, results, strict=True)]
+    return {"method": method, "queries": n_queries, "labels": label_ref,
+            "wall_s": results[0].wall_s, "runs": rows}
 
 
 def _raw_task(raw_dir: str, cfg_dict: dict[str, Any]) -> dict[str, Any]:
@@ -109,38 +101,56 @@ def published_labels(datasets_root: Path) -> dict[str, str]:
     return {m: str(datasets_root / name) for m, name in METHODS.items()}
 
 
+def _label_inputs(spec: str) -> tuple[Path, ...]:
+    from enquery.datasets.versions import parse_ref
+    from enquery.queries.dataset import read_labels
+
+    prefs = read_labels(*parse_ref(spec))
+    return (prefs.version.path, prefs.queries.version.path, prefs.queries.pool_version.path)
+
+
 def run_table(out: Path, cfg: TableConfig, raw_dir: Path, buffer: str, labels: dict[str, str],
               workers: int | None = None, ray_address: str | None = None,
               progress: bool = True, figures: bool = True) -> dict[str, Any]:
     from tqdm import tqdm
 
+    from enquery.align.relabel import resolve_buffer
     from enquery.experiments.parallel import run_tasks
 
-    cells = out / "cells" / cfg.key()
-    cells.mkdir(parents=True, exist_ok=True)
-    (cells / "config.json").write_text(json.dumps(asdict(cfg), indent=2, sort_keys=True) + "\n")
+    out = claim_run_folder(Path(out), "alignment-table")
+    runner = StageRunner(out, markers="cells")
     cfg_dict = asdict(cfg)
+    buffer_file = resolve_buffer(buffer)[0]
+    stages: dict[str, tuple[Stage, str]] = {}
     tasks: dict[Any, tuple[Any, ...]] = {}
-    if not (cells / "RAW.json").exists():
-        tasks["RAW"] = (str(raw_dir), cfg_dict)
+
+    def plan(name: str, settings: dict[str, Any], inputs: tuple[Path, ...],
+             args: tuple[Any, ...]) -> None:
+        stage = Stage(name, settings, (), lambda: {}, inputs=inputs)
+        key = runner.key(stage)
+        stages[name] = (stage, key)
+        if runner.done(stage, key) is None:
+            tasks[name] = (name, *args)
+
+    plan("RAW", {"eval_seed": cfg.eval_seed, "eval_episodes": cfg.eval_episodes}, (raw_dir,),
+         (str(raw_dir), cfg_dict))
+    label_inputs = {m: _label_inputs(labels[m]) for m in METHODS}
     for method, n in configurations(cfg):
         for start in range(0, cfg.repeats, cfg.runs_per_task):
             repeats = list(range(start, min(start + cfg.runs_per_task, cfg.repeats)))
-            key = f"{method}-{n}_r{repeats[0]}-{repeats[-1]}"
-            if not (cells / f"{key}.json").exists():
-                tasks[key] = (method, n, repeats, labels[method], str(raw_dir), buffer, cfg_dict,
-                              str(out))
+            name = f"{method}-{n}_r{repeats[0]}-{repeats[-1]}"
+            settings = {k: v for k, v in cfg_dict.items() if k not in ("runs_per_task", "repeats")}
+            plan(name, {**settings, "method": method, "n": n, "repeats": repeats},
+                 (raw_dir, buffer_file, *label_inputs[method]),
+                 (method, n, repeats, labels[method], str(raw_dir), buffer, cfg_dict, str(out)))
     bar = tqdm(total=len(tasks), desc="table tasks", disable=not progress)
-    for done, result in run_tasks(_dispatch, {k: (k, *v) for k, v in tasks.items()}, workers,
-                                  ray_address):
-        key = str(done)
-        tmp = cells / f".{key}.json.tmp"
-        tmp.write_text(json.dumps(result) + "\n")
-        tmp.replace(cells / f"{key}.json")
+    for done, result in run_tasks(_dispatch, tasks, workers, ray_address):
+        stage, key = stages[str(done)]
+        runner.commit(stage, key, result)
         bar.update(1)
     bar.close()
-    table = summarise(cells, cfg)
-    out.mkdir(parents=True, exist_ok=True)
+    results = {name: runner.done(stage, key) for name, (stage, key) in stages.items()}
+    table = summarise([r for r in results.values() if r is not None], cfg)
     (out / "table.json").write_text(json.dumps(table, indent=2) + "\n")
     (out / "table.md").write_text(render_markdown(table) + "\n")
     if figures:
@@ -158,17 +168,14 @@ def _marks(p: float) -> str:
     return "***" if p <= 0.001 else "**" if p <= 0.01 else "*" if p <= 0.05 else "n.s."
 
 
-def summarise(cells: Path, cfg: TableConfig) -> dict[str, Any]:
+def summarise(cells: list[dict[str, Any]], cfg: TableConfig) -> dict[str, Any]:
     """Means over runs of each configuration; one-sided Student's t-test of the per-episode
     min(d_h) of EnQ-15 (all runs pooled) being higher than each other configuration's."""
     from scipy import stats
 
     names = [f"{m}-{n}" for m, n in configurations(cfg)] + ["RAW"]
     runs: dict[str, list[dict[str, Any]]] = {n: [] for n in names}
-    for file in sorted(cells.glob("*.json")):
-        if file.name == "config.json":
-            continue
-        data = json.loads(file.read_text())
+    for data in cells:
         name = "RAW" if data["method"] == "RAW" else f"{data['method']}-{data['queries']}"
         runs[name].extend(data["runs"])
     reference = f"EnQ-{min(cfg.queries)}"

@@ -16,12 +16,14 @@ import torch
 
 from enquery.agents.ensemble.ensemble_td3 import EnsembleTD3
 from enquery.agents.ensemble.gmdr import GMDRConfig
-from enquery.agents.ensemble.run import diversity_states
 from enquery.agents.ensemble.train import EnsembleConfig, action_diversity, train_ensemble
 from enquery.agents.policy_io import load_policy
+from enquery.checkpoints.folder import claim_run_folder
 from enquery.datasets.replay_buffer import read_replay_buffer
 from enquery.evaluate.runner import evaluate_policy
 from enquery.experiments.parallel import run_tasks
+from enquery.jobs.resume import Stage, StageRunner
+from enquery.jobs.train_ensemble import diversity_states
 
 
 def _grid_cell(raw_dir: str, buffer_path: str, kappa: float, steps: list[int], seed: int,
@@ -50,42 +52,44 @@ def _grid_cell(raw_dir: str, buffer_path: str, kappa: float, steps: list[int], s
 
 
 def run_grid(raw_dir: Path, buffer_path: Path, out: Path, kappas: list[float], steps: list[int],
-             seed: int = 0, eval_seed: int = 2026, eval_episodes: int = 50,
+             seed: int = 0, eval_seed: int = 1000, eval_episodes: int = 50,
              workers: int | None = None, ray_address: str | None = None) -> dict[str, Any]:
+    """One resumable cell per kappa (key: settings and the content of pi_raw and its buffer).
+    ``eval_seed`` defaults to validation scenes: the grid chooses kappa and T, so it must not
+    see the reported scenes (seed 2026)."""
     from tqdm import tqdm
 
-    # Each kappa run is saved as it finishes, so a killed grid restarted with the same
-    # arguments only runs what is missing.
-    cells = out / "cells"
-    cells.mkdir(parents=True, exist_ok=True)
-
-    def cell_file(kappa: float) -> Path:
-        return cells / f"kappa_{kappa:g}_T{max(steps)}_seed{seed}_eval{eval_episodes}.json"
-
-    todo = [k for k in kappas if not cell_file(k).exists()]
-    jobs = {k: (str(raw_dir), str(buffer_path), k, sorted(steps), seed, eval_seed, eval_episodes)
-            for k in todo}
-    done = run_tasks(_grid_cell, dict(jobs), workers, ray_address)  # type: ignore[arg-type]
+    out = claim_run_folder(Path(out), "ensemble-grid")
+    runner = StageRunner(out, markers="cells")
+    stages: dict[float, tuple[Stage, str]] = {}
+    jobs: dict[Any, tuple[Any, ...]] = {}
+    for k in kappas:
+        settings = {"kappa": k, "steps": sorted(steps), "seed": seed, "eval_seed": eval_seed,
+                    "eval_episodes": eval_episodes}
+        stage = Stage(f"kappa_{k:g}", settings, (), lambda: {}, inputs=(raw_dir, buffer_path))
+        key = runner.key(stage)
+        stages[k] = (stage, key)
+        if runner.done(stage, key) is None:
+            jobs[k] = (str(raw_dir), str(buffer_path), k, sorted(steps), seed, eval_seed,
+                       eval_episodes)
+    done = run_tasks(_grid_cell, dict(jobs), workers, ray_address)
     for kappa, rows_of_kappa in tqdm(done, total=len(jobs), desc="kappa runs"):
-        path = cell_file(float(kappa))
-        tmp = path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(rows_of_kappa, indent=1))
-        tmp.replace(path)
+        stage, key = stages[float(kappa)]
+        runner.commit(stage, key, {"rows": rows_of_kappa})
     rows: list[dict[str, Any]] = []
     for k in kappas:
-        rows.extend(json.loads(cell_file(k).read_text()))
+        record = runner.done(*stages[k])
+        assert record is not None
+        rows.extend(record["rows"])
     result = {"kappas": kappas, "steps": sorted(steps), "seed": seed, "eval_seed": eval_seed,
               "eval_episodes": eval_episodes, "rows": rows}
-    out.mkdir(parents=True, exist_ok=True)
     (out / "grid.json").write_text(json.dumps(result, indent=2) + "\n")
     plot_grid(result, out)
     return result
 
 
 def plot_grid(result: dict[str, Any], out: Path) -> None:
-    import matplotlib
 
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     kappas, steps = result["kappas"], result["steps"]

@@ -56,6 +56,9 @@ def run_query_efficiency(labels: dict[str, str], out: Path, counts: list[int], r
                          seed: int = 0, workers: int | None = None) -> dict[str, Any]:
     from tqdm import tqdm
 
+    from enquery.checkpoints.folder import claim_run_folder
+
+    out = claim_run_folder(Path(out), "query-efficiency")
     jobs = [(m, n, r, seed) for m in labels for n in counts for r in range(repeats)]
     rows = []
     with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
@@ -87,9 +90,7 @@ def summarise(rows: list[dict[str, Any]], methods: list[str], counts: list[int])
 
 
 def plot(result: dict[str, Any], path: Path) -> None:
-    import matplotlib
 
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4.5))

@@ -1,37 +1,56 @@
-"""Pipeline presets: ``tiny`` (tests), ``quick`` (the README's main job), ``paper``."""
+"""The pipeline's config: one section per stage, each the config dataclass of its job.
+
+Presets: ``tiny`` (tests), ``quick`` (the README's main job), ``paper``. ``resolve`` applies the
+seed (to every stage's seed) and then the user's ``--section.field VALUE`` overrides; the run
+folder stores the result as ``config.json``.
+"""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, replace
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
 from typing import Any
 
+from enquery.agents.ensemble.train import EnsembleConfig
 from enquery.align.trainer import AlignConfig
+from enquery.configuration import apply_overrides
+from enquery.jobs.evaluate import EvaluateConfig
+from enquery.jobs.queries import EnsembleQueryConfig, LabelConfig, SegmentQueryConfig
+from enquery.jobs.streamplot import StreamPlotConfig
+from enquery.jobs.train_raw import TrainRawConfig
+from enquery.reward.train import RewardTrainConfig
+
+
+@dataclass(frozen=True)
+class TableSection:
+    """Table II (EnQ/BL at each N_Q, repeated) on the run's own label datasets."""
+
+    enabled: bool = False
+    queries: tuple[int, ...] = (15, 60)
+    repeats: int = 10
 
 
 @dataclass(frozen=True)
 class PipelineConfig:
     name: str = "quick"
-    seed: int = 0
-    enq_queries: int = 15  # N_Q, the paper's low-query regime
-    bl_queries: int = 15
-    bl_episodes: int = 100  # pi_raw trajectories the BL segments are drawn from
-    segment_length: int = 20  # k
-    teacher: str = "oracle"
+    seed: int = 0  # every stage's seed (set by ``resolve``; a stage's own seed may override)
+    enq: EnsembleQueryConfig = field(default_factory=lambda: EnsembleQueryConfig(queries=15))
+    bl: SegmentQueryConfig = field(default_factory=lambda: SegmentQueryConfig(queries=15))
+    labels: LabelConfig = field(default_factory=LabelConfig)
+    reward: RewardTrainConfig = field(default_factory=RewardTrainConfig)
     align: AlignConfig = field(default_factory=lambda: AlignConfig(
         epochs=2, updates_per_epoch=2_000, val_episodes=50))
-    eval_seed: int = 2026
-    eval_episodes: int = 100
-    stream_resolution: float = 0.25
-    stream_size: float = 12.0
-    stream_max_steps: int = 500
+    evaluation: EvaluateConfig = field(default_factory=EvaluateConfig)
+    streamplot: StreamPlotConfig = field(default_factory=StreamPlotConfig)
     record_episodes: int = 4
-    # Table II (EnQ/BL at each N_Q, repeated) on this run's own label datasets.
-    table: bool = False
-    table_queries: tuple[int, ...] = (15, 60)
-    table_repeats: int = 10
-    # --from-scratch with the paper preset: train pi_raw and the ensemble first.
-    raw_steps: int = 80_000
-    ensemble_steps: int = 25_000
+    table: TableSection = field(default_factory=TableSection)
+    # With --from-scratch: pi_raw and the ensemble are trained first.
+    raw: TrainRawConfig = field(default_factory=TrainRawConfig)
+    ensemble: EnsembleConfig = field(default_factory=EnsembleConfig)
+
+    def __post_init__(self) -> None:
+        if self.record_episodes < 1:
+            raise ValueError(f"record_episodes must be >= 1, got {self.record_episodes}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -39,18 +58,39 @@ class PipelineConfig:
 
 PRESETS: dict[str, PipelineConfig] = {
     "tiny": PipelineConfig(
-        name="tiny", enq_queries=4, bl_queries=4, bl_episodes=8,
+        name="tiny", enq=EnsembleQueryConfig(queries=4),
+        bl=SegmentQueryConfig(queries=4, episodes=8),
         align=AlignConfig(epochs=1, updates_per_epoch=20, val_episodes=3),
-        eval_episodes=6, stream_resolution=1.0, stream_size=4.0, stream_max_steps=40,
-        record_episodes=1, raw_steps=200, ensemble_steps=64),
+        evaluation=EvaluateConfig(episodes=6),
+        streamplot=StreamPlotConfig(resolution=1.0, size=4.0, max_steps=40),
+        record_episodes=1, raw=TrainRawConfig(steps=200), ensemble=EnsembleConfig(steps=64)),
     "quick": PipelineConfig(),
     "paper": PipelineConfig(
-        name="paper", enq_queries=200, bl_queries=200,
-        align=AlignConfig(epochs=3, updates_per_epoch=10_000, val_episodes=100), table=True),
+        name="paper", enq=EnsembleQueryConfig(queries=200), bl=SegmentQueryConfig(queries=200),
+        align=AlignConfig(epochs=3, updates_per_epoch=10_000, val_episodes=100),
+        table=TableSection(enabled=True)),
 }
 
 
-def preset(name: str, seed: int = 0) -> PipelineConfig:
+def _with_seed(section: Any, seed: int) -> Any:
+    """Every ``seed`` field in the tree set to ``seed``, except model-selection seeds
+    (``val_seed``, ``eval_seed``), which keep their held-out scenes."""
+    changes: dict[str, Any] = {}
+    for f in fields(section):
+        value = getattr(section, f.name)
+        if f.name == "seed":
+            changes[f.name] = seed
+        elif is_dataclass(value) and f.name != "evaluation":  # the reported scenes stay fixed
+            changes[f.name] = _with_seed(value, seed)
+    return replace(section, **changes)
+
+
+def resolve(name: str, seed: int = 0, overrides: Mapping[str, str] | None = None) -> PipelineConfig:
+    """A preset with ``seed`` applied to every stage, then the dotted ``overrides``."""
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
-    return replace(PRESETS[name], seed=seed)
+    return apply_overrides(_with_seed(PRESETS[name], seed), overrides or {})
+
+
+def preset(name: str, seed: int = 0) -> PipelineConfig:
+    return resolve(name, seed)

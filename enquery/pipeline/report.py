@@ -1,40 +1,64 @@
-"""report.md of a pipeline run: the table, the figures, and where every artefact lies."""
+"""report.md of a pipeline run: the table, the figures, and where every artefact lies; every
+sentence is written from the run's own config and stage summaries."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 from enquery.pipeline.config import PipelineConfig
 
 
-def write_report(run_dir: Path, cfg: PipelineConfig, names: list[str]) -> Path:
+def _inputs_text(cfg: PipelineConfig, names: list[str], summaries: dict[str, Any],
+                 source: dict[str, str], preferences: str | None) -> str:
+    a = cfg.align
+    if preferences:
+        prefs = (f"the preference dataset `{preferences}` (row PREF; "
+                 f"{summaries.get('reward_PREF', {}).get('trained_on', {}).get('version', '?')})")
+    else:
+        counts = {m: summaries.get(f"{m}_labels", {}).get("count", "?") for m in ("enq", "bl")}
+        prefs = (f"{cfg.enq.queries} EnQ queries (ensemble pairs, {counts['enq']} labelled) and "
+                 f"{cfg.bl.queries} BL queries ({cfg.bl.segment_length}-step segments, "
+                 f"{counts['bl']} labelled), labelled by the `{cfg.labels.teacher}` teacher")
+    rows = ", ".join(n for n in names)
+    return (f"RAW is {source['policy']}; each other row ({rows}) is RAW aligned with a reward "
+            f"model learned from {prefs}: {source['buffer']} relabelled with r* = {a.lam} R_hat + "
+            f"(1 - {a.lam}) r, then {a.epochs} epochs of {a.updates_per_epoch} TD3 updates, the "
+            f"epoch chosen on {a.val_episodes} validation scenes of seed {a.val_seed}. Reward "
+            f"models: {cfg.reward.epochs} epochs at learning rate {cfg.reward.learning_rate}, "
+            f"{cfg.reward.batch_pairs} pairs per batch, seed {cfg.reward.seed}.")
+
+
+def write_report(run_dir: Path, cfg: PipelineConfig, names: list[str], summaries: dict[str, Any],
+                 source: dict[str, str], preferences: str | None) -> Path:
     ev = json.loads((run_dir / "evaluation.json").read_text())
-    stages = {p.stem: json.loads(p.read_text())["summary"]
-              for p in sorted((run_dir / "stages").glob("*.json"))}
     rows = ["| policy | min(d_h) [m] | SR [%] | CR [%] | TR [%] | path [m] |",
             "| --- | --- | --- | --- | --- | --- |"]
     for name, r in ev["policies"].items():
         rows.append(f"| {name} | {r['min_human_distance']:.2f} | {100 * r['success_rate']:.1f} | "
                     f"{100 * r['collision_rate']:.1f} | {100 * r['timeout_rate']:.1f} | "
                     f"{r['path_length']:.2f} |")
-    rewards = [f"- `models/reward_{n}`: test accuracy {stages[f'reward_{n}']['test_accuracy']:.2f} "
-               f"on {stages[f'reward_{n}']['test_pairs']} pairs of the other method's labels"
-               for n in names if f"reward_{n}" in stages]
-    aligned = [f"- `models/aligned_{n}`: epoch {stages['align'][n]['best_epoch']} chosen on "
-               "validation scenes" for n in names if n in stages.get("align", {})]
-    datasets = sorted(str(p.relative_to(run_dir)) for p in (run_dir / "datasets").glob("*")
+    rewards = []
+    for n in names:
+        r = summaries.get(f"reward_{n}")
+        if r is None:
+            continue
+        tested = (f"test accuracy {r['test_accuracy']:.2f} on {r['test_pairs']} pairs of the other "
+                  "method's labels" if len(names) > 1 else
+                  f"held-out accuracy {r['test_accuracy']:.2f} on {r['test_pairs']} pairs")
+        rewards.append(f"- `models/reward_{n}`: {tested}")
+    aligned = [f"- `models/aligned_{n}`: epoch {summaries['align'][n]['best_epoch']} chosen on "
+               "validation scenes" for n in names if n in summaries.get("align", {})]
+    datasets = sorted(p.relative_to(run_dir).as_posix() for p in (run_dir / "datasets").glob("*")
                       ) if (run_dir / "datasets").is_dir() else []
-    a = cfg.align
     table_md = run_dir / "table" / "table.md"
     table = ("\n## Table II (repeated alignment per configuration)\n\n" + table_md.read_text()
              + "\n![c2](table/c2_trajectories.png)\n\n![c1](table/c1_streamplots.png)\n"
-             if table_md.is_file() else "")
+             if cfg.table.enabled and table_md.is_file() else "")
     text = f"""# EnQuery pipeline report (preset `{cfg.name}`, seed {cfg.seed})
 
-RAW is the shipped pi_raw; each other row is pi_raw aligned with a reward model learned from
-{cfg.enq_queries} EnQ / {cfg.bl_queries} BL oracle-labelled queries (lambda {a.lam},
-{a.epochs} epochs of {a.updates_per_epoch} TD3 updates on the relabelled replay buffer).
+{_inputs_text(cfg, names, summaries, source, preferences)}
 Evaluation: {ev['episodes']} scenes of seed {ev['seed']}, the same scenes for every policy.
 
 {chr(10).join(rows)}
@@ -45,15 +69,17 @@ Evaluation: {ev['episodes']} scenes of seed {ev['seed']}, the same scenes for ev
 {table}
 ## Artefacts
 
+- `config.json`: the resolved config of this run (preset, seed and overrides applied)
 - Datasets (versioned, LeRobot/Arrow): {", ".join(f"`{d}`" for d in datasets) or "none (given preferences)"}
 {chr(10).join(rewards)}
 {chr(10).join(aligned)}
 - `evaluation.json`: the table's figures; `recording.rrd`: rollouts of every policy
-  (open with `rerun {run_dir / 'recording.rrd'}`)
-- `stages/`: one record per finished stage (settings, outputs, summary); a restarted run skips them
+  (open with `rerun recording.rrd` in this folder)
+- `stages/`: one record per finished stage (key, output hashes, summary); a restarted run skips
+  a stage only when its settings and inputs are unchanged and its outputs intact
 """
     out = run_dir / "report.md"
-    tmp = out.with_suffix(".tmp")
+    tmp = out.with_name(".report.md.tmp")
     tmp.write_text(text)
     tmp.replace(out)
     return out

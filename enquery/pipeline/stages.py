@@ -1,70 +1,176 @@
-"""Resumable stages: a stage is done when its marker records the same settings and every output
-it names still exists; an unfinished stage's outputs are removed before it runs again, so a
-restarted pipeline produces exactly what an uninterrupted one would."""
+"""The pipeline's stage bodies: each calls one job and returns a JSON summary."""
 
 from __future__ import annotations
 
 import json
-import os
-import shutil
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 
-@dataclass(frozen=True)
-class Stage:
-    name: str
-    settings: dict[str, Any]  # everything the stage's result depends on
-    outputs: tuple[str, ...]  # paths relative to the run folder
-    run: Callable[[], dict[str, Any]]  # returns a JSON-able summary
-    clean: bool = True  # False: the stage resumes its own partial outputs (training runs)
+from enquery.datasets.versions import parse_ref
+from enquery.pipeline.config import PipelineConfig
+
+COMMAND = "enquery pipeline"
 
 
-class StageRunner:
-    def __init__(self, run_dir: Path) -> None:
-        self.run_dir = Path(run_dir)
-        self.markers = self.run_dir / "stages"
-        self.markers.mkdir(parents=True, exist_ok=True)
-        self.skipped: list[str] = []
-        self.ran: list[str] = []
+def label_inputs(run_dir: Path, spec: str) -> Callable[[], tuple[Path, ...]]:
+    """What a label dataset's reader reads: its version and the query and pool versions it
+    refers to (resolved when called: the datasets may not exist yet)."""
 
-    def marker(self, name: str) -> Path:
-        return self.markers / f"{name}.json"
+    def inputs() -> tuple[Path, ...]:
+        from enquery.queries.dataset import read_labels
 
-    def done(self, stage: Stage) -> dict[str, Any] | None:
-        path = self.marker(stage.name)
-        if not path.is_file():
-            return None
-        try:
-            record = json.loads(path.read_text())
-        except json.JSONDecodeError:
-            return None
-        same = json.dumps(record.get("settings"), sort_keys=True) == json.dumps(
-            stage.settings, sort_keys=True, default=str)
-        present = all((self.run_dir / o).exists() for o in stage.outputs)
-        return record if same and present else None
+        path, version = parse_ref(spec)
+        if not path.exists():
+            return (path,)
+        prefs = read_labels(path, version)
+        return (prefs.version.path, prefs.queries.version.path, prefs.queries.pool_version.path)
 
-    def run(self, stage: Stage) -> dict[str, Any]:
-        record = self.done(stage)
-        if record is not None:
-            self.skipped.append(stage.name)
-            return dict(record["summary"])
-        self.marker(stage.name).unlink(missing_ok=True)
-        for out in stage.outputs if stage.clean else ():
-            path = self.run_dir / out
-            if path.is_dir():
-                shutil.rmtree(path)
-            elif path.exists():
-                path.unlink()
-        summary = stage.run()
-        record = {"settings": json.loads(json.dumps(stage.settings, default=str)),
-                  "outputs": list(stage.outputs), "summary": summary}
-        tmp = self.marker(stage.name).with_suffix(".tmp")
-        tmp.write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
-        with tmp.open("rb") as f:
-            os.fsync(f.fileno())
-        tmp.replace(self.marker(stage.name))
-        self.ran.append(stage.name)
-        return summary
+    return inputs
+
+
+def train_raw(out: Path, cfg: PipelineConfig) -> dict[str, Any]:
+    from enquery.agents.td3 import TD3Config
+    from enquery.envs.config import EnvConfig, RewardConfig
+    from enquery.jobs.train_raw import train_raw as job
+
+    env = EnvConfig(rewards=RewardConfig(progress_shaping=1.0))
+    job(out, cfg.raw, env, TD3Config(), resume=True, command=f"{COMMAND} --from-scratch")
+    return {"policy": "models/pi_raw/policy"}
+
+
+def train_ensemble(raw_dir: Path, buffer: Path, out: Path, cfg: PipelineConfig) -> dict[str, Any]:
+    from enquery.agents.ensemble.gmdr import GMDRConfig
+    from enquery.jobs.train_ensemble import run_train_ensemble
+
+    ev = run_train_ensemble(raw_dir, buffer, out, cfg.ensemble, GMDRConfig(),
+                            eval_seed=cfg.evaluation.seed, eval_episodes=cfg.evaluation.episodes,
+                            command=f"{COMMAND} --from-scratch", overwrite=True)
+    return {"diversity": ev["diversity"], **ev["mean"]}
+
+
+def enq_queries(run_dir: Path, ensemble_dir: Path, cfg: PipelineConfig) -> dict[str, Any]:
+    from enquery.jobs.queries import make_ensemble_queries
+
+    pv, qv = make_ensemble_queries(ensemble_dir, cfg.enq, run_dir / "datasets/enq_queries",
+                                   run_dir / "datasets/enq_pool", command=COMMAND)
+    return {"pool": f"datasets/enq_pool@{pv.name}", "queries": f"datasets/enq_queries@{qv.name}"}
+
+
+def bl_queries(run_dir: Path, raw_dir: Path, cfg: PipelineConfig) -> dict[str, Any]:
+    from enquery.jobs.queries import make_segment_queries
+
+    pv, qv = make_segment_queries(raw_dir, cfg.bl, run_dir / "datasets/bl_queries",
+                                  run_dir / "datasets/bl_pool", command=COMMAND)
+    return {"pool": f"datasets/bl_pool@{pv.name}", "queries": f"datasets/bl_queries@{qv.name}"}
+
+
+def labels(run_dir: Path, method: str, cfg: PipelineConfig) -> dict[str, Any]:
+    from enquery.jobs.queries import label_queries
+
+    v = label_queries(run_dir / f"datasets/{method}_queries", cfg.labels,
+                      run_dir / f"datasets/{method}_labels", command=COMMAND)
+    return {"labels": f"datasets/{method}_labels@{v.name}", "count": v.manifest["labels"],
+            "teacher": cfg.labels.teacher}
+
+
+def reward(run_dir: Path, name: str, labels: str, others: list[str],
+           cfg: PipelineConfig) -> dict[str, Any]:
+    from enquery.jobs.reward import run_train_reward
+
+    result = run_train_reward(labels, run_dir / f"models/reward_{name}", cfg.reward,
+                              test_preferences=others[0] if others else None, command=COMMAND,
+                              overwrite=True)
+    return {"test_accuracy": result.test_accuracy, "test_pairs": result.test_pairs,
+            "best_epoch": result.best_epoch, "trained_on": result.trained_on}
+
+
+def align(run_dir: Path, raw_dir: Path, buffer: Path, names: list[str],
+          cfg: PipelineConfig) -> dict[str, Any]:
+    from enquery.jobs.align import align_with_models
+    from enquery.reward.model import RewardModel
+
+    models = [(n, RewardModel.load(run_dir / f"models/reward_{n}"), f"models/reward_{n}")
+              for n in names]
+    results = align_with_models(raw_dir, buffer, models,
+                                [run_dir / f"models/aligned_{n}" for n in names], cfg.align,
+                                cfg.evaluation.seed, cfg.evaluation.episodes,
+                                command=f"{COMMAND} --preset {cfg.name}")
+    return {r.name: {"best_epoch": r.best_epoch,
+                     "success_rate": r.evaluation["success_rate"],
+                     "min_human_distance": r.evaluation["min_human_distance"]} for r in results}
+
+
+def table(run_dir: Path, raw_dir: Path, buffer: Path, labels: dict[str, str],
+          cfg: PipelineConfig) -> dict[str, Any]:
+    from enquery.experiments.alignment_table import TableConfig, run_table
+
+    table_cfg = TableConfig(queries=cfg.table.queries, repeats=cfg.table.repeats, seed=cfg.seed,
+                            eval_seed=cfg.evaluation.seed, eval_episodes=cfg.evaluation.episodes,
+                            align=cfg.align, reward=cfg.reward)
+    result = run_table(run_dir / "table", table_cfg, raw_dir, str(buffer), labels)
+    return {r["name"]: {k: r[k] for k in ("min_human_distance", "success_rate")}
+            for r in result["rows"]}
+
+
+def _policies(run_dir: Path, raw_dir: Path, names: list[str]) -> dict[str, Path]:
+    return {"RAW": raw_dir, **{n: run_dir / f"models/aligned_{n}" for n in names}}
+
+
+def evaluate(run_dir: Path, raw_dir: Path, names: list[str], cfg: PipelineConfig) -> dict[str, Any]:
+    from enquery.agents.policy_io import load_policy
+    from enquery.envs.scene import evaluation_scenes
+    from enquery.evaluate.runner import evaluate_policy
+    from enquery.viz.ensemble_plot import plot_ensemble_trajectories, three_starts
+    from enquery.viz.trajectory_plot import save_grid
+
+    policies = {n: load_policy(p) for n, p in _policies(run_dir, raw_dir, names).items()}
+    ev = cfg.evaluation
+    results = {}
+    for name, p in policies.items():
+        result, _ = evaluate_policy(p.act, p.env_config, ev.seed, ev.episodes)
+        results[name] = result.to_dict()
+    (run_dir / "evaluation.json").write_text(json.dumps(
+        {"seed": ev.seed, "episodes": ev.episodes, "policies": results}, indent=2) + "\n")
+    config = policies["RAW"].env_config
+    room = evaluation_scenes(ev.seed, 1, config)[0]
+    starts = three_starts(room, np.random.default_rng(ev.seed), config)
+    axes = plot_ensemble_trajectories([p.act for p in policies.values()], starts, config,
+                                      title="policies " + ", ".join(f"pi_{i} = {n}" for i, n in
+                                                                   enumerate(policies)))
+    save_grid(axes, run_dir / "trajectories.png")
+    return {n: {k: r[k] for k in ("success_rate", "collision_rate", "timeout_rate",
+                                  "min_human_distance")} for n, r in results.items()}
+
+
+def streamplots(run_dir: Path, raw_dir: Path, names: list[str], cfg: PipelineConfig) -> dict[str, Any]:
+    from enquery.jobs.streamplot import run_streamplot
+
+    result = run_streamplot(_policies(run_dir, raw_dir, names), None, cfg.streamplot,
+                            run_dir / "streamplots.png", scene_seed=cfg.evaluation.seed)
+    return {"wall_s": result.wall_s, "cells": result.cells}
+
+
+def recording(run_dir: Path, raw_dir: Path, names: list[str], cfg: PipelineConfig) -> dict[str, Any]:
+    from enquery.agents.policy_io import load_policy
+    from enquery.envs.scene import evaluation_scenes
+    from enquery.rollouts.rollout import rollout
+    from enquery.viz.recording import log_rollouts, recording
+
+    policies = {n: load_policy(p) for n, p in _policies(run_dir, raw_dir, names).items()}
+    config = policies["RAW"].env_config
+    scenes = evaluation_scenes(cfg.evaluation.seed, cfg.record_episodes, config)
+    with recording(run_dir / "recording.rrd", name="enquery pipeline") as rec:
+        for name, p in policies.items():
+            log_rollouts(rec, rollout(p.act, scenes, config), config, root=name)
+    return {"file": "recording.rrd"}
+
+
+def report(run_dir: Path, cfg: PipelineConfig, names: list[str], summaries: dict[str, Any],
+           source: dict[str, str], preferences: str | None) -> dict[str, Any]:
+    from enquery.pipeline.report import write_report
+
+    write_report(run_dir, cfg, names, summaries, source, preferences)
+    return {"report": "report.md"}

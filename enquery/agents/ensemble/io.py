@@ -37,7 +37,7 @@ def save_ensemble(ens: EnsembleTD3, raw: LoadedPolicy, target: Path, settings: d
         "members": members, "observation_dim": raw.env_config.obs_dim,
         "env": raw.env_config.to_dict(), **settings,
     }
-    with atomic_folder(target) as tmp:
+    with atomic_folder(target, kind=ENSEMBLE_KIND) as tmp:
         for i, name in enumerate(members):
             meta = {"ensemble_member": i, **settings}
             write_checkpoint(tmp / name, policy_config(raw.env_config, raw.td3_config, meta),

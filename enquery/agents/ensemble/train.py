@@ -20,6 +20,7 @@ from tqdm import tqdm
 from enquery.agents.ensemble.ensemble_td3 import Batch, EnsembleTD3
 from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.policy_io import LoadedPolicy
+from enquery.agents.threads import torch_threads
 from enquery.envs.social_nav import SocialNavEnv
 
 
@@ -83,7 +84,13 @@ def train_ensemble(raw: LoadedPolicy, buffer: dict[str, np.ndarray], cfg: Ensemb
     ``on_step(step, ensemble)`` is called after every env step (and its updates), e.g. to take
     snapshots at intermediate T.
     """
-    torch.set_num_threads(cfg.threads)
+    with torch_threads(cfg.threads):
+        return _train(raw, buffer, cfg, gmdr, progress, on_step)
+
+
+def _train(raw: LoadedPolicy, buffer: dict[str, np.ndarray], cfg: EnsembleConfig,
+           gmdr: GMDRConfig, progress: bool,
+           on_step: Callable[[int, EnsembleTD3], None] | None) -> tuple[EnsembleTD3, dict[str, Any]]:
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     env_cfg, td3 = raw.env_config, raw.td3_config

@@ -3,27 +3,43 @@
 from __future__ import annotations
 
 import json
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from enquery import paths
 from enquery.checkpoints.card import ModelCard, render_card
+from enquery.checkpoints.folder import check_target
 from enquery.datasets.pool import read_pool
+from enquery.datasets.versions import parse_ref
 from enquery.queries.dataset import read_labels
-from enquery.reward.model import RewardModel
+from enquery.reward.model import REWARD_KIND, RewardModel
 from enquery.reward.train import RewardTrainConfig, evaluate, split, train_reward_model
 
-
-def _ref(spec: str) -> tuple[Path, str | None]:
-    """DATASET or DATASET@vNNNN."""
-    path, _, version = spec.partition("@")
-    return Path(path), version or None
+_ref = parse_ref
 
 
-def run_train_reward(preferences: str, out: Path, seed: int, test_preferences: str | None = None,
-                     test_fraction: float = 0.2, command: str = "",
-                     ensemble: int = 1) -> dict[str, Any]:
+@dataclass(frozen=True)
+class RewardResult:
+    test_accuracy: float
+    test_pairs: int
+    best_epoch: int | list[int]
+    trained_on: dict[str, str]
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def run_train_reward(preferences: str, out: Path, cfg: RewardTrainConfig | None = None,
+                     test_preferences: str | None = None, test_fraction: float = 0.2,
+                     command: str = "", overwrite: bool = False) -> RewardResult:
+    """Train R_hat on a label dataset (DATASET[@vNNNN]) and save it with its card; test on
+    ``test_preferences`` or on a held-out ``test_fraction`` of the labels."""
+    cfg = cfg or RewardTrainConfig()
+    check_target(out, REWARD_KIND, overwrite)
+    seed = cfg.seed
     path, version = _ref(preferences)
     prefs = read_labels(path, version)
     pairs = prefs.pairs()
@@ -35,10 +51,9 @@ def run_train_reward(preferences: str, out: Path, seed: int, test_preferences: s
         train = pairs
     else:
         train, test = split(pairs, test_fraction, np.random.default_rng([seed, 0x7E]))
-    source = {"dataset": str(path), "version": prefs.version.name,
+    source = {"dataset": paths.shown(path), "version": prefs.version.name,
               "content_hash": prefs.version.content_hash}
-    model, history = train_reward_model(train, RewardTrainConfig(seed=seed, ensemble=ensemble),
-                                        meta={"trained_on": source})
+    model, history = train_reward_model(train, cfg, meta={"trained_on": source})
     result = evaluate(model, test) if test else {"loss": float("nan"), "accuracy": float("nan")}
     model.meta.update(test_accuracy=result["accuracy"], test_pairs=len(test))
     card = render_card(ModelCard(
@@ -47,18 +62,17 @@ def run_train_reward(preferences: str, out: Path, seed: int, test_preferences: s
                  "extractor, 400 x 300, one output), output normalised to mean 0, std 1 over the "
                  "training states."),
         tags=["reward-model", "bradley-terry"],
-        datasets=[f"{path}@{prefs.version.name}"],
-        metrics={"test_accuracy": result["accuracy"]}, metrics_dataset=str(test_preferences or
-                                                                           "held-out 20 %"),
+        datasets=[f"{paths.shown(path)}@{prefs.version.name}"],
+        metrics={"test_accuracy": result["accuracy"]},
+        metrics_dataset=(paths.shown(Path(test_preferences)) if test_preferences
+                         else f"held-out {100 * test_fraction:.0f} %"),
         command=command,
-        hyperparameters={"epochs": 10, "learning_rate": 1e-4, "batch_pairs": 16, "seed": seed,
-                         "ensemble": ensemble,
-                         "best_epoch": model.meta["best_epoch"], "train_pairs": len(train)},
+        hyperparameters={**asdict(cfg), "best_epoch": model.meta["best_epoch"],
+                         "train_pairs": len(train)},
         sections={"Training history": "```json\n" + json.dumps(history, indent=1) + "\n```"},
     ))
     model.save(out, card)
-    return {"test_accuracy": result["accuracy"], "test_pairs": len(test),
-            "best_epoch": model.meta["best_epoch"], "trained_on": source}
+    return RewardResult(result["accuracy"], len(test), model.meta["best_epoch"], source)
 
 
 def _score_frames_file(model: RewardModel, path: Path) -> dict[str, Any]:

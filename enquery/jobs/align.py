@@ -1,15 +1,18 @@
-"""The align job: relabel pi_raw's buffer with one reward model, align, evaluate, save."""
+"""The align job: relabel pi_raw's buffer with K reward models, align K runs, evaluate, save."""
 
 from __future__ import annotations
 
 import json
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from enquery.agents.policy_io import LoadedPolicy, load_policy, save_policy
+from enquery import paths
+from enquery.agents.policy_io import POLICY_KIND, LoadedPolicy, load_policy, save_policy
 from enquery.align.relabel import check_compatible, load_buffer, relabel
 from enquery.align.trainer import AlignConfig, AlignedRun, align_policies
 from enquery.checkpoints.card import ModelCard, render_card
+from enquery.checkpoints.folder import check_target
 from enquery.evaluate.runner import evaluate_policy
 from enquery.reward.model import RewardModel
 from enquery.rollouts.trajectory import Trajectory
@@ -73,23 +76,62 @@ def evaluate_and_save(raw: LoadedPolicy, run: AlignedRun, out: Path, meta: dict[
     return evaluation, trajectories
 
 
-def run_align(policy_dir: Path, buffer: str, reward_model_dir: Path, out: Path, cfg: AlignConfig,
-              eval_seed: int = 2026, eval_episodes: int = 100, command: str = "",
-              progress: bool = True) -> dict[str, Any]:
+@dataclass(frozen=True)
+class AlignResult:
+    """One aligned policy: its chosen epoch, validation history and evaluation."""
+
+    name: str
+    best_epoch: int
+    history: list[dict[str, float]]
+    evaluation: dict[str, Any]
+    episode_min_human_distance: list[float]
+    outcomes: list[str]
+    wall_s: float  # of the K stacked runs together
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def align_with_models(policy_dir: Path, buffer: str | Path,
+                      models: list[tuple[str, RewardModel, str]], outs: list[Path],
+                      cfg: AlignConfig, eval_seed: int = 2026, eval_episodes: int = 100,
+                      command: str = "", progress: bool = True) -> list[AlignResult]:
+    """The align job for K reward models at once: relabel pi_raw's buffer with each model
+    (``models``: name, model, where it came from), align K stacked runs, evaluate each chosen
+    epoch on the scenes of ``eval_seed`` and save it to its folder in ``outs``."""
     # Everything that can be wrong with the inputs is checked before the first update.
-    raw = load_policy(policy_dir)
-    model = RewardModel.load(reward_model_dir)
-    arrays, file, label = load_buffer(buffer)
-    check_compatible(file, arrays["observation"].shape[1], model, reward_model_dir)
-    if raw.env_config.obs_dim != arrays["observation"].shape[1]:
-        raise ValueError(f"{file}: observations of size {arrays['observation'].shape[1]}, the "
-                         f"policy in {policy_dir} expects {raw.env_config.obs_dim}")
     if cfg.val_seed == eval_seed:
         raise ValueError(f"validation seed {cfg.val_seed} equals the evaluation seed")
-    relabelled = relabel(arrays, [model], cfg.lam, cfg.normalisation)
-    runs, wall = align_policies(raw, relabelled, cfg, progress=progress)
-    run = runs[0]
-    meta = {"raw_policy": str(policy_dir), "buffer": label, "reward_model": str(reward_model_dir),
-            "reward_model_meta": model.meta, "align": cfg.to_dict(), "wall_s": wall}
-    evaluation, _ = evaluate_and_save(raw, run, out, meta, eval_seed, eval_episodes, command)
-    return {"best_epoch": run.best_epoch, "history": run.history, "evaluation": evaluation}
+    if len(models) != len(outs):
+        raise ValueError(f"{len(models)} reward models for {len(outs)} output folders")
+    raw = load_policy(policy_dir)
+    arrays, file, label = load_buffer(buffer)
+    obs_dim = arrays["observation"].shape[1]
+    if raw.env_config.obs_dim != obs_dim:
+        raise ValueError(f"{file}: observations of size {obs_dim}, the policy in {policy_dir} "
+                         f"expects {raw.env_config.obs_dim}")
+    for _name, model, source in models:
+        check_compatible(file, obs_dim, model, Path(source))
+    relabelled = relabel(arrays, [m for _, m, _ in models], cfg.lam, cfg.normalisation)
+    runs, wall = align_policies(raw, relabelled, cfg, progress=progress,
+                                desc="align " + "+".join(n for n, _, _ in models))
+    results = []
+    for (name, model, source), run, out in zip(models, runs, outs, strict=True):
+        meta = {"raw_policy": paths.shown(policy_dir), "buffer": label, "reward_model": source,
+                "reward_model_meta": model.meta, "align": cfg.to_dict(), "wall_s": wall}
+        evaluation, trajectories = evaluate_and_save(raw, run, out, meta, eval_seed,
+                                                     eval_episodes, command)
+        results.append(AlignResult(
+            name, run.best_epoch, run.history, evaluation,
+            [round(t.min_human_distance, 4) for t in trajectories], [t.outcome for t in trajectories],
+            round(wall, 1)))
+    return results
+
+
+def run_align(policy_dir: Path, buffer: str, reward_model_dir: Path, out: Path, cfg: AlignConfig,
+              eval_seed: int = 2026, eval_episodes: int = 100, command: str = "",
+              progress: bool = True, overwrite: bool = False) -> AlignResult:
+    check_target(out, POLICY_KIND, overwrite)
+    model = RewardModel.load(reward_model_dir)
+    return align_with_models(policy_dir, buffer, [("aligned", model, paths.shown(reward_model_dir))],
+                             [out], cfg, eval_seed, eval_episodes, command, progress)[0]

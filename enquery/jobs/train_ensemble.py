@@ -9,12 +9,14 @@ from typing import Any
 import numpy as np
 import torch
 
+from enquery import paths
 from enquery.agents.ensemble.gmdr import GMDRConfig
-from enquery.agents.ensemble.io import save_ensemble
+from enquery.agents.ensemble.io import ENSEMBLE_KIND, save_ensemble
 from enquery.agents.ensemble.selection import BestMembers, SelectionConfig
 from enquery.agents.ensemble.train import EnsembleConfig, action_diversity, train_ensemble
 from enquery.agents.policy_io import LoadedPolicy, load_policy
 from enquery.checkpoints.card import ModelCard, render_card
+from enquery.checkpoints.folder import check_target
 from enquery.datasets.replay_buffer import read_replay_buffer
 from enquery.envs.config import EnvConfig
 from enquery.evaluate.metrics import EvaluationResult
@@ -29,6 +31,15 @@ def diversity_states(buffer: dict[str, np.ndarray], count: int, seed: int) -> np
 
 def member_actions(members: list[LoadedPolicy], states: np.ndarray) -> np.ndarray:
     return np.stack([m.act(states) for m in members])
+
+
+def members_diversity(members: list[LoadedPolicy], buffer_path: Path, seed: int = 0,
+                      count: int = 1000) -> tuple[float, int]:
+    """Action diversity of loaded members on ``count`` states of a replay buffer (the measure
+    the ensemble's operating point is chosen by); returns it and the number of states."""
+    buffer, _ = read_replay_buffer(buffer_path)
+    states = diversity_states(buffer, count, seed)
+    return action_diversity(member_actions(members, states)), len(states)
 
 
 def evaluate_members(members: list[LoadedPolicy], seed: int,
@@ -89,7 +100,9 @@ def run_train_ensemble(raw_dir: Path, buffer_path: Path, out: Path, cfg: Ensembl
                        gmdr: GMDRConfig, command: str = "", eval_seed: int = 2026,
                        eval_episodes: int = 100, n_diversity: int = 1000,
                        progress: bool = True,
-                       selection: SelectionConfig | None = None) -> dict[str, Any]:
+                       selection: SelectionConfig | None = None,
+                       overwrite: bool = False) -> dict[str, Any]:
+    check_target(out, ENSEMBLE_KIND, overwrite)
     raw = load_policy(raw_dir)
     buffer, _buffer_env = read_replay_buffer(buffer_path)
     if buffer["observation"].shape[1] != raw.env_config.obs_dim:
@@ -104,7 +117,8 @@ def run_train_ensemble(raw_dir: Path, buffer_path: Path, out: Path, cfg: Ensembl
     best.apply(ens)
     info["selection"] = best.record()
     settings = {"ensemble": dataclasses.asdict(cfg), "gmdr": dataclasses.asdict(gmdr),
-                "training": info, "raw_policy": str(raw_dir), "buffer": str(buffer_path)}
+                "training": info, "raw_policy": paths.shown(raw_dir),
+                "buffer": paths.shown(buffer_path)}
     states = diversity_states(buffer, n_diversity, cfg.seed)
     with torch.no_grad():
         acts = ens.act(torch.as_tensor(states).expand(cfg.members, -1, -1)).numpy()

@@ -15,15 +15,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import torch
 from stable_baselines3 import TD3
 from stable_baselines3.common.callbacks import BaseCallback
 from tqdm import tqdm
 
 from enquery.agents.policy_io import LoadedPolicy, actor_fn, build_model, save_policy
 from enquery.agents.td3 import TD3Config
+from enquery.agents.threads import torch_threads
 from enquery.agents.training_state import load_training_state, save_training_state
 from enquery.checkpoints.card import ModelCard, render_card
+from enquery.checkpoints.folder import CheckpointError, claim_run_folder, folder_kind
 from enquery.datasets.replay_buffer import write_replay_buffer
 from enquery.envs.batch import NavBatch
 from enquery.envs.config import EnvConfig
@@ -34,9 +35,12 @@ CURVE_COLUMNS = ["steps", "wall_s", "success_rate", "collision_rate", "timeout_r
                  "mean_return", "min_human_distance"]
 
 
+RAW_RUN_KIND = "train-raw-run"
+
+
 @dataclass(frozen=True)
 class TrainRawConfig:
-    steps: int = 100_000
+    steps: int = 80_000  # the shipped pi_raw's budget
     seed: int = 0
     eval_every: int = 5_000
     eval_episodes: int = 50
@@ -145,11 +149,17 @@ def _without_steps(settings: dict[str, Any]) -> dict[str, Any]:
 
 
 def train_raw(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg: TD3Config,
-              resume: bool = False, command: str = "") -> Path:
-    """Train pi_raw into ``out``; with ``resume`` continue from ``out/state``."""
+              resume: bool = False, command: str = "", overwrite: bool = False) -> Path:
+    """Train pi_raw into the run folder ``out``; with ``resume`` continue from ``out/state``.
+
+    A folder holding anything but a train-raw run is refused; restarting an existing run from
+    step 0 needs ``overwrite``."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    torch.set_num_threads(cfg.threads)
+    started = (out / "settings.json").is_file() and folder_kind(out) == RAW_RUN_KIND
+    claim_run_folder(out, RAW_RUN_KIND)
+    if started and not resume and not overwrite:
+        raise CheckpointError(f"{out}: holds a train-raw run; pass --resume to continue it or "
+                              "--overwrite to start it again from step 0")
     settings = {"train": dataclasses.asdict(cfg), "env": env_cfg.to_dict(), "td3": td3_cfg.to_dict()}
     model = build_model(env_cfg, td3_cfg, seed=cfg.seed)
     run: dict[str, Any] = {"command": command, **dataclasses.asdict(cfg), "wall_s": 0.0}
@@ -167,7 +177,8 @@ def train_raw(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg: TD3Co
             csv.writer(f).writerow(CURVE_COLUMNS)
     run["steps"] = cfg.steps
     remaining = cfg.steps - model.num_timesteps
-    with tqdm(total=cfg.steps, initial=model.num_timesteps, desc="train-raw", mininterval=2) as bar:
+    bar = tqdm(total=cfg.steps, initial=model.num_timesteps, desc="train-raw", mininterval=2)
+    with torch_threads(cfg.threads), bar:
         trainer = _Trainer(out, cfg, env_cfg, td3_cfg, bar, run)
         if remaining > 0:
             model.learn(remaining, callback=trainer, reset_num_timesteps=False)

@@ -1,17 +1,25 @@
-"""The query and label jobs behind ``enquery query ...`` and ``enquery label``."""
+"""The query and label jobs: EnQ ensemble pairs, BL segment pairs, teacher labels."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from enquery import paths
 from enquery.agents.ensemble.io import load_ensemble
 from enquery.agents.policy_io import load_policy
-from enquery.datasets.pool import write_pool
-from enquery.datasets.versions import Version
+from enquery.datasets.pool import POOL_KIND, write_pool
+from enquery.datasets.versions import Version, check_dataset_target
 from enquery.envs.scene import sample_scene
-from enquery.queries.dataset import read_queries, write_labels, write_queries
+from enquery.queries.dataset import (
+    LABEL_KIND,
+    QUERY_KIND,
+    read_queries,
+    write_labels,
+    write_queries,
+)
 from enquery.queries.ensemble import ensemble_queries
 from enquery.queries.segments import segment_queries
 from enquery.queries.types import QueryPair, SegmentRef
@@ -20,9 +28,44 @@ from enquery.rollouts.trajectory import Trajectory
 from enquery.teachers.simulated import make_teacher
 
 
-def make_ensemble_queries(ensemble_dir: Path, count: int, seed: int, out: Path, pool_dir: Path,
+@dataclass(frozen=True)
+class EnsembleQueryConfig:
+    """EnQ: every ensemble member from the same start; two usable trajectories per query."""
+
+    queries: int = 200  # N_Q
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.queries < 1 or self.seed < 0:
+            raise ValueError(f"queries must be >= 1 and seed >= 0: {self}")
+
+
+@dataclass(frozen=True)
+class SegmentQueryConfig:
+    """BL (Christiano et al. 2017): uniform k-step segment pairs of a pi_raw pool."""
+
+    queries: int = 200
+    segment_length: int = 20  # k
+    episodes: int = 100  # pi_raw trajectories on random scenes
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if min(self.queries, self.segment_length, self.episodes) < 1 or self.seed < 0:
+            raise ValueError(f"queries, segment length and episodes must be >= 1, seed >= 0: {self}")
+
+
+@dataclass(frozen=True)
+class LabelConfig:
+    teacher: str = "oracle"  # see enquery.teachers.simulated.TEACHERS, or "human"
+    seed: int = 0  # of stochastic teachers
+
+
+def make_ensemble_queries(ensemble_dir: Path, cfg: EnsembleQueryConfig, out: Path, pool_dir: Path,
                           command: str = "") -> tuple[Version, Version]:
     """EnQ: scenes from ``seed`` until ``count`` scenes gave a usable pair."""
+    count, seed = cfg.queries, cfg.seed
+    check_dataset_target(out, QUERY_KIND)
+    check_dataset_target(pool_dir, POOL_KIND)
     members, _ = load_ensemble(ensemble_dir)
     config = members[0].env_config
     rng = np.random.default_rng([seed, 0xE0])
@@ -38,7 +81,8 @@ def make_ensemble_queries(ensemble_dir: Path, count: int, seed: int, out: Path, 
                                    SegmentRef(p.b.episode + offset, p.b.start, p.b.stop)))
     pool, pairs = _queried_only(pool, pairs)
     pool_version = write_pool(pool_dir, pool, command=command,
-                              metadata={"source": str(ensemble_dir), "seed": seed})
+                              metadata={"source": paths.shown(ensemble_dir), "seed": seed,
+                                        "env": config.to_dict()})
     return pool_version, write_queries(out, pool_version, pairs, method="enq", command=command,
                                        metadata={"seed": seed})
 
@@ -55,22 +99,27 @@ def _queried_only(pool: list[Trajectory], pairs: list[QueryPair]
     return [pool[i] for i in used], [QueryPair(p.query_id, ref(p.a), ref(p.b)) for p in pairs]
 
 
-def make_segment_queries(policy_dir: Path, count: int, length: int, episodes: int, seed: int,
-                         out: Path, pool_dir: Path, command: str = "") -> tuple[Version, Version]:
+def make_segment_queries(policy_dir: Path, cfg: SegmentQueryConfig, out: Path, pool_dir: Path,
+                         command: str = "") -> tuple[Version, Version]:
     """BL: ``episodes`` pi_raw trajectories on random scenes, ``count`` uniform segment pairs."""
+    count, length, episodes, seed = cfg.queries, cfg.segment_length, cfg.episodes, cfg.seed
+    check_dataset_target(out, QUERY_KIND)
+    check_dataset_target(pool_dir, POOL_KIND)
     policy = load_policy(policy_dir)
     rng = np.random.default_rng([seed, 0xB1])
     scenes = [sample_scene(rng, policy.env_config) for _ in range(episodes)]
     pool = rollout(policy.act, scenes, policy.env_config, policy_id="pi_raw")
     pool_version = write_pool(pool_dir, pool, command=command,
-                              metadata={"source": str(policy_dir), "seed": seed})
+                              metadata={"source": paths.shown(policy_dir), "seed": seed,
+                                        "env": policy.env_config.to_dict()})
     pairs = segment_queries(pool, count, length, rng)
     return pool_version, write_queries(out, pool_version, pairs, method="bl", command=command,
                                        metadata={"seed": seed, "segment_length": length})
 
 
-def label_queries(queries_dir: Path, teacher_name: str, seed: int, out: Path,
-                  command: str = "") -> Version:
+def label_queries(queries_dir: Path, cfg: LabelConfig, out: Path, command: str = "") -> Version:
+    teacher_name, seed = cfg.teacher, cfg.seed
+    check_dataset_target(out, LABEL_KIND)
     queries = read_queries(queries_dir)
     teacher = make_teacher(teacher_name)
     rng = np.random.default_rng([seed, 0x1A])
@@ -89,6 +138,7 @@ def label_by_human(queries_dir: Path, out: Path, port: int = 0, journal: Path | 
     every answer, so a restart continues. Writes a label dataset when there are answers."""
     from enquery.teachers.human import Journal, LabelApp, serve_until_done
 
+    check_dataset_target(out, LABEL_KIND)
     queries = read_queries(queries_dir)
     journal_path = journal or out.with_name(out.name + ".journal.jsonl")
     app = LabelApp(queries, Journal(journal_path))

@@ -1,4 +1,4 @@
-"""The record job: turn a policy, an ensemble or a published dataset into a rerun recording."""
+"""The record job: a rerun recording of a policy's, an ensemble's or a dataset's episodes."""
 
 from __future__ import annotations
 
@@ -67,13 +67,13 @@ def run_record(source: str, out: Path, episodes: int = 10, seed: int = 2026,
                 log_flow_field(rec, "streamplot", field, scenes[0], config)
                 logged.append("streamplot")
         elif kind == POOL_KIND:
-            pool, _v = read_pool(path, version or None)
-            config = _pool_config(pool)
+            pool, pool_version = read_pool(path, version or None)
+            config = _pool_config(pool, pool_version.manifest)
             logged += log_rollouts(rec, pool[:episodes], config, score)
         elif kind in (QUERY_KIND, LABEL_KIND):
             queries = (read_labels(path, version or None).queries if kind == LABEL_KIND
                        else read_queries(path, version or None))
-            config = _pool_config(queries.pool)
+            config = _pool_config(queries.pool, queries.pool_version.manifest)
             for pair in queries.pairs[:episodes]:
                 log_query_pair(rec, pair.query_id, queries.segment(pair.a),
                                queries.segment(pair.b), config, score)
@@ -83,14 +83,17 @@ def run_record(source: str, out: Path, episodes: int = 10, seed: int = 2026,
     return {"out": str(out), "kind": kind, "entities": logged}
 
 
-def _pool_config(pool: list[Any]) -> Any:
+def _pool_config(pool: list[Any], manifest: dict[str, Any]) -> Any:
     from enquery.envs.config import EnvConfig
 
     if not pool:
         raise DatasetError("the dataset holds no trajectories")
-    # Pools store normalised observations; their env settings are the defaults this package
-    # was trained with (obs size checked).
-    config = EnvConfig()
+    # Pools record the env config they were rolled out with; older pools (before it was
+    # recorded) were rolled out with the defaults (observation size checked).
+    try:
+        config = EnvConfig.from_dict(manifest["env"]) if "env" in manifest else EnvConfig()
+    except (TypeError, ValueError, KeyError) as exc:
+        raise DatasetError(f"pool manifest: invalid env config ({exc})") from exc
     if pool[0].observations.shape[1] != config.obs_dim:
         raise DatasetError(f"observations of size {pool[0].observations.shape[1]}, expected "
                            f"{config.obs_dim}")

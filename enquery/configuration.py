@@ -1,0 +1,187 @@
+"""One config vocabulary: frozen dataclasses are the only source of defaults.
+
+``apply_overrides(cfg, {"align.lam": "0.1"})`` returns a copy of a (nested) config dataclass
+with dotted fields replaced, each value parsed to the field's declared type; every error names
+the field. ``config_fields(cfg)`` lists every dotted field with its type and value (the help of
+``enquery pipeline``), ``parse_override_args`` reads ``--align.lam 0.1`` / ``--align.lam=0.1``
+style command-line arguments, and ``from_dict`` rebuilds a config from its ``asdict`` form (a
+run folder's resolved config).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import types
+import typing
+from collections.abc import Iterable, Mapping
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+
+
+class ConfigError(ValueError):
+    """An override names no field, or its value does not parse as the field's type."""
+
+
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _is_dataclass_type(tp: Any) -> bool:
+    return isinstance(tp, type) and dataclasses.is_dataclass(tp)
+
+
+def _parse(text: str, tp: Any, name: str) -> Any:
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        options = typing.get_args(tp)
+        if type(None) in options and text.strip().lower() in ("none", "null", ""):
+            return None
+        errors = []
+        for option in options:
+            if option is type(None):
+                continue
+            try:
+                return _parse(text, option, name)
+            except ConfigError as exc:
+                errors.append(str(exc))
+        raise ConfigError("; ".join(errors))
+    if origin is typing.Literal:
+        allowed = typing.get_args(tp)
+        if text not in allowed:
+            raise ConfigError(f"{name}: {text!r} is not one of {list(allowed)}")
+        return text
+    if origin is tuple:
+        args = typing.get_args(tp)
+        inner = args[0] if args else str
+        parts = [p for p in text.replace("(", "").replace(")", "").split(",") if p.strip()]
+        return tuple(_parse(p.strip(), inner, name) for p in parts)
+    if tp is bool:
+        low = text.strip().lower()
+        if low in ("1", "true", "yes", "on"):
+            return True
+        if low in ("0", "false", "no", "off"):
+            return False
+        raise ConfigError(f"{name}: {text!r} is not a boolean (true/false)")
+    if tp is int:
+        try:
+            return int(text)
+        except ValueError:
+            raise ConfigError(f"{name}: {text!r} is not an integer") from None
+    if tp is float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise ConfigError(f"{name}: {text!r} is not a number") from None
+        if not math.isfinite(value):
+            raise ConfigError(f"{name}: {text!r} is not a finite number")
+        return value
+    if tp is str:
+        return text
+    raise ConfigError(f"{name}: fields of type {tp} cannot be set from the command line")
+
+
+def _coerce(value: Any, tp: Any, name: str) -> Any:
+    """A JSON value (from ``asdict``) back to the field's type."""
+    if _is_dataclass_type(tp):
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"{name}: expected a mapping for {tp.__name__}, got {value!r}")
+        return from_dict(tp, value, prefix=f"{name}.")
+    origin = typing.get_origin(tp)
+    if origin is tuple and isinstance(value, list | tuple):
+        args = typing.get_args(tp)
+        return tuple(_coerce(v, args[0] if args else Any, name) for v in value)
+    if origin in (typing.Union, types.UnionType):
+        if value is None:
+            return None
+        for option in typing.get_args(tp):
+            if option is not type(None):
+                try:
+                    return _coerce(value, option, name)
+                except (ConfigError, TypeError, ValueError):
+                    continue
+    if tp is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    return value
+
+
+def from_dict(cls: type[T], data: Mapping[str, Any], prefix: str = "") -> T:
+    """Rebuild ``cls`` from ``dataclasses.asdict`` output; unknown keys are an error."""
+    hints = _hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ConfigError(f"{prefix}{unknown[0]}: no such field in {cls.__name__}")
+    kwargs = {k: _coerce(v, hints[k], prefix + k) for k, v in data.items()}
+    try:
+        return cls(**kwargs)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{prefix.rstrip('.') or cls.__name__}: {exc}") from exc
+
+
+def apply_overrides(cfg: T, overrides: Mapping[str, str] | Iterable[tuple[str, str]]) -> T:
+    """``cfg`` with each dotted field set from its text value (validated by the dataclasses)."""
+    items = overrides.items() if isinstance(overrides, Mapping) else overrides
+    for key, text in items:
+        cfg = _set(cfg, key.split("."), text, key)
+    return cfg
+
+
+def _set(cfg: Any, path: list[str], text: str, full: str) -> Any:
+    if not dataclasses.is_dataclass(cfg) or isinstance(cfg, type):
+        raise ConfigError(f"{full}: {'.'.join(path)} is not a config section")
+    hints = _hints(type(cfg))
+    head = path[0]
+    if head not in hints:
+        choices = ", ".join(sorted(hints))
+        raise ConfigError(f"{full}: no field {head!r} in {type(cfg).__name__} (fields: {choices})")
+    if len(path) == 1:
+        if _is_dataclass_type(hints[head]):
+            raise ConfigError(f"{full}: is a section; set one of its fields, e.g. {full}.<field>")
+        value = _parse(text, hints[head], full)
+    else:
+        value = _set(getattr(cfg, head), path[1:], text, full)
+    try:
+        return dataclasses.replace(cfg, **{head: value})
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{full}={text}: {exc}") from exc
+
+
+def config_fields(cfg: Any, prefix: str = "") -> list[tuple[str, str, Any]]:
+    """Every settable dotted field: (name, type name, current value)."""
+    out: list[tuple[str, str, Any]] = []
+    hints = _hints(type(cfg))
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(value):
+            out += config_fields(value, prefix + f.name + ".")
+        else:
+            tp = hints[f.name]
+            out.append((prefix + f.name, getattr(tp, "__name__", str(tp).replace("typing.", "")),
+                        value))
+    return out
+
+
+def parse_override_args(args: list[str]) -> dict[str, str]:
+    """``["--align.lam", "0.1", "--queries.enq=30"]`` -> ``{"align.lam": "0.1", ...}``."""
+    out: dict[str, str] = {}
+    i = 0
+    while i < len(args):
+        arg = args[i]
+        if not arg.startswith("--") or len(arg) == 2:
+            raise ConfigError(f"{arg!r}: expected --section.field VALUE")
+        key, eq, value = arg[2:].partition("=")
+        if not eq:
+            if i + 1 >= len(args):
+                raise ConfigError(f"{arg}: missing value")
+            value = args[i + 1]
+            i += 1
+        out[key.replace("-", "_")] = value
+        i += 1
+    return out
+
+
+def to_json(cfg: Any) -> str:
+    return json.dumps(dataclasses.asdict(cfg), indent=2, sort_keys=True) + "\n"

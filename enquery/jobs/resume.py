@@ -1,0 +1,110 @@
+"""Honest resume: a stage is skipped only when nothing it depends on changed and nothing it
+wrote was damaged.
+
+A stage's key is the hash of its resolved settings and of the content of every input it reads
+(files or folders, earlier stages' outputs included, hashed when the stage is about to run, so a
+change anywhere upstream reaches every stage below it). After a stage runs, its marker
+``stages/NAME.json`` records the key, the content hash of each output and the stage's summary
+(with a hash of its own). A stage is done when the marker's key equals the current key and every
+output still has its recorded hash; otherwise its outputs are removed and it runs again. Keys
+hold no absolute paths, so a copied run folder resumes where it stopped.
+
+The pipeline runs stages in order (:meth:`StageRunner.run`); the experiment runners, whose
+cells run in parallel, use :meth:`StageRunner.done` and :meth:`StageRunner.commit` directly.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from enquery.hashing import json_hash, tree_hash
+
+Summary = dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str
+    settings: dict[str, Any]  # every setting the result depends on (JSON-able, no paths)
+    outputs: tuple[str, ...]  # paths relative to the run folder
+    run: Callable[[], Summary]  # returns a JSON-able summary
+    inputs: tuple[Path, ...] = field(default=())  # files / folders read; their content counts
+    clean: bool = True  # False: the stage resumes its own partial outputs (training runs)
+
+
+class StageRunner:
+    def __init__(self, run_dir: Path, markers: str = "stages") -> None:
+        self.run_dir = Path(run_dir)
+        self.markers = self.run_dir / markers
+        self.markers.mkdir(parents=True, exist_ok=True)
+        self.skipped: list[str] = []
+        self.ran: list[str] = []
+
+    def marker(self, name: str) -> Path:
+        return self.markers / f"{name}.json"
+
+    def key(self, stage: Stage) -> str:
+        return json_hash({"settings": stage.settings,
+                          "inputs": [tree_hash(p) for p in stage.inputs]})
+
+    def done(self, stage: Stage, key: str) -> Summary | None:
+        """The recorded summary when ``stage`` with ``key`` is finished and intact, else None."""
+        try:
+            record = json.loads(self.marker(stage.name).read_text())
+            if record["key"] != key or json_hash(record["summary"]) != record["summary_hash"]:
+                return None
+            outputs = record["outputs"]
+        except (OSError, ValueError, KeyError, TypeError):
+            return None
+        for out in stage.outputs:
+            if outputs.get(out) != tree_hash(self.run_dir / out):
+                return None
+        return dict(record["summary"])
+
+    def _pending(self, name: str) -> Path:
+        return self.markers / f".{name}.pending"
+
+    def clear(self, stage: Stage, key: str | None = None) -> None:
+        """Remove the marker and the outputs; a stage that resumes its own partial outputs
+        (``clean=False``) keeps them only while they were started with the same ``key``."""
+        marker, pending = self.marker(stage.name), self._pending(stage.name)
+        started = pending.read_text() if pending.is_file() else None
+        keep = not stage.clean and not marker.exists() and started in (None, key)
+        marker.unlink(missing_ok=True)
+        for out in () if keep else stage.outputs:
+            path = self.run_dir / out
+            if path.is_dir():
+                shutil.rmtree(path)
+            elif path.exists():
+                path.unlink()
+
+    def commit(self, stage: Stage, key: str, summary: Summary) -> None:
+        summary = json.loads(json.dumps(summary, default=str))
+        record = {"key": key, "settings": json.loads(json.dumps(stage.settings, default=str)),
+                  "outputs": {o: tree_hash(self.run_dir / o) for o in stage.outputs},
+                  "summary": summary, "summary_hash": json_hash(summary)}
+        tmp = self.marker(stage.name).with_name(f".{stage.name}.json.tmp")
+        tmp.write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
+        with tmp.open("rb") as f:
+            os.fsync(f.fileno())
+        tmp.replace(self.marker(stage.name))
+
+    def run(self, stage: Stage) -> Summary:
+        key = self.key(stage)
+        summary = self.done(stage, key)
+        if summary is not None:
+            self.skipped.append(stage.name)
+            return summary
+        self.clear(stage, key)
+        self._pending(stage.name).write_text(key)
+        summary = json.loads(json.dumps(stage.run(), default=str))  # as a resumed run reads it
+        self.commit(stage, key, summary)
+        self._pending(stage.name).unlink(missing_ok=True)
+        self.ran.append(stage.name)
+        return summary

@@ -1,0 +1,54 @@
+"""The stream-plot job: flow fields of named policies on one scene, drawn side by side."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from enquery.agents.policy_io import load_policy
+from enquery.envs.config import EnvConfig
+from enquery.envs.scene import Scene, evaluation_scenes
+from enquery.explain.flow_field import GridSpec, flow_field
+
+
+@dataclass(frozen=True)
+class StreamPlotConfig:
+    resolution: float = 0.25  # grid cell edge [m]
+    size: float = 12.0  # grid edge [m], centred on the scene
+    max_steps: int = 500  # rollout steps per cell for the traversal heat map
+    lidar: str = "planar"  # "planar" (exact 2D, numpy) or "pybullet"
+
+    def __post_init__(self) -> None:
+        if self.resolution < 0.05 or self.size < 1.0 or self.max_steps < 1:
+            raise ValueError(f"resolution >= 0.05, size >= 1 and max_steps >= 1 needed: {self}")
+        if self.lidar not in ("planar", "pybullet"):
+            raise ValueError(f"lidar must be 'planar' or 'pybullet', got {self.lidar!r}")
+
+    def grid(self) -> GridSpec:
+        return GridSpec(resolution=self.resolution, size=self.size, max_steps=self.max_steps,
+                        lidar=self.lidar)
+
+
+@dataclass(frozen=True)
+class StreamPlotResult:
+    out: Path
+    panels: int
+    cells: int
+    wall_s: float
+
+
+def run_streamplot(policies: dict[str, Path], scene: Scene | None, cfg: StreamPlotConfig,
+                   out: Path, scene_seed: int = 2026) -> StreamPlotResult:
+    """One panel per ``policies`` entry (name -> folder) on ``scene`` (default: the first
+    evaluation scene of ``scene_seed``)."""
+    from enquery.viz.stream_plot import plot_stream_plots
+
+    loaded = {name: load_policy(folder) for name, folder in policies.items()}
+    config: EnvConfig = next(iter(loaded.values())).env_config
+    room = scene if scene is not None else evaluation_scenes(scene_seed, 1, config)[0]
+    t0 = time.perf_counter()
+    fields = {n: flow_field(p.act, room, config, cfg.grid()) for n, p in loaded.items()}
+    plot_stream_plots(fields, room, config, out)
+    cells = int(next(iter(fields.values())).traversable.sum())
+    return StreamPlotResult(Path(out), len(fields), cells, round(time.perf_counter() - t0, 1))

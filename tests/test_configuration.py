@@ -1,0 +1,62 @@
+"""The config vocabulary: dotted overrides parsed to each field's type, errors that name the
+field, round trips through the stored (asdict) form."""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+
+import pytest
+
+from enquery.configuration import (
+    ConfigError,
+    apply_overrides,
+    config_fields,
+    from_dict,
+    parse_override_args,
+)
+from enquery.pipeline.config import PipelineConfig, resolve
+
+
+def test_overrides_reach_nested_fields_with_their_types() -> None:
+    cfg = resolve("quick", 3, parse_override_args(
+        ["--align.lam", "0.1", "--enq.queries=30", "--table.queries", "15,30",
+         "--table.enabled", "true", "--labels.teacher", "shorter-path"]))
+    assert cfg.align.lam == 0.1 and cfg.enq.queries == 30 and cfg.table.queries == (15, 30)
+    assert cfg.table.enabled is True and cfg.labels.teacher == "shorter-path"
+    # --seed reaches every stage's seed, but not the validation or reported scenes.
+    assert cfg.seed == cfg.enq.seed == cfg.reward.seed == cfg.align.seed == 3
+    assert cfg.align.val_seed == 1000 and cfg.evaluation.seed == 2026
+    assert resolve("quick", 3, {"align.seed": "7"}).align.seed == 7  # an explicit seed wins
+
+
+@pytest.mark.parametrize(("key", "value", "message"), [
+    ("align.lamda", "0.1", "no field 'lamda' in AlignConfig"),
+    ("align.lam", "high", "align.lam: 'high' is not a number"),
+    ("align.lam", "1.5", "lambda must lie in"),
+    ("align.lam", "nan", "not a finite number"),
+    ("enq.queries", "2.5", "enq.queries: '2.5' is not an integer"),
+    ("enq.queries", "0", "queries must be >= 1"),
+    ("table.enabled", "maybe", "not a boolean"),
+    ("align", "0.1", "is a section"),
+])
+def test_bad_overrides_name_the_field(key: str, value: str, message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        resolve("quick", 0, {key: value})
+
+
+def test_bad_override_syntax_is_named() -> None:
+    with pytest.raises(ConfigError, match=r"expected --section\.field VALUE"):
+        parse_override_args(["align.lam", "0.1"])
+    with pytest.raises(ConfigError, match="missing value"):
+        parse_override_args(["--align.lam"])
+
+
+def test_stored_config_round_trips_and_lists_every_field() -> None:
+    cfg = resolve("paper", 2)
+    assert from_dict(PipelineConfig, asdict(cfg)) == cfg
+    names = {name for name, _, _ in config_fields(cfg)}
+    assert {"align.lam", "enq.queries", "reward.learning_rate", "streamplot.resolution",
+            "raw.steps", "ensemble.steps"} <= names
+    with pytest.raises(ConfigError, match="no such field"):
+        from_dict(PipelineConfig, {**asdict(cfg), "bogus": 1})
+    assert apply_overrides(cfg, {}) == cfg

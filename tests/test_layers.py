@@ -1,0 +1,54 @@
+"""Imports flow one way: a module may import its own layer and the layers below it, never one
+above (the order is the README's layout section)."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import enquery
+
+LAYERS = [
+    {"__init__", "__version__", "hashing", "configuration", "paths"},
+    {"envs"}, {"rollouts"}, {"evaluate"}, {"checkpoints"}, {"datasets"}, {"agents"},
+    {"queries"}, {"teachers"}, {"reward"}, {"align"}, {"explain"}, {"viz"}, {"jobs"},
+    {"experiments"}, {"pipeline"}, {"cli"}, {"bench"},
+]
+RANK = {name: i for i, layer in enumerate(LAYERS) for name in layer}
+ROOT = Path(enquery.__file__).parent
+
+
+def _imported(tree: ast.AST) -> set[str]:
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out |= {a.name.split(".")[1] for a in node.names if a.name.startswith("enquery.")}
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            parts = node.module.split(".")
+            if parts[0] != "enquery":
+                continue
+            out |= {parts[1]} if len(parts) > 1 else {a.name for a in node.names}
+    return out
+
+
+def test_every_package_is_in_a_layer() -> None:
+    names = {p.stem if p.is_file() else p.name for p in ROOT.iterdir()
+             if (p.suffix == ".py" or (p / "__init__.py").is_file())}
+    assert names <= set(RANK), sorted(names - set(RANK))
+
+
+def test_no_import_runs_back_up_the_layers() -> None:
+    violations = []
+    for file in sorted(ROOT.rglob("*.py")):
+        rel = file.relative_to(ROOT)
+        own = rel.parts[0].removesuffix(".py")
+        for target in _imported(ast.parse(file.read_text())):
+            if RANK[target] > RANK[own]:
+                violations.append(f"{rel} imports enquery.{target}")
+    assert violations == []
+
+
+def test_import_enquery_registers_the_env() -> None:
+    import gymnasium as gym
+
+    assert "enquery/SocialNav-v0" in gym.registry
