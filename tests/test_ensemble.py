@@ -156,7 +156,11 @@ def test_train_ensemble_smoke_members_diverge():
     assert ens.n_updates == 48
     obs = torch.as_tensor(buffer["observation"][:100]).expand(3, -1, -1)
     assert action_diversity(ens.act(obs).numpy()) > 0  # own envs, noise and batches
-    assert sum(info["episodes"][k] for k in ("success", "collision", "timeout")) >= 0
+    # 3 members x 48 steps from random weights end some episodes (collisions), and every ended
+    # episode is counted once under exactly one outcome.
+    ended = sum(info["episodes"][k] for k in ("success", "collision", "timeout"))
+    assert 1 <= ended <= 3 * 48
+    assert info["config"]["steps"] == 48 and info["gmdr"]["kappa"] == 0.0625
 
 
 def test_member_selection_keeps_each_members_best_snapshot():

@@ -91,3 +91,35 @@ def test_query_and_label_datasets_reference_each_other(tmp_path, rng):
     pq.write_table(pa.table(table), bad.file("queries.parquet"))
     with pytest.raises(DatasetError, match=r"bytes, the manifest says|references episode 50"):
         read_queries(tmp_path / "bad")
+
+
+def test_every_named_teacher_labels_by_its_own_feature(rng):
+    """Each name in TEACHERS builds a teacher that answers a clear pair the way its feature says
+    (closer / farther from the human, shorter, smoother, side of passing)."""
+    from enquery.teachers.simulated import TEACHERS, make_teacher
+
+    base = Scene((0.0, 0.0, 0.0), (6.0, 0.0), (3.0, 0.0))
+    near, far = base.with_start(0.0, 0.8, 0.0), base.with_start(0.0, 2.5, 0.0)
+    straight = lambda o: np.tile([1.0, 0.0], (len(o), 1))  # noqa: E731
+    weave = lambda o: np.tile([1.0, 0.9], (len(o), 1)) * np.where(  # noqa: E731
+        np.arange(len(o))[:, None] % 2, [1, -1], [1, 1])
+    a, b = rollout(straight, [near, far], max_steps=30)
+    smooth, wavy = rollout(straight, [far], max_steps=20)[0], rollout(weave, [far], max_steps=20)[0]
+    # Labels: 1 prefers A, 0 prefers B, 0.5 equal, None skip.
+    expected_far = {"oracle", "bpref-oracle", "bpref-myopic", "bpref-equal", "bpref-mistake"}
+    for name in TEACHERS:
+        teacher = make_teacher(name)
+        answer = teacher(a, b, np.random.default_rng(0))
+        if name in expected_far:
+            assert answer == 0.0, name  # b passes the human farther away
+        elif name == "smoother-path":
+            assert teacher(smooth, wavy, rng) == 1.0 and teacher(wavy, smooth, rng) == 0.0
+        elif name == "shorter-path":
+            short = rollout(straight, [far], max_steps=10)[0]
+            assert teacher(short, smooth, rng) == 1.0 and teacher(smooth, short, rng) == 0.0
+        elif name == "bpref-skip":
+            assert answer in (None, 0.0), name
+        else:
+            assert answer in (0.0, 1.0), name
+    with pytest.raises(ValueError, match="unknown teacher 'nobody'"):
+        make_teacher("nobody")

@@ -90,4 +90,4 @@ def test_record_command_on_a_published_dataset(tmp_path: Path) -> None:
     rows = rows_per_entity(out)
     assert sum(1 for e in rows if e.endswith("/a/robot")) == 2
     bad = CliRunner().invoke(app, ["record", str(tmp_path), "--out", str(tmp_path / "x.rrd")])
-    assert bad.exit_code != 0 and "neither a checkpoint folder" in str(bad.exception)
+    assert bad.exit_code == 2 and "neither a checkpoint folder" in bad.output

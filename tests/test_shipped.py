@@ -50,3 +50,15 @@ def test_shipped_ensemble_loads_four_members():
 
     members, config = load_ensemble(paths.ENSEMBLE)
     assert len(members) == 4 and config["gmdr"]["kappa"] == 0.0625
+
+
+def test_evaluating_the_ensemble_reports_its_action_diversity() -> None:
+    """`enquery evaluate ENSEMBLE` measures the diversity the ensemble's operating point is
+    defined by, on the same buffer states as its training job (so it matches its card)."""
+    from enquery.jobs.evaluate import EvaluateConfig, evaluate_checkpoint
+
+    report = evaluate_checkpoint(paths.ENSEMBLE, EvaluateConfig(episodes=2))
+    card = json.loads((paths.ENSEMBLE / "config.json").read_text())["evaluation"]
+    assert report["diversity_states"] == card["diversity_states"] == 1000
+    assert abs(report["diversity"] - card["diversity"]) < 1e-3
+    assert len(report["members"]) == 4 and report["episodes"] == 2

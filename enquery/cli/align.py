@@ -9,6 +9,7 @@ import typer
 
 from enquery.align.trainer import AlignConfig
 from enquery.cli.app import OVERWRITE_HELP, app, command_line, default, user_errors
+from enquery.experiments.alignment_table import TableConfig
 from enquery.jobs.evaluate import EvaluateConfig
 
 
@@ -56,21 +57,23 @@ def align(
 @user_errors
 def alignment_table(
     out: Path = typer.Option(..., help="Folder for table.md, table.json, cells and policies."),
-    repeats: int = typer.Option(10, min=1, help="Alignment runs per configuration."),
-    queries: str = typer.Option("15,60", help="Comma-separated N_Q values."),
-    epochs: int = typer.Option(4, min=1),
-    updates_per_epoch: int = typer.Option(2_500, min=1),
-    val_episodes: int = typer.Option(50, min=1),
-    eval_episodes: int = typer.Option(100, min=1),
-    runs_per_task: int = typer.Option(5, min=1, help="Runs batched in one process."),
-    seed: int = typer.Option(0),
+    repeats: int = typer.Option(default(TableConfig, "repeats"), min=1,
+                                help="Alignment runs per configuration."),
+    queries: str = typer.Option(",".join(map(str, default(TableConfig, "queries"))),
+                                help="Comma-separated N_Q values."),
+    epochs: int = typer.Option(default(TableConfig, "align").epochs, min=1),
+    updates_per_epoch: int = typer.Option(default(TableConfig, "align").updates_per_epoch, min=1),
+    val_episodes: int = typer.Option(default(TableConfig, "align").val_episodes, min=1),
+    eval_episodes: int = typer.Option(default(TableConfig, "eval_episodes"), min=1),
+    runs_per_task: int = typer.Option(default(TableConfig, "runs_per_task"), min=1,
+                                      help="Runs batched in one process."),
+    seed: int = typer.Option(default(TableConfig, "seed"), min=0),
     workers: int = typer.Option(0, help="Processes (0 = one per core)."),
     ray: str = typer.Option(None, help="Ray cluster address (needs the 'ray' extra)."),
 ) -> None:
     """Paper Table II: EnQ/BL at each N_Q aligned --repeats times, and RAW (resumable)."""
     from enquery import paths
     from enquery.experiments.alignment_table import (
-        TableConfig,
         published_labels,
         render_markdown,
         run_table,

@@ -191,6 +191,13 @@ def train_reward_command(
     epochs: int = typer.Option(default(RewardTrainConfig, "epochs"), min=1),
     learning_rate: float = typer.Option(default(RewardTrainConfig, "learning_rate"), min=0.0),
     batch_pairs: int = typer.Option(default(RewardTrainConfig, "batch_pairs"), min=1),
+    steps: int = typer.Option(default(RewardTrainConfig, "steps"), min=0,
+                              help="Optimisation steps instead of epochs (0 = epochs)."),
+    weight_decay: float = typer.Option(default(RewardTrainConfig, "weight_decay"), min=0.0),
+    val_fraction: float = typer.Option(default(RewardTrainConfig, "val_fraction"), min=0.0,
+                                       max=0.9, help="Held out for the best epoch/step choice."),
+    inputs: str = typer.Option(default(RewardTrainConfig, "inputs"),
+                               help="state-action | state | polar | human"),
     overwrite: bool = typer.Option(False, help=OVERWRITE_HELP),
 ) -> None:
     """Train the Bradley-Terry reward model R_hat(s, a) on a preference dataset."""
@@ -200,7 +207,9 @@ def train_reward_command(
 
     try:
         cfg = RewardTrainConfig(epochs=epochs, learning_rate=learning_rate,
-                                batch_pairs=batch_pairs, seed=seed, ensemble=ensemble)
+                                batch_pairs=batch_pairs, seed=seed, ensemble=ensemble,
+                                steps=steps, weight_decay=weight_decay,
+                                val_fraction=val_fraction, inputs=inputs)
         report = run_train_reward(preferences, out, cfg, test_preferences,
                                   command=_command_line(), overwrite=overwrite)
     except (DatasetError, CheckpointError, ValueError) as exc:

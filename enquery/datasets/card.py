@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 from enquery.datasets.versions import open_version, version_names
+from enquery.fileio import atomic_write
 
 MAIN_FILE = {
     "trajectory-pool": "data/chunk-000/file-000.parquet",
@@ -44,8 +45,4 @@ def write_dataset_card(root: Path, title: str = "") -> Path:
               json.dumps(details, indent=2, sort_keys=True), "```", "",
               "Read it with `enquery datasets show`, check it with `enquery datasets verify`, or "
               f"load `versions/{latest.name}/{main}` with `datasets.Dataset.from_parquet`.", ""]
-    path = root / "README.md"
-    tmp = root / ".README.md.tmp"
-    tmp.write_text("\n".join(front + lines))
-    tmp.replace(path)
-    return path
+    return atomic_write(root / "README.md", "\n".join(front + lines))

@@ -19,7 +19,6 @@ The file's schema metadata holds ``enquery.env_config`` (JSON) and ``enquery.ver
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +28,7 @@ import pyarrow.parquet as pq
 
 from enquery import __version__
 from enquery.datasets.arrow import column_matrix, fixed_size_list
+from enquery.fileio import atomic_path
 
 FIELDS = ("observation", "action", "reward", "next_observation", "done", "timeout")
 
@@ -60,16 +60,8 @@ def write_replay_buffer(path: Path, arrays: dict[str, np.ndarray], env_config: d
         "enquery.env_config": json.dumps(env_config, sort_keys=True),
         "enquery.version": __version__,
     })
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
+    with atomic_path(Path(path)) as tmp:
         pq.write_table(table, tmp, compression="zstd")
-        with tmp.open("rb") as f:
-            os.fsync(f.fileno())
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)
     return path
 
 

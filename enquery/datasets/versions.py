@@ -31,6 +31,7 @@ from typing import Any
 
 from enquery import __version__
 from enquery.datasets.replay_buffer import DatasetError
+from enquery.fileio import atomic_write
 
 MANIFEST = "manifest.json"
 LATEST = "LATEST"
@@ -217,7 +218,5 @@ def write_version(root: Path, build: Callable[[Path], dict[str, Any] | None], ki
         final = root / VERSIONS / name
         tmp.rename(final)  # fails if another writer took the name: never overwrites
         _fsync_dir(root / VERSIONS)
-    latest_tmp = root / f".{LATEST}.tmp"
-    latest_tmp.write_text(name + "\n")
-    latest_tmp.replace(root / LATEST)
+    atomic_write(root / LATEST, name + "\n")
     return Version(root, name, manifest)

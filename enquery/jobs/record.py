@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from enquery.datasets.replay_buffer import DatasetError
-from enquery.datasets.versions import open_version
+from enquery.datasets.versions import open_version, parse_ref
 
 
 def _kind(source: Path, version: str | None) -> str:
@@ -37,8 +37,7 @@ def run_record(source: str, out: Path, episodes: int = 10, seed: int = 2026,
         send_layout,
     )
 
-    path_text, _, version = source.partition("@")
-    path = Path(path_text)
+    path, version = parse_ref(source)
     kind = _kind(path, version or None)
     score = None
     if reward_model is not None:

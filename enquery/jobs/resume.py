@@ -16,13 +16,13 @@ cells run in parallel, use :meth:`StageRunner.done` and :meth:`StageRunner.commi
 from __future__ import annotations
 
 import json
-import os
 import shutil
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from enquery.fileio import atomic_write
 from enquery.hashing import json_hash, tree_hash
 
 Summary = dict[str, Any]
@@ -89,11 +89,7 @@ class StageRunner:
         record = {"key": key, "settings": json.loads(json.dumps(stage.settings, default=str)),
                   "outputs": {o: tree_hash(self.run_dir / o) for o in stage.outputs},
                   "summary": summary, "summary_hash": json_hash(summary)}
-        tmp = self.marker(stage.name).with_name(f".{stage.name}.json.tmp")
-        tmp.write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
-        with tmp.open("rb") as f:
-            os.fsync(f.fileno())
-        tmp.replace(self.marker(stage.name))
+        atomic_write(self.marker(stage.name), json.dumps(record, indent=2, sort_keys=True) + "\n")
 
     def run(self, stage: Stage) -> Summary:
         key = self.key(stage)

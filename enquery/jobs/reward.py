@@ -13,12 +13,18 @@ from enquery import paths
 from enquery.checkpoints.card import ModelCard, render_card
 from enquery.checkpoints.folder import check_target
 from enquery.datasets.pool import read_pool
+from enquery.datasets.replay_buffer import DatasetError
 from enquery.datasets.versions import parse_ref
 from enquery.queries.dataset import read_labels
+from enquery.reward.diagnostics import diagnose
 from enquery.reward.model import REWARD_KIND, RewardModel
 from enquery.reward.train import RewardTrainConfig, evaluate, split, train_reward_model
+from enquery.rollouts.trajectory import Trajectory
 
 _ref = parse_ref
+
+
+DIAGNOSTIC_STATES = 20_000
 
 
 @dataclass(frozen=True)
@@ -27,16 +33,45 @@ class RewardResult:
     test_pairs: int
     best_epoch: int | list[int]
     trained_on: dict[str, str]
+    diagnostics: dict[str, Any]
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
 
+def diagnostic_states(buffer: str | Path | None, obs_dim: int, seed: int,
+                      fallback: list[Trajectory]) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
+    """States, actions and d_h [m] to diagnose a reward model on: ``DIAGNOSTIC_STATES`` random
+    transitions of a replay buffer (default pi_raw's shipped one), or the given trajectories'
+    steps when no buffer of that observation size is at hand."""
+    from enquery.align.relabel import load_buffer
+    from enquery.envs.config import EnvConfig
+
+    try:
+        arrays, _file, label = load_buffer(buffer if buffer is not None
+                                           else paths.RAW_BUFFER_DATASET)
+        if arrays["observation"].shape[1] == obs_dim:
+            rng = np.random.default_rng([seed, 0xD1A6])
+            n = len(arrays["observation"])
+            idx = np.sort(rng.choice(n, size=min(DIAGNOSTIC_STATES, n), replace=False))
+            obs = arrays["observation"][idx]
+            return obs, arrays["action"][idx], obs[:, 2] * EnvConfig().distance_scale, label
+    except (DatasetError, paths.ArtefactsNotFoundError):
+        if buffer is not None:
+            raise
+    obs = np.concatenate([t.observations[:-1] for t in fallback])
+    act = np.concatenate([t.actions for t in fallback])
+    d_h = np.concatenate([t.human_distance[:-1] for t in fallback])
+    return obs, act, d_h, "the test segments"
+
+
 def run_train_reward(preferences: str, out: Path, cfg: RewardTrainConfig | None = None,
                      test_preferences: str | None = None, test_fraction: float = 0.2,
-                     command: str = "", overwrite: bool = False) -> RewardResult:
+                     command: str = "", overwrite: bool = False,
+                     diagnostic_buffer: str | Path | None = None) -> RewardResult:
     """Train R_hat on a label dataset (DATASET[@vNNNN]) and save it with its card; test on
-    ``test_preferences`` or on a held-out ``test_fraction`` of the labels."""
+    ``test_preferences`` or on a held-out ``test_fraction`` of the labels, and diagnose what it
+    learnt on replay-buffer states (:mod:`enquery.reward.diagnostics`)."""
     cfg = cfg or RewardTrainConfig()
     check_target(out, REWARD_KIND, overwrite)
     seed = cfg.seed
@@ -55,7 +90,12 @@ def run_train_reward(preferences: str, out: Path, cfg: RewardTrainConfig | None 
               "content_hash": prefs.version.content_hash}
     model, history = train_reward_model(train, cfg, meta={"trained_on": source})
     result = evaluate(model, test) if test else {"loss": float("nan"), "accuracy": float("nan")}
-    model.meta.update(test_accuracy=result["accuracy"], test_pairs=len(test))
+    segments = [t for a, b, _ in train for t in (a, b)]
+    obs, act, d_h, state_source = diagnostic_states(diagnostic_buffer, model.obs_dim, seed,
+                                                    [t for a, b, _ in test or train for t in (a, b)])
+    diagnostics = diagnose(model, obs, act, d_h, state_source, segments)
+    model.meta.update(test_accuracy=result["accuracy"], test_pairs=len(test),
+                      diagnostics=diagnostics.to_dict())
     card = render_card(ModelCard(
         title="EnQuery reward model R_hat(s, a)", library="enquery",
         summary=("Bradley-Terry reward model with the critic's architecture (two-stream "
@@ -69,10 +109,15 @@ def run_train_reward(preferences: str, out: Path, cfg: RewardTrainConfig | None 
         command=command,
         hyperparameters={**asdict(cfg), "best_epoch": model.meta["best_epoch"],
                          "train_pairs": len(train)},
-        sections={"Training history": "```json\n" + json.dumps(history, indent=1) + "\n```"},
+        sections={
+            "Diagnostics": ("What the model learnt, on states it was not trained on (see "
+                            "`enquery.reward.diagnostics`): a large speed effect with a small "
+                            "d_h correlation is the speed shortcut.\n\n" + diagnostics.markdown()),
+            "Training history": "```json\n" + json.dumps(history, indent=1) + "\n```"},
     ))
     model.save(out, card)
-    return RewardResult(result["accuracy"], len(test), model.meta["best_epoch"], source)
+    return RewardResult(result["accuracy"], len(test), model.meta["best_epoch"], source,
+                        diagnostics.to_dict())
 
 
 def _score_frames_file(model: RewardModel, path: Path) -> dict[str, Any]:

@@ -29,6 +29,7 @@ from enquery.datasets.replay_buffer import write_replay_buffer
 from enquery.envs.batch import NavBatch
 from enquery.envs.config import EnvConfig
 from enquery.evaluate.runner import evaluate_policy
+from enquery.fileio import atomic_write
 from enquery.viz.learning_curve import plot_learning_curve
 
 CURVE_COLUMNS = ["steps", "wall_s", "success_rate", "collision_rate", "timeout_rate",
@@ -92,10 +93,7 @@ def rewrite_raw_card(policy_dir: Path, loaded: LoadedPolicy, evaluation: dict[st
     if not run:
         raise ValueError(f"{policy_dir / 'config.json'}: no training record to render a card from")
     text = raw_policy_card(run, loaded.env_config, loaded.td3_config, evaluation)
-    path = Path(policy_dir) / "README.md"
-    tmp = path.with_name(".README.md.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    atomic_write(Path(policy_dir) / "README.md", text)
 
 
 class _Trainer(BaseCallback):

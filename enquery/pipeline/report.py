@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from enquery.fileio import atomic_write
 from enquery.pipeline.config import PipelineConfig
 
 
@@ -47,7 +48,11 @@ def write_report(run_dir: Path, cfg: PipelineConfig, names: list[str], summaries
         tested = (f"test accuracy {r['test_accuracy']:.2f} on {r['test_pairs']} pairs of the other "
                   "method's labels" if len(names) > 1 else
                   f"held-out accuracy {r['test_accuracy']:.2f} on {r['test_pairs']} pairs")
-        rewards.append(f"- `models/reward_{n}`: {tested}")
+        d = r.get("diagnostics")
+        learnt = (f"; R_hat change v 0 -> max {d['speed_effect']:+.2f} std, Spearman with d_h "
+                  f"{d['spearman_human_distance']:+.2f} (on {d['states']} buffer states)"
+                  if d else "")
+        rewards.append(f"- `models/reward_{n}`: {tested}{learnt}")
     aligned = [f"- `models/aligned_{n}`: epoch {summaries['align'][n]['best_epoch']} chosen on "
                "validation scenes" for n in names if n in summaries.get("align", {})]
     datasets = sorted(p.relative_to(run_dir).as_posix() for p in (run_dir / "datasets").glob("*")
@@ -78,8 +83,4 @@ Evaluation: {ev['episodes']} scenes of seed {ev['seed']}, the same scenes for ev
 - `stages/`: one record per finished stage (key, output hashes, summary); a restarted run skips
   a stage only when its settings and inputs are unchanged and its outputs intact
 """
-    out = run_dir / "report.md"
-    tmp = out.with_name(".report.md.tmp")
-    tmp.write_text(text)
-    tmp.replace(out)
-    return out
+    return atomic_write(run_dir / "report.md", text)

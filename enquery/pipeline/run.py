@@ -20,6 +20,7 @@ from enquery.agents.threads import torch_threads
 from enquery.checkpoints.folder import RUN_MARKER, claim_run_folder
 from enquery.configuration import to_json
 from enquery.datasets.versions import parse_ref
+from enquery.fileio import atomic_write
 from enquery.jobs.resume import Stage, StageRunner
 from enquery.pipeline import stages as s
 from enquery.pipeline.config import PipelineConfig
@@ -43,8 +44,8 @@ def run_pipeline(run_dir: Path, cfg: PipelineConfig, preferences: str | None = N
                  progress: bool = True) -> dict[str, Any]:
     run_dir = Path(run_dir)
     _claim(run_dir)
-    (run_dir / "config.json").write_text(to_json(cfg))
-    (run_dir / "pipeline.json").write_text(json.dumps(
+    atomic_write(run_dir / "config.json", to_json(cfg))
+    atomic_write(run_dir / "pipeline.json", json.dumps(
         {"preset": cfg.name, "preferences": preferences, "from_scratch": from_scratch},
         indent=2, sort_keys=True) + "\n")
     runner = StageRunner(run_dir)

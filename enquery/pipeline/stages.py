@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from enquery.datasets.versions import parse_ref
+from enquery.fileio import atomic_write
 from enquery.pipeline.config import PipelineConfig
 
 COMMAND = "enquery pipeline"
@@ -84,7 +85,8 @@ def reward(run_dir: Path, name: str, labels: str, others: list[str],
                               test_preferences=others[0] if others else None, command=COMMAND,
                               overwrite=True)
     return {"test_accuracy": result.test_accuracy, "test_pairs": result.test_pairs,
-            "best_epoch": result.best_epoch, "trained_on": result.trained_on}
+            "best_epoch": result.best_epoch, "trained_on": result.trained_on,
+            "diagnostics": result.diagnostics}
 
 
 def align(run_dir: Path, raw_dir: Path, buffer: Path, names: list[str],
@@ -132,7 +134,7 @@ def evaluate(run_dir: Path, raw_dir: Path, names: list[str], cfg: PipelineConfig
     for name, p in policies.items():
         result, _ = evaluate_policy(p.act, p.env_config, ev.seed, ev.episodes)
         results[name] = result.to_dict()
-    (run_dir / "evaluation.json").write_text(json.dumps(
+    atomic_write(run_dir / "evaluation.json", json.dumps(
         {"seed": ev.seed, "episodes": ev.episodes, "policies": results}, indent=2) + "\n")
     config = policies["RAW"].env_config
     room = evaluation_scenes(ev.seed, 1, config)[0]

@@ -33,14 +33,25 @@ from enquery.rollouts.trajectory import Trajectory
 REWARD_KIND = "reward-model"
 
 
+# What reaches the net (the others are zeroed, so every variant keeps the critic's shape):
+# "state-action" (the paper's), "state" (no action: no speed shortcut), "polar" (goal and human
+# distance and bearing), "human" (the human's distance and bearing only).
+INPUTS = ("state-action", "state", "polar", "human")
+
+
 @dataclass(frozen=True)
 class RewardNetConfig:
     obs_dim: int = 34
-    polar_dim: int = 4
+    polar_dim: int = 4  # observation layout: d_g, goal bearing, d_h, human bearing, lidar ...
     action_dim: int = 2
     stream_width: int = 64
     stream_layers: int = 2
     net_arch: tuple[int, ...] = (400, 300)
+    inputs: str = "state-action"
+
+    def __post_init__(self) -> None:
+        if self.inputs not in INPUTS:
+            raise ValueError(f"reward-model inputs must be one of {INPUTS}, got {self.inputs!r}")
 
 
 def _head(sizes: list[int]) -> nn.Sequential:
@@ -55,6 +66,9 @@ def _head(sizes: list[int]) -> nn.Sequential:
 class RewardNet(nn.Module):
     """The critic's network: the policies' own two-stream extractor, then 400 x 300 to one."""
 
+    obs_mask: torch.Tensor
+    act_mask: torch.Tensor
+
     def __init__(self, config: RewardNetConfig) -> None:
         super().__init__()
         c = config
@@ -62,10 +76,20 @@ class RewardNet(nn.Module):
         space = gym.spaces.Box(-np.inf, np.inf, shape=(c.obs_dim,), dtype=np.float32)
         self.features = TwoStreamExtractor(space, c.polar_dim, c.stream_width, c.stream_layers)
         self.head = _head([2 * c.stream_width + c.action_dim, *c.net_arch, 1])
+        obs_mask, act_mask = torch.ones(c.obs_dim), torch.ones(c.action_dim)
+        if c.inputs != "state-action":
+            act_mask.zero_()
+        if c.inputs in ("polar", "human"):
+            obs_mask[c.polar_dim:] = 0.0
+        if c.inputs == "human":
+            obs_mask[:2] = 0.0  # goal distance and bearing
+        self.register_buffer("obs_mask", obs_mask, persistent=False)
+        self.register_buffer("act_mask", act_mask, persistent=False)
 
     def forward(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """Raw (unnormalised) per-step rewards, shape (N,)."""
-        return self.head(torch.cat([self.features(obs), actions], dim=1)).squeeze(-1)
+        x = torch.cat([self.features(obs * self.obs_mask), actions * self.act_mask], dim=1)
+        return self.head(x).squeeze(-1)
 
 
 @dataclass

@@ -1,4 +1,10 @@
-"""Training R_hat on preferences (paper: 10 epochs, learning rate 1e-4, best validation epoch)."""
+"""Training R_hat on preferences.
+
+Two budgets: the paper's (``steps = 0``: 10 epochs at learning rate 1e-4 over batches of 16
+pairs, a 20 % validation split, the best validation epoch kept), and a fixed number of
+optimisation steps (``steps > 0``), which a small preference set needs: at N_Q = 15 the paper's
+budget is about ten Adam steps, too few to move the net far from its random initialisation.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +17,7 @@ import numpy as np
 import torch
 
 from enquery.reward.bradley_terry import bradley_terry_loss, preference_accuracy, segment_returns
-from enquery.reward.model import RewardModel, RewardNet, RewardNetConfig
+from enquery.reward.model import INPUTS, RewardModel, RewardNet, RewardNetConfig
 from enquery.rollouts.trajectory import Trajectory
 
 LabelledPair = tuple[Trajectory, Trajectory, float]
@@ -19,12 +25,28 @@ LabelledPair = tuple[Trajectory, Trajectory, float]
 
 @dataclass(frozen=True)
 class RewardTrainConfig:
-    epochs: int = 10
+    epochs: int = 10  # with steps = 0
     learning_rate: float = 1e-4
-    batch_pairs: int = 16
-    val_fraction: float = 0.2
+    batch_pairs: int = 16  # pairs per step (all of them when fewer)
+    val_fraction: float = 0.2  # held out for the best-epoch / best-step choice (0: none)
     seed: int = 0
     ensemble: int = 1  # > 1: that many nets, each from its own seed (B-Pref/PEBBLE style)
+    steps: int = 0  # > 0: this many optimisation steps instead of epochs
+    weight_decay: float = 0.0  # AdamW's decoupled weight decay (0: Adam)
+    inputs: str = "state-action"  # see enquery.reward.model.INPUTS
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1 or self.batch_pairs < 1 or self.ensemble < 1 or self.steps < 0:
+            raise ValueError(f"epochs, batch_pairs and ensemble must be >= 1, steps >= 0: {self}")
+        if not 0.0 <= self.val_fraction < 1.0 or self.learning_rate <= 0 or self.weight_decay < 0:
+            raise ValueError(f"val_fraction in [0, 1), learning_rate > 0, weight_decay >= 0: {self}")
+        if self.inputs not in INPUTS:
+            raise ValueError(f"inputs must be one of {INPUTS}, got {self.inputs!r}")
+
+    @classmethod
+    def paper(cls, seed: int = 0) -> RewardTrainConfig:
+        """The paper's literal recipe: (s, a) inputs, 10 epochs at 1e-4, best validation epoch."""
+        return cls(seed=seed)
 
 
 @dataclass(frozen=True)
@@ -95,11 +117,12 @@ def train_reward_model(pairs: Sequence[LabelledPair], config: RewardTrainConfig 
     if not pairs:
         raise ValueError("no labelled pairs: a reward model needs at least one preference")
     obs_dim = pairs[0][0].observations.shape[1]
-    net_cfg = net_config or RewardNetConfig(obs_dim=obs_dim)
+    net_cfg = net_config or RewardNetConfig(obs_dim=obs_dim, inputs=cfg.inputs)
     if net_cfg.obs_dim != obs_dim:
         raise ValueError(f"preferences have observations of size {obs_dim}, the reward net "
                          f"expects {net_cfg.obs_dim}")
-    train, val = split(pairs, cfg.val_fraction, np.random.default_rng(cfg.seed))
+    train, val = (split(pairs, cfg.val_fraction, np.random.default_rng(cfg.seed))
+                  if cfg.val_fraction > 0 else (list(pairs), []))
     nets, means, stds, histories, best_epochs = [], [], [], [], []
     for member in range(cfg.ensemble):
         net, history, best_epoch = _train_one(train, val, cfg, net_cfg, cfg.seed + 1000 * member)
@@ -121,6 +144,8 @@ def _train_one(train: list[LabelledPair], val: list[LabelledPair], cfg: RewardTr
     rng = np.random.default_rng(seed)
     torch.manual_seed(seed)
     net = RewardNet(net_cfg)
+    if cfg.steps > 0:
+        return _train_steps(net, train, val, cfg, rng)
     optimizer = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
     history: list[dict[str, Any]] = []
     best: tuple[float, int, dict[str, torch.Tensor]] | None = None
@@ -141,3 +166,36 @@ def _train_one(train: list[LabelledPair], val: list[LabelledPair], cfg: RewardTr
     net.load_state_dict(best[2])
     net.eval()
     return net, history, best[1]
+
+
+def _train_steps(net: RewardNet, train: list[LabelledPair], val: list[LabelledPair],
+                 cfg: RewardTrainConfig, rng: np.random.Generator
+                 ) -> tuple[RewardNet, list[dict[str, Any]], int]:
+    """``cfg.steps`` AdamW steps on random batches of pairs (the whole set when it is smaller
+    than a batch); with a validation split the step of lowest validation loss (checked every
+    tenth of the budget) is kept, else the last."""
+    optimizer = torch.optim.AdamW(net.parameters(), lr=cfg.learning_rate,
+                                  weight_decay=cfg.weight_decay)
+    full = encode(train) if len(train) <= cfg.batch_pairs else None
+    check = max(1, cfg.steps // 10)
+    history: list[dict[str, Any]] = []
+    best: tuple[float, int, dict[str, torch.Tensor]] | None = None
+    for step in range(1, cfg.steps + 1):
+        batch = full if full is not None else encode(
+            [train[i] for i in rng.choice(len(train), cfg.batch_pairs, replace=False)])
+        ra, rb = returns(net, batch)
+        loss = bradley_terry_loss(ra, rb, batch.labels)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        if step % check == 0 or step == cfg.steps:
+            val_metrics = evaluate(net, val) if val else None
+            history.append({"step": step, "train": evaluate(net, train), "val": val_metrics})
+            if val_metrics is not None and (best is None or val_metrics["loss"] < best[0]):
+                best = (val_metrics["loss"], step, copy.deepcopy(net.state_dict()))
+    chosen = cfg.steps
+    if best is not None:
+        net.load_state_dict(best[2])
+        chosen = best[1]
+    net.eval()
+    return net, history, chosen

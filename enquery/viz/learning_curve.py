@@ -7,6 +7,8 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 
+from enquery.fileio import atomic_path
+
 
 def plot_learning_curve(csv_path: Path, out: Path, title: str = "") -> Path:
     with Path(csv_path).open() as f:
@@ -30,9 +32,7 @@ def plot_learning_curve(csv_path: Path, out: Path, title: str = "") -> Path:
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    out = Path(out)
-    tmp = out.with_name(f".{out.name}.tmp")
-    fig.savefig(tmp, dpi=110, format="png")
+    with atomic_path(Path(out)) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
-    tmp.replace(out)
-    return out
+    return Path(out)

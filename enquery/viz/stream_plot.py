@@ -13,6 +13,7 @@ from matplotlib.colors import LogNorm, Normalize
 from enquery.envs.config import EnvConfig
 from enquery.envs.scene import Scene
 from enquery.explain.flow_field import FlowField
+from enquery.fileio import atomic_path
 from enquery.viz.trajectory_plot import draw_scene
 
 
@@ -49,10 +50,7 @@ def plot_stream_plots(fields: Mapping[str, FlowField], scene: Scene, config: Env
     for ax, (name, field) in zip(axes[0], fields.items(), strict=True):
         image = draw_flow_field(ax, field, scene, config, norm, title=name)
     fig.colorbar(image, ax=axes[0].tolist(), shrink=0.85, label="rollouts through cell")  # type: ignore[arg-type]
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.stem}.tmp{out.suffix}")
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    with atomic_path(Path(out)) as tmp:
+        fig.savefig(tmp, dpi=110, bbox_inches="tight")
     plt.close(fig)
-    tmp.replace(out)
-    return out
+    return Path(out)

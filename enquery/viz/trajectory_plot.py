@@ -13,6 +13,7 @@ from matplotlib.patches import Circle, Polygon
 
 from enquery.envs.config import EnvConfig
 from enquery.envs.scene import Scene
+from enquery.fileio import atomic_path
 from enquery.rollouts.trajectory import Trajectory
 
 OUTCOME_MARKERS = {"success": "*", "collision": "x", "timeout": "s", "unfinished": "o"}
@@ -86,15 +87,13 @@ def plot_trajectories(
 def save_figure(ax: Axes, path: Path) -> Path:
     """Write the figure of ``ax`` atomically (temp file, then rename)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
     fig = ax.get_figure(root=True)
     if not isinstance(fig, Figure):
         raise TypeError("axes without a figure")
     fig.tight_layout()
-    fig.savefig(tmp, dpi=120, format=path.suffix.lstrip(".") or "png")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, format=path.suffix.lstrip(".") or "png")
     plt.close(fig)
-    tmp.replace(path)
     return path
 
 
