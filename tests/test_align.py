@@ -164,3 +164,60 @@ def test_align_command_writes_a_card_naming_its_inputs(tmp_path: Path) -> None:
     policy = load_policy(out)
     assert policy.meta["best_epoch"] in (1, 2) and len(policy.meta["history"]) == 2
     assert json.loads((out / "evaluation.json").read_text())["episodes"] == 2
+
+
+def test_epoch_rules_on_a_toy_history() -> None:
+    from enquery.align.trainer import choose_epoch
+
+    history = [  # epoch 3 lingers: most learned return, but its SR falls below the floor
+        {"epoch": 1, "success_rate": 0.97, "learned_return": -40.0},
+        {"epoch": 2, "success_rate": 0.92, "learned_return": -25.0},
+        {"epoch": 3, "success_rate": 0.70, "learned_return": -5.0},
+        {"epoch": 4, "success_rate": 0.92, "learned_return": -30.0},
+    ]
+    assert choose_epoch(history, "success") == 1
+    assert choose_epoch(history, "reward", raw_success=1.0, sr_floor=0.9) == 2
+    assert choose_epoch(history, "reward", raw_success=0.7, sr_floor=0.9) == 3
+    # No epoch clears the floor: fall back to the best SR; ties go to the later epoch.
+    assert choose_epoch(history, "reward", raw_success=1.0, sr_floor=0.99) == 1
+    tied = [{"epoch": 1, "success_rate": 0.9, "learned_return": 0.0},
+            {"epoch": 2, "success_rate": 0.9, "learned_return": 0.0}]
+    assert choose_epoch(tied, "success") == 2 and choose_epoch(tied, "reward", 0.9) == 2
+    with pytest.raises(ValueError, match="epoch_rule"):
+        choose_epoch(history, "best")
+
+
+def test_step_cost_makes_the_learned_term_a_cost_on_most_states() -> None:
+    from enquery.align.relabel import learned_term
+
+    arrays, _, _ = load_buffer(str(paths.RAW_BUFFER_DATASET))
+    small = {k: v[:5000] for k, v in arrays.items()}
+    model = RewardModel([RewardNet(RewardNetConfig(inputs="human"))], [0.0], [1.0], {})
+    term, scorer = learned_term(model, small, "buffer", step_cost_quantile=0.9)
+    assert abs(float((term < 0).mean()) - 0.9) < 0.01
+    assert np.allclose(scorer.per_step(small["observation"][:50], small["action"][:50]), term[:50],
+                       atol=1e-5)
+    plain, _ = learned_term(model, small, "buffer", None)
+    assert abs(plain.mean()) < 1e-6 and abs(plain.std() - 1) < 1e-4
+
+
+@pytest.mark.slow
+def test_improved_recipe_keeps_the_task_when_the_learned_reward_is_zero() -> None:
+    """R_hat = 0 everywhere, lambda 0.25 with the step cost, TD3+BC on, the reward epoch rule:
+    the relabelled task reward is pi_raw's own (scaled), and the success rate stays."""
+    raw = load_policy(paths.RAW_POLICY)
+    arrays, _, _ = load_buffer(str(paths.RAW_BUFFER_DATASET))
+    zero = RewardModel([RewardNet(RewardNetConfig(inputs="human"))], [0.0], [1.0], {})
+    for p in zero.nets[0].head[-1].parameters():
+        torch.nn.init.zeros_(p)
+    from enquery.align.relabel import relabel
+
+    cfg = AlignConfig(lam=0.25, epochs=1, updates_per_epoch=300, val_episodes=10, bc_alpha=10.0)
+    buffer = relabel(arrays, [zero], cfg.lam, cfg.normalisation, cfg.step_cost_quantile)
+    assert np.allclose(buffer.rewards[0].numpy(), 0.75 * arrays["reward"], atol=1e-5)
+    before, _ = evaluate_policy(raw.act, raw.env_config, 1001, 30)
+    runs, _ = align_policies(raw, buffer, cfg, progress=False)
+    raw.model.policy.load_state_dict(runs[0].state)
+    after, _ = evaluate_policy(raw.act, raw.env_config, 1001, 30)
+    assert after.success_rate >= before.success_rate - 0.1
+    assert runs[0].raw_success_rate is not None

@@ -62,3 +62,17 @@ def test_evaluating_the_ensemble_reports_its_action_diversity() -> None:
     assert report["diversity_states"] == card["diversity_states"] == 1000
     assert abs(report["diversity"] - card["diversity"]) < 1e-3
     assert len(report["members"]) == 4 and report["episodes"] == 2
+
+
+def test_shipped_oracle_reward_model_ranks_states_by_human_distance() -> None:
+    """Recomputed here, not read from the card: on 20k replay-buffer states it was not trained
+    on, R_hat rises with the human distance and ignores the speed."""
+    from enquery.jobs.reward import diagnostic_states
+    from enquery.reward import RewardModel
+    from enquery.reward.diagnostics import diagnose
+
+    model = RewardModel.load(paths.CARDS / "reward_enq_oracle")
+    obs, act, d_h, source = diagnostic_states(None, model.obs_dim, 0, [])
+    diag = diagnose(model, obs, act, d_h, source)
+    assert diag.states == 20_000 and diag.spearman_human_distance >= 0.3
+    assert abs(diag.speed_effect) < 0.1

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,7 @@ from enquery.agents.ensemble.ensemble_td3 import Batch
 from enquery.datasets.replay_buffer import DatasetError, read_replay_buffer
 from enquery.datasets.versions import open_version, parse_ref
 from enquery.reward.model import RewardModel
+from enquery.rollouts.trajectory import Trajectory
 
 BUFFER_FILE = "replay_buffer.parquet"
 
@@ -27,6 +29,24 @@ def mix_rewards(task: np.ndarray, learned: np.ndarray, lam: float) -> np.ndarray
 
 
 NORMALISATIONS = ("buffer", "preferences")
+
+
+@dataclass(frozen=True)
+class LearnedReward:
+    """The learned term of r* as the alignment sees it: R_hat re-normalised by (mean, std) and
+    less a per-step ``cost``. Called on a trajectory it gives that trajectory's learned return
+    (the epoch rule's measure)."""
+
+    model: RewardModel
+    mean: float
+    std: float
+    cost: float
+
+    def per_step(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        return (self.model.rewards(obs, actions) - self.mean) / self.std - self.cost
+
+    def __call__(self, trajectory: Trajectory) -> float:
+        return float(self.per_step(trajectory.observations[:-1], trajectory.actions).sum())
 
 
 def learned_rewards(model: RewardModel, obs: np.ndarray, actions: np.ndarray,
@@ -78,7 +98,8 @@ class RelabelledBuffer:
     """One set of transitions, K reward columns: alignment run k samples its own batches with
     rewards ``rewards[k]``. Observations are stored once for all runs."""
 
-    def __init__(self, arrays: dict[str, np.ndarray], rewards: np.ndarray) -> None:
+    def __init__(self, arrays: dict[str, np.ndarray], rewards: np.ndarray,
+                 scorers: list[LearnedReward] | None = None) -> None:
         rewards = np.atleast_2d(np.asarray(rewards, dtype=np.float32))
         n = len(arrays["reward"])
         if rewards.shape[1] != n:
@@ -91,6 +112,7 @@ class RelabelledBuffer:
         self.dones = torch.from_numpy(done.astype(np.float32))
         self.rewards = torch.from_numpy(rewards)
         self.runs, self.size = rewards.shape
+        self.scorers = scorers or []  # run k's learned term, for the epoch rule
 
     def sample(self, rng: np.random.Generator, batch_size: int) -> Batch:
         idx = torch.from_numpy(rng.integers(0, self.size, size=(self.runs, batch_size)))
@@ -100,10 +122,37 @@ class RelabelledBuffer:
                      next_observations=self.next_obs[idx], dones=self.dones[idx][..., None])
 
 
+def learned_term(model: RewardModel, arrays: dict[str, np.ndarray], normalisation: str = "buffer",
+                 step_cost_quantile: float | None = None) -> tuple[np.ndarray, LearnedReward]:
+    """The learned per-step term over a buffer and the scorer that reproduces it.
+
+    ``step_cost_quantile`` q gives time its cost offline: the buffer holds almost no timeouts
+    and relabelling bootstraps through time limits, so a learned reward that is positive where
+    the policy can linger pays it to linger for ever. Subtracting the q-quantile c of the
+    normalised R_hat makes the learned term a cost on a fraction q of the buffer's states: every
+    extra step costs unless it is spent in the best states, and the goal's +20 stays the way
+    out. None keeps the paper's r* (no cost)."""
+    raw = [model.rewards(arrays["observation"][i:i + 8192], arrays["action"][i:i + 8192])
+           for i in range(0, len(arrays["observation"]), 8192)]
+    r = np.concatenate(raw) if raw else np.zeros(0)
+    mean, std = 0.0, 1.0
+    if normalisation not in NORMALISATIONS:
+        raise ValueError(f"normalisation must be one of {NORMALISATIONS}, got {normalisation!r}")
+    if normalisation == "buffer" and len(r) > 1:
+        mean, std = float(r.mean()), max(float(r.std()), 1e-8)
+    normalised = (r - mean) / std
+    cost = 0.0
+    if step_cost_quantile is not None:
+        if not 0.0 <= step_cost_quantile <= 1.0:
+            raise ValueError(f"step_cost_quantile must lie in [0, 1], got {step_cost_quantile}")
+        cost = float(np.quantile(normalised, step_cost_quantile))
+    return normalised - cost, LearnedReward(model, mean, std, cost)
+
+
 def relabel(arrays: dict[str, np.ndarray], models: list[RewardModel], lam: float,
-            normalisation: str = "buffer") -> RelabelledBuffer:
+            normalisation: str = "buffer", step_cost_quantile: float | None = None
+            ) -> RelabelledBuffer:
     """One reward column r* per reward model, over the same transitions."""
-    columns = [mix_rewards(arrays["reward"], learned_rewards(m, arrays["observation"],
-                                                             arrays["action"], normalisation), lam)
-               for m in models]
-    return RelabelledBuffer(arrays, np.stack(columns))
+    terms = [learned_term(m, arrays, normalisation, step_cost_quantile) for m in models]
+    columns = [mix_rewards(arrays["reward"], t, lam) for t, _ in terms]
+    return RelabelledBuffer(arrays, np.stack(columns), [s for _, s in terms])

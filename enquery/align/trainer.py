@@ -9,7 +9,7 @@ every epoch each run is validated, and each keeps its epoch of best validation s
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -26,10 +26,31 @@ from enquery.align.relabel import RelabelledBuffer
 from enquery.envs.batch import NavBatch
 from enquery.evaluate.runner import evaluate_policy
 
+EPOCH_RULES = ("success", "reward")
+
+
+def choose_epoch(history: list[dict[str, float]], rule: str, raw_success: float | None = None,
+                 sr_floor: float = 0.9) -> int:
+    """The chosen epoch (1-based) of one run's validation ``history``; ties go to the later,
+    more aligned epoch. "reward" falls back to "success" when no epoch clears the SR floor."""
+    if not history:
+        raise ValueError("no epochs to choose from")
+    if rule == "reward":
+        floor = sr_floor * (raw_success if raw_success is not None else 1.0)
+        eligible = [h for h in history if h["success_rate"] >= floor - 1e-9]
+        if eligible:
+            best = max(eligible, key=lambda h: (h["learned_return"], h["epoch"]))
+            return int(best["epoch"])
+    elif rule != "success":
+        raise ValueError(f"epoch_rule must be one of {EPOCH_RULES}, got {rule!r}")
+    return int(max(history, key=lambda h: (h["success_rate"], h["epoch"]))["epoch"])
+
 
 @dataclass(frozen=True)
 class AlignConfig:
-    lam: float = 0.06  # lambda, the paper's reward weighting factor
+    # Defaults: chosen on validation scenes (cards/experiments/alignment_sweep); the paper's
+    # literal recipe is ``AlignConfig().literal()`` (lambda 0.06, plain TD3, best-SR epoch).
+    lam: float = 0.25  # lambda, the reward weighting factor (the paper's: 0.06)
     normalisation: str = "buffer"  # of R_hat before mixing: "buffer" or "preferences"
     epochs: int = 3
     updates_per_epoch: int = 10_000  # the paper's epoch
@@ -37,22 +58,43 @@ class AlignConfig:
     val_seed: int = 1_000  # validation scenes for the epoch choice; reports use another seed
     seed: int = 0
     threads: int = 1
+    # Beyond the paper:
+    step_cost_quantile: float | None = 0.9  # per-step cost: this quantile of R_hat (relabel.py)
+    bc_alpha: float = 0.0  # > 0: TD3+BC actor loss with this alpha (0: plain TD3, the paper's)
+    # "success": the epoch of best validation SR (the paper's implied rule); "reward": the epoch
+    # of highest mean learned return on validation rollouts among those whose SR >= sr_floor x
+    # RAW's validation SR (uses no oracle knowledge; a lingering epoch fails the SR floor).
+    epoch_rule: str = "reward"
+    sr_floor: float = 0.9
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.lam <= 1.0:
             raise ValueError(f"lambda must lie in [0, 1], got {self.lam}")
         if self.epochs < 1 or self.updates_per_epoch < 1 or self.val_episodes < 1:
             raise ValueError(f"epochs, updates per epoch and validation episodes must be >= 1: {self}")
+        if self.epoch_rule not in EPOCH_RULES:
+            raise ValueError(f"epoch_rule must be one of {EPOCH_RULES}, got {self.epoch_rule!r}")
+        if self.bc_alpha < 0 or not 0.0 <= self.sr_floor <= 1.0:
+            raise ValueError(f"bc_alpha must be >= 0 and sr_floor in [0, 1]: {self}")
+        if self.step_cost_quantile is not None and not 0.0 <= self.step_cost_quantile <= 1.0:
+            raise ValueError(f"step_cost_quantile must lie in [0, 1]: {self.step_cost_quantile}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+    def literal(self) -> AlignConfig:
+        """The paper's literal recipe at this config's scale: lambda 0.06, plain TD3 updates, no
+        step cost, the epoch of best validation SR."""
+        return replace(self, lam=0.06, step_cost_quantile=None, bc_alpha=0.0,
+                       epoch_rule="success")
 
 
 @dataclass(frozen=True)
 class AlignedRun:
     state: StateDict  # SB3 policy state dict of the chosen epoch
     best_epoch: int
-    history: list[dict[str, float]]  # per epoch: validation SR, CR, TR, min d_h
+    history: list[dict[str, float]]  # per epoch: validation SR, CR, TR, min d_h, learned return
+    raw_success_rate: float | None = None  # RAW's validation SR (with the "reward" rule)
 
 
 def align_policies(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig,
@@ -69,10 +111,14 @@ def _align(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig, progre
     env_cfg, td3 = raw.env_config, raw.td3_config
     k = buffer.runs
     ens = EnsembleTD3(k, env_cfg.obs_dim, env_cfg.polar_dim, td3, GMDRConfig(kappa=0.0),
-                      env_cfg.distance_scale)
+                      env_cfg.distance_scale, bc_alpha=cfg.bc_alpha)
     ens.load_members([dict(raw.model.policy.state_dict())] * k)
     nav = NavBatch(env_cfg)
-    best: list[tuple[float, int, StateDict]] = [(-1.0, 0, {})] * k
+    raw_success = None
+    if cfg.epoch_rule == "reward":  # the SR floor is relative to RAW on the same scenes
+        raw_success = evaluate_policy(raw.act, env_cfg, cfg.val_seed, cfg.val_episodes,
+                                      batch=nav)[0].success_rate
+    states: list[list[StateDict]] = [[] for _ in range(k)]
     history: list[list[dict[str, float]]] = [[] for _ in range(k)]
     t0 = time.perf_counter()
     bar = tqdm(total=cfg.epochs * cfg.updates_per_epoch, desc=desc, disable=not progress,
@@ -82,17 +128,21 @@ def _align(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig, progre
             ens.update(buffer.sample(rng, td3.batch_size))
             bar.update(1)
         for i in range(k):
-            result, _ = evaluate_policy(member_policy(ens, i), env_cfg, cfg.val_seed,
-                                        cfg.val_episodes, batch=nav)
+            result, trajectories = evaluate_policy(member_policy(ens, i), env_cfg, cfg.val_seed,
+                                                   cfg.val_episodes, batch=nav)
+            scorer = buffer.scorers[i] if buffer.scorers else None
+            learned = float(np.mean([scorer(t) for t in trajectories])) if scorer else 0.0
             history[i].append({"epoch": epoch, "success_rate": result.success_rate,
                                "collision_rate": result.collision_rate,
                                "timeout_rate": result.timeout_rate,
-                               "min_human_distance": result.min_human_distance})
-            if result.success_rate >= best[i][0]:  # ties go to the later, more aligned epoch
-                state = {name: t.clone() for name, t in ens.member_state(i).items()}
-                best[i] = (result.success_rate, epoch, state)
+                               "min_human_distance": result.min_human_distance,
+                               "learned_return": learned})
+            states[i].append({name: t.clone() for name, t in ens.member_state(i).items()})
         bar.set_postfix(val_sr=round(float(np.mean([h[-1]["success_rate"] for h in history])), 3))
     bar.close()
-    runs = [AlignedRun(state=b[2], best_epoch=b[1], history=h)
-            for b, h in zip(best, history, strict=True)]
+    runs = []
+    for i in range(k):
+        chosen = choose_epoch(history[i], cfg.epoch_rule, raw_success, cfg.sr_floor)
+        runs.append(AlignedRun(state=states[i][chosen - 1], best_epoch=chosen,
+                               history=history[i], raw_success_rate=raw_success))
     return runs, time.perf_counter() - t0

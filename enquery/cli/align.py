@@ -32,6 +32,18 @@ def align(
     eval_episodes: int = typer.Option(default(EvaluateConfig, "episodes"), min=1),
     eval_seed: int = typer.Option(default(EvaluateConfig, "seed"), min=0),
     seed: int = typer.Option(default(AlignConfig, "seed"), min=0),
+    step_cost_quantile: float | None = typer.Option(
+        default(AlignConfig, "step_cost_quantile"), min=0.0, max=1.0,
+        help="Per-step cost c: this quantile of R_hat over the buffer (r* uses R_hat - c)."),
+    no_step_cost: bool = typer.Option(False, help="No per-step cost (the paper's r*)."),
+    bc_alpha: float = typer.Option(default(AlignConfig, "bc_alpha"), min=0.0,
+                                   help="TD3+BC alpha (0 = plain TD3 updates)."),
+    epoch_rule: str = typer.Option(default(AlignConfig, "epoch_rule"),
+                                   help="'reward' (learned return above an SR floor) or "
+                                        "'success' (best validation SR)."),
+    sr_floor: float = typer.Option(default(AlignConfig, "sr_floor"), min=0.0, max=1.0),
+    literal: bool = typer.Option(False, help="The paper's literal recipe at this scale "
+                                 "(lambda 0.06, no cost, plain TD3, best-SR epoch)."),
     overwrite: bool = typer.Option(False, help=OVERWRITE_HELP),
 ) -> None:
     """Relabel the buffer with r* = lambda R_hat + (1 - lambda) r and align by batch TD3 updates."""
@@ -42,7 +54,11 @@ def align(
 
     try:
         cfg = AlignConfig(lam=lam, epochs=epochs, updates_per_epoch=updates_per_epoch,
-                          normalisation=normalisation, val_episodes=val_episodes, seed=seed)
+                          normalisation=normalisation, val_episodes=val_episodes, seed=seed,
+                          step_cost_quantile=None if no_step_cost else step_cost_quantile,
+                          bc_alpha=bc_alpha, epoch_rule=epoch_rule, sr_floor=sr_floor)
+        if literal:
+            cfg = cfg.literal()
         result = run_align(policy or paths.RAW_POLICY, buffer or str(paths.RAW_BUFFER_DATASET),
                            reward_model, out, cfg, eval_seed=eval_seed,
                            eval_episodes=eval_episodes, command=command_line(),
@@ -53,36 +69,35 @@ def align(
     typer.echo(json.dumps({"best_epoch": result.best_epoch, **result.evaluation}, indent=2))
 
 
-@app.command("alignment-table")
+@app.command("alignment-table",
+             context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
 @user_errors
 def alignment_table(
+    ctx: typer.Context,
     out: Path = typer.Option(..., help="Folder for table.md, table.json, cells and policies."),
-    repeats: int = typer.Option(default(TableConfig, "repeats"), min=1,
-                                help="Alignment runs per configuration."),
-    queries: str = typer.Option(",".join(map(str, default(TableConfig, "queries"))),
-                                help="Comma-separated N_Q values."),
-    epochs: int = typer.Option(default(TableConfig, "align").epochs, min=1),
-    updates_per_epoch: int = typer.Option(default(TableConfig, "align").updates_per_epoch, min=1),
-    val_episodes: int = typer.Option(default(TableConfig, "align").val_episodes, min=1),
-    eval_episodes: int = typer.Option(default(TableConfig, "eval_episodes"), min=1),
-    runs_per_task: int = typer.Option(default(TableConfig, "runs_per_task"), min=1,
-                                      help="Runs batched in one process."),
-    seed: int = typer.Option(default(TableConfig, "seed"), min=0),
+    literal: bool = typer.Option(False, help="The paper's literal reward and align recipe."),
     workers: int = typer.Option(0, help="Processes (0 = one per core)."),
     ray: str = typer.Option(None, help="Ray cluster address (needs the 'ray' extra)."),
+    show_config: bool = typer.Option(False, help="Print the resolved config and exit."),
 ) -> None:
-    """Paper Table II: EnQ/BL at each N_Q aligned --repeats times, and RAW (resumable)."""
-    from enquery import paths
-    from enquery.experiments.alignment_table import (
-        published_labels,
-        render_markdown,
-        run_table,
-    )
+    """Paper Table II: each method at each N_Q aligned `repeats` times, and RAW (resumable).
 
-    cfg = TableConfig(queries=tuple(int(q) for q in queries.split(",")), repeats=repeats,
-                      runs_per_task=runs_per_task, eval_episodes=eval_episodes, seed=seed,
-                      align=AlignConfig(epochs=epochs, updates_per_epoch=updates_per_epoch,
-                                        val_episodes=val_episodes, seed=seed))
+    Any TableConfig field can be set after the options, e.g. --repeats 5 --queries 15
+    --methods EnQ --eval_seed 1001 --align.lam 0.25 --reward.steps 300.
+    """
+    from dataclasses import replace
+
+    from enquery import paths
+    from enquery.configuration import apply_overrides, parse_override_args, to_json
+    from enquery.experiments.alignment_table import published_labels, render_markdown, run_table
+
+    cfg = TableConfig()
+    if literal:
+        cfg = replace(cfg, align=cfg.align.literal(), reward=cfg.reward.literal())
+    cfg = apply_overrides(cfg, parse_override_args(list(ctx.args)))
+    if show_config:
+        typer.echo(to_json(cfg), nl=False)
+        return
     table = run_table(out, cfg, paths.RAW_POLICY, str(paths.RAW_BUFFER_DATASET),
                       published_labels(paths.DATASETS), workers=workers or None, ray_address=ray)
     typer.echo(render_markdown(table))

@@ -342,28 +342,43 @@ def ensemble_grid_command(
                    f"{row['diversity']:.3f}, SR {row['success_rate']:.2f}")
 
 
-@app.command("query-efficiency")
+@app.command("query-efficiency",
+             context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
 @user_errors
 def query_efficiency_command(
+    ctx: typer.Context,
     out: Path = typer.Option(..., help="Folder for query_efficiency.json and the plot."),
     enq: Path = typer.Option(None, help="EnQ label dataset (default: the published one)."),
     bl: Path = typer.Option(None, help="BL label dataset (default: the published one)."),
     counts: str = typer.Option("3,6,9,12,15,18,24,30,45,60", help="N_Q values."),
     repeats: int = typer.Option(10, min=1),
-    seed: int = typer.Option(0),
+    seed: int = typer.Option(0, min=0),
     workers: int = typer.Option(0, help="Processes (0 = one per core)."),
+    literal: bool = typer.Option(False, help="The paper's literal reward-model recipe."),
 ) -> None:
-    """Paper figure b2: reward-model accuracy vs N_Q for EnQ and BL, native and cross-tested."""
+    """Paper figure b2: reward-model accuracy vs N_Q for EnQ and BL, native and cross-tested.
+
+    Reward-model fields can be set after the options, e.g. --reward.inputs state.
+    """
     from enquery import paths
+    from enquery.configuration import apply_overrides, parse_override_args
     from enquery.experiments.query_efficiency import run_query_efficiency
 
+    overrides = parse_override_args(list(ctx.args))
+    bad = sorted(k for k in overrides if not k.startswith("reward."))
+    if bad:
+        raise typer.BadParameter(f"--{bad[0]}: only --reward.FIELD overrides are accepted here")
+    reward = RewardTrainConfig()
+    reward = apply_overrides(reward.literal() if literal else reward,
+                             {k.removeprefix("reward."): v for k, v in overrides.items()})
     labels = {"enq": str(enq or paths.DATASETS / "enq_labels_oracle"),
               "bl": str(bl or paths.DATASETS / "bl_labels_oracle")}
     result = run_query_efficiency(labels, out, [int(c) for c in counts.split(",")], repeats,
-                                  seed, workers or None)
+                                  seed, workers or None, reward=reward)
     for row in result["summary"]:
         typer.echo(f"{row['method']:>3} on {row['test']:>3}  N_Q {row['n_queries']:>3}: "
-                   f"{row['mean']:.3f} +/- {row['std']:.3f}")
+                   f"{row['mean']:.3f} +/- {row['std']:.3f}  (Spearman d_h "
+                   f"{row['spearman_human_distance']:+.2f})")
 
 
 @app.command()

@@ -26,6 +26,8 @@ def pipeline(
     preferences: str = typer.Option(None, help="Start from a published preference dataset "
                                                "DATASET@VERSION instead of generating queries."),
     from_scratch: bool = typer.Option(False, help="Train pi_raw and the ensemble first."),
+    literal: bool = typer.Option(False, help="The paper's literal reward-model and alignment "
+                                 "recipe (lambda 0.06, (s, a) inputs, 10 epochs, best-SR epoch)."),
     show_config: bool = typer.Option(False, help="Print the resolved config and exit."),
 ) -> None:
     """The main job: queries, labels, reward models, alignment, evaluation, report.
@@ -40,7 +42,7 @@ def pipeline(
     from enquery.pipeline.run import run_pipeline
 
     try:
-        cfg = resolve(preset, seed, parse_override_args(list(ctx.args)))
+        cfg = resolve(preset, seed, parse_override_args(list(ctx.args)), literal=literal)
     except (ConfigError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from exc

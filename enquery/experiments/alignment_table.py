@@ -29,6 +29,7 @@ METHODS = {"EnQ": "enq_labels_oracle", "BL": "bl_labels_oracle"}
 
 @dataclass(frozen=True)
 class TableConfig:
+    methods: tuple[str, ...] = ("EnQ", "BL")
     queries: tuple[int, ...] = (15, 60)
     repeats: int = 10
     runs_per_task: int = 5
@@ -41,7 +42,7 @@ class TableConfig:
 
 
 def configurations(cfg: TableConfig) -> list[tuple[str, int]]:
-    return [(m, n) for m in METHODS for n in cfg.queries]
+    return [(m, n) for m in cfg.methods for n in cfg.queries]
 
 
 def sample_pairs(pairs: list[Any], n: int, seed: int, method: str, repeat: int) -> list[Any]:
@@ -134,7 +135,10 @@ def run_table(out: Path, cfg: TableConfig, raw_dir: Path, buffer: str, labels: d
 
     plan("RAW", {"eval_seed": cfg.eval_seed, "eval_episodes": cfg.eval_episodes}, (raw_dir,),
          (str(raw_dir), cfg_dict))
-    label_inputs = {m: _label_inputs(labels[m]) for m in METHODS}
+    unknown = sorted(set(cfg.methods) - set(METHODS))
+    if unknown:
+        raise ValueError(f"table methods {unknown} unknown; choose from {sorted(METHODS)}")
+    label_inputs = {m: _label_inputs(labels[m]) for m in cfg.methods}
     for method, n in configurations(cfg):
         for start in range(0, cfg.repeats, cfg.runs_per_task):
             repeats = list(range(start, min(start + cfg.runs_per_task, cfg.repeats)))
@@ -178,7 +182,7 @@ def summarise(cells: list[dict[str, Any]], cfg: TableConfig) -> dict[str, Any]:
     for data in cells:
         name = "RAW" if data["method"] == "RAW" else f"{data['method']}-{data['queries']}"
         runs[name].extend(data["runs"])
-    reference = f"EnQ-{min(cfg.queries)}"
+    reference = f"{cfg.methods[0]}-{min(cfg.queries)}"
     ref = np.concatenate([r["episode_min_human_distance"] for r in runs[reference]])
     rows = []
     for name in names:

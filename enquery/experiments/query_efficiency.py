@@ -2,8 +2,9 @@
 
 Each method's labelled queries are split once into a test half and a training half. For every
 N_Q and repeat, N_Q queries are drawn from the training half, a reward model is trained on
-them (paper settings: 10 epochs, lr 1e-4, best validation epoch) and tested on its own test
-half (native) and on the other method's (cross). Runs go in parallel over a process pool.
+them (the given recipe: the library's default, or the paper's literal one) and tested on its own
+test half (native) and on the other method's (cross); its diagnostics (speed effect, Spearman
+with d_h) are measured on pi_raw's replay-buffer states. Runs go in parallel over a process pool.
 """
 
 from __future__ import annotations
@@ -11,16 +12,19 @@ from __future__ import annotations
 import json
 import os
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, replace
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from enquery.configuration import from_dict
 from enquery.queries.dataset import read_labels
 from enquery.reward.train import LabelledPair, RewardTrainConfig, evaluate, train_reward_model
 
 _DATA: dict[str, tuple[list[LabelledPair], list[LabelledPair]]] = {}
+_STATES: dict[str, Any] = {}
 
 
 def _load(labels: dict[str, str], seed: int) -> dict[str, tuple[list[LabelledPair], list[LabelledPair]]]:
@@ -33,27 +37,40 @@ def _load(labels: dict[str, str], seed: int) -> dict[str, tuple[list[LabelledPai
     return out
 
 
-def _init(labels: dict[str, str], seed: int) -> None:
+def _init(labels: dict[str, str], seed: int, reward: dict[str, Any]) -> None:
     import torch
+
+    from enquery.jobs.reward import diagnostic_states
 
     torch.set_num_threads(1)
     _DATA.update(_load(labels, seed))
+    obs_dim = next(iter(_DATA.values()))[0][0][0].observations.shape[1]
+    obs, act, d_h, source = diagnostic_states(None, obs_dim, seed, [
+        t for p in next(iter(_DATA.values()))[1] for t in p[:2]])
+    _STATES.update(obs=obs, act=act, d_h=d_h, source=source, reward=reward)
 
 
 def _cell(job: tuple[str, int, int, int]) -> dict[str, Any]:
+    from enquery.reward.diagnostics import diagnose
+
     method, n_queries, repeat, seed = job
     train_pool, _ = _DATA[method]
     rng = np.random.default_rng([seed, repeat, n_queries, 0 if method == "enq" else 1])
     chosen = [train_pool[i] for i in rng.choice(len(train_pool), n_queries, replace=False)]
-    model, _ = train_reward_model(chosen, RewardTrainConfig(seed=repeat))
+    cfg = replace(from_dict(RewardTrainConfig, _STATES["reward"]), seed=repeat)
+    model, _ = train_reward_model(chosen, cfg)
     row: dict[str, Any] = {"method": method, "n_queries": n_queries, "repeat": repeat}
     for other, (_, test) in _DATA.items():
         row[f"accuracy_on_{other}"] = evaluate(model, test)["accuracy"]
+    diag = diagnose(model, _STATES["obs"], _STATES["act"], _STATES["d_h"], _STATES["source"])
+    row.update(spearman_human_distance=diag.spearman_human_distance,
+               speed_effect=diag.speed_effect)
     return row
 
 
 def run_query_efficiency(labels: dict[str, str], out: Path, counts: list[int], repeats: int = 10,
-                         seed: int = 0, workers: int | None = None) -> dict[str, Any]:
+                         seed: int = 0, workers: int | None = None,
+                         reward: RewardTrainConfig | None = None) -> dict[str, Any]:
     from tqdm import tqdm
 
     from enquery.checkpoints.folder import claim_run_folder
@@ -63,11 +80,13 @@ def run_query_efficiency(labels: dict[str, str], out: Path, counts: list[int], r
     rows = []
     with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
                              mp_context=get_context("spawn"), initializer=_init,
-                             initargs=(labels, seed)) as pool:
+                             initargs=(labels, seed, asdict(reward or RewardTrainConfig()))
+                             ) as pool:
         for row in tqdm(pool.map(_cell, jobs), total=len(jobs), desc="reward models"):
             rows.append(row)
     data = _load(labels, seed)
     result = {"labels": labels, "counts": counts, "repeats": repeats, "seed": seed,
+              "reward": asdict(reward or RewardTrainConfig()),
               "test_sizes": {m: len(t) for m, (_, t) in data.items()},
               "train_pool_sizes": {m: len(p) for m, (p, _) in data.items()}, "rows": rows,
               "summary": summarise(rows, list(labels), counts)}
@@ -84,8 +103,13 @@ def summarise(rows: list[dict[str, Any]], methods: list[str], counts: list[int])
             for n in counts:
                 acc = [r[f"accuracy_on_{test}"] for r in rows
                        if r["method"] == m and r["n_queries"] == n]
+                mine = [r for r in rows if r["method"] == m and r["n_queries"] == n]
                 out.append({"method": m, "test": test, "n_queries": n,
-                            "mean": float(np.nanmean(acc)), "std": float(np.nanstd(acc))})
+                            "mean": float(np.nanmean(acc)), "std": float(np.nanstd(acc)),
+                            "spearman_human_distance": float(np.mean(
+                                [r.get("spearman_human_distance", np.nan) for r in mine])),
+                            "speed_effect": float(np.mean(
+                                [r.get("speed_effect", np.nan) for r in mine]))})
     return out
 
 

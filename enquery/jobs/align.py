@@ -21,18 +21,30 @@ from enquery.rollouts.trajectory import Trajectory
 def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, command: str) -> str:
     cfg = meta["align"]
     history = "\n".join(f"| {h['epoch']} | {h['success_rate']:.2f} | {h['collision_rate']:.2f} | "
-                        f"{h['timeout_rate']:.2f} | {h['min_human_distance']:.2f} |"
+                        f"{h['timeout_rate']:.2f} | {h['min_human_distance']:.2f} | "
+                        f"{h.get('learned_return', float('nan')):.1f} |"
                         for h in meta["history"])
+    cost = cfg.get("step_cost_quantile")
+    learned = (f"(R_hat - c), c the {cost:g}-quantile of R_hat over the buffer (a per-step cost)"
+               if cost is not None else "R_hat(s, a)")
+    update = (f"TD3+BC updates (alpha {cfg['bc_alpha']:g})" if cfg.get("bc_alpha", 0) > 0
+              else "TD3 updates")
+    if cfg.get("epoch_rule", "success") == "reward":
+        rule = (f"highest mean learned return on {cfg['val_episodes']} validation scenes of seed "
+                f"{cfg['val_seed']} among the epochs whose validation SR is >= {cfg['sr_floor']:g} x "
+                "RAW's; ties to the later epoch")
+    else:
+        rule = (f"best success rate on {cfg['val_episodes']} validation scenes of seed "
+                f"{cfg['val_seed']}; ties to the later epoch")
     sections = {
         "Alignment": (
             f"pi_raw ({meta['raw_policy']}) aligned without new environment interaction: its "
-            f"replay buffer {meta['buffer']} relabelled with r* = {cfg['lam']} * R_hat(s, a) + "
-            f"(1 - {cfg['lam']}) * r, R_hat from {meta['reward_model']}, then "
-            f"{cfg['epochs']} epochs of {cfg['updates_per_epoch']} TD3 updates from all of "
-            f"pi_raw's weights. Chosen epoch: **{meta['best_epoch']}** (best success rate on "
-            f"{cfg['val_episodes']} validation scenes of seed {cfg['val_seed']}; ties to the "
-            "later epoch).\n\n| epoch | val SR | val CR | val TR | val min d_h [m] |\n"
-            "| --- | --- | --- | --- | --- |\n" + history),
+            f"replay buffer {meta['buffer']} relabelled with r* = {cfg['lam']} * {learned} + "
+            f"(1 - {cfg['lam']}) * r, R_hat (re-normalised over the buffer) from "
+            f"{meta['reward_model']}, then {cfg['epochs']} epochs of {cfg['updates_per_epoch']} "
+            f"{update} from all of pi_raw's weights. Chosen epoch: **{meta['best_epoch']}** "
+            f"({rule}).\n\n| epoch | val SR | val CR | val TR | val min d_h [m] | learned return |\n"
+            "| --- | --- | --- | --- | --- | --- |\n" + history),
     }
     metrics: dict[str, float] = {}
     if evaluation is not None:
@@ -112,7 +124,8 @@ def align_with_models(policy_dir: Path, buffer: str | Path,
                          f"expects {raw.env_config.obs_dim}")
     for _name, model, source in models:
         check_compatible(file, obs_dim, model, Path(source))
-    relabelled = relabel(arrays, [m for _, m, _ in models], cfg.lam, cfg.normalisation)
+    relabelled = relabel(arrays, [m for _, m, _ in models], cfg.lam, cfg.normalisation,
+                         cfg.step_cost_quantile)
     runs, wall = align_policies(raw, relabelled, cfg, progress=progress,
                                 desc="align " + "+".join(n for n, _, _ in models))
     results = []

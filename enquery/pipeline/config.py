@@ -85,11 +85,16 @@ def _with_seed(section: Any, seed: int) -> Any:
     return replace(section, **changes)
 
 
-def resolve(name: str, seed: int = 0, overrides: Mapping[str, str] | None = None) -> PipelineConfig:
-    """A preset with ``seed`` applied to every stage, then the dotted ``overrides``."""
+def resolve(name: str, seed: int = 0, overrides: Mapping[str, str] | None = None,
+            literal: bool = False) -> PipelineConfig:
+    """A preset with ``seed`` applied to every stage, the paper's literal reward and align
+    recipe when ``literal`` (at the preset's scale), then the dotted ``overrides``."""
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
-    return apply_overrides(_with_seed(PRESETS[name], seed), overrides or {})
+    cfg = _with_seed(PRESETS[name], seed)
+    if literal:
+        cfg = replace(cfg, reward=cfg.reward.literal(), align=cfg.align.literal())
+    return apply_overrides(cfg, overrides or {})
 
 
 def preset(name: str, seed: int = 0) -> PipelineConfig:

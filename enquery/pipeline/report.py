@@ -23,12 +23,25 @@ def _inputs_text(cfg: PipelineConfig, names: list[str], summaries: dict[str, Any
                  f"{cfg.bl.queries} BL queries ({cfg.bl.segment_length}-step segments, "
                  f"{counts['bl']} labelled), labelled by the `{cfg.labels.teacher}` teacher")
     rows = ", ".join(n for n in names)
+    r = cfg.reward
+    budget = (f"{r.steps} AdamW steps at learning rate {r.learning_rate:g} (weight decay "
+              f"{r.weight_decay:g})" if r.steps else
+              f"{r.epochs} epochs at learning rate {r.learning_rate:g}")
+    learned = ("R_hat" if a.step_cost_quantile is None
+               else f"(R_hat - c), c its {a.step_cost_quantile:g}-quantile over the buffer")
+    update = f"TD3+BC (alpha {a.bc_alpha:g})" if a.bc_alpha > 0 else "TD3"
+    rule = ("the epoch of highest learned return among those with validation SR >= "
+            f"{a.sr_floor:g} x RAW's" if a.epoch_rule == "reward" else "the epoch of best validation SR")
+    literal = (a.lam == 0.06 and a.step_cost_quantile is None and a.bc_alpha == 0
+               and a.epoch_rule == "success" and r.inputs == "state-action" and r.steps == 0)
     return (f"RAW is {source['policy']}; each other row ({rows}) is RAW aligned with a reward "
-            f"model learned from {prefs}: {source['buffer']} relabelled with r* = {a.lam} R_hat + "
-            f"(1 - {a.lam}) r, then {a.epochs} epochs of {a.updates_per_epoch} TD3 updates, the "
-            f"epoch chosen on {a.val_episodes} validation scenes of seed {a.val_seed}. Reward "
-            f"models: {cfg.reward.epochs} epochs at learning rate {cfg.reward.learning_rate}, "
-            f"{cfg.reward.batch_pairs} pairs per batch, seed {cfg.reward.seed}.")
+            f"model learned from {prefs}: {source['buffer']} relabelled with r* = {a.lam} "
+            f"{learned} + (1 - {a.lam}) r, then {a.epochs} epochs of {a.updates_per_epoch} "
+            f"{update} updates, {rule} on {a.val_episodes} validation scenes of seed "
+            f"{a.val_seed}. Reward models ({r.inputs} inputs): {budget}, {r.batch_pairs} pairs "
+            f"per batch, seed {r.seed}. Recipe: "
+            + ("the paper's literal one." if literal else "enquery's defaults (`--literal` runs "
+               "the paper's literal recipe)."))
 
 
 def write_report(run_dir: Path, cfg: PipelineConfig, names: list[str], summaries: dict[str, Any],

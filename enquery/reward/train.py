@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -25,15 +25,17 @@ LabelledPair = tuple[Trajectory, Trajectory, float]
 
 @dataclass(frozen=True)
 class RewardTrainConfig:
+    # Defaults: chosen on held-out pairs (see cards/experiments/reward_recipes); the paper's
+    # literal recipe is ``RewardTrainConfig().literal()``.
     epochs: int = 10  # with steps = 0
-    learning_rate: float = 1e-4
+    learning_rate: float = 3e-4
     batch_pairs: int = 16  # pairs per step (all of them when fewer)
-    val_fraction: float = 0.2  # held out for the best-epoch / best-step choice (0: none)
+    val_fraction: float = 0.0  # held out for the best-epoch / best-step choice (0: none)
     seed: int = 0
     ensemble: int = 1  # > 1: that many nets, each from its own seed (B-Pref/PEBBLE style)
-    steps: int = 0  # > 0: this many optimisation steps instead of epochs
-    weight_decay: float = 0.0  # AdamW's decoupled weight decay (0: Adam)
-    inputs: str = "state-action"  # see enquery.reward.model.INPUTS
+    steps: int = 300  # > 0: this many optimisation steps instead of epochs
+    weight_decay: float = 1e-4  # AdamW's decoupled weight decay (0: Adam)
+    inputs: str = "human"  # see enquery.reward.model.INPUTS
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_pairs < 1 or self.ensemble < 1 or self.steps < 0:
@@ -43,10 +45,11 @@ class RewardTrainConfig:
         if self.inputs not in INPUTS:
             raise ValueError(f"inputs must be one of {INPUTS}, got {self.inputs!r}")
 
-    @classmethod
-    def paper(cls, seed: int = 0) -> RewardTrainConfig:
-        """The paper's literal recipe: (s, a) inputs, 10 epochs at 1e-4, best validation epoch."""
-        return cls(seed=seed)
+    def literal(self) -> RewardTrainConfig:
+        """The paper's literal recipe (seed and ensemble kept): (s, a) inputs, 10 epochs at
+        learning rate 1e-4 over batches of 16 pairs, the best epoch on a 20 % validation split."""
+        return replace(self, epochs=10, learning_rate=1e-4, batch_pairs=16, val_fraction=0.2,
+                       steps=0, weight_decay=0.0, inputs="state-action")
 
 
 @dataclass(frozen=True)

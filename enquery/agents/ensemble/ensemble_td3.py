@@ -36,8 +36,11 @@ class Batch:
 
 class EnsembleTD3:
     def __init__(self, members: int, obs_dim: int, polar_dim: int, td3: TD3Config,
-                 gmdr: GMDRConfig, distance_scale: float) -> None:
+                 gmdr: GMDRConfig, distance_scale: float, bc_alpha: float = 0.0) -> None:
         self.members, self.td3, self.gmdr = members, td3, gmdr
+        # > 0: TD3+BC (Fujimoto & Gu 2021): the actor loss is -alpha Q / mean|Q| plus the squared
+        # distance of its action to the batch's, which keeps offline updates near the data.
+        self.bc_alpha = bc_alpha
         self.distance_scale = distance_scale  # obs[..., 0] * scale = goal distance in metres
         args = (members, obs_dim, polar_dim, td3.stream_width, td3.stream_layers, td3.net_arch)
         self.actor, self.actor_target = BatchedActor(*args), BatchedActor(*args)
@@ -99,8 +102,14 @@ class EnsembleTD3:
             diversity = gmdr_loss(own, everyone.reshape(e, e, b, -1), distance, self.gmdr)
         else:
             diversity = torch.zeros(e)
-        q_loss = -self.critic.q1(obs, own).mean(dim=(1, 2))
-        loss = q_loss + diversity
+        q = self.critic.q1(obs, own)
+        q_loss = -q.mean(dim=(1, 2))
+        if self.bc_alpha > 0:
+            scale = self.bc_alpha / q.detach().abs().mean(dim=(1, 2)).clamp_min(1e-6)
+            bc = ((own - batch.actions) ** 2).mean(dim=(1, 2))
+            loss = scale * q_loss + bc + diversity
+        else:
+            loss = q_loss + diversity
         self.actor_optimizer.zero_grad()
         loss.sum().backward()
         self.actor_optimizer.step()
