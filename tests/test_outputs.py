@@ -58,13 +58,13 @@ def test_every_writing_command_refuses_a_foreign_folder(name: str, tmp_path: Pat
 
 def test_replacing_an_artefact_of_the_same_kind_needs_overwrite(tmp_path: Path) -> None:
     out = tmp_path / "rm"
-    args = ["train-reward", "--preferences", LABELS, "--out", str(out), "--epochs", "1"]
+    args = ["train-reward", "--preferences", LABELS, "--out", str(out), "--steps", "5"]
     assert runner.invoke(app, args).exit_code == 0
     weights = (out / "model.safetensors").read_bytes()
-    refused = runner.invoke(app, [*args[:-2], "--epochs", "2"])
+    refused = runner.invoke(app, [*args, "--seed", "1"])
     assert refused.exit_code == 2 and "--overwrite" in refused.output
     assert (out / "model.safetensors").read_bytes() == weights
-    assert runner.invoke(app, [*args[:-2], "--epochs", "2", "--overwrite"]).exit_code == 0
+    assert runner.invoke(app, [*args, "--seed", "1", "--overwrite"]).exit_code == 0
     assert (out / "model.safetensors").read_bytes() != weights
 
 

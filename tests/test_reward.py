@@ -50,8 +50,21 @@ def _oracle_pairs(seed, count):
 @pytest.fixture(scope="module")
 def trained():
     train = _oracle_pairs(1, 120)
-    model, history = train_reward_model(train, RewardTrainConfig(epochs=10, learning_rate=1e-3))
+    # The paper's epoch budget (at a higher learning rate): the epoch bookkeeping is tested here.
+    cfg = RewardTrainConfig(epochs=10, learning_rate=1e-3).literal()
+    model, history = train_reward_model(train, RewardTrainConfig(
+        **{**cfg.__dict__, "learning_rate": 1e-3}))
     return model, history
+
+
+def test_default_recipe_learns_the_oracle_well_above_chance():
+    model, history = train_reward_model(_oracle_pairs(1, 120), RewardTrainConfig())
+    held_out = _oracle_pairs(2, 120)
+    correct = sum((model.score(a).sum() > model.score(b).sum()) == (p == 1.0)
+                  for a, b, p in held_out)
+    n = len(held_out)
+    assert (correct - n / 2) / math.sqrt(n / 4) > 3, (correct, n)
+    assert history[-1]["step"] == 300 and model.meta["best_epoch"] == 300
 
 
 def test_oracle_preference_is_learned_well_above_chance(trained):
@@ -132,7 +145,7 @@ def test_score_cli_and_wrong_observation_size(tmp_path):
 
 def test_reward_ensemble_option(tmp_path):
     pairs = _oracle_pairs(1, 40)
-    model, _ = train_reward_model(pairs, RewardTrainConfig(epochs=2, ensemble=3))
+    model, _ = train_reward_model(pairs, RewardTrainConfig(steps=30, ensemble=3))
     assert len(model.nets) == 3 and len(model.meta["best_epoch"]) == 3
     traj = rollout(GoToGoalController(), evaluation_scenes(3, 1))[0]
     spread = model.uncertainty(traj.observations[:-1], traj.actions)

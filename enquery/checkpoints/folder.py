@@ -59,38 +59,34 @@ def _is_empty_dir(folder: Path) -> bool:
     return folder.is_dir() and not any(folder.iterdir())
 
 
+def _refuse_foreign(folder: Path, kind: str, what_for: str) -> bool:
+    """True when ``folder`` holds an artefact of ``kind``; False when it is missing or empty;
+    otherwise (a file, a user's folder, another kind) an error naming it."""
+    if not folder.exists() or _is_empty_dir(folder):
+        return False
+    if not folder.is_dir():
+        raise CheckpointError(f"{folder}: exists and is not a folder; choose another output path")
+    found = folder_kind(folder)
+    if found != kind:
+        what = f"a {found!r} artefact" if found else "files enquery did not write"
+        raise CheckpointError(f"{folder}: holds {what}; enquery writes {what_for} only to a new "
+                              "or empty folder or one of the same kind; choose another folder")
+    return True
+
+
 def check_target(target: Path, kind: str, overwrite: bool = False) -> None:
     """Refuse to write an artefact of ``kind`` to ``target`` unless that replaces nothing but an
     artefact of the same kind, and only with ``overwrite``. Call before the work starts."""
-    target = Path(target)
-    if not target.exists() or _is_empty_dir(target):
-        return
-    if not target.is_dir():
-        raise CheckpointError(f"{target}: exists and is not a folder; choose another output path")
-    found = folder_kind(target)
-    if found != kind:
-        what = f"a {found!r} artefact" if found else "files enquery did not write"
-        raise CheckpointError(f"{target}: holds {what}; enquery writes a {kind!r} only to a new "
-                              "or empty folder or over one of the same kind; choose another "
-                              "output folder")
-    if not overwrite:
+    if _refuse_foreign(Path(target), kind, f"a {kind!r}") and not overwrite:
         raise CheckpointError(f"{target}: already holds a {kind!r}; pass --overwrite to replace it")
 
 
 def claim_run_folder(folder: Path, kind: str) -> Path:
     """Create (or reopen) a run folder of ``kind``: a folder holding anything else is refused."""
     folder = Path(folder)
-    if folder.exists() and not _is_empty_dir(folder):
-        if not folder.is_dir():
-            raise CheckpointError(f"{folder}: exists and is not a folder")
-        found = folder_kind(folder)
-        if found != kind:
-            what = f"a {found!r} artefact" if found else "files enquery did not write"
-            raise CheckpointError(f"{folder}: holds {what}, not a {kind!r} run folder; choose a "
-                                  "new or empty folder")
-        return folder
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / RUN_MARKER).write_text(json.dumps({"kind": kind}) + "\n")
+    if not _refuse_foreign(folder, kind, f"a {kind!r} run folder"):
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / RUN_MARKER).write_text(json.dumps({"kind": kind}) + "\n")
     return folder
 
 
