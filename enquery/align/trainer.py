@@ -60,7 +60,7 @@ class AlignConfig:
     threads: int = 1
     # Beyond the paper:
     step_cost_quantile: float | None = 0.9  # per-step cost: this quantile of R_hat (relabel.py)
-    bc_alpha: float = 0.0  # > 0: TD3+BC actor loss with this alpha (0: plain TD3, the paper's)
+    bc_alpha: float = 20.0  # > 0: TD3+BC actor loss with this alpha (0: plain TD3, the paper's)
     # "success": the epoch of best validation SR (the paper's implied rule); "reward": the epoch
     # of highest mean learned return on validation rollouts among those whose SR >= sr_floor x
     # RAW's validation SR (uses no oracle knowledge; a lingering epoch fails the SR floor).
