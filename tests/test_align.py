@@ -160,10 +160,18 @@ def test_align_command_writes_a_card_naming_its_inputs(tmp_path: Path) -> None:
     assert result.exit_code == 0, result.output
     card = (out / "README.md").read_text()
     assert "datasets/pi_raw_replay_buffer@v0001" in card and "reward_enq_oracle" in card
-    assert "0.06 * R_hat" in card and "Chosen epoch" in card
+    assert "0.25 * (R_hat - c), c the 0.9-quantile" in card and "TD3+BC updates (alpha 20)" in card
+    assert "Chosen epoch" in card and "highest mean learned return" in card
     policy = load_policy(out)
     assert policy.meta["best_epoch"] in (1, 2) and len(policy.meta["history"]) == 2
     assert json.loads((out / "evaluation.json").read_text())["episodes"] == 2
+    literal = CliRunner().invoke(app, [
+        "align", "--reward-model", str(paths.CARDS / "reward_enq_oracle"), "--out",
+        str(tmp_path / "literal"), "--epochs", "1", "--updates-per-epoch", "5",
+        "--val-episodes", "2", "--eval-episodes", "2", "--literal"])
+    assert literal.exit_code == 0, literal.output
+    card = (tmp_path / "literal" / "README.md").read_text()
+    assert "0.06 * R_hat(s, a)" in card and "best success rate" in card and "TD3+BC" not in card
 
 
 def test_epoch_rules_on_a_toy_history() -> None:

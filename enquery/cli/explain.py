@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from enquery.cli.app import app, default, user_errors
+from enquery.jobs.evaluate import EvaluateConfig
 from enquery.jobs.streamplot import StreamPlotConfig
 
 
@@ -65,7 +66,8 @@ def record(
                                            "(trajectory pool, query pairs or labels)."),
     out: Path = typer.Option(Path("recording.rrd"), help="The .rrd file to write."),
     episodes: int = typer.Option(10, min=1, help="Episodes (or query pairs) to record."),
-    seed: int = typer.Option(2026, help="Evaluation scenes for policy rollouts."),
+    seed: int = typer.Option(default(EvaluateConfig, "seed"), min=0,
+                             help="Evaluation scenes for policy rollouts."),
     reward_model: Path = typer.Option(None, "--reward-model", help="Also log R_hat per step."),
     streamplot: bool = typer.Option(False, help="Also log the stream plot (policies)."),
     spawn: bool = typer.Option(False, help="Open the rerun viewer on the file."),
