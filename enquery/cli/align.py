@@ -8,7 +8,7 @@ from pathlib import Path
 import typer
 
 from enquery.align.trainer import AlignConfig
-from enquery.cli.app import OVERWRITE_HELP, app, command_line, default, user_errors
+from enquery.cli.app import OVERRIDABLE, OVERWRITE_HELP, app, command_line, default, user_errors
 from enquery.experiments.alignment_table import TableConfig
 from enquery.jobs.evaluate import EvaluateConfig
 
@@ -70,7 +70,7 @@ def align(
 
 
 @app.command("alignment-table",
-             context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
+             context_settings=OVERRIDABLE)
 @user_errors
 def alignment_table(
     ctx: typer.Context,

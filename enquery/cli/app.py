@@ -40,6 +40,9 @@ def default(cls: type, name: str) -> Any:
     raise AttributeError(f"{cls.__name__} has no field {name!r} with a default")
 
 
+# Commands that take ``--section.field VALUE`` config overrides after their own options.
+OVERRIDABLE: dict[str, Any] = {"allow_extra_args": True, "ignore_unknown_options": True}
+
 OVERWRITE_HELP = "Replace an existing artefact of the same kind at --out (never anything else)."
 
 F = TypeVar("F", bound=Callable[..., Any])

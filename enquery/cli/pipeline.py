@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from enquery.cli.app import app
+from enquery.cli.app import OVERRIDABLE, app
 from enquery.configuration import config_fields
 from enquery.pipeline.config import PipelineConfig
 
@@ -15,7 +15,7 @@ _FIELDS = "\n\n".join(f"--{name} ({kind}, quick: {value!r})"
                       if name not in ("name", "seed"))
 
 
-@app.command(context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
+@app.command(context_settings=OVERRIDABLE,
              epilog="Overridable config fields (any of them, after the options above):\n\n"
                     + _FIELDS)
 def pipeline(

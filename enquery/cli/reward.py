@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from enquery.cli.app import OVERWRITE_HELP, app, default, user_errors
+from enquery.cli.app import OVERRIDABLE, OVERWRITE_HELP, app, default, user_errors
 from enquery.cli.app import command_line as _command_line
 from enquery.reward.train import RewardTrainConfig
 
@@ -77,7 +77,7 @@ def score(
 
 
 @app.command("query-efficiency",
-             context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
+             context_settings=OVERRIDABLE)
 @user_errors
 def query_efficiency_command(
     ctx: typer.Context,
