@@ -51,20 +51,15 @@ class LearnedReward:
 
 def learned_rewards(model: RewardModel, obs: np.ndarray, actions: np.ndarray,
                     normalisation: str = "buffer", chunk: int = 8192) -> np.ndarray:
-    """R_hat(s, a) for every transition, in chunks to bound memory.
+    """R_hat(s, a) for every transition, normalised as the alignment mixes it (no step cost).
 
     The model's output is normalised (mean 0, std 1) over the states of its preference pairs.
     With ``normalisation="buffer"`` it is re-normalised over the buffer it relabels: a per-step
     reward whose mean is not zero on the buffer is a living bonus or penalty, which pays the
     policy for long (timeouts) or short episodes regardless of the preference.
     """
-    if normalisation not in NORMALISATIONS:
-        raise ValueError(f"normalisation must be one of {NORMALISATIONS}, got {normalisation!r}")
-    out = [model.rewards(obs[i:i + chunk], actions[i:i + chunk]) for i in range(0, len(obs), chunk)]
-    r = np.concatenate(out) if out else np.zeros(0)
-    if normalisation == "buffer" and len(r) > 1:
-        r = (r - r.mean()) / max(float(r.std()), 1e-8)
-    return r
+    return learned_term(model, {"observation": obs, "action": actions}, normalisation,
+                        chunk=chunk)[0]
 
 
 def resolve_buffer(spec: str | Path) -> tuple[Path, str]:
@@ -123,7 +118,8 @@ class RelabelledBuffer:
 
 
 def learned_term(model: RewardModel, arrays: dict[str, np.ndarray], normalisation: str = "buffer",
-                 step_cost_quantile: float | None = None) -> tuple[np.ndarray, LearnedReward]:
+                 step_cost_quantile: float | None = None, chunk: int = 8192
+                 ) -> tuple[np.ndarray, LearnedReward]:
     """The learned per-step term over a buffer and the scorer that reproduces it.
 
     ``step_cost_quantile`` q gives time its cost offline: the buffer holds almost no timeouts
@@ -132,12 +128,12 @@ def learned_term(model: RewardModel, arrays: dict[str, np.ndarray], normalisatio
     normalised R_hat makes the learned term a cost on a fraction q of the buffer's states: every
     extra step costs unless it is spent in the best states, and the goal's +20 stays the way
     out. None keeps the paper's r* (no cost)."""
-    raw = [model.rewards(arrays["observation"][i:i + 8192], arrays["action"][i:i + 8192])
-           for i in range(0, len(arrays["observation"]), 8192)]
-    r = np.concatenate(raw) if raw else np.zeros(0)
-    mean, std = 0.0, 1.0
     if normalisation not in NORMALISATIONS:
         raise ValueError(f"normalisation must be one of {NORMALISATIONS}, got {normalisation!r}")
+    obs, actions = arrays["observation"], arrays["action"]
+    raw = [model.rewards(obs[i:i + chunk], actions[i:i + chunk]) for i in range(0, len(obs), chunk)]
+    r = np.concatenate(raw) if raw else np.zeros(0)
+    mean, std = 0.0, 1.0
     if normalisation == "buffer" and len(r) > 1:
         mean, std = float(r.mean()), max(float(r.std()), 1e-8)
     normalised = (r - mean) / std
