@@ -18,10 +18,12 @@ import typing
 from collections.abc import Iterable, Mapping
 from typing import Any, TypeVar
 
+from enquery.errors import InvalidInputError
+
 T = TypeVar("T")
 
 
-class ConfigError(ValueError):
+class ConfigError(InvalidInputError):
     """An override names no field, or its value does not parse as the field's type."""
 
 

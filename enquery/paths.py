@@ -11,10 +11,12 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from enquery.errors import EnqueryError
+
 _CHECKOUT = Path(__file__).resolve().parents[1]
 
 
-class ArtefactsNotFoundError(FileNotFoundError):
+class ArtefactsNotFoundError(FileNotFoundError, EnqueryError):
     """Neither ``$ENQUERY_HOME`` nor a source checkout holds the shipped artefacts."""
 
 

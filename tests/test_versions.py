@@ -42,8 +42,10 @@ def test_same_content_same_hash(tmp_path):
 def test_tampering_is_reported(tmp_path):
     v = write_version(tmp_path, _writer("one"), kind="test")
     (v.path / "data" / "a.txt").write_text("two")  # same size, other content
-    problems = verify_version(open_version(tmp_path))
+    problems = verify_version(open_version(tmp_path, verify=False))
     assert len(problems) == 1 and "a.txt: content differs" in problems[0]
+    with pytest.raises(DatasetError, match=r"a\.txt: content differs from the manifest's sha256"):
+        open_version(tmp_path)  # a reader checks the hash before it decodes anything
     (v.path / "data" / "a.txt").write_text("longer content")
     with pytest.raises(DatasetError, match=r"a\.txt: 14 bytes, the manifest says 3"):
         open_version(tmp_path)

@@ -7,6 +7,8 @@ import torch
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
+from enquery.errors import InvalidInputError
+
 
 def _mlp(in_dim: int, width: int, layers: int) -> nn.Sequential:
     modules: list[nn.Module] = []
@@ -26,7 +28,7 @@ class TwoStreamExtractor(BaseFeaturesExtractor):
                  layers: int = 2) -> None:
         obs_dim = int(observation_space.shape[0])
         if not 0 < polar_dim < obs_dim:
-            raise ValueError(f"polar_dim {polar_dim} does not split an observation of size {obs_dim}")
+            raise InvalidInputError(f"polar_dim {polar_dim} does not split an observation of size {obs_dim}")
         super().__init__(observation_space, features_dim=2 * width)
         self.polar_dim = polar_dim
         self.polar = _mlp(polar_dim, width, layers)

@@ -12,6 +12,7 @@ from stable_baselines3 import TD3
 from stable_baselines3.common.noise import NormalActionNoise
 
 from enquery.agents.networks import TwoStreamExtractor
+from enquery.errors import InvalidInputError
 
 
 @dataclass(frozen=True)
@@ -84,7 +85,7 @@ def make_td3(env: gym.Env, config: TD3Config, seed: int, polar_dim: int = 4,
     """An SB3 TD3 with the paper's two-stream networks on the CPU."""
     shape = env.action_space.shape
     if shape is None:
-        raise ValueError("TD3 needs a Box action space")
+        raise InvalidInputError("TD3 needs a Box action space")
     n_actions = int(np.prod(shape))
     noise = NormalActionNoise(np.zeros(n_actions), config.exploration_noise * np.ones(n_actions))
     cls = TD3 if config.actor_learning_rate is None else TD3WithActorRate

@@ -18,6 +18,7 @@ from safetensors.torch import load_file, save_file
 from stable_baselines3 import TD3
 
 from enquery.checkpoints.folder import CheckpointError, atomic_folder
+from enquery.errors import InvalidInputError
 
 _BUFFER_FIELDS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
 
@@ -44,7 +45,7 @@ def _restore_optimizer(prefix: str, optimizer: torch.optim.Optimizer,
 def save_training_state(model: TD3, folder: Path, progress: dict[str, Any]) -> None:
     buf = model.replay_buffer
     if buf is None:
-        raise ValueError("model has no replay buffer")
+        raise InvalidInputError("model has no replay buffer")
     filled = buf.buffer_size if buf.full else buf.pos
     tensors: dict[str, torch.Tensor] = {"torch_rng": torch.get_rng_state()}
     groups = {

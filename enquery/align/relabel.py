@@ -12,6 +12,7 @@ from enquery import paths
 from enquery.agents.ensemble.ensemble_td3 import Batch
 from enquery.datasets.replay_buffer import DatasetError, read_replay_buffer
 from enquery.datasets.versions import open_version, parse_ref
+from enquery.errors import InvalidInputError
 from enquery.reward.model import RewardModel
 from enquery.rollouts.trajectory import Trajectory
 
@@ -21,10 +22,10 @@ BUFFER_FILE = "replay_buffer.parquet"
 def mix_rewards(task: np.ndarray, learned: np.ndarray, lam: float) -> np.ndarray:
     """The paper's r*_t = lambda * R_hat(s_t, a_t) + (1 - lambda) * r_t."""
     if not 0.0 <= lam <= 1.0:
-        raise ValueError(f"lambda must lie in [0, 1], got {lam}")
+        raise InvalidInputError(f"lambda must lie in [0, 1], got {lam}")
     task, learned = np.asarray(task, dtype=np.float64), np.asarray(learned, dtype=np.float64)
     if task.shape != learned.shape:
-        raise ValueError(f"task rewards {task.shape} and learned rewards {learned.shape} differ")
+        raise InvalidInputError(f"task rewards {task.shape} and learned rewards {learned.shape} differ")
     return lam * learned + (1.0 - lam) * task
 
 
@@ -79,7 +80,7 @@ def resolve_buffer(spec: str | Path) -> tuple[Path, str]:
 
 def check_compatible(buffer_file: Path, obs_dim: int, model: RewardModel, model_dir: Path) -> None:
     if model.obs_dim != obs_dim:
-        raise ValueError(f"{model_dir / 'config.json'}: the reward model expects observations of "
+        raise InvalidInputError(f"{model_dir / 'config.json'}: the reward model expects observations of "
                          f"size {model.obs_dim}, the buffer {buffer_file} holds size {obs_dim}")
 
 
@@ -98,7 +99,7 @@ class RelabelledBuffer:
         rewards = np.atleast_2d(np.asarray(rewards, dtype=np.float32))
         n = len(arrays["reward"])
         if rewards.shape[1] != n:
-            raise ValueError(f"{rewards.shape[1]} relabelled rewards for {n} transitions")
+            raise InvalidInputError(f"{rewards.shape[1]} relabelled rewards for {n} transitions")
         self.obs = torch.from_numpy(np.array(arrays["observation"], dtype=np.float32))
         self.next_obs = torch.from_numpy(
             np.array(arrays["next_observation"], dtype=np.float32))
@@ -129,7 +130,7 @@ def learned_term(model: RewardModel, arrays: dict[str, np.ndarray], normalisatio
     extra step costs unless it is spent in the best states, and the goal's +20 stays the way
     out. None keeps the paper's r* (no cost)."""
     if normalisation not in NORMALISATIONS:
-        raise ValueError(f"normalisation must be one of {NORMALISATIONS}, got {normalisation!r}")
+        raise InvalidInputError(f"normalisation must be one of {NORMALISATIONS}, got {normalisation!r}")
     obs, actions = arrays["observation"], arrays["action"]
     raw = [model.rewards(obs[i:i + chunk], actions[i:i + chunk]) for i in range(0, len(obs), chunk)]
     r = np.concatenate(raw) if raw else np.zeros(0)
@@ -140,7 +141,7 @@ def learned_term(model: RewardModel, arrays: dict[str, np.ndarray], normalisatio
     cost = 0.0
     if step_cost_quantile is not None:
         if not 0.0 <= step_cost_quantile <= 1.0:
-            raise ValueError(f"step_cost_quantile must lie in [0, 1], got {step_cost_quantile}")
+            raise InvalidInputError(f"step_cost_quantile must lie in [0, 1], got {step_cost_quantile}")
         cost = float(np.quantile(normalised, step_cost_quantile))
     return normalised - cost, LearnedReward(model, mean, std, cost)
 

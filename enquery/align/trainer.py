@@ -24,6 +24,7 @@ from enquery.agents.policy_io import LoadedPolicy
 from enquery.agents.threads import torch_threads
 from enquery.align.relabel import RelabelledBuffer
 from enquery.envs.batch import NavBatch
+from enquery.errors import InvalidInputError
 from enquery.evaluate.runner import evaluate_policy
 
 EPOCH_RULES = ("success", "reward")
@@ -34,7 +35,7 @@ def choose_epoch(history: list[dict[str, float]], rule: str, raw_success: float 
     """The chosen epoch (1-based) of one run's validation ``history``; ties go to the later,
     more aligned epoch. "reward" falls back to "success" when no epoch clears the SR floor."""
     if not history:
-        raise ValueError("no epochs to choose from")
+        raise InvalidInputError("no epochs to choose from")
     if rule == "reward":
         floor = sr_floor * (raw_success if raw_success is not None else 1.0)
         eligible = [h for h in history if h["success_rate"] >= floor - 1e-9]
@@ -42,7 +43,7 @@ def choose_epoch(history: list[dict[str, float]], rule: str, raw_success: float 
             best = max(eligible, key=lambda h: (h["learned_return"], h["epoch"]))
             return int(best["epoch"])
     elif rule != "success":
-        raise ValueError(f"epoch_rule must be one of {EPOCH_RULES}, got {rule!r}")
+        raise InvalidInputError(f"epoch_rule must be one of {EPOCH_RULES}, got {rule!r}")
     return int(max(history, key=lambda h: (h["success_rate"], h["epoch"]))["epoch"])
 
 
@@ -69,15 +70,15 @@ class AlignConfig:
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.lam <= 1.0:
-            raise ValueError(f"lambda must lie in [0, 1], got {self.lam}")
+            raise InvalidInputError(f"lambda must lie in [0, 1], got {self.lam}")
         if self.epochs < 1 or self.updates_per_epoch < 1 or self.val_episodes < 1:
-            raise ValueError(f"epochs, updates per epoch and validation episodes must be >= 1: {self}")
+            raise InvalidInputError(f"epochs, updates per epoch and validation episodes must be >= 1: {self}")
         if self.epoch_rule not in EPOCH_RULES:
-            raise ValueError(f"epoch_rule must be one of {EPOCH_RULES}, got {self.epoch_rule!r}")
+            raise InvalidInputError(f"epoch_rule must be one of {EPOCH_RULES}, got {self.epoch_rule!r}")
         if self.bc_alpha < 0 or not 0.0 <= self.sr_floor <= 1.0:
-            raise ValueError(f"bc_alpha must be >= 0 and sr_floor in [0, 1]: {self}")
+            raise InvalidInputError(f"bc_alpha must be >= 0 and sr_floor in [0, 1]: {self}")
         if self.step_cost_quantile is not None and not 0.0 <= self.step_cost_quantile <= 1.0:
-            raise ValueError(f"step_cost_quantile must lie in [0, 1]: {self.step_cost_quantile}")
+            raise InvalidInputError(f"step_cost_quantile must lie in [0, 1]: {self.step_cost_quantile}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

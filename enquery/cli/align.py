@@ -8,7 +8,7 @@ from pathlib import Path
 import typer
 
 from enquery.align.trainer import AlignConfig
-from enquery.cli.app import OVERRIDABLE, OVERWRITE_HELP, app, command_line, default, user_errors
+from enquery.cli.app import OVERRIDABLE, OVERWRITE_HELP, app, command_line, default
 from enquery.experiments.alignment_table import TableConfig
 from enquery.jobs.evaluate import EvaluateConfig
 
@@ -48,30 +48,23 @@ def align(
 ) -> None:
     """Relabel the buffer with r* = lambda R_hat + (1 - lambda) r and align by batch TD3 updates."""
     from enquery import paths
-    from enquery.checkpoints import CheckpointError
-    from enquery.datasets.replay_buffer import DatasetError
     from enquery.jobs.align import run_align
 
-    try:
-        cfg = AlignConfig(lam=lam, epochs=epochs, updates_per_epoch=updates_per_epoch,
-                          normalisation=normalisation, val_episodes=val_episodes, seed=seed,
-                          step_cost_quantile=None if no_step_cost else step_cost_quantile,
-                          bc_alpha=bc_alpha, epoch_rule=epoch_rule, sr_floor=sr_floor)
-        if literal:
-            cfg = cfg.literal()
-        result = run_align(policy or paths.RAW_POLICY, buffer or str(paths.RAW_BUFFER_DATASET),
-                           reward_model, out, cfg, eval_seed=eval_seed,
-                           eval_episodes=eval_episodes, command=command_line(),
-                           overwrite=overwrite)
-    except (CheckpointError, DatasetError, ValueError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from exc
+    cfg = AlignConfig(lam=lam, epochs=epochs, updates_per_epoch=updates_per_epoch,
+                      normalisation=normalisation, val_episodes=val_episodes, seed=seed,
+                      step_cost_quantile=None if no_step_cost else step_cost_quantile,
+                      bc_alpha=bc_alpha, epoch_rule=epoch_rule, sr_floor=sr_floor)
+    if literal:
+        cfg = cfg.literal()
+    result = run_align(policy or paths.RAW_POLICY, buffer or str(paths.RAW_BUFFER_DATASET),
+                       reward_model, out, cfg, eval_seed=eval_seed,
+                       eval_episodes=eval_episodes, command=command_line(),
+                       overwrite=overwrite)
     typer.echo(json.dumps({"best_epoch": result.best_epoch, **result.evaluation}, indent=2))
 
 
 @app.command("alignment-table",
              context_settings=OVERRIDABLE)
-@user_errors
 def alignment_table(
     ctx: typer.Context,
     out: Path = typer.Option(..., help="Folder for table.md, table.json, cells and policies."),

@@ -3,21 +3,72 @@
 from __future__ import annotations
 
 import dataclasses
-import functools
+import os
 import shlex
 import sys
-from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import Any
 
 import typer
+from typer.core import TyperGroup
+from typer.exceptions import TyperException
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+DEBUG_ENV = "ENQUERY_DEBUG"
+
+
+def _user_message(exc: BaseException) -> str | None:
+    """The one-line message of an error the user caused, or None for a bug."""
+    from enquery.errors import EnqueryError
+
+    if isinstance(exc, EnqueryError):
+        return str(exc)
+    if isinstance(exc, OSError) and exc.filename is not None:  # the file system said no
+        return f"{exc.filename}: {exc.strerror or exc}"
+    return None
+
+
+class _ErrorBoundary(TyperGroup):
+    """Every command runs inside this: a user error (a bad file, argument or artefact) ends in
+    one ``error: ...`` line and exit code 2, Ctrl-C in exit code 130, anything else is reported
+    as a bug (exit 1). ``enquery --debug`` (or ``ENQUERY_DEBUG=1``) shows the traceback."""
+
+    def invoke(self, ctx: Any) -> Any:
+        try:
+            return super().invoke(ctx)
+        except (TyperException, typer.Exit, typer.Abort, SystemExit):
+            raise
+        except KeyboardInterrupt:
+            if _debug(ctx):
+                raise
+            typer.echo("interrupted: finished artefacts are kept, nothing half-written is left",
+                       err=True)
+            raise typer.Exit(130) from None
+        except Exception as exc:
+            if _debug(ctx):
+                raise
+            message = _user_message(exc)
+            if message is not None:
+                typer.echo(f"error: {message}", err=True)
+                raise typer.Exit(2) from exc
+            typer.echo(f"internal error (a bug in enquery; please report it with the command): "
+                       f"{type(exc).__name__}: {exc}\nrerun with `enquery --debug ...` for the "
+                       "traceback", err=True)
+            raise typer.Exit(1) from exc
+
+
+def _debug(ctx: Any) -> bool:
+    root = ctx.find_root()
+    return bool((root.obj or {}).get("debug")) or os.environ.get(DEBUG_ENV, "") not in ("", "0")
+
+
+app = typer.Typer(cls=_ErrorBoundary, add_completion=False, no_args_is_help=True,
                   help="EnQuery: ensemble queries for preference alignment of navigation policies.")
 
 
 @app.callback()
-def _root() -> None:
+def _root(ctx: typer.Context,
+          debug: bool = typer.Option(False, "--debug", help="Show tracebacks of errors.")) -> None:
     """EnQuery: ensemble queries for preference alignment of navigation policies."""
+    ctx.obj = {"debug": debug}
 
 
 def command_line() -> str:
@@ -44,24 +95,3 @@ def default(cls: type, name: str) -> Any:
 OVERRIDABLE: dict[str, Any] = {"allow_extra_args": True, "ignore_unknown_options": True}
 
 OVERWRITE_HELP = "Replace an existing artefact of the same kind at --out (never anything else)."
-
-F = TypeVar("F", bound=Callable[..., Any])
-
-
-def user_errors(fn: F) -> F:
-    """A command whose input errors (bad files, folders, configs; all name what is wrong) end
-    in one ``error: ...`` line and exit code 2 instead of a traceback."""
-    from enquery.checkpoints.folder import CheckpointError
-    from enquery.configuration import ConfigError
-    from enquery.datasets.replay_buffer import DatasetError
-    from enquery.paths import ArtefactsNotFoundError
-
-    @functools.wraps(fn)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
-        try:
-            return fn(*args, **kwargs)
-        except (CheckpointError, DatasetError, ConfigError, ArtefactsNotFoundError) as exc:
-            typer.echo(f"error: {exc}", err=True)
-            raise typer.Exit(2) from exc
-
-    return wrapper  # type: ignore[return-value]

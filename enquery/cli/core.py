@@ -7,13 +7,12 @@ from pathlib import Path
 
 import typer
 
-from enquery.cli.app import app, default, user_errors
+from enquery.cli.app import app, default
 from enquery.cli.app import command_line as _command_line
 from enquery.jobs.queries import EnsembleQueryConfig, LabelConfig, SegmentQueryConfig
 
 
 @app.command()
-@user_errors
 def demo(
     out: Path = typer.Option(Path("runs/demo"), help="Folder for the plot and the metrics."),
     seed: int = typer.Option(0, help="Seed of the demo scenes."),
@@ -48,50 +47,44 @@ app.add_typer(datasets_app, name="datasets")
 
 
 @datasets_app.command("list")
-@user_errors
 def datasets_list(path: Path = typer.Argument(..., help="Dataset folder.")) -> None:
-    """The versions of a dataset, oldest first."""
+    """The versions of a dataset, oldest first (* marks the one LATEST names)."""
     from enquery.datasets.versions import LATEST, open_version, version_names
 
-    latest = (path / LATEST).read_text().strip() if (path / LATEST).is_file() else None
-    for name in version_names(path):
-        v = open_version(path, name)
+    names = version_names(path)
+    open_version(path, verify=False)  # a clear error for a folder that is not a dataset
+    latest = (path / LATEST).read_text().strip() if (path / LATEST).is_file() else names[-1]
+    for name in names:
+        v = open_version(path, name, verify=False)
         mark = "*" if name == latest else " "
-        typer.echo(f"{mark} {name}  {v.manifest['created']}  {v.manifest['kind']}  "
-                   f"{v.content_hash[:12]}  parent {v.manifest['parent']}")
+        typer.echo(f"{mark} {name}  {v.manifest.get('created', '?')}  {v.manifest['kind']}  "
+                   f"{v.content_hash[:12]}  parent {v.manifest.get('parent')}")
 
 
 @datasets_app.command("show")
-@user_errors
 def datasets_show(path: Path = typer.Argument(...),
                   version: str | None = typer.Option(None, help="Pin a version (default latest).")
                   ) -> None:
     """The manifest of one version."""
     from enquery.datasets.versions import open_version
 
-    typer.echo(json.dumps(open_version(path, version).manifest, indent=2))
+    typer.echo(json.dumps(open_version(path, version, verify=False).manifest, indent=2))
 
 
 @datasets_app.command("verify")
 def datasets_verify(path: Path = typer.Argument(...)) -> None:
-    """Check every file of every version against its manifest; non-zero exit on a problem."""
-    from enquery.datasets.replay_buffer import DatasetError
-    from enquery.datasets.versions import open_version, verify_version, version_names
+    """Check LATEST and every file of every version against its manifest (exit 1 on a
+    problem), and remove staging folders a killed write left behind."""
+    from enquery.datasets.versions import dataset_problems, remove_stale_staging, version_names
 
-    problems = []
-    names = version_names(path)
-    if not names:
-        problems.append(f"{path}: no dataset versions")
-    for name in names:
-        try:
-            problems += verify_version(open_version(path, name))
-        except DatasetError as exc:
-            problems.append(str(exc))
+    problems = dataset_problems(path)
     for problem in problems:
         typer.echo(f"error: {problem}", err=True)
     if problems:
         raise typer.Exit(1)
-    typer.echo(f"{path}: {len(names)} version(s) verified")
+    for stale in remove_stale_staging(path):
+        typer.echo(f"removed {stale} (left by an interrupted write)")
+    typer.echo(f"{path}: {len(version_names(path))} version(s) verified")
 
 
 query_app = typer.Typer(no_args_is_help=True, help="Generate query datasets.")
@@ -99,7 +92,6 @@ app.add_typer(query_app, name="query")
 
 
 @query_app.command("ensemble")
-@user_errors
 def query_ensemble(
     ensemble: Path = typer.Option(None, help="Ensemble folder (default: the shipped one)."),
     queries: int = typer.Option(default(EnsembleQueryConfig, "queries"), min=1),
@@ -118,7 +110,6 @@ def query_ensemble(
 
 
 @query_app.command("segments")
-@user_errors
 def query_segments(
     policy: Path = typer.Option(None, help="pi_raw checkpoint (default: the shipped one)."),
     queries: int = typer.Option(default(SegmentQueryConfig, "queries"), min=1),
@@ -153,20 +144,15 @@ def label(
                                         "(default OUT.journal.jsonl); a restart resumes it."),
 ) -> None:
     """Label every query of a dataset with a simulated teacher, or a person in the browser."""
-    from enquery.datasets.replay_buffer import DatasetError
     from enquery.jobs.queries import label_by_human, label_queries
 
-    try:
-        if teacher == "human":
-            def ready(url: str) -> None:
-                typer.echo(f"open {url} in a browser; Ctrl-C stops (answers are kept)", err=True)
+    if teacher == "human":
+        def ready(url: str) -> None:
+            typer.echo(f"open {url} in a browser; Ctrl-C stops (answers are kept)", err=True)
 
-            human = label_by_human(queries, out, port, journal, _command_line(), on_ready=ready)
-            typer.echo(f"labels {human.root}@{human.name} ({human.manifest['labels']} by a person)"
-                       if human else "no answers yet; nothing written")
-            return
-        v = label_queries(queries, LabelConfig(teacher, seed), out, _command_line())
-    except (DatasetError, ValueError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from exc
+        human = label_by_human(queries, out, port, journal, _command_line(), on_ready=ready)
+        typer.echo(f"labels {human.root}@{human.name} ({human.manifest['labels']} by a person)"
+                   if human else "no answers yet; nothing written")
+        return
+    v = label_queries(queries, LabelConfig(teacher, seed), out, _command_line())
     typer.echo(f"labels {v.root}@{v.name} ({v.manifest['labels']} by {teacher})")

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from enquery.cli.app import app, default, user_errors
+from enquery.cli.app import app, default
 from enquery.jobs.evaluate import EvaluateConfig
 from enquery.jobs.streamplot import StreamPlotConfig
 
@@ -31,7 +31,6 @@ def _scene(spec: str, config: object) -> object:
 
 
 @app.command()
-@user_errors
 def streamplot(
     policy: list[str] = typer.Argument(None, help="Policy folders, optionally NAME=FOLDER "
                                                   "(default: the shipped pi_raw)."),
@@ -60,7 +59,6 @@ def streamplot(
 
 
 @app.command()
-@user_errors
 def record(
     source: str = typer.Argument(..., help="Policy or ensemble folder, or DATASET[@vNNNN] "
                                            "(trajectory pool, query pairs or labels)."),

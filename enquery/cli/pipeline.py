@@ -35,25 +35,15 @@ def pipeline(
     Any config field can be set after the options, e.g. --align.lam 0.1 --enq.queries 30
     --labels.teacher shorter-path; the resolved config is stored in OUT/config.json.
     """
-    from enquery.checkpoints import CheckpointError
-    from enquery.configuration import ConfigError, parse_override_args, to_json
-    from enquery.datasets.replay_buffer import DatasetError
+    from enquery.configuration import parse_override_args, to_json
     from enquery.pipeline.config import resolve
     from enquery.pipeline.run import run_pipeline
 
-    try:
-        cfg = resolve(preset, seed, parse_override_args(list(ctx.args)), literal=literal)
-    except (ConfigError, ValueError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from exc
+    cfg = resolve(preset, seed, parse_override_args(list(ctx.args)), literal=literal)
     if show_config:
         typer.echo(to_json(cfg), nl=False)
         return
-    try:
-        result = run_pipeline(out, cfg, preferences=preferences, from_scratch=from_scratch)
-    except (CheckpointError, DatasetError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from exc
+    result = run_pipeline(out, cfg, preferences=preferences, from_scratch=from_scratch)
     typer.echo(f"\npipeline finished in {result['wall_s']:.0f} s "
                f"(ran {len(result['ran'])} stages, skipped {len(result['skipped'])})")
     for name in ("report.md", "config.json", "evaluation.json", "streamplots.png",

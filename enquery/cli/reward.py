@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from enquery.cli.app import OVERRIDABLE, OVERWRITE_HELP, app, default, user_errors
+from enquery.cli.app import OVERRIDABLE, OVERWRITE_HELP, app, default
 from enquery.cli.app import command_line as _command_line
 from enquery.reward.train import RewardTrainConfig
 
@@ -34,20 +34,14 @@ def train_reward_command(
     overwrite: bool = typer.Option(False, help=OVERWRITE_HELP),
 ) -> None:
     """Train the Bradley-Terry reward model R_hat(s, a) on a preference dataset."""
-    from enquery.checkpoints import CheckpointError
-    from enquery.datasets.replay_buffer import DatasetError
     from enquery.jobs.reward import run_train_reward
 
-    try:
-        cfg = RewardTrainConfig(epochs=epochs, learning_rate=learning_rate,
-                                batch_pairs=batch_pairs, seed=seed, ensemble=ensemble,
-                                steps=steps, weight_decay=weight_decay,
-                                val_fraction=val_fraction, inputs=inputs)
-        report = run_train_reward(preferences, out, cfg, test_preferences,
-                                  command=_command_line(), overwrite=overwrite)
-    except (DatasetError, CheckpointError, ValueError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from exc
+    cfg = RewardTrainConfig(epochs=epochs, learning_rate=learning_rate,
+                            batch_pairs=batch_pairs, seed=seed, ensemble=ensemble,
+                            steps=steps, weight_decay=weight_decay,
+                            val_fraction=val_fraction, inputs=inputs)
+    report = run_train_reward(preferences, out, cfg, test_preferences,
+                              command=_command_line(), overwrite=overwrite)
     typer.echo(json.dumps(report.to_dict(), indent=2))
 
 
@@ -59,15 +53,9 @@ def score(
     json_out: Path | None = typer.Option(None, "--json", help="Write per-step rewards here."),
 ) -> None:
     """Per-step rewards and per-episode returns of a trajectory pool under a reward model."""
-    from enquery.checkpoints import CheckpointError
-    from enquery.datasets.replay_buffer import DatasetError
     from enquery.jobs.reward import run_score
 
-    try:
-        report = run_score(reward_model, trajectories)
-    except (DatasetError, CheckpointError, ValueError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from exc
+    report = run_score(reward_model, trajectories)
     text = json.dumps(report)
     if json_out is not None:
         json_out.parent.mkdir(parents=True, exist_ok=True)
@@ -78,7 +66,6 @@ def score(
 
 @app.command("query-efficiency",
              context_settings=OVERRIDABLE)
-@user_errors
 def query_efficiency_command(
     ctx: typer.Context,
     out: Path = typer.Option(..., help="Folder for query_efficiency.json and the plot."),

@@ -10,7 +10,7 @@ import typer
 from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.ensemble.selection import SelectionConfig
 from enquery.agents.ensemble.train import EnsembleConfig
-from enquery.cli.app import OVERWRITE_HELP, app, default, user_errors
+from enquery.cli.app import OVERWRITE_HELP, app, default
 from enquery.cli.app import command_line as _command_line
 from enquery.jobs.evaluate import EvaluateConfig
 from enquery.jobs.train_raw import TrainRawConfig
@@ -37,19 +37,14 @@ def train_raw_command(
     import dataclasses
 
     from enquery.agents.td3 import TD3Config
-    from enquery.checkpoints import CheckpointError
     from enquery.envs import EnvConfig, RewardConfig
     from enquery.jobs.train_raw import train_raw
 
     env_cfg = dataclasses.replace(EnvConfig(), rewards=RewardConfig(progress_shaping=shaping))
     cfg = TrainRawConfig(steps=steps, seed=seed, eval_every=eval_every,
                          eval_episodes=eval_episodes, threads=threads)
-    try:
-        policy = train_raw(out, cfg, env_cfg, TD3Config(), resume=resume, command=_command_line(),
-                           overwrite=overwrite)
-    except (CheckpointError, ValueError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from exc
+    policy = train_raw(out, cfg, env_cfg, TD3Config(), resume=resume, command=_command_line(),
+                       overwrite=overwrite)
     typer.echo(f"policy checkpoint: {policy}")
 
 
@@ -73,23 +68,17 @@ def train_ensemble_command(
 ) -> None:
     """Train an EnQuery ensemble with GMDR from pi_raw's weights and replay buffer."""
     from enquery import paths
-    from enquery.checkpoints import CheckpointError
     from enquery.jobs.train_ensemble import run_train_ensemble
 
-    try:
-        evaluation = run_train_ensemble(
-            raw or paths.RAW_POLICY, buffer or paths.RAW_REPLAY_BUFFER, out,
-            EnsembleConfig(members=members, steps=steps, seed=seed), GMDRConfig(kappa=kappa),
-            command=_command_line(), eval_seed=eval_seed, eval_episodes=eval_episodes,
-            selection=SelectionConfig(every=select_every), overwrite=overwrite)
-    except (CheckpointError, ValueError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from exc
+    evaluation = run_train_ensemble(
+        raw or paths.RAW_POLICY, buffer or paths.RAW_REPLAY_BUFFER, out,
+        EnsembleConfig(members=members, steps=steps, seed=seed), GMDRConfig(kappa=kappa),
+        command=_command_line(), eval_seed=eval_seed, eval_episodes=eval_episodes,
+        selection=SelectionConfig(every=select_every), overwrite=overwrite)
     typer.echo(json.dumps({"diversity": evaluation["diversity"], **evaluation["mean"]}, indent=2))
 
 
 @app.command("ensemble-grid")
-@user_errors
 def ensemble_grid_command(
     out: Path = typer.Option(..., help="Folder for grid.json and the two heat maps."),
     kappas: str = typer.Option("0,0.03,0.05,0.0625,0.07,0.1", help="Comma-separated kappas."),
@@ -128,20 +117,14 @@ def evaluate(
     """Evaluate a deterministic policy (or every member of an ensemble, with its action
     diversity) on the scenes of --seed."""
     from enquery.agents.ensemble.io import is_ensemble
-    from enquery.checkpoints import CheckpointError
-    from enquery.datasets.replay_buffer import DatasetError
     from enquery.jobs.evaluate import evaluate_checkpoint
 
-    try:
-        report = evaluate_checkpoint(policy, EvaluateConfig(seed=seed, episodes=episodes))
-        if card and not is_ensemble(policy):
-            from enquery.agents.policy_io import load_policy
-            from enquery.jobs.train_raw import rewrite_raw_card
+    report = evaluate_checkpoint(policy, EvaluateConfig(seed=seed, episodes=episodes))
+    if card and not is_ensemble(policy):
+        from enquery.agents.policy_io import load_policy
+        from enquery.jobs.train_raw import rewrite_raw_card
 
-            rewrite_raw_card(policy, load_policy(policy), report)
-    except (CheckpointError, DatasetError, ValueError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from exc
+        rewrite_raw_card(policy, load_policy(policy), report)
     text = json.dumps(report, indent=2)
     if json_out is not None:
         json_out.parent.mkdir(parents=True, exist_ok=True)

@@ -28,12 +28,13 @@ import pyarrow.parquet as pq
 
 from enquery import __version__
 from enquery.datasets.arrow import column_matrix, fixed_size_list
+from enquery.errors import InvalidInputError
 from enquery.fileio import atomic_path
 
 FIELDS = ("observation", "action", "reward", "next_observation", "done", "timeout")
 
 
-class DatasetError(ValueError):
+class DatasetError(InvalidInputError):
     """A dataset file is missing, corrupt, or does not fit what reads it."""
 
 
@@ -46,7 +47,8 @@ def write_replay_buffer(path: Path, arrays: dict[str, np.ndarray], env_config: d
     n = len(arrays["reward"])
     for name in FIELDS:
         if len(arrays[name]) != n:
-            raise ValueError(f"replay buffer field {name!r} has {len(arrays[name])} rows, expected {n}")
+            raise InvalidInputError(f"replay buffer field {name!r} has {len(arrays[name])} rows, "
+                                    f"expected {n}")
     table = pa.table({
         "index": pa.array(np.arange(n, dtype=np.int64)),
         "observation": _fixed(arrays["observation"]),

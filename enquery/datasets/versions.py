@@ -110,22 +110,76 @@ def _read_manifest(root: Path, name: str) -> dict[str, Any]:
         raise DatasetError(f"{path}: missing; not a dataset version")
     try:
         manifest = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise DatasetError(f"{path}: not valid JSON ({exc})") from exc
     if not isinstance(manifest, dict) or manifest.get("version") != name:
         raise DatasetError(f"{path}: manifest does not describe version {name}")
+    problem = _manifest_problem(manifest)
+    if problem:
+        raise DatasetError(f"{path}: {problem}")
     return manifest
 
 
-def open_version(root: Path, version: str | None = None) -> Version:
-    """The pinned ``version`` (e.g. "v0002"), or the latest one. Checks that files are there."""
+def _manifest_problem(manifest: dict[str, Any]) -> str | None:
+    """What is wrong with a manifest's structure (None: nothing)."""
+    if not isinstance(manifest.get("kind"), str):
+        return "no dataset 'kind'"
+    if not isinstance(manifest.get("content_hash"), str):
+        return "no 'content_hash'"
+    files = manifest.get("files")
+    if not isinstance(files, dict) or not files:
+        return "no 'files' table (file name -> sha256 and bytes)"
+    for rel, entry in files.items():
+        parts = Path(rel).parts
+        if Path(rel).is_absolute() or ".." in parts or not parts:
+            return f"file name {rel!r} points outside the version folder"
+        if (not isinstance(entry, dict) or not isinstance(entry.get("sha256"), str)
+                or not isinstance(entry.get("bytes"), int)):
+            return f"files[{rel!r}] needs a 'sha256' string and a 'bytes' integer"
+    return None
+
+
+def _latest_name(root: Path, names: list[str]) -> str:
+    """The version ``LATEST`` names (the newest one when there is no ``LATEST``)."""
+    latest = root / LATEST
+    if not latest.exists():
+        return names[-1]
+    try:
+        name = latest.read_text().strip()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DatasetError(f"{latest}: unreadable ({exc})") from exc
+    if not _NAME.match(name):
+        raise DatasetError(f"{latest}: {name!r} is not a version name (expected e.g. v0001); "
+                           f"pin a version with {root}@{names[-1]}")
+    if name not in names:
+        raise DatasetError(f"{latest}: names {name}, which is not among the versions {names}")
+    return name
+
+
+# sha256 of files already checked in this process, by (path, size, mtime, inode): a version
+# read several times (a buffer read by every run of a table) is hashed once.
+_CHECKED: dict[tuple[str, int, int, int], str] = {}
+
+
+def _checked_sha256(path: Path) -> str:
+    st = path.stat()
+    key = (str(path.resolve()), st.st_size, st.st_mtime_ns, st.st_ino)
+    if key not in _CHECKED:
+        _CHECKED[key] = _sha256(path)
+    return _CHECKED[key]
+
+
+def open_version(root: Path, version: str | None = None, verify: bool = True) -> Version:
+    """The pinned ``version`` (e.g. "v0002"), or the one ``LATEST`` names. Every listed file is
+    checked against the manifest's size and SHA-256 (``verify=False``: sizes only, for listing):
+    a reader never decodes bytes the manifest does not vouch for."""
     root = Path(root)
     names = version_names(root)
     if not names:
-        raise DatasetError(f"{root}: no dataset versions (expected {root / VERSIONS}/v0001/...)")
+        what = "does not exist" if not root.exists() else "is not a versioned dataset"
+        raise DatasetError(f"{root}: {what} (expected {root / VERSIONS}/v0001/...)")
     if version is None:
-        latest = root / LATEST
-        version = latest.read_text().strip() if latest.is_file() else names[-1]
+        version = _latest_name(root, names)
     if version not in names:
         raise DatasetError(f"{root}: no version {version!r}; versions are {names}")
     manifest = _read_manifest(root, version)
@@ -136,6 +190,12 @@ def open_version(root: Path, version: str | None = None) -> Version:
         if path.stat().st_size != entry["bytes"]:
             raise DatasetError(f"{path}: {path.stat().st_size} bytes, the manifest says "
                                f"{entry['bytes']} (truncated or replaced)")
+        if verify and _checked_sha256(path) != entry["sha256"]:
+            raise DatasetError(f"{path}: content differs from the manifest's sha256 (corrupt or "
+                               "edited); `enquery datasets verify` lists every problem")
+    if content_hash(manifest["files"]) != manifest["content_hash"]:
+        raise DatasetError(f"{root / VERSIONS / version / MANIFEST}: the content hash does not "
+                           "match its file list")
     return Version(root, version, manifest)
 
 
@@ -154,6 +214,51 @@ def verify_version(version: Version) -> list[str]:
     if content_hash(listed) != version.manifest["content_hash"]:
         problems.append(f"{version.path / MANIFEST}: content_hash does not match its file list")
     return problems
+
+
+def dataset_problems(root: Path) -> list[str]:
+    """Every problem of a dataset folder: no versions, a ``LATEST`` that names nothing, and each
+    version's own problems (see ``verify_version``)."""
+    root = Path(root)
+    names = version_names(root)
+    if not names:
+        what = "does not exist" if not root.exists() else "holds no dataset versions"
+        return [f"{root}: {what} (expected {root / VERSIONS}/v0001/...)"]
+    problems = []
+    try:
+        _latest_name(root, names)
+    except DatasetError as exc:
+        problems.append(str(exc))
+    for name in names:
+        try:
+            problems += verify_version(Version(root, name, _read_manifest(root, name)))
+        except DatasetError as exc:
+            problems.append(str(exc))
+    return problems
+
+
+def remove_stale_staging(root: Path) -> list[Path]:
+    """Delete staging folders a killed write left behind (never a version); returns them."""
+    folder = Path(root) / VERSIONS
+    stale = [p for p in sorted(folder.glob(".staging-*")) if folder.is_dir()
+             and not _writer_alive(p.name)]
+    for p in stale:
+        shutil.rmtree(p, ignore_errors=True)
+    return stale
+
+
+def _writer_alive(staging_name: str) -> bool:
+    """Whether the process that made ``.staging-PID-...`` still runs (unknown PID: no)."""
+    pid = staging_name.removeprefix(".staging-").partition("-")[0]
+    if not pid.isdigit():
+        return False
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's live process
+        return True
+    return True
 
 
 def check_dataset_target(root: Path, kind: str) -> None:
@@ -178,7 +283,8 @@ def check_dataset_target(root: Path, kind: str) -> None:
 @contextlib.contextmanager
 def _staging(root: Path) -> Iterator[Path]:
     (root / VERSIONS).mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".staging-", dir=root / VERSIONS))
+    remove_stale_staging(root)
+    tmp = Path(tempfile.mkdtemp(prefix=f".staging-{os.getpid()}-", dir=root / VERSIONS))
     try:
         yield tmp
     finally:

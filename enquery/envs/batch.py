@@ -17,6 +17,7 @@ from enquery.envs.geometry import disc_box_distance, path_touches_itself, polar,
 from enquery.envs.lidar import planar_lidar
 from enquery.envs.scene import Scene, validate_scene
 from enquery.envs.world import RoomKey, WorldPool, min_pool, room_key
+from enquery.errors import InvalidInputError
 
 
 @dataclass(frozen=True)
@@ -53,7 +54,7 @@ class NavBatch:
         """``lidar``: "pybullet" (the reference) or "planar" (:mod:`enquery.envs.lidar`, exact
         2D casting in numpy, for many robots in one scene)."""
         if lidar not in LIDAR_BACKENDS:
-            raise ValueError(f"lidar backend must be one of {LIDAR_BACKENDS}, got {lidar!r}")
+            raise InvalidInputError(f"lidar backend must be one of {LIDAR_BACKENDS}, got {lidar!r}")
         self.config = config or EnvConfig()
         self.lidar_backend = lidar
         self.worlds = WorldPool(self.config)
@@ -64,7 +65,7 @@ class NavBatch:
         """Place one robot at the start of each scene; return the observations (B, obs_dim)."""
         cfg = self.config
         if len(scenes) == 0:
-            raise ValueError("NavBatch.reset needs at least one scene")
+            raise InvalidInputError("NavBatch.reset needs at least one scene")
         for scene in dict.fromkeys(scenes):
             validate_scene(scene, cfg)
         keys = [room_key(s) for s in scenes]
@@ -164,10 +165,10 @@ class NavBatch:
         cfg = self.config
         actions = np.asarray(actions, dtype=float)
         if actions.shape != (self.size, 2):
-            raise ValueError(f"expected actions of shape ({self.size}, 2), got {actions.shape}")
+            raise InvalidInputError(f"expected actions of shape ({self.size}, 2), got {actions.shape}")
         if not np.isfinite(actions).all():
             bad = np.flatnonzero(~np.isfinite(actions).all(axis=1)).tolist()
-            raise ValueError(f"non-finite actions (NaN or inf) for robots {bad}")
+            raise InvalidInputError(f"non-finite actions (NaN or inf) for robots {bad}")
         act = self.active.copy()
         rows = np.flatnonzero(act)
         old_goal_distance = self.goal_distance()

@@ -12,6 +12,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from enquery.errors import InvalidInputError
+
 
 @dataclass(frozen=True)
 class RewardConfig:
@@ -33,11 +35,11 @@ class RewardConfig:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
             if not math.isfinite(value):
-                raise ValueError(f"RewardConfig.{f.name} must be finite, got {value!r}")
+                raise InvalidInputError(f"RewardConfig.{f.name} must be finite, got {value!r}")
         if self.progress_shaping < 0:
-            raise ValueError("RewardConfig.progress_shaping must be >= 0")
+            raise InvalidInputError("RewardConfig.progress_shaping must be >= 0")
         if not 0.0 < self.shaping_gamma <= 1.0:
-            raise ValueError("RewardConfig.shaping_gamma must lie in (0, 1]")
+            raise InvalidInputError("RewardConfig.shaping_gamma must lie in (0, 1]")
 
 
 @dataclass(frozen=True)
@@ -61,13 +63,13 @@ class SceneSamplingConfig:
 
     def __post_init__(self) -> None:
         if not 0 < self.min_goal_distance <= self.max_goal_distance:
-            raise ValueError("need 0 < min_goal_distance <= max_goal_distance")
+            raise InvalidInputError("need 0 < min_goal_distance <= max_goal_distance")
         if self.num_obstacles < 0:
-            raise ValueError("num_obstacles must be >= 0")
+            raise InvalidInputError("num_obstacles must be >= 0")
         if not 0 < self.obstacle_min_size <= self.obstacle_max_size:
-            raise ValueError("need 0 < obstacle_min_size <= obstacle_max_size")
+            raise InvalidInputError("need 0 < obstacle_min_size <= obstacle_max_size")
         if not 0 <= self.human_min_fraction <= self.human_max_fraction <= 1:
-            raise ValueError("need 0 <= human_min_fraction <= human_max_fraction <= 1")
+            raise InvalidInputError("need 0 <= human_min_fraction <= human_max_fraction <= 1")
 
 
 @dataclass(frozen=True)
@@ -103,16 +105,16 @@ class EnvConfig:
                     "human_radius", "goal_tolerance", "lidar_range", "distance_scale")
         for name in positive:
             if not getattr(self, name) > 0:
-                raise ValueError(f"EnvConfig.{name} must be > 0, got {getattr(self, name)!r}")
+                raise InvalidInputError(f"EnvConfig.{name} must be > 0, got {getattr(self, name)!r}")
         if self.max_steps < 1:
-            raise ValueError("EnvConfig.max_steps must be >= 1")
+            raise InvalidInputError("EnvConfig.max_steps must be >= 1")
         if self.lidar_rays < 1 or self.lidar_raw_rays % self.lidar_rays != 0:
-            raise ValueError(
+            raise InvalidInputError(
                 f"EnvConfig.lidar_raw_rays ({self.lidar_raw_rays}) must be a positive multiple of "
                 f"lidar_rays ({self.lidar_rays}) for min-pooling"
             )
         if self.loop_min_age < 1 or self.loop_tolerance < 0:
-            raise ValueError("EnvConfig.loop_min_age must be >= 1 and loop_tolerance >= 0")
+            raise InvalidInputError("EnvConfig.loop_min_age must be >= 1 and loop_tolerance >= 0")
 
     @property
     def polar_dim(self) -> int:
@@ -132,7 +134,7 @@ class EnvConfig:
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = set(data) - known
         if unknown:
-            raise ValueError(f"unknown EnvConfig keys: {sorted(unknown)}")
+            raise InvalidInputError(f"unknown EnvConfig keys: {sorted(unknown)}")
         rewards = RewardConfig(**data.pop("rewards", {}))
         scenes = SceneSamplingConfig(**data.pop("scenes", {}))
         return cls(rewards=rewards, scenes=scenes, **data)

@@ -17,11 +17,12 @@ import numpy as np
 
 from enquery.envs.config import EnvConfig
 from enquery.envs.geometry import disc_box_distance
+from enquery.errors import InvalidInputError
 
 
 def _finite(name: str, values: Sequence[float]) -> None:
     if not all(math.isfinite(v) for v in values):
-        raise ValueError(f"{name} must be finite, got {tuple(values)!r}")
+        raise InvalidInputError(f"{name} must be finite, got {tuple(values)!r}")
 
 
 @dataclass(frozen=True)
@@ -36,7 +37,7 @@ class Obstacle:
     def __post_init__(self) -> None:
         _finite("Obstacle", (self.x, self.y, self.size, self.yaw))
         if self.size <= 0:
-            raise ValueError(f"Obstacle size must be > 0, got {self.size}")
+            raise InvalidInputError(f"Obstacle size must be > 0, got {self.size}")
 
     @property
     def half_size(self) -> float:
@@ -58,7 +59,7 @@ class Scene:
         object.__setattr__(self, "human", tuple(float(v) for v in self.human))
         object.__setattr__(self, "obstacles", tuple(self.obstacles))
         if len(self.start) != 3 or len(self.goal) != 2 or len(self.human) != 2:
-            raise ValueError("Scene needs start=(x, y, heading), goal=(x, y), human=(x, y)")
+            raise InvalidInputError("Scene needs start=(x, y, heading), goal=(x, y), human=(x, y)")
         _finite("Scene.start", self.start)
         _finite("Scene.goal", self.goal)
         _finite("Scene.human", self.human)
@@ -82,7 +83,7 @@ class Scene:
             obstacles = tuple(Obstacle(*map(float, o)) for o in data.get("obstacles", []))
             return cls(tuple(data["start"]), tuple(data["goal"]), tuple(data["human"]), obstacles)
         except (KeyError, TypeError) as exc:
-            raise ValueError(f"not a scene: {data!r} ({exc})") from exc
+            raise InvalidInputError(f"not a scene: {data!r} ({exc})") from exc
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), sort_keys=True)
@@ -119,7 +120,7 @@ def scene_problems(scene: Scene, config: EnvConfig) -> list[str]:
 def validate_scene(scene: Scene, config: EnvConfig) -> Scene:
     problems = scene_problems(scene, config)
     if problems:
-        raise ValueError("invalid scene: " + "; ".join(problems) + f" ({scene.to_json()})")
+        raise InvalidInputError("invalid scene: " + "; ".join(problems) + f" ({scene.to_json()})")
     return scene
 
 

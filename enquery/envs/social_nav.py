@@ -10,6 +10,7 @@ import numpy as np
 from enquery.envs.batch import NavBatch
 from enquery.envs.config import EnvConfig
 from enquery.envs.scene import Scene, sample_scene
+from enquery.errors import InvalidInputError
 
 
 class SocialNavEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -104,7 +105,7 @@ class SocialNavEnv(gym.Env[np.ndarray, np.ndarray]):
             raise RuntimeError("call reset() before step()")
         action = np.asarray(action, dtype=float)
         if action.shape != (2,):
-            raise ValueError(f"expected an action of shape (2,), got {action.shape}")
+            raise InvalidInputError(f"expected an action of shape (2,), got {action.shape}")
         if not self._batch.active[0]:
             raise RuntimeError("the episode has ended; call reset()")
         obs, reward, terminated, truncated, info = self._batch.step(action[None, :])

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from enquery.errors import InvalidInputError
 from enquery.rollouts.trajectory import Trajectory
 
 
@@ -31,7 +32,7 @@ class EvaluationResult:
 
 def summarize(trajectories: Sequence[Trajectory]) -> EvaluationResult:
     if not trajectories:
-        raise ValueError("cannot summarise an empty list of trajectories")
+        raise InvalidInputError("cannot summarise an empty list of trajectories")
     outcomes = np.array([t.outcome for t in trajectories])
     return EvaluationResult(
         episodes=len(trajectories),

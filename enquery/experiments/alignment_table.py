@@ -21,6 +21,7 @@ import numpy as np
 from enquery.align.trainer import AlignConfig
 from enquery.checkpoints.folder import claim_run_folder
 from enquery.configuration import from_dict
+from enquery.errors import InvalidInputError
 from enquery.jobs.resume import Stage, StageRunner
 from enquery.reward.train import RewardTrainConfig
 
@@ -33,8 +34,10 @@ class TableConfig:
     queries: tuple[int, ...] = (15, 60)
     repeats: int = 10
     runs_per_task: int = 5
+    # A quarter of the paper's 10k updates per epoch (compute); 100 validation scenes as in the
+    # sweep that chose these settings (at 50 the SR floor's standard error is ~4 points).
     align: AlignConfig = field(default_factory=lambda: AlignConfig(
-        epochs=4, updates_per_epoch=2_500, val_episodes=50))
+        epochs=4, updates_per_epoch=2_500, val_episodes=100))
     reward: RewardTrainConfig = field(default_factory=RewardTrainConfig)  # seed set per repeat
     eval_seed: int = 2026
     eval_episodes: int = 100
@@ -47,7 +50,7 @@ def configurations(cfg: TableConfig) -> list[tuple[str, int]]:
 
 def sample_pairs(pairs: list[Any], n: int, seed: int, method: str, repeat: int) -> list[Any]:
     if n > len(pairs):
-        raise ValueError(f"{method}: {n} queries asked, the label dataset holds {len(pairs)}")
+        raise InvalidInputError(f"{method}: {n} queries asked, the label dataset holds {len(pairs)}")
     rng = np.random.default_rng([seed, repeat, n, sorted(METHODS).index(method)])
     return [pairs[i] for i in sorted(rng.choice(len(pairs), size=n, replace=False))]
 
@@ -137,7 +140,7 @@ def run_table(out: Path, cfg: TableConfig, raw_dir: Path, buffer: str, labels: d
          (str(raw_dir), cfg_dict))
     unknown = sorted(set(cfg.methods) - set(METHODS))
     if unknown:
-        raise ValueError(f"table methods {unknown} unknown; choose from {sorted(METHODS)}")
+        raise InvalidInputError(f"table methods {unknown} unknown; choose from {sorted(METHODS)}")
     label_inputs = {m: _label_inputs(labels[m]) for m in cfg.methods}
     for method, n in configurations(cfg):
         for start in range(0, cfg.repeats, cfg.runs_per_task):

@@ -19,6 +19,7 @@ from enquery.envs.batch import NavBatch
 from enquery.envs.config import EnvConfig
 from enquery.envs.geometry import disc_box_distance
 from enquery.envs.scene import Scene, validate_scene
+from enquery.errors import InvalidInputError
 from enquery.rollouts.rollout import PolicyFn, rollout
 from enquery.rollouts.trajectory import Trajectory
 
@@ -37,9 +38,9 @@ class GridSpec:
 
     def __post_init__(self) -> None:
         if self.resolution <= 0 or self.size <= 0:
-            raise ValueError(f"grid resolution and size must be positive: {self}")
+            raise InvalidInputError(f"grid resolution and size must be positive: {self}")
         if not 1 <= self.settle_window <= self.settle_steps:
-            raise ValueError(f"need 1 <= settle_window <= settle_steps: {self}")
+            raise InvalidInputError(f"need 1 <= settle_window <= settle_steps: {self}")
 
 
 @dataclass(frozen=True)
@@ -157,7 +158,7 @@ def flow_field(policy: PolicyFn, scene: Scene, config: EnvConfig,
     grid = make_grid(scene, spec)
     scenes, mask = cell_scenes(scene, grid, config)
     if not scenes:
-        raise ValueError("no traversable cell in the grid")
+        raise InvalidInputError("no traversable cell in the grid")
     direction, speed = settle(policy, scenes, config, spec)
     nav = NavBatch(config, lidar=spec.lidar)
     trajectories = rollout(policy, scenes, config, max_steps=spec.max_steps, batch=nav)

@@ -13,6 +13,7 @@ from enquery.align.relabel import check_compatible, load_buffer, relabel
 from enquery.align.trainer import AlignConfig, AlignedRun, align_policies
 from enquery.checkpoints.card import ModelCard, render_card
 from enquery.checkpoints.folder import check_target
+from enquery.errors import InvalidInputError
 from enquery.evaluate.runner import evaluate_policy
 from enquery.reward.model import RewardModel
 from enquery.rollouts.trajectory import Trajectory
@@ -113,14 +114,14 @@ def align_with_models(policy_dir: Path, buffer: str | Path,
     epoch on the scenes of ``eval_seed`` and save it to its folder in ``outs``."""
     # Everything that can be wrong with the inputs is checked before the first update.
     if cfg.val_seed == eval_seed:
-        raise ValueError(f"validation seed {cfg.val_seed} equals the evaluation seed")
+        raise InvalidInputError(f"validation seed {cfg.val_seed} equals the evaluation seed")
     if len(models) != len(outs):
-        raise ValueError(f"{len(models)} reward models for {len(outs)} output folders")
+        raise InvalidInputError(f"{len(models)} reward models for {len(outs)} output folders")
     raw = load_policy(policy_dir)
     arrays, file, label = load_buffer(buffer)
     obs_dim = arrays["observation"].shape[1]
     if raw.env_config.obs_dim != obs_dim:
-        raise ValueError(f"{file}: observations of size {obs_dim}, the policy in {policy_dir} "
+        raise InvalidInputError(f"{file}: observations of size {obs_dim}, the policy in {policy_dir} "
                          f"expects {raw.env_config.obs_dim}")
     for _name, model, source in models:
         check_compatible(file, obs_dim, model, Path(source))

@@ -10,6 +10,7 @@ from typing import Any
 from enquery import paths
 from enquery.agents.ensemble.io import is_ensemble, load_ensemble
 from enquery.agents.policy_io import load_policy
+from enquery.errors import InvalidInputError
 from enquery.evaluate.runner import evaluate_policy
 from enquery.jobs.train_ensemble import evaluate_members, members_diversity
 
@@ -21,7 +22,7 @@ class EvaluateConfig:
 
     def __post_init__(self) -> None:
         if self.episodes < 1 or self.seed < 0:
-            raise ValueError(f"episodes must be >= 1 and seed >= 0: {self}")
+            raise InvalidInputError(f"episodes must be >= 1 and seed >= 0: {self}")
 
 
 def _ensemble_buffer(config: dict[str, Any]) -> Path:

@@ -13,6 +13,7 @@ from enquery.agents.policy_io import load_policy
 from enquery.datasets.pool import POOL_KIND, write_pool
 from enquery.datasets.versions import Version, check_dataset_target
 from enquery.envs.scene import sample_scene
+from enquery.errors import InvalidInputError
 from enquery.queries.dataset import (
     LABEL_KIND,
     QUERY_KIND,
@@ -37,7 +38,7 @@ class EnsembleQueryConfig:
 
     def __post_init__(self) -> None:
         if self.queries < 1 or self.seed < 0:
-            raise ValueError(f"queries must be >= 1 and seed >= 0: {self}")
+            raise InvalidInputError(f"queries must be >= 1 and seed >= 0: {self}")
 
 
 @dataclass(frozen=True)
@@ -51,7 +52,7 @@ class SegmentQueryConfig:
 
     def __post_init__(self) -> None:
         if min(self.queries, self.segment_length, self.episodes) < 1 or self.seed < 0:
-            raise ValueError(f"queries, segment length and episodes must be >= 1, seed >= 0: {self}")
+            raise InvalidInputError(f"queries, segment length and episodes must be >= 1, seed >= 0: {self}")
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,7 @@ from enquery.checkpoints.folder import check_target
 from enquery.datasets.pool import read_pool
 from enquery.datasets.replay_buffer import DatasetError
 from enquery.datasets.versions import parse_ref
+from enquery.errors import InvalidInputError
 from enquery.queries.dataset import read_labels
 from enquery.reward.diagnostics import diagnose
 from enquery.reward.model import REWARD_KIND, RewardModel
@@ -79,7 +80,7 @@ def run_train_reward(preferences: str, out: Path, cfg: RewardTrainConfig | None 
     prefs = read_labels(path, version)
     pairs = prefs.pairs()
     if not pairs:
-        raise ValueError(f"{prefs.version.path}: no labelled pairs")
+        raise InvalidInputError(f"{prefs.version.path}: no labelled pairs")
     if test_preferences:
         tpath, tversion = _ref(test_preferences)
         test = read_labels(tpath, tversion).pairs()
@@ -139,7 +140,7 @@ def _score_frames_file(model: RewardModel, path: Path) -> dict[str, Any]:
 
     obs, act = column_matrix(table, "observation.state"), column_matrix(table, "action")
     if obs.shape[1] != model.obs_dim:
-        raise ValueError(f"{path}: observations of size {obs.shape[1]}; the reward model "
+        raise InvalidInputError(f"{path}: observations of size {obs.shape[1]}; the reward model "
                          f"expects {model.obs_dim}")
     episode = (table.column("episode_index").to_numpy() if "episode_index" in table.column_names
                else np.zeros(len(obs), dtype=np.int64))
@@ -158,7 +159,7 @@ def run_score(model_dir: Path, trajectories: str) -> dict[str, Any]:
     pool, v = read_pool(path, version)
     obs_dim = pool[0].observations.shape[1]
     if obs_dim != model.obs_dim:
-        raise ValueError(f"{v.path}: observations of size {obs_dim}; the reward model in "
+        raise InvalidInputError(f"{v.path}: observations of size {obs_dim}; the reward model in "
                          f"{model_dir} expects {model.obs_dim}")
     episodes = []
     for i, t in enumerate(pool):

@@ -9,6 +9,7 @@ from pathlib import Path
 from enquery.agents.policy_io import load_policy
 from enquery.envs.config import EnvConfig
 from enquery.envs.scene import Scene, evaluation_scenes
+from enquery.errors import InvalidInputError
 from enquery.explain.flow_field import GridSpec, flow_field
 
 
@@ -21,9 +22,9 @@ class StreamPlotConfig:
 
     def __post_init__(self) -> None:
         if self.resolution < 0.05 or self.size < 1.0 or self.max_steps < 1:
-            raise ValueError(f"resolution >= 0.05, size >= 1 and max_steps >= 1 needed: {self}")
+            raise InvalidInputError(f"resolution >= 0.05, size >= 1 and max_steps >= 1 needed: {self}")
         if self.lidar not in ("planar", "pybullet"):
-            raise ValueError(f"lidar must be 'planar' or 'pybullet', got {self.lidar!r}")
+            raise InvalidInputError(f"lidar must be 'planar' or 'pybullet', got {self.lidar!r}")
 
     def grid(self) -> GridSpec:
         return GridSpec(resolution=self.resolution, size=self.size, max_steps=self.max_steps,

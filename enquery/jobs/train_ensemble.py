@@ -19,6 +19,7 @@ from enquery.checkpoints.card import ModelCard, render_card
 from enquery.checkpoints.folder import check_target
 from enquery.datasets.replay_buffer import read_replay_buffer
 from enquery.envs.config import EnvConfig
+from enquery.errors import InvalidInputError
 from enquery.evaluate.metrics import EvaluationResult
 from enquery.evaluate.runner import evaluate_policy
 
@@ -106,11 +107,11 @@ def run_train_ensemble(raw_dir: Path, buffer_path: Path, out: Path, cfg: Ensembl
     raw = load_policy(raw_dir)
     buffer, _buffer_env = read_replay_buffer(buffer_path)
     if buffer["observation"].shape[1] != raw.env_config.obs_dim:
-        raise ValueError(f"{buffer_path}: observations of size {buffer['observation'].shape[1]}, "
+        raise InvalidInputError(f"{buffer_path}: observations of size {buffer['observation'].shape[1]}, "
                          f"the policy in {raw_dir} expects {raw.env_config.obs_dim}")
     selection = selection or SelectionConfig()
     if selection.seed == eval_seed:
-        raise ValueError(f"validation seed {selection.seed} equals the evaluation seed; "
+        raise InvalidInputError(f"validation seed {selection.seed} equals the evaluation seed; "
                          "model selection must not see the reported scenes")
     best = BestMembers(selection, raw.env_config)
     ens, info = train_ensemble(raw, buffer, cfg, gmdr, progress=progress, on_step=best)

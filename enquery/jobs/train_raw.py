@@ -28,6 +28,7 @@ from enquery.checkpoints.folder import CheckpointError, claim_run_folder, folder
 from enquery.datasets.replay_buffer import write_replay_buffer
 from enquery.envs.batch import NavBatch
 from enquery.envs.config import EnvConfig
+from enquery.errors import InvalidInputError
 from enquery.evaluate.runner import evaluate_policy
 from enquery.fileio import atomic_write
 from enquery.viz.learning_curve import plot_learning_curve
@@ -91,7 +92,7 @@ def rewrite_raw_card(policy_dir: Path, loaded: LoadedPolicy, evaluation: dict[st
     """Re-render the card of a pi_raw checkpoint with an evaluation (atomic file replace)."""
     run = loaded.meta.get("run")
     if not run:
-        raise ValueError(f"{policy_dir / 'config.json'}: no training record to render a card from")
+        raise InvalidInputError(f"{policy_dir / 'config.json'}: no training record to render a card from")
     text = raw_policy_card(run, loaded.env_config, loaded.td3_config, evaluation)
     atomic_write(Path(policy_dir) / "README.md", text)
 
@@ -166,7 +167,7 @@ def train_raw(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg: TD3Co
         saved = json.loads((out / "settings.json").read_text())
         # --steps may grow on resume; everything else must match.
         if _without_steps(saved) != _without_steps(json.loads(json.dumps(settings))):
-            raise ValueError(f"{out / 'settings.json'}: the run was started with other settings; "
+            raise InvalidInputError(f"{out / 'settings.json'}: the run was started with other settings; "
                              "resume with the same arguments or use a new --out")
         run = load_training_state(model, state)["run"]
     else:

@@ -14,6 +14,7 @@ from typing import Any
 from enquery.agents.ensemble.train import EnsembleConfig
 from enquery.align.trainer import AlignConfig
 from enquery.configuration import apply_overrides
+from enquery.errors import InvalidInputError
 from enquery.jobs.evaluate import EvaluateConfig
 from enquery.jobs.queries import EnsembleQueryConfig, LabelConfig, SegmentQueryConfig
 from enquery.jobs.streamplot import StreamPlotConfig
@@ -50,7 +51,7 @@ class PipelineConfig:
 
     def __post_init__(self) -> None:
         if self.record_episodes < 1:
-            raise ValueError(f"record_episodes must be >= 1, got {self.record_episodes}")
+            raise InvalidInputError(f"record_episodes must be >= 1, got {self.record_episodes}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -90,7 +91,7 @@ def resolve(name: str, seed: int = 0, overrides: Mapping[str, str] | None = None
     """A preset with ``seed`` applied to every stage, the paper's literal reward and align
     recipe when ``literal`` (at the preset's scale), then the dotted ``overrides``."""
     if name not in PRESETS:
-        raise ValueError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
+        raise InvalidInputError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
     cfg = _with_seed(PRESETS[name], seed)
     if literal:
         cfg = replace(cfg, reward=cfg.reward.literal(), align=cfg.align.literal())

@@ -7,6 +7,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from enquery.errors import InvalidInputError
 from enquery.queries.types import QueryPair, SegmentRef
 from enquery.rollouts.trajectory import Trajectory
 
@@ -18,7 +19,7 @@ def segment_queries(pool: Sequence[Trajectory], count: int, length: int,
     starts = [max(len(t) - length + 1, 0) for t in pool]
     total = sum(starts)
     if total < 2:
-        raise ValueError(f"the pool has {total} segments of {length} steps; need at least 2")
+        raise InvalidInputError(f"the pool has {total} segments of {length} steps; need at least 2")
     offsets = np.cumsum([0, *starts])
 
     def draw() -> SegmentRef:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from enquery.errors import InvalidInputError
+
 
 @dataclass(frozen=True)
 class SegmentRef:
@@ -15,7 +17,7 @@ class SegmentRef:
 
     def __post_init__(self) -> None:
         if self.episode < 0 or not 0 <= self.start < self.stop:
-            raise ValueError(f"invalid segment reference {self}")
+            raise InvalidInputError(f"invalid segment reference {self}")
 
     @property
     def length(self) -> int:
@@ -30,4 +32,4 @@ class QueryPair:
 
     def __post_init__(self) -> None:
         if self.a == self.b:
-            raise ValueError(f"query {self.query_id} compares a segment with itself")
+            raise InvalidInputError(f"query {self.query_id} compares a segment with itself")

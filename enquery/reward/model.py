@@ -28,6 +28,7 @@ from enquery.checkpoints.folder import (
     read_weights,
     write_checkpoint,
 )
+from enquery.errors import InvalidInputError
 from enquery.rollouts.trajectory import Trajectory
 
 REWARD_KIND = "reward-model"
@@ -51,7 +52,7 @@ class RewardNetConfig:
 
     def __post_init__(self) -> None:
         if self.inputs not in INPUTS:
-            raise ValueError(f"reward-model inputs must be one of {INPUTS}, got {self.inputs!r}")
+            raise InvalidInputError(f"reward-model inputs must be one of {INPUTS}, got {self.inputs!r}")
 
 
 def _head(sizes: list[int]) -> nn.Sequential:
@@ -116,7 +117,7 @@ class RewardModel:
     def _check(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float32)
         if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
-            raise ValueError(f"observations of shape {obs.shape}; this reward model expects "
+            raise InvalidInputError(f"observations of shape {obs.shape}; this reward model expects "
                              f"(N, {self.obs_dim})")
         return obs
 

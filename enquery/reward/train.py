@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from enquery.errors import InvalidInputError
 from enquery.reward.bradley_terry import bradley_terry_loss, preference_accuracy, segment_returns
 from enquery.reward.model import INPUTS, RewardModel, RewardNet, RewardNetConfig
 from enquery.rollouts.trajectory import Trajectory
@@ -39,11 +40,11 @@ class RewardTrainConfig:
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_pairs < 1 or self.ensemble < 1 or self.steps < 0:
-            raise ValueError(f"epochs, batch_pairs and ensemble must be >= 1, steps >= 0: {self}")
+            raise InvalidInputError(f"epochs, batch_pairs and ensemble must be >= 1, steps >= 0: {self}")
         if not 0.0 <= self.val_fraction < 1.0 or self.learning_rate <= 0 or self.weight_decay < 0:
-            raise ValueError(f"val_fraction in [0, 1), learning_rate > 0, weight_decay >= 0: {self}")
+            raise InvalidInputError(f"val_fraction in [0, 1), learning_rate > 0, weight_decay >= 0: {self}")
         if self.inputs not in INPUTS:
-            raise ValueError(f"inputs must be one of {INPUTS}, got {self.inputs!r}")
+            raise InvalidInputError(f"inputs must be one of {INPUTS}, got {self.inputs!r}")
 
     def literal(self) -> RewardTrainConfig:
         """The paper's literal recipe (seed and ensemble kept): (s, a) inputs, 10 epochs at
@@ -70,7 +71,7 @@ class EncodedPairs:
 
 def encode(pairs: Sequence[LabelledPair]) -> EncodedPairs:
     if not pairs:
-        raise ValueError("no labelled pairs: a reward model needs at least one preference")
+        raise InvalidInputError("no labelled pairs: a reward model needs at least one preference")
 
     def side(k: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         segs = [p[0] if k == 0 else p[1] for p in pairs]
@@ -118,11 +119,11 @@ def train_reward_model(pairs: Sequence[LabelledPair], config: RewardTrainConfig 
     epoch; with ``config.ensemble`` > 1 the members differ by seed (init and batch order)."""
     cfg = config or RewardTrainConfig()
     if not pairs:
-        raise ValueError("no labelled pairs: a reward model needs at least one preference")
+        raise InvalidInputError("no labelled pairs: a reward model needs at least one preference")
     obs_dim = pairs[0][0].observations.shape[1]
     net_cfg = net_config or RewardNetConfig(obs_dim=obs_dim, inputs=cfg.inputs)
     if net_cfg.obs_dim != obs_dim:
-        raise ValueError(f"preferences have observations of size {obs_dim}, the reward net "
+        raise InvalidInputError(f"preferences have observations of size {obs_dim}, the reward net "
                          f"expects {net_cfg.obs_dim}")
     train, val = (split(pairs, cfg.val_fraction, np.random.default_rng(cfg.seed))
                   if cfg.val_fraction > 0 else (list(pairs), []))

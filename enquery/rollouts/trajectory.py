@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from enquery.envs.scene import Scene
+from enquery.errors import InvalidInputError
 
 OUTCOMES = ("success", "collision", "timeout", "unfinished")
 
@@ -51,11 +52,11 @@ class Trajectory:
         for name, shape in expected.items():
             actual = getattr(self, name).shape
             if actual[: len(shape)] != shape:
-                raise ValueError(f"Trajectory.{name} has shape {actual}, expected {shape}")
+                raise InvalidInputError(f"Trajectory.{name} has shape {actual}, expected {shape}")
         if self.outcome not in OUTCOMES:
-            raise ValueError(f"Trajectory.outcome must be one of {OUTCOMES}, got {self.outcome!r}")
+            raise InvalidInputError(f"Trajectory.outcome must be one of {OUTCOMES}, got {self.outcome!r}")
         if not (np.isfinite(self.observations).all() and np.isfinite(self.actions).all()):
-            raise ValueError("Trajectory holds non-finite observations or actions")
+            raise InvalidInputError("Trajectory holds non-finite observations or actions")
 
     def __len__(self) -> int:
         return int(self.actions.shape[0])

@@ -17,6 +17,7 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
 
+from enquery.errors import InvalidInputError
 from enquery.queries.dataset import QuerySet
 from enquery.rollouts.trajectory import Trajectory
 
@@ -40,12 +41,12 @@ class Journal:
             except (json.JSONDecodeError, KeyError, ValueError):
                 # A last line cut short by a crash mid-write is the only expected damage.
                 if n != len(lines):
-                    raise ValueError(f"{self.path}:{n}: not a journal line: {line!r}") from None
+                    raise InvalidInputError(f"{self.path}:{n}: not a journal line: {line!r}") from None
         self._lock = threading.Lock()
 
     def record(self, query_id: int, answer: str) -> None:
         if answer not in ANSWERS:
-            raise ValueError(f"answer must be one of {sorted(ANSWERS)}, got {answer!r}")
+            raise InvalidInputError(f"answer must be one of {sorted(ANSWERS)}, got {answer!r}")
         with self._lock:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             with self.path.open("a") as f:
@@ -126,7 +127,7 @@ def make_server(app: LabelApp, port: int = 0) -> ThreadingHTTPServer:
                 body = json.loads(self.rfile.read(length))
                 query_id, answer = int(body["query_id"]), str(body["answer"])
                 if query_id not in {p.query_id for p in app.queries.pairs}:
-                    raise ValueError(f"unknown query {query_id}")
+                    raise InvalidInputError(f"unknown query {query_id}")
                 app.journal.record(query_id, answer)
             except (ValueError, KeyError, json.JSONDecodeError) as exc:
                 self._json(400, {"error": str(exc)})

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from enquery.errors import InvalidInputError
 from enquery.rollouts.trajectory import Trajectory
 
 Preference = float | None
@@ -105,5 +106,5 @@ TEACHERS: dict[str, Callable[[], Callable[[Trajectory, Trajectory, np.random.Gen
 
 def make_teacher(name: str) -> Callable[[Trajectory, Trajectory, np.random.Generator], Preference]:
     if name not in TEACHERS:
-        raise ValueError(f"unknown teacher {name!r}; known: {sorted(TEACHERS)} (and 'human')")
+        raise InvalidInputError(f"unknown teacher {name!r}; known: {sorted(TEACHERS)} (and 'human')")
     return TEACHERS[name]()

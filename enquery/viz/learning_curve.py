@@ -7,6 +7,7 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 
+from enquery.errors import InvalidInputError
 from enquery.fileio import atomic_path
 
 
@@ -14,7 +15,7 @@ def plot_learning_curve(csv_path: Path, out: Path, title: str = "") -> Path:
     with Path(csv_path).open() as f:
         rows = list(csv.DictReader(f))
     if not rows:
-        raise ValueError(f"{csv_path}: no evaluation rows to plot")
+        raise InvalidInputError(f"{csv_path}: no evaluation rows to plot")
     steps = [int(r["steps"]) for r in rows]
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
     for key, label in (("success_rate", "success"), ("collision_rate", "collision"),

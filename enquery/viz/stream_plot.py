@@ -12,6 +12,7 @@ from matplotlib.colors import LogNorm, Normalize
 
 from enquery.envs.config import EnvConfig
 from enquery.envs.scene import Scene
+from enquery.errors import InvalidInputError
 from enquery.explain.flow_field import FlowField
 from enquery.fileio import atomic_path
 from enquery.viz.trajectory_plot import draw_scene
@@ -41,7 +42,7 @@ def plot_stream_plots(fields: Mapping[str, FlowField], scene: Scene, config: Env
                       out: Path) -> Path:
     """One panel per policy, side by side, with one colour scale for all heat maps."""
     if not fields:
-        raise ValueError("no flow fields to plot")
+        raise InvalidInputError("no flow fields to plot")
     vmax = max(int(f.counts.max()) for f in fields.values()) or 1
     norm = LogNorm(vmin=1, vmax=max(vmax, 2))
     n = len(fields)

@@ -21,6 +21,7 @@ from enquery.agents.ensemble.batched_nets import (
 )
 from enquery.agents.ensemble.gmdr import GMDRConfig, gmdr_loss
 from enquery.agents.td3 import TD3Config
+from enquery.errors import InvalidInputError
 
 
 @dataclass(frozen=True)
@@ -53,7 +54,7 @@ class EnsembleTD3:
 
     def load_members(self, states: list[StateDict]) -> None:
         if len(states) != self.members:
-            raise ValueError(f"expected {self.members} member state dicts, got {len(states)}")
+            raise InvalidInputError(f"expected {self.members} member state dicts, got {len(states)}")
         stack_policies(self.layers, states)
 
     def member_state(self, member: int) -> StateDict:

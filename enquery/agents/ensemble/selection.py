@@ -19,6 +19,7 @@ from enquery.agents.ensemble.batched_nets import StateDict
 from enquery.agents.ensemble.ensemble_td3 import EnsembleTD3
 from enquery.envs.batch import NavBatch
 from enquery.envs.config import EnvConfig
+from enquery.errors import InvalidInputError
 from enquery.evaluate.runner import evaluate_policy
 
 
@@ -30,7 +31,7 @@ class SelectionConfig:
 
     def __post_init__(self) -> None:
         if self.every < 0 or self.episodes < 1:
-            raise ValueError(f"invalid selection config {self}")
+            raise InvalidInputError(f"invalid selection config {self}")
 
 
 def member_policy(ens: EnsembleTD3, member: int) -> Any:
