@@ -73,7 +73,7 @@ def test_label_three_kill_restart_resume(tmp_path):
             page.keyboard.press(key)
             playwright.expect(status).to_contain_text(f"Query {nxt} of 6")
         journal = out.with_name("labels.journal.jsonl")
-        assert len(journal.read_text().splitlines()) == 3
+        assert len(journal.read_text().splitlines()) == 1 + 3  # the header, three answers
         os.kill(server.pid, signal.SIGKILL)
         server.wait(timeout=10)
         server = _start(tmp_path / "q", out, port)

@@ -142,11 +142,13 @@ def label_by_human(queries_dir: Path, out: Path, port: int = 0, journal: Path | 
     check_dataset_target(out, LABEL_KIND)
     queries = read_queries(queries_dir)
     journal_path = journal or out.with_name(out.name + ".journal.jsonl")
-    app = LabelApp(queries, Journal(journal_path))
+    ref = f"{queries.version.root}@{queries.version.name}"
+    app = LabelApp(queries, Journal(journal_path, ref, queries.version.content_hash))
     serve_until_done(app, port, on_ready=on_ready)
     prefs = app.journal.preferences()
     if not prefs:
         return None
     return write_labels(out, queries, prefs, teacher="human", command=command,
                         metadata={"journal": str(journal_path),
-                                  "skipped": len(app.journal.answers) - len(prefs)})
+                                  "skipped": len(app.journal.answers) - len(prefs),
+                                  "replaced": app.journal.replaced})

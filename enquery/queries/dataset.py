@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
@@ -29,6 +28,32 @@ from enquery.rollouts.trajectory import Trajectory
 QUERY_KIND = "query-pairs"
 LABEL_KIND = "preference-labels"
 _Q_COLUMNS = ("query_id", "a_episode", "a_start", "a_stop", "b_episode", "b_start", "b_stop")
+PREFERENCES = (0.0, 0.5, 1.0)  # B preferred, equal, A preferred
+
+
+def _read_table(path: Path, columns: Sequence[str]) -> dict[str, list[Any]]:
+    """The named columns of a parquet file; an error naming the file when one is missing."""
+    try:
+        table = pq.read_table(path)
+    except (pa.ArrowInvalid, OSError) as exc:
+        raise DatasetError(f"{path}: not a readable parquet file ({exc})") from exc
+    missing = [c for c in columns if c not in table.column_names]
+    if missing:
+        raise DatasetError(f"{path}: missing columns {missing} (has {table.column_names})")
+    return {c: table.column(c).to_pylist() for c in columns}
+
+
+def _integers(path: Path, table: dict[str, list[Any]], columns: Sequence[str]) -> None:
+    for c in columns:
+        bad = [v for v in table[c] if isinstance(v, bool) or not isinstance(v, int)]
+        if bad:
+            raise DatasetError(f"{path}: column {c!r} must hold integers, found {bad[0]!r}")
+
+
+def _unique(path: Path, ids: list[int]) -> None:
+    if len(set(ids)) != len(ids):
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        raise DatasetError(f"{path}: query ids {dup[:5]} appear more than once")
 
 
 def _relative(target: Path, start: Path) -> str:
@@ -94,7 +119,11 @@ def slice_trajectory(t: Trajectory, start: int, stop: int) -> Trajectory:
         outcome=t.outcome if stop == len(t) else "unfinished", policy_id=t.policy_id)
 
 
-def _referenced(owner: Version, ref: dict[str, Any], what: str) -> Version:
+def _referenced(owner: Version, ref: Any, what: str) -> Version:
+    if not (isinstance(ref, dict) and all(isinstance(ref.get(k), str)
+                                          for k in ("path", "version", "content_hash"))):
+        raise DatasetError(f"{owner.path / 'manifest.json'}: no valid reference to its {what} "
+                           "(needs path, version and content_hash)")
     path = (owner.root / ref["path"]).resolve()
     try:
         target = open_version(path, ref["version"])
@@ -112,22 +141,24 @@ def read_queries(root: Path, version: str | None = None) -> QuerySet:
     v = open_version(root, version)
     if v.manifest.get("kind") != QUERY_KIND:
         raise DatasetError(f"{v.path / 'manifest.json'}: not a query dataset")
-    pool_version = _referenced(v, v.manifest["pool"], "pool")
+    pool_version = _referenced(v, v.manifest.get("pool"), "pool")
     pool, _ = read_pool(pool_version.root, pool_version.name)
     path = v.file("queries.parquet")
-    try:
-        table = pq.read_table(path).to_pydict()
-    except (pa.ArrowInvalid, OSError) as exc:
-        raise DatasetError(f"{path}: not a readable parquet file ({exc})") from exc
+    table = _read_table(path, _Q_COLUMNS)
+    _integers(path, table, _Q_COLUMNS)
+    _unique(path, table["query_id"])
     pairs = []
     for row in zip(*(table[c] for c in _Q_COLUMNS), strict=True):
-        qid, ae, a0, a1, be, b0, b1 = (int(x) for x in row)
+        qid, ae, a0, a1, be, b0, b1 = row
         for episode, stop in ((ae, a1), (be, b1)):
             if not 0 <= episode < len(pool) or stop > len(pool[episode]):
                 raise DatasetError(f"{path}: query {qid} references episode {episode} frames up "
                                    f"to {stop}, which pool {pool_version.name} does not have "
                                    f"({len(pool)} episodes)")
-        pairs.append(QueryPair(qid, SegmentRef(ae, a0, a1), SegmentRef(be, b0, b1)))
+        try:
+            pairs.append(QueryPair(qid, SegmentRef(ae, a0, a1), SegmentRef(be, b0, b1)))
+        except ValueError as exc:
+            raise DatasetError(f"{path}: query {qid}: {exc}") from exc
     return QuerySet(v, pairs, pool, pool_version)
 
 
@@ -140,6 +171,10 @@ def write_labels(root: Path, queries: QuerySet, labels: dict[int, float], teache
     if unknown:
         raise DatasetError(f"{root}: labels for queries {unknown[:5]} that "
                            f"{queries.version.path} does not have")
+    odd = sorted(q for q, p in labels.items() if float(p) not in PREFERENCES)
+    if odd:
+        raise DatasetError(f"{root}: preferences of queries {odd[:5]} are not one of "
+                           f"{list(PREFERENCES)}")
     ids = sorted(labels)
     table = pa.table({"query_id": ids, "preference": [float(labels[i]) for i in ids],
                       "teacher": [teacher] * len(ids)})
@@ -172,16 +207,20 @@ def read_labels(root: Path, version: str | None = None) -> PreferenceSet:
     v = open_version(root, version)
     if v.manifest.get("kind") != LABEL_KIND:
         raise DatasetError(f"{v.path / 'manifest.json'}: not a preference-label dataset")
-    qv = _referenced(v, v.manifest["queries"], "query dataset")
+    qv = _referenced(v, v.manifest.get("queries"), "query dataset")
     queries = read_queries(qv.root, qv.name)
     path = v.file("labels.parquet")
-    table = pq.read_table(path).to_pydict()
-    prefs = {int(q): float(p) for q, p in zip(table["query_id"], table["preference"], strict=True)}
+    table = _read_table(path, ("query_id", "preference"))
+    _integers(path, table, ("query_id",))
+    _unique(path, table["query_id"])
+    prefs = {}
+    for q, p in zip(table["query_id"], table["preference"], strict=True):
+        if isinstance(p, bool) or not isinstance(p, int | float) or float(p) not in PREFERENCES:
+            raise DatasetError(f"{path}: query {q} has preference {p!r}; a label is one of "
+                               f"{list(PREFERENCES)} (1 = A preferred, 0 = B, 0.5 = equal)")
+        prefs[q] = float(p)
     known = {p.query_id for p in queries.pairs}
     missing = sorted(set(prefs) - known)
     if missing:
         raise DatasetError(f"{path}: labels for queries {missing[:5]} not in {qv.path}")
-    bad = [q for q, p in prefs.items() if not np.isfinite(p) or not 0.0 <= p <= 1.0]
-    if bad:
-        raise DatasetError(f"{path}: preferences of queries {bad[:5]} are outside [0, 1]")
     return PreferenceSet(v, queries, prefs)

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
+import sys
 import threading
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
@@ -25,34 +27,86 @@ ANSWERS = {"A": 1.0, "B": 0.0, "equal": 0.5, "skip": None}
 _PAGE = Path(__file__).with_name("label_page.html")
 
 
-class Journal:
-    """Answers so far, one JSON line each: {"query_id": ..., "answer": "A" | "B" | ...}."""
+JOURNAL_FORMAT = 1
+MAX_BODY = 4096  # bytes; an answer is ~40
 
-    def __init__(self, path: Path) -> None:
+
+class Journal:
+    """Answers so far, one JSON line each, after a header line that binds the journal to one
+    query dataset version (its content hash): answers given to other queries are never reused.
+
+    Every line is fsynced before the page gets the next query. A last line cut short by a kill
+    mid-write (never acknowledged to the page) is cut off on open, so the next append starts
+    on a clean line and no acknowledged answer is lost.
+    """
+
+    def __init__(self, path: Path, queries: str, content_hash: str) -> None:
         self.path = Path(path)
         self.answers: dict[int, str] = {}
-        lines = self.path.read_text().splitlines() if self.path.exists() else []
-        for n, line in enumerate(lines, 1):
-            if not line.strip():
-                continue
+        self.replaced = 0
+        self._lock = threading.Lock()
+        header = {"journal": JOURNAL_FORMAT, "queries": queries, "content_hash": content_hash}
+        if not self.path.exists() or self.path.stat().st_size == 0:
+            self._append(header)
+            return
+        lines = self._repaired_lines()
+        try:
+            found = json.loads(lines[0]) if lines else None
+        except json.JSONDecodeError:
+            found = None
+        if not isinstance(found, dict) or found.get("journal") != JOURNAL_FORMAT:
+            raise InvalidInputError(f"{self.path}: not an enquery labelling journal (no header "
+                                    "line); pass another --journal")
+        if found.get("content_hash") != content_hash:
+            raise InvalidInputError(
+                f"{self.path}: holds answers to {found.get('queries')} (content hash "
+                f"{str(found.get('content_hash'))[:12]}), not to {queries} ({content_hash[:12]});"
+                " pass another --journal (or --out) for these queries")
+        for n, line in enumerate(lines[1:], 2):
             try:
                 row = json.loads(line)
-                self.answers[int(row["query_id"])] = str(row["answer"])
-            except (json.JSONDecodeError, KeyError, ValueError):
-                # A last line cut short by a crash mid-write is the only expected damage.
-                if n != len(lines):
-                    raise InvalidInputError(f"{self.path}:{n}: not a journal line: {line!r}") from None
-        self._lock = threading.Lock()
+                query_id, answer = row["query_id"], row["answer"]
+                if not isinstance(query_id, int) or answer not in ANSWERS:
+                    raise ValueError
+            except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+                raise InvalidInputError(f"{self.path}:{n}: not a journal line: {line!r}") from None
+            self.answers[query_id] = answer
 
-    def record(self, query_id: int, answer: str) -> None:
+    def _repaired_lines(self) -> list[str]:
+        data = self.path.read_bytes()
+        end = data.rfind(b"\n") + 1
+        if end < len(data):  # a torn last line: it was never acknowledged, drop it
+            with self.path.open("r+b") as f:
+                f.truncate(end)
+                os.fsync(f.fileno())
+            data = data[:end]
+        try:
+            return [line for line in data.decode().splitlines() if line.strip()]
+        except UnicodeDecodeError as exc:
+            raise InvalidInputError(f"{self.path}: not a text journal ({exc})") from exc
+
+    def _append(self, row: dict[str, Any]) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with self.path.open("a") as f:
+            f.write(json.dumps(row) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+
+    def record(self, query_id: int, answer: str, replace: bool = False) -> None:
+        """Append an answer. A second answer to a query is refused unless ``replace``; the
+        replacement is a journal line of its own (the old answer stays on record)."""
         if answer not in ANSWERS:
             raise InvalidInputError(f"answer must be one of {sorted(ANSWERS)}, got {answer!r}")
         with self._lock:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            with self.path.open("a") as f:
-                f.write(json.dumps({"query_id": query_id, "answer": answer}) + "\n")
-                f.flush()
-                os.fsync(f.fileno())
+            if query_id in self.answers and not replace:
+                raise DuplicateAnswerError(f"query {query_id} already has the answer "
+                                           f"{self.answers[query_id]!r}; send replace: true "
+                                           "to change it")
+            row: dict[str, Any] = {"query_id": query_id, "answer": answer}
+            if query_id in self.answers:
+                row["replaces"] = self.answers[query_id]
+                self.replaced += 1
+            self._append(row)
             self.answers[query_id] = answer
 
     def preferences(self) -> dict[int, float]:
@@ -62,6 +116,10 @@ class Journal:
             if value is not None:
                 out[q] = value
         return out
+
+
+class DuplicateAnswerError(InvalidInputError):
+    """An answer to a query that already has one, without ``replace``."""
 
 
 def _segment_json(t: Trajectory) -> dict[str, Any]:
@@ -91,11 +149,48 @@ class LabelApp:
         }
 
 
-def make_server(app: LabelApp, port: int = 0) -> ThreadingHTTPServer:
-    """An HTTP server on 127.0.0.1 (loopback only); port 0 picks a free one."""
-    page = _PAGE.read_bytes()
+def parse_answer(body: bytes, known: set[int]) -> tuple[int, str, bool]:
+    """(query id, answer, replace) from a POST body of exactly ``{"query_id": int, "answer":
+    "A" | "B" | "equal" | "skip"}`` (optionally ``"replace": true``); anything else raises."""
+    def no_constants(name: str) -> None:
+        raise ValueError(f"{name} is not JSON")
+
+    try:
+        data = json.loads(body.decode("utf-8"), parse_constant=no_constants)
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise InvalidInputError(f"the body is not JSON ({exc})") from None
+    if not isinstance(data, dict) or not {"query_id", "answer"} <= set(data) <= {
+            "query_id", "answer", "replace"}:
+        raise InvalidInputError('expected {"query_id": ..., "answer": ...}')
+    query_id, answer, replace = data["query_id"], data["answer"], data.get("replace", False)
+    if isinstance(query_id, bool) or not isinstance(query_id, int) or query_id not in known:
+        raise InvalidInputError(f"query_id {query_id!r} is not a query of this dataset")
+    if not isinstance(answer, str) or answer not in ANSWERS:
+        raise InvalidInputError(f"answer must be one of {sorted(ANSWERS)}")
+    if not isinstance(replace, bool):
+        raise InvalidInputError("replace must be true or false")
+    return query_id, answer, replace
+
+
+def make_server(app: LabelApp, port: int = 0, token: str | None = None) -> ThreadingHTTPServer:
+    """An HTTP server on 127.0.0.1 (loopback only); port 0 picks a free one.
+
+    Only the page it serves can use the API: requests must name the loopback address as Host
+    (no DNS rebinding), carry no foreign Origin, and send the per-session token the page holds
+    (another web site cannot read the page, so it cannot learn the token).
+    """
+    session: str = token or secrets.token_urlsafe(24)
+    page = _PAGE.read_text().replace("__ENQUERY_TOKEN__", session).encode()
+    known = {p.query_id for p in app.queries.pairs}
+    server = ThreadingHTTPServer(("127.0.0.1", port), BaseHTTPRequestHandler)
+    bound = server.server_address[1]
+    hosts = {f"127.0.0.1:{bound}", f"localhost:{bound}"}
+    origins = {f"http://{h}" for h in hosts}
 
     class Handler(BaseHTTPRequestHandler):
+        timeout = 10  # seconds a client may take to send its request
+        server_version = "enquery-label"
+
         def log_message(self, *args: Any) -> None:  # keep the terminal for the summary
             pass
 
@@ -104,37 +199,74 @@ def make_server(app: LabelApp, port: int = 0) -> ThreadingHTTPServer:
             self.send_header("Content-Type", kind)
             self.send_header("Content-Length", str(len(body)))
             self.send_header("Cache-Control", "no-store")
+            self.send_header("X-Content-Type-Options", "nosniff")
             self.end_headers()
             self.wfile.write(body)
 
         def _json(self, code: int, data: dict[str, Any]) -> None:
             self._send(code, json.dumps(data).encode(), "application/json")
 
+        def _refused(self, api: bool) -> bool:
+            """Answer 403 to a request from anywhere but the page; True when refused."""
+            origin = self.headers.get("Origin")
+            if self.headers.get("Host") not in hosts or (origin is not None and origin not in origins):
+                self._json(403, {"error": "requests must come from the labelling page"})
+                return True
+            if api and not secrets.compare_digest(
+                    self.headers.get("X-Enquery-Token", "").encode("utf-8", "surrogateescape"),
+                    session.encode()):
+                self._json(403, {"error": "missing or wrong session token; reload the page"})
+                return True
+            return False
+
         def do_GET(self) -> None:
+            if self._refused(api=self.path.startswith("/api/")):
+                return
             if self.path in ("/", "/index.html"):
                 self._send(200, page, "text/html; charset=utf-8")
             elif self.path == "/api/next":
                 self._json(200, app.next_payload())
             else:
-                self._json(404, {"error": f"no such path {self.path}"})
+                self._json(404, {"error": "no such path"})
 
         def do_POST(self) -> None:
+            if self._refused(api=True):
+                return
             if self.path != "/api/answer":
-                self._json(404, {"error": f"no such path {self.path}"})
+                self._json(404, {"error": "no such path"})
+                return
+            if self.headers.get_content_type() != "application/json":
+                self._json(415, {"error": "send application/json"})
+                return
+            length = self.headers.get("Content-Length", "")
+            if not length.isdigit():
+                self._json(411, {"error": "a Content-Length is required"})
+                return
+            if int(length) > MAX_BODY:
+                self._json(413, {"error": f"the body may have at most {MAX_BODY} bytes"})
                 return
             try:
-                length = int(self.headers.get("Content-Length", "0"))
-                body = json.loads(self.rfile.read(length))
-                query_id, answer = int(body["query_id"]), str(body["answer"])
-                if query_id not in {p.query_id for p in app.queries.pairs}:
-                    raise InvalidInputError(f"unknown query {query_id}")
-                app.journal.record(query_id, answer)
-            except (ValueError, KeyError, json.JSONDecodeError) as exc:
+                query_id, answer, replace = parse_answer(self.rfile.read(int(length)), known)
+                app.journal.record(query_id, answer, replace)
+            except DuplicateAnswerError as exc:
+                self._json(409, {"error": str(exc)})
+                return
+            except InvalidInputError as exc:
                 self._json(400, {"error": str(exc)})
                 return
+            except TimeoutError:
+                return  # the client stopped sending; nothing was recorded
+            if replace:
+                sys.stderr.write(f"query {query_id}: answer replaced by {answer!r}\n")
             self._json(200, app.next_payload())
 
-    return ThreadingHTTPServer(("127.0.0.1", port), Handler)
+    def handle_error(request: Any, client_address: Any) -> None:  # one line, no traceback
+        sys.stderr.write(f"labelling server: dropped a request from {client_address[0]} "
+                         f"({sys.exc_info()[1]!r})\n")
+
+    server.RequestHandlerClass = Handler
+    server.handle_error = handle_error  # type: ignore[method-assign]
+    return server
 
 
 def serve_until_done(app: LabelApp, port: int = 0, poll: float = 0.5,

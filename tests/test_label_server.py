@@ -1,0 +1,140 @@
+"""The labelling server refuses everything but its own page's well-formed answers (real HTTP
+requests on the loopback), and its journal never loses an acknowledged answer."""
+
+import http.client
+import json
+import re
+import threading
+
+import numpy as np
+import pytest
+
+from enquery.datasets.pool import write_pool
+from enquery.envs import evaluation_scenes
+from enquery.queries.dataset import read_queries, write_queries
+from enquery.queries.segments import segment_queries
+from enquery.rollouts import rollout
+from enquery.rollouts.scripted import GoToGoalController
+from enquery.teachers.human import Journal, LabelApp, make_server
+
+
+@pytest.fixture(scope="module")
+def queries(tmp_path_factory):
+    root = tmp_path_factory.mktemp("label-server")
+    pool = rollout(GoToGoalController(), evaluation_scenes(4, 2), max_steps=40)
+    write_queries(root / "q", write_pool(root / "pool", pool),
+                  segment_queries(pool, 4, 10, np.random.default_rng(0)), method="bl")
+    return read_queries(root / "q")
+
+
+@pytest.fixture
+def server(queries, tmp_path):
+    journal = Journal(tmp_path / "j.jsonl", "q@v0001", queries.version.content_hash)
+    srv = make_server(LabelApp(queries, journal), 0)
+    thread = threading.Thread(target=srv.serve_forever, daemon=True)
+    thread.start()
+    port = srv.server_address[1]
+    page = _request(port, "GET", "/")[1]
+    token = re.search(r'const TOKEN = "([^"]+)"', page).group(1)
+    yield port, token, journal
+    srv.shutdown()
+    srv.server_close()
+
+
+def _request(port, method, path, body=None, headers=None, host=None):
+    conn = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
+    conn.putrequest(method, path, skip_host=True, skip_accept_encoding=True)
+    conn.putheader("Host", host or f"127.0.0.1:{port}")
+    for k, v in (headers or {}).items():
+        conn.putheader(k, v)
+    data = body if isinstance(body, bytes) else (body or "").encode()
+    if method == "POST" and "Content-Length" not in (headers or {}):
+        conn.putheader("Content-Length", str(len(data)))
+    conn.endheaders(data if method == "POST" else None)
+    response = conn.getresponse()
+    text = response.read().decode()
+    conn.close()
+    return response.status, text
+
+
+def _post(port, token, body, **headers):
+    base = {"Content-Type": "application/json", "X-Enquery-Token": token}
+    return _request(port, "POST", "/api/answer", body, {**base, **headers})
+
+
+def test_the_page_answers_and_the_journal_records(server, queries):
+    port, token, journal = server
+    first = queries.pairs[0].query_id
+    status, text = _post(port, token, json.dumps({"query_id": first, "answer": "A"}))
+    assert status == 200 and json.loads(text)["answered"] == 1
+    assert journal.answers == {first: "A"}
+
+
+@pytest.mark.parametrize("headers,host", [
+    ({"Origin": "http://evil.example"}, None),           # another web site's page
+    ({}, "evil.example:80"),                             # DNS rebinding: a foreign Host
+    ({"X-Enquery-Token": "guess"}, None),                # no session token
+])
+def test_foreign_requests_are_refused(server, queries, headers, host):
+    port, token, journal = server
+    body = json.dumps({"query_id": queries.pairs[0].query_id, "answer": "A"})
+    status, _ = _request(port, "POST", "/api/answer", body,
+                         {"Content-Type": "application/json", "X-Enquery-Token": token,
+                          **headers}, host=host)
+    assert status == 403 and journal.answers == {}
+    assert _request(port, "GET", "/api/next", headers=headers, host=host)[0] == 403
+
+
+@pytest.mark.parametrize("body", [
+    '{"query_id": 1.9, "answer": "A"}', '{"query_id": true, "answer": "A"}',
+    '{"query_id": 99999, "answer": "A"}', '{"query_id": 0, "answer": "maybe"}',
+    '{"query_id": 0, "answer": "A", "extra": 1}', '{"query_id": Infinity, "answer": "A"}',
+    '[0, "A"]', 'null', '{"query_id": 0', '\xff\xfe',
+])
+def test_malformed_bodies_are_refused(server, body):
+    port, token, journal = server
+    status, text = _post(port, token, body.encode("latin-1"))
+    assert status == 400 and "error" in json.loads(text) and journal.answers == {}
+
+
+def test_wrong_type_oversize_and_missing_length_are_refused(server, queries):
+    port, token, journal = server
+    body = json.dumps({"query_id": queries.pairs[0].query_id, "answer": "A"})
+    assert _post(port, token, body, **{"Content-Type": "text/plain"})[0] == 415
+    assert _post(port, token, body, **{"Content-Length": "20000000"})[0] == 413  # not read
+    assert _post(port, token, body, **{"Content-Length": str(10**12)})[0] == 413
+    assert _post(port, token, body, **{"Content-Length": "-1"})[0] == 411
+    assert journal.answers == {}
+
+
+def test_a_second_answer_needs_replace(server, queries):
+    port, token, journal = server
+    q = queries.pairs[0].query_id
+    assert _post(port, token, json.dumps({"query_id": q, "answer": "A"}))[0] == 200
+    assert _post(port, token, json.dumps({"query_id": q, "answer": "B"}))[0] == 409
+    assert journal.answers[q] == "A"
+    assert _post(port, token, json.dumps({"query_id": q, "answer": "B", "replace": True}))[0] == 200
+    assert journal.answers[q] == "B" and journal.replaced == 1
+
+
+def test_torn_last_line_loses_no_earlier_answer(queries, tmp_path):
+    path = tmp_path / "j.jsonl"
+    h = queries.version.content_hash
+    journal = Journal(path, "q", h)
+    ids = [p.query_id for p in queries.pairs]
+    journal.record(ids[0], "A")
+    journal.record(ids[1], "B")
+    with path.open("a") as f:
+        f.write('{"query_id": %d, "ans' % ids[2])  # killed mid-write: never acknowledged
+    reopened = Journal(path, "q", h)
+    assert reopened.answers == {ids[0]: "A", ids[1]: "B"}
+    reopened.record(ids[2], "equal")  # lands on a clean line
+    again = Journal(path, "q", h)
+    assert again.answers == {ids[0]: "A", ids[1]: "B", ids[2]: "equal"}
+
+
+def test_journal_of_other_queries_is_refused(queries, tmp_path):
+    path = tmp_path / "j.jsonl"
+    Journal(path, "q", queries.version.content_hash).record(queries.pairs[0].query_id, "A")
+    with pytest.raises(ValueError, match="holds answers to q .*pass another --journal"):
+        Journal(path, "other@v0002", "f" * 64)
