@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -127,10 +128,22 @@ def atomic_folder(target: Path, kind: str | None = None) -> Iterator[Path]:
         raise
 
 
+def finite_json(value: Any) -> Any:
+    """``value`` with every non-finite float (NaN, inf) as None: standard JSON that any reader
+    parses (Python's json would write the non-standard ``NaN``)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: finite_json(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite_json(v) for v in value]
+    return value
+
+
 def write_checkpoint(target: Path, config: dict[str, Any], weights: dict[str, torch.Tensor],
                      card: str, extra_files: dict[str, bytes] | None = None) -> Path:
     """Write config.json + model.safetensors + README.md (+ extra files) atomically."""
-    config = {"format_version": FORMAT_VERSION, **config}
+    config = finite_json({"format_version": FORMAT_VERSION, **config})
     with atomic_folder(target, kind=config.get("kind")) as tmp:
         (tmp / CONFIG_FILE).write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
         save_file({k: v.detach().contiguous().cpu() for k, v in weights.items()},

@@ -91,6 +91,25 @@ def default(cls: type, name: str) -> Any:
     raise AttributeError(f"{cls.__name__} has no field {name!r} with a default")
 
 
+def number_list(text: str, option: str, kind: type = float, low: float = 0.0) -> list[Any]:
+    """``"0,0.05,0.1"`` -> numbers of ``kind``, each finite and >= ``low``, or an error naming
+    the option (before any work starts)."""
+    import math
+
+    values = []
+    for part in text.split(","):
+        try:
+            value = kind(part.strip())
+        except ValueError:
+            raise typer.BadParameter(f"{part.strip()!r} is not a {kind.__name__}",
+                                     param_hint=option) from None
+        if not math.isfinite(value) or value < low:
+            raise typer.BadParameter(f"{value} is out of range (finite, >= {low})",
+                                     param_hint=option)
+        values.append(value)
+    return values
+
+
 # Commands that take ``--section.field VALUE`` config overrides after their own options.
 OVERRIDABLE: dict[str, Any] = {"allow_extra_args": True, "ignore_unknown_options": True}
 

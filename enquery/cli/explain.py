@@ -24,10 +24,10 @@ def _scene(spec: str, config: object) -> object:
         except (ValueError, KeyError, TypeError) as exc:
             raise typer.BadParameter(f"{path}: not a valid scene ({exc})") from exc
     seed, _, index = spec.partition(":")
-    try:
-        return evaluation_scenes(int(seed), int(index or 0) + 1, config)[int(index or 0)]
-    except ValueError as exc:
-        raise typer.BadParameter(f"--scene {spec!r}: neither a scene file nor SEED:INDEX") from exc
+    if not (seed.isdigit() and (index.isdigit() or not index)):
+        raise typer.BadParameter(f"--scene {spec!r}: neither a scene file nor SEED:INDEX "
+                                 "(two integers >= 0)")
+    return evaluation_scenes(int(seed), int(index or 0) + 1, config)[int(index or 0)]
 
 
 @app.command()

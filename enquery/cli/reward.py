@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from enquery.cli.app import OVERRIDABLE, OVERWRITE_HELP, app, default
+from enquery.cli.app import OVERRIDABLE, OVERWRITE_HELP, app, default, number_list
 from enquery.cli.app import command_line as _command_line
 from enquery.reward.train import RewardTrainConfig
 
@@ -94,7 +94,7 @@ def query_efficiency_command(
                              {k.removeprefix("reward."): v for k, v in overrides.items()})
     labels = {"enq": str(enq or paths.DATASETS / "enq_labels_oracle"),
               "bl": str(bl or paths.DATASETS / "bl_labels_oracle")}
-    result = run_query_efficiency(labels, out, [int(c) for c in counts.split(",")], repeats,
+    result = run_query_efficiency(labels, out, number_list(counts, "--counts", int, 1), repeats,
                                   seed, workers or None, reward=reward)
     for row in result["summary"]:
         typer.echo(f"{row['method']:>3} on {row['test']:>3}  N_Q {row['n_queries']:>3}: "

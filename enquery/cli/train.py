@@ -10,7 +10,7 @@ import typer
 from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.ensemble.selection import SelectionConfig
 from enquery.agents.ensemble.train import EnsembleConfig
-from enquery.cli.app import OVERWRITE_HELP, app, default
+from enquery.cli.app import OVERWRITE_HELP, app, default, number_list
 from enquery.cli.app import command_line as _command_line
 from enquery.jobs.evaluate import EvaluateConfig
 from enquery.jobs.train_raw import TrainRawConfig
@@ -94,8 +94,9 @@ def ensemble_grid_command(
     from enquery import paths
     from enquery.experiments.ensemble_grid import run_grid
 
-    result = run_grid(paths.RAW_POLICY, paths.RAW_REPLAY_BUFFER, out,
-                      [float(k) for k in kappas.split(",")], [int(t) for t in steps.split(",")],
+    kappa_list = number_list(kappas, "--kappas", float, 0.0)
+    step_list = number_list(steps, "--steps", int, 1)
+    result = run_grid(paths.RAW_POLICY, paths.RAW_REPLAY_BUFFER, out, kappa_list, step_list,
                       seed=seed, eval_seed=eval_seed, eval_episodes=eval_episodes,
                       workers=workers or None,
                       ray_address=ray)

@@ -191,8 +191,19 @@ def _sample_obstacles(
     return obstacles
 
 
+MAX_SCENES = 100_000  # per call: a million-episode evaluation is a typo, not a plan
+
+
+def _check_count(seed: int, count: int) -> None:
+    if not 0 <= count <= MAX_SCENES:
+        raise InvalidInputError(f"{count} scenes asked; between 0 and {MAX_SCENES} at a time")
+    if seed < 0:
+        raise InvalidInputError(f"seed {seed}: seeds are integers >= 0")
+
+
 def sample_scenes(seed: int, count: int, config: EnvConfig) -> list[Scene]:
     """``count`` scenes from one seed; the same seed always gives the same list."""
+    _check_count(seed, count)
     rng = np.random.default_rng(seed)
     return [sample_scene(rng, config) for _ in range(count)]
 
@@ -201,6 +212,7 @@ def evaluation_scenes(seed: int, count: int = 100, config: EnvConfig | None = No
     """The fixed evaluation set for ``seed``: identical for every policy tested with it."""
     # Offset the seed stream so evaluation scenes never coincide with training draws of the
     # same integer seed.
+    _check_count(seed, count)
     rng = np.random.default_rng([seed, 0xE7A1])
     cfg = config or EnvConfig()
     return [sample_scene(rng, cfg) for _ in range(count)]

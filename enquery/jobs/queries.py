@@ -29,16 +29,22 @@ from enquery.rollouts.trajectory import Trajectory
 from enquery.teachers.simulated import make_teacher
 
 
+class QueryGenerationError(InvalidInputError):
+    """The policies do not produce the trajectories a query needs."""
+
+
 @dataclass(frozen=True)
 class EnsembleQueryConfig:
     """EnQ: every ensemble member from the same start; two usable trajectories per query."""
 
     queries: int = 200  # N_Q
     seed: int = 0
+    max_scenes_per_query: int = 20  # give up when the members rarely give two usable runs
 
     def __post_init__(self) -> None:
-        if self.queries < 1 or self.seed < 0:
-            raise InvalidInputError(f"queries must be >= 1 and seed >= 0: {self}")
+        if self.queries < 1 or self.seed < 0 or self.max_scenes_per_query < 1:
+            raise InvalidInputError(f"queries and max_scenes_per_query must be >= 1 and seed "
+                                    f">= 0: {self}")
 
 
 @dataclass(frozen=True)
@@ -65,15 +71,22 @@ def make_ensemble_queries(ensemble_dir: Path, cfg: EnsembleQueryConfig, out: Pat
                           command: str = "") -> tuple[Version, Version]:
     """EnQ: scenes from ``seed`` until ``count`` scenes gave a usable pair."""
     count, seed = cfg.queries, cfg.seed
-    check_dataset_target(out, QUERY_KIND)
-    check_dataset_target(pool_dir, POOL_KIND)
+    _check_targets(out, pool_dir)
     members, _ = load_ensemble(ensemble_dir)
     config = members[0].env_config
     rng = np.random.default_rng([seed, 0xE0])
     pool: list[Trajectory] = []
     pairs: list[QueryPair] = []
+    tried, budget = 0, cfg.max_scenes_per_query * count
     while len(pairs) < count:
-        scenes = [sample_scene(rng, config) for _ in range(max(8, count - len(pairs)))]
+        if tried >= budget:
+            raise QueryGenerationError(
+                f"{paths.shown(ensemble_dir)}: {tried} scenes gave only {len(pairs)} of {count} "
+                "queries (a query needs two members without collision or self-intersection); "
+                "the ensemble's members fail too often for EnQ queries")
+        scenes = [sample_scene(rng, config)
+                  for _ in range(min(max(8, count - len(pairs)), budget - tried))]
+        tried += len(scenes)
         chunk, chunk_pairs = ensemble_queries([m.act for m in members], scenes, config, rng)
         offset = len(pool)
         pool.extend(chunk)
@@ -86,6 +99,13 @@ def make_ensemble_queries(ensemble_dir: Path, cfg: EnsembleQueryConfig, out: Pat
                                         "env": config.to_dict()})
     return pool_version, write_queries(out, pool_version, pairs, method="enq", command=command,
                                        metadata={"seed": seed})
+
+
+def _check_targets(out: Path, pool_dir: Path) -> None:
+    if Path(out).resolve() == Path(pool_dir).resolve():
+        raise InvalidInputError(f"{out}: the query dataset and its pool need two folders")
+    check_dataset_target(out, QUERY_KIND)
+    check_dataset_target(pool_dir, POOL_KIND)
 
 
 def _queried_only(pool: list[Trajectory], pairs: list[QueryPair]
@@ -104,16 +124,15 @@ def make_segment_queries(policy_dir: Path, cfg: SegmentQueryConfig, out: Path, p
                          command: str = "") -> tuple[Version, Version]:
     """BL: ``episodes`` pi_raw trajectories on random scenes, ``count`` uniform segment pairs."""
     count, length, episodes, seed = cfg.queries, cfg.segment_length, cfg.episodes, cfg.seed
-    check_dataset_target(out, QUERY_KIND)
-    check_dataset_target(pool_dir, POOL_KIND)
+    _check_targets(out, pool_dir)
     policy = load_policy(policy_dir)
     rng = np.random.default_rng([seed, 0xB1])
     scenes = [sample_scene(rng, policy.env_config) for _ in range(episodes)]
     pool = rollout(policy.act, scenes, policy.env_config, policy_id="pi_raw")
+    pairs = segment_queries(pool, count, length, rng)  # before any write: no orphan pool
     pool_version = write_pool(pool_dir, pool, command=command,
                               metadata={"source": paths.shown(policy_dir), "seed": seed,
                                         "env": policy.env_config.to_dict()})
-    pairs = segment_queries(pool, count, length, rng)
     return pool_version, write_queries(out, pool_version, pairs, method="bl", command=command,
                                        metadata={"seed": seed, "segment_length": length})
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -30,7 +31,7 @@ DIAGNOSTIC_STATES = 20_000
 
 @dataclass(frozen=True)
 class RewardResult:
-    test_accuracy: float
+    test_accuracy: float | None  # None: no strict (0 or 1) test label to score
     test_pairs: int
     best_epoch: int | list[int]
     trained_on: dict[str, str]
@@ -91,11 +92,12 @@ def run_train_reward(preferences: str, out: Path, cfg: RewardTrainConfig | None 
               "content_hash": prefs.version.content_hash}
     model, history = train_reward_model(train, cfg, meta={"trained_on": source})
     result = evaluate(model, test) if test else {"loss": float("nan"), "accuracy": float("nan")}
+    accuracy = None if math.isnan(result["accuracy"]) else result["accuracy"]
     segments = [t for a, b, _ in train for t in (a, b)]
     obs, act, d_h, state_source = diagnostic_states(diagnostic_buffer, model.obs_dim, seed,
                                                     [t for a, b, _ in test or train for t in (a, b)])
     diagnostics = diagnose(model, obs, act, d_h, state_source, segments)
-    model.meta.update(test_accuracy=result["accuracy"], test_pairs=len(test),
+    model.meta.update(test_accuracy=accuracy, test_pairs=len(test),
                       diagnostics=diagnostics.to_dict())
     card = render_card(ModelCard(
         title="EnQuery reward model R_hat(s, a)", library="enquery",
@@ -104,7 +106,7 @@ def run_train_reward(preferences: str, out: Path, cfg: RewardTrainConfig | None 
                  "training states."),
         tags=["reward-model", "bradley-terry"],
         datasets=[f"{paths.shown(path)}@{prefs.version.name}"],
-        metrics={"test_accuracy": result["accuracy"]},
+        metrics={} if accuracy is None else {"test_accuracy": accuracy},
         metrics_dataset=(paths.shown(Path(test_preferences)) if test_preferences
                          else f"held-out {100 * test_fraction:.0f} %"),
         command=command,
@@ -117,7 +119,7 @@ def run_train_reward(preferences: str, out: Path, cfg: RewardTrainConfig | None 
             "Training history": "```json\n" + json.dumps(history, indent=1) + "\n```"},
     ))
     model.save(out, card)
-    return RewardResult(result["accuracy"], len(test), model.meta["best_epoch"], source,
+    return RewardResult(accuracy, len(test), model.meta["best_epoch"], source,
                         diagnostics.to_dict())
 
 

@@ -21,8 +21,9 @@ class StreamPlotConfig:
     lidar: str = "planar"  # "planar" (exact 2D, numpy) or "pybullet"
 
     def __post_init__(self) -> None:
-        if self.resolution < 0.05 or self.size < 1.0 or self.max_steps < 1:
-            raise InvalidInputError(f"resolution >= 0.05, size >= 1 and max_steps >= 1 needed: {self}")
+        if not (0.05 <= self.resolution <= self.size <= 100.0) or self.max_steps < 1:
+            raise InvalidInputError(f"0.05 <= resolution <= size <= 100 m and max_steps >= 1 "
+                                    f"needed: {self}")
         if self.lidar not in ("planar", "pybullet"):
             raise InvalidInputError(f"lidar must be 'planar' or 'pybullet', got {self.lidar!r}")
 

@@ -58,9 +58,10 @@ def write_report(run_dir: Path, cfg: PipelineConfig, names: list[str], summaries
         r = summaries.get(f"reward_{n}")
         if r is None:
             continue
-        tested = (f"test accuracy {r['test_accuracy']:.2f} on {r['test_pairs']} pairs of the other "
+        acc = "n/a" if r["test_accuracy"] is None else f"{r['test_accuracy']:.2f}"
+        tested = (f"test accuracy {acc} on {r['test_pairs']} pairs of the other "
                   "method's labels" if len(names) > 1 else
-                  f"held-out accuracy {r['test_accuracy']:.2f} on {r['test_pairs']} pairs")
+                  f"held-out accuracy {acc} on {r['test_pairs']} pairs")
         d = r.get("diagnostics")
         learnt = (f"; R_hat change v 0 -> max {d['speed_effect']:+.2f} std, Spearman with d_h "
                   f"{d['spearman_human_distance']:+.2f} (on {d['states']} buffer states)"

@@ -9,6 +9,7 @@ the training states; the statistics are part of the checkpoint.
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -161,9 +162,11 @@ class RewardModel:
             std = [float(v) for v in config["normalisation"]["std"]]
         except (KeyError, TypeError, ValueError) as exc:
             raise CheckpointError(f"{path / 'config.json'}: invalid reward-model config ({exc})") from exc
-        if len(mean) != members or len(std) != members or not all(s > 0 for s in std):
+        if (len(mean) != members or len(std) != members
+                or not all(math.isfinite(m) and math.isfinite(s) and s > 0
+                           for m, s in zip(mean, std, strict=True))):
             raise CheckpointError(f"{path / 'config.json'}: normalisation needs {members} "
-                                  "means and positive stds")
+                                  "finite means and finite positive stds")
         weights = read_weights(path)
         nets = [RewardNet(net_cfg) for _ in range(members)]
         expected = {f"member{k}.{n}": t for k, net in enumerate(nets)

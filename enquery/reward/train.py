@@ -133,6 +133,9 @@ def train_reward_model(pairs: Sequence[LabelledPair], config: RewardTrainConfig 
         with torch.no_grad():
             states = encode(train)
             raw = torch.cat([net(states.obs_a, states.act_a), net(states.obs_b, states.act_b)])
+        if not bool(torch.isfinite(raw).all()):
+            raise InvalidInputError(f"reward net {member} diverged (non-finite rewards); lower "
+                                    "the learning rate")
         nets.append(net)
         means.append(float(raw.mean()))
         stds.append(max(float(raw.std()) if raw.numel() > 1 else 1.0, 1e-8))

@@ -7,9 +7,12 @@ a_j = pi_j(s) on the same states held fixed.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
+
+from enquery.errors import InvalidInputError
 
 
 @dataclass(frozen=True)
@@ -18,6 +21,11 @@ class GMDRConfig:
     m_dist: float = 1.0 / 8.0
     b_dist: float = 1.0 / 4.0
     action_dim: int = 2
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.kappa) and self.kappa >= 0 and self.action_dim >= 1
+                and math.isfinite(self.m_dist) and math.isfinite(self.b_dist)):
+            raise InvalidInputError(f"kappa must be a finite number >= 0: {self}")
 
     @property
     def kappa_tilde(self) -> float:

@@ -61,9 +61,20 @@ def load_ensemble(folder: Path) -> tuple[list[LoadedPolicy], dict[str, Any]]:
     """All members; each must be a valid policy for the ensemble's observation size."""
     folder = Path(folder)
     config = read_config(folder, kind=ENSEMBLE_KIND)
-    env_config = EnvConfig.from_dict(config["env"])
+    where = folder / CONFIG_FILE
+    names = config.get("members")
+    if not isinstance(names, list) or len(names) < 2:
+        raise CheckpointError(f"{where}: 'members' must list at least two member folders")
+    try:
+        env_config = EnvConfig.from_dict(config["env"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"{where}: invalid 'env' ({exc})") from exc
     members = []
-    for name in config["members"]:
+    for name in names:
+        # Members live inside the ensemble's folder: a config cannot point the loader elsewhere.
+        if not (isinstance(name, str) and name and Path(name).name == name
+                and name not in (".", "..")):
+            raise CheckpointError(f"{where}: member {name!r} is not a sub-folder name of {folder}")
         member = load_policy(folder / name)
         if member.env_config.obs_dim != env_config.obs_dim:
             raise CheckpointError(

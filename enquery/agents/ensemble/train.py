@@ -22,6 +22,7 @@ from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.policy_io import LoadedPolicy
 from enquery.agents.threads import torch_threads
 from enquery.envs.social_nav import SocialNavEnv
+from enquery.errors import InvalidInputError
 
 
 @dataclass(frozen=True)
@@ -30,6 +31,11 @@ class EnsembleConfig:
     steps: int = 25_000  # T, environment steps per member
     seed: int = 0
     threads: int = 1
+
+    def __post_init__(self) -> None:
+        if self.members < 2 or self.steps < 1 or self.seed < 0 or self.threads < 1:
+            raise InvalidInputError(f"an ensemble needs members >= 2, steps >= 1, seed >= 0 and "
+                                    f"threads >= 1: {self}")
 
 
 class MemberBuffers:
