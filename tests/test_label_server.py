@@ -125,7 +125,7 @@ def test_torn_last_line_loses_no_earlier_answer(queries, tmp_path):
     journal.record(ids[0], "A")
     journal.record(ids[1], "B")
     with path.open("a") as f:
-        f.write('{"query_id": %d, "ans' % ids[2])  # killed mid-write: never acknowledged
+        f.write(f'{{"query_id": {ids[2]}, "ans')  # killed mid-write: never acknowledged
     reopened = Journal(path, "q", h)
     assert reopened.answers == {ids[0]: "A", ids[1]: "B"}
     reopened.record(ids[2], "equal")  # lands on a clean line
@@ -136,5 +136,5 @@ def test_torn_last_line_loses_no_earlier_answer(queries, tmp_path):
 def test_journal_of_other_queries_is_refused(queries, tmp_path):
     path = tmp_path / "j.jsonl"
     Journal(path, "q", queries.version.content_hash).record(queries.pairs[0].query_id, "A")
-    with pytest.raises(ValueError, match="holds answers to q .*pass another --journal"):
+    with pytest.raises(ValueError, match=r"holds answers to q .*pass another --journal"):
         Journal(path, "other@v0002", "f" * 64)

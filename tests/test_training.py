@@ -121,3 +121,61 @@ def test_policy_trained_a_few_hundred_steps_on_a_trivial_scene_improves():
     print(f"success before {before}, after 600 steps {after}")
     assert max(before) <= 0.1, before
     assert sum(a >= 0.9 for a in after) >= 4, after
+
+
+def _weights(folder):
+    from safetensors.torch import load_file
+
+    return {k: v.numpy().tobytes() for k, v in sorted(load_file(str(folder)).items())}
+
+
+EXACT_TD3 = TD3Config(buffer_size=2000, learning_starts=64, batch_size=32, train_freq=32)
+EXACT_CFG = TrainRawConfig(steps=384, eval_every=96, eval_episodes=2)
+
+
+@pytest.mark.slow
+def test_resumed_training_equals_an_uninterrupted_run(tmp_path):
+    whole, parts = tmp_path / "whole", tmp_path / "parts"
+    train_raw(whole, EXACT_CFG, SHAPED, EXACT_TD3)
+    train_raw(parts, dataclasses.replace(EXACT_CFG, steps=160), SHAPED, EXACT_TD3)
+    train_raw(parts, EXACT_CFG, SHAPED, EXACT_TD3, resume=True)
+    assert _weights(parts / "state" / "policy.safetensors") == \
+        _weights(whole / "state" / "policy.safetensors")
+    a, _ = read_replay_buffer(whole / "replay_buffer.parquet")
+    b, _ = read_replay_buffer(parts / "replay_buffer.parquet")
+    assert all(np.array_equal(a[k], b[k]) for k in a) and len(a["reward"]) == 384
+    with pytest.raises(ValueError, match="beyond --steps 100"):
+        train_raw(parts, dataclasses.replace(EXACT_CFG, steps=100), SHAPED, EXACT_TD3, resume=True)
+
+
+@pytest.mark.slow
+def test_killed_and_resumed_training_equals_an_uninterrupted_run(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    whole, killed = tmp_path / "whole", tmp_path / "killed"
+    train_raw(whole, EXACT_CFG, SHAPED, EXACT_TD3)
+    script = (
+        "import dataclasses\n"
+        "from pathlib import Path\n"
+        "from enquery.agents.td3 import TD3Config\n"
+        "from enquery.envs import EnvConfig, RewardConfig\n"
+        "from enquery.jobs.train_raw import TrainRawConfig, train_raw\n"
+        "env = dataclasses.replace(EnvConfig(), rewards=RewardConfig(progress_shaping=1.0))\n"
+        f"train_raw(Path({str(killed)!r}), {EXACT_CFG!r}, env, {EXACT_TD3!r})\n")
+    proc = subprocess.Popen([sys.executable, "-c", script])
+    deadline = time.time() + 120
+    while not (killed / "state" / "progress.json").is_file() and time.time() < deadline:
+        time.sleep(0.01)
+    os.kill(proc.pid, signal.SIGKILL)  # after the first saved state, somewhere in the second chunk
+    proc.wait()
+    progress = json.loads((killed / "state" / "progress.json").read_text())
+    assert progress["num_timesteps"] < EXACT_CFG.steps  # killed before the end
+    train_raw(killed, EXACT_CFG, SHAPED, EXACT_TD3, resume=True)
+    assert _weights(killed / "state" / "policy.safetensors") == \
+        _weights(whole / "state" / "policy.safetensors")
+    with (killed / "learning_curve.csv").open() as f:
+        assert [int(r["steps"]) for r in csv.DictReader(f)] == [96, 192, 288, 384]

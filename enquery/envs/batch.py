@@ -99,6 +99,24 @@ class NavBatch:
         self._observe(np.arange(b))
         return self.obs.copy()
 
+    # -- mid-episode state (exact resume of training) ---------------------------------------
+    STATE = ("x", "y", "heading", "steps", "active", "path", "obs")
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """Everything ``step`` changes; with the scenes it restores the batch exactly."""
+        return {k: np.array(getattr(self, k), copy=True) for k in self.STATE}
+
+    def restore(self, scenes: Sequence[Scene], state: dict[str, np.ndarray]) -> None:
+        """Place the robots of ``scenes`` where ``snapshot`` found them."""
+        self.reset(scenes)
+        for k in self.STATE:
+            current = getattr(self, k)
+            value = np.asarray(state[k], dtype=current.dtype)
+            if value.shape != current.shape:
+                raise InvalidInputError(f"state {k!r} has shape {value.shape}, the batch needs "
+                                        f"{current.shape}")
+            setattr(self, k, value.copy())
+
     # -- sensing ----------------------------------------------------------------------------
     def goal_distance(self) -> np.ndarray:
         return np.hypot(self.goal[:, 0] - self.x, self.goal[:, 1] - self.y)

@@ -114,5 +114,19 @@ class SocialNavEnv(gym.Env[np.ndarray, np.ndarray]):
         row["pose"] = (float(b.x[0]), float(b.y[0]), float(b.heading[0]))
         return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), row
 
+    def snapshot(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        """The episode in progress: (scene and RNG state as JSON, the robot's arrays); with
+        ``restore`` a training run continues exactly where it was saved."""
+        if self.scene is None:
+            raise RuntimeError("call reset() before snapshot()")
+        record = {"scene": self.scene.to_dict(), "rng": self.np_random.bit_generator.state}
+        return record, self._batch.snapshot()
+
+    def restore(self, record: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
+        scene = Scene.from_dict(record["scene"])
+        self._batch.restore([scene], arrays)
+        self.scene = scene
+        self.np_random.bit_generator.state = record["rng"]
+
     def close(self) -> None:
         self._batch.close()

@@ -1,8 +1,13 @@
 """Training of the raw policy pi_raw: SB3 TD3, periodic batched evaluation, resumable state.
 
-A run folder holds ``state/`` (the resumable training state, rewritten at every evaluation),
-``learning_curve.csv`` and ``.png``, ``policy/`` (the checkpoint of the best validation
-evaluation, with its card) and ``replay_buffer.parquet`` (written at the end).
+A run folder holds ``state/`` (the resumable training state, rewritten after every
+evaluation), ``learning_curve.csv`` and ``.png``, ``policy/`` (the checkpoint of the best
+validation evaluation, with its card) and ``replay_buffer.parquet`` (written at the end).
+
+Training runs as ``model.learn`` chunks that end after each evaluation point; the state is
+saved between chunks, where every transition is stored and every update done, so a killed
+run resumed with ``--resume`` ends with the same weights as an uninterrupted one (same thread
+count). Evaluations happen inside the chunk at exact multiples of ``eval_every``.
 """
 
 from __future__ import annotations
@@ -132,7 +137,6 @@ class _Trainer(BaseCallback):
             self.run.update(best_step=self.num_timesteps, best_success_rate=result.success_rate,
                             steps=self.num_timesteps)
             self.save_policy()
-        save_training_state(model, self.out / "state", {"run": self.run})
 
     def save_policy(self, evaluation: dict[str, Any] | None = None) -> None:
         model = self.model
@@ -141,6 +145,17 @@ class _Trainer(BaseCallback):
         save_policy(model, self.out / "policy", self.env_cfg, self.td3_cfg,
                     raw_policy_card(self.run, self.env_cfg, self.td3_cfg, evaluation),
                     meta={"run": self.run}, extra_files={"learning_curve.png": curve})
+
+
+def _drop_curve_rows_after(path: Path, steps: int) -> None:
+    """Forget evaluations a killed run made after its last saved state (they are redone)."""
+    if not path.is_file():
+        return
+    rows = list(csv.reader(path.open(newline="")))
+    kept = rows[:1] + [r for r in rows[1:] if r and int(r[0]) <= steps]
+    if len(kept) != len(rows):
+        with path.open("w", newline="") as f:
+            csv.writer(f).writerows(kept)
 
 
 def _without_steps(settings: dict[str, Any]) -> dict[str, Any]:
@@ -170,6 +185,11 @@ def train_raw(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg: TD3Co
             raise InvalidInputError(f"{out / 'settings.json'}: the run was started with other settings; "
                              "resume with the same arguments or use a new --out")
         run = load_training_state(model, state)["run"]
+        if model.num_timesteps > cfg.steps:
+            raise InvalidInputError(f"{out / 'state'}: the run is at {model.num_timesteps} steps, "
+                                    f"beyond --steps {cfg.steps}; resume with --steps >= "
+                                    f"{model.num_timesteps}")
+        _drop_curve_rows_after(out / "learning_curve.csv", model.num_timesteps)
     else:
         (out / "settings.json").write_text(json.dumps(settings, indent=2))
         with (out / "learning_curve.csv").open("w", newline="") as f:
@@ -179,9 +199,14 @@ def train_raw(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg: TD3Co
     bar = tqdm(total=cfg.steps, initial=model.num_timesteps, desc="train-raw", mininterval=2)
     with torch_threads(cfg.threads), bar:
         trainer = _Trainer(out, cfg, env_cfg, td3_cfg, bar, run)
-        if remaining > 0:
-            model.learn(remaining, callback=trainer, reset_num_timesteps=False)
-        if model.num_timesteps % cfg.eval_every:
+        if remaining <= 0:
+            bar.write(f"{out}: already trained for {model.num_timesteps} steps; nothing to do")
+        while model.num_timesteps < cfg.steps:
+            t = model.num_timesteps
+            target = min(cfg.steps, (t // cfg.eval_every + 1) * cfg.eval_every)
+            model.learn(target - t, callback=trainer, reset_num_timesteps=False)
+            save_training_state(model, state, {"run": run})
+        if remaining > 0 and model.num_timesteps % cfg.eval_every:
             trainer.evaluate()
     buf = model.replay_buffer
     assert buf is not None
