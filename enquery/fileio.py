@@ -29,3 +29,21 @@ def atomic_write(path: Path, data: str | bytes) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_bytes(data.encode() if isinstance(data, str) else data)
     return Path(path)
+
+
+def unwritable(target: Path) -> str | None:
+    """Why ``target`` (a file or folder to create or replace) cannot be written, or None.
+
+    Checked before the work starts, so a long job does not fail at its last step: the nearest
+    existing folder on the way must be a writable folder (a file there is an error too)."""
+    target = Path(target).absolute()
+    for folder in (target, *target.parents):
+        if folder.exists():
+            if folder != target and not folder.is_dir():
+                return f"{target}: cannot be created, {folder} is a file"
+            where = folder if folder.is_dir() else folder.parent
+            if not os.access(where, os.W_OK | os.X_OK):
+                return f"{target}: {where} is not writable"
+            return None
+    return None
+

@@ -17,6 +17,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from enquery.errors import InvalidInputError
+from enquery.fileio import unwritable
 
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
@@ -64,7 +65,11 @@ def _is_empty_dir(folder: Path) -> bool:
 
 def _refuse_foreign(folder: Path, kind: str, what_for: str) -> bool:
     """True when ``folder`` holds an artefact of ``kind``; False when it is missing or empty;
-    otherwise (a file, a user's folder, another kind) an error naming it."""
+    otherwise (a file, a user's folder, another kind, a place that cannot be written) an
+    error naming it."""
+    problem = unwritable(folder)
+    if problem:
+        raise CheckpointError(problem)
     if not folder.exists() or _is_empty_dir(folder):
         return False
     if not folder.is_dir():

@@ -8,7 +8,7 @@ from pathlib import Path
 import typer
 
 from enquery.align.trainer import AlignConfig
-from enquery.cli.app import OVERRIDABLE, OVERWRITE_HELP, app, command_line, default
+from enquery.cli.app import MAX_EPISODES, OVERRIDABLE, OVERWRITE_HELP, app, command_line, default
 from enquery.experiments.alignment_table import TableConfig
 from enquery.jobs.evaluate import EvaluateConfig
 
@@ -27,9 +27,9 @@ def align(
     normalisation: str = typer.Option(default(AlignConfig, "normalisation"),
                                       help="R_hat normalised over the 'buffer' or its "
                                            "'preferences' states."),
-    val_episodes: int = typer.Option(default(AlignConfig, "val_episodes"), min=1,
+    val_episodes: int = typer.Option(default(AlignConfig, "val_episodes"), min=1, max=MAX_EPISODES,
                                      help="Validation scenes for the epoch choice."),
-    eval_episodes: int = typer.Option(default(EvaluateConfig, "episodes"), min=1),
+    eval_episodes: int = typer.Option(default(EvaluateConfig, "episodes"), min=1, max=MAX_EPISODES),
     eval_seed: int = typer.Option(default(EvaluateConfig, "seed"), min=0),
     seed: int = typer.Option(default(AlignConfig, "seed"), min=0),
     step_cost_quantile: float | None = typer.Option(

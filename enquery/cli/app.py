@@ -6,6 +6,7 @@ import dataclasses
 import os
 import shlex
 import sys
+from pathlib import Path
 from typing import Any
 
 import typer
@@ -13,6 +14,7 @@ from typer.core import TyperGroup
 from typer.exceptions import TyperException
 
 DEBUG_ENV = "ENQUERY_DEBUG"
+MAX_EPISODES = 100_000  # = enquery.envs.scene.MAX_SCENES, stated here for the help text
 
 
 def _user_message(exc: BaseException) -> str | None:
@@ -108,6 +110,15 @@ def number_list(text: str, option: str, kind: type = float, low: float = 0.0) ->
                                      param_hint=option)
         values.append(value)
     return values
+
+
+def check_json_out(path: Path | None) -> None:
+    """Refuse a ``--json`` file that cannot be written, before the work."""
+    from enquery.fileio import unwritable
+
+    problem = unwritable(path) if path is not None else None
+    if problem:
+        raise typer.BadParameter(problem, param_hint="--json")
 
 
 # Commands that take ``--section.field VALUE`` config overrides after their own options.

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from enquery.cli.app import app, default
+from enquery.cli.app import MAX_EPISODES, app, default
 from enquery.cli.app import command_line as _command_line
 from enquery.jobs.queries import EnsembleQueryConfig, LabelConfig, SegmentQueryConfig
 
@@ -114,7 +114,7 @@ def query_segments(
     policy: Path = typer.Option(None, help="pi_raw checkpoint (default: the shipped one)."),
     queries: int = typer.Option(default(SegmentQueryConfig, "queries"), min=1),
     segment_length: int = typer.Option(default(SegmentQueryConfig, "segment_length"), min=1),
-    episodes: int = typer.Option(default(SegmentQueryConfig, "episodes"), min=1,
+    episodes: int = typer.Option(default(SegmentQueryConfig, "episodes"), min=1, max=MAX_EPISODES,
                                  help="pi_raw trajectories in the pool."),
     seed: int = typer.Option(default(SegmentQueryConfig, "seed"), min=0),
     out: Path = typer.Option(..., help="Query dataset folder."),

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from enquery.cli.app import app, default
+from enquery.cli.app import MAX_EPISODES, app, default
 from enquery.jobs.evaluate import EvaluateConfig
 from enquery.jobs.streamplot import StreamPlotConfig
 
@@ -63,7 +63,7 @@ def record(
     source: str = typer.Argument(..., help="Policy or ensemble folder, or DATASET[@vNNNN] "
                                            "(trajectory pool, query pairs or labels)."),
     out: Path = typer.Option(Path("recording.rrd"), help="The .rrd file to write."),
-    episodes: int = typer.Option(10, min=1, help="Episodes (or query pairs) to record."),
+    episodes: int = typer.Option(10, min=1, max=MAX_EPISODES, help="Episodes (or query pairs) to record."),
     seed: int = typer.Option(default(EvaluateConfig, "seed"), min=0,
                              help="Evaluation scenes for policy rollouts."),
     reward_model: Path = typer.Option(None, "--reward-model", help="Also log R_hat per step."),

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from enquery.cli.app import OVERRIDABLE, OVERWRITE_HELP, app, default, number_list
+from enquery.cli.app import OVERRIDABLE, OVERWRITE_HELP, app, check_json_out, default, number_list
 from enquery.cli.app import command_line as _command_line
 from enquery.reward.train import RewardTrainConfig
 
@@ -53,13 +53,15 @@ def score(
     json_out: Path | None = typer.Option(None, "--json", help="Write per-step rewards here."),
 ) -> None:
     """Per-step rewards and per-episode returns of a trajectory pool under a reward model."""
+    from enquery.fileio import atomic_write
     from enquery.jobs.reward import run_score
+
+    check_json_out(json_out)
 
     report = run_score(reward_model, trajectories)
     text = json.dumps(report)
     if json_out is not None:
-        json_out.parent.mkdir(parents=True, exist_ok=True)
-        json_out.write_text(text + "\n")
+        atomic_write(json_out, text + "\n")
     returns = [e["return"] for e in report["episodes"]]
     typer.echo(f"{len(returns)} episodes, mean return {sum(returns) / len(returns):.3f}")
 

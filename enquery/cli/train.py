@@ -10,7 +10,7 @@ import typer
 from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.ensemble.selection import SelectionConfig
 from enquery.agents.ensemble.train import EnsembleConfig
-from enquery.cli.app import OVERWRITE_HELP, app, default, number_list
+from enquery.cli.app import MAX_EPISODES, OVERWRITE_HELP, app, check_json_out, default, number_list
 from enquery.cli.app import command_line as _command_line
 from enquery.jobs.evaluate import EvaluateConfig
 from enquery.jobs.train_raw import TrainRawConfig
@@ -28,7 +28,7 @@ def train_raw_command(
         "reward; 1 = the shipped pi_raw's setting)."),
     eval_every: int = typer.Option(default(TrainRawConfig, "eval_every"), min=1,
                                    help="Evaluate and checkpoint every N steps."),
-    eval_episodes: int = typer.Option(default(TrainRawConfig, "eval_episodes"), min=1,
+    eval_episodes: int = typer.Option(default(TrainRawConfig, "eval_episodes"), min=1, max=MAX_EPISODES,
                                       help="Validation scenes per evaluation."),
     threads: int = typer.Option(default(TrainRawConfig, "threads"), min=1, help="torch threads."),
     overwrite: bool = typer.Option(False, help="Start an existing run in --out again from step 0."),
@@ -60,7 +60,7 @@ def train_ensemble_command(
     seed: int = typer.Option(default(EnsembleConfig, "seed"), min=0),
     eval_seed: int = typer.Option(default(EvaluateConfig, "seed"),
                                   help="Seed of the evaluation scenes for the card."),
-    eval_episodes: int = typer.Option(default(EvaluateConfig, "episodes"), min=1),
+    eval_episodes: int = typer.Option(default(EvaluateConfig, "episodes"), min=1, max=MAX_EPISODES),
     select_every: int = typer.Option(
         default(SelectionConfig, "every"), min=0,
         help="Validate every N steps; each member keeps its best (0 = off)."),
@@ -86,7 +86,7 @@ def ensemble_grid_command(
     seed: int = typer.Option(0, min=0),
     eval_seed: int = typer.Option(1000, help="Validation scenes (the grid picks kappa and T, "
                                   "so not the reported seed 2026)."),
-    eval_episodes: int = typer.Option(50, min=1),
+    eval_episodes: int = typer.Option(50, min=1, max=MAX_EPISODES),
     workers: int = typer.Option(0, help="Processes (0 = one per core)."),
     ray: str = typer.Option(None, help="Ray cluster address (needs the 'ray' extra)."),
 ) -> None:
@@ -108,7 +108,7 @@ def ensemble_grid_command(
 @app.command()
 def evaluate(
     policy: Path = typer.Argument(..., help="Policy checkpoint folder."),
-    episodes: int = typer.Option(default(EvaluateConfig, "episodes"), min=1,
+    episodes: int = typer.Option(default(EvaluateConfig, "episodes"), min=1, max=MAX_EPISODES,
                                  help="Number of evaluation scenes."),
     seed: int = typer.Option(default(EvaluateConfig, "seed"), min=0,
                              help="Seed of the evaluation scene set."),
@@ -118,7 +118,10 @@ def evaluate(
     """Evaluate a deterministic policy (or every member of an ensemble, with its action
     diversity) on the scenes of --seed."""
     from enquery.agents.ensemble.io import is_ensemble
+    from enquery.fileio import atomic_write
     from enquery.jobs.evaluate import evaluate_checkpoint
+
+    check_json_out(json_out)
 
     report = evaluate_checkpoint(policy, EvaluateConfig(seed=seed, episodes=episodes))
     if card and not is_ensemble(policy):
@@ -128,6 +131,5 @@ def evaluate(
         rewrite_raw_card(policy, load_policy(policy), report)
     text = json.dumps(report, indent=2)
     if json_out is not None:
-        json_out.parent.mkdir(parents=True, exist_ok=True)
-        json_out.write_text(text + "\n")
+        atomic_write(json_out, text + "\n")
     typer.echo(text)

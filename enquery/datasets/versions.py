@@ -31,7 +31,7 @@ from typing import Any
 
 from enquery import __version__
 from enquery.datasets.replay_buffer import DatasetError
-from enquery.fileio import atomic_write
+from enquery.fileio import atomic_write, unwritable
 
 MANIFEST = "manifest.json"
 LATEST = "LATEST"
@@ -265,6 +265,9 @@ def check_dataset_target(root: Path, kind: str) -> None:
     """A new version of ``kind`` may go only into a new or empty folder or a dataset of the same
     kind: a user's folder, or a dataset of another kind, is refused (and left as it is)."""
     root = Path(root)
+    problem = unwritable(root)
+    if problem:
+        raise DatasetError(problem)
     if not root.exists() or (root.is_dir() and not any(root.iterdir())):
         return
     if not root.is_dir():

@@ -43,6 +43,12 @@ class TableConfig:
     eval_episodes: int = 100
     seed: int = 0
 
+    def __post_init__(self) -> None:
+        if (not self.queries or min(self.queries) < 1 or self.repeats < 1
+                or self.runs_per_task < 1 or self.eval_episodes < 1 or self.seed < 0):
+            raise InvalidInputError(f"queries, repeats, runs_per_task and eval_episodes must be "
+                                    f">= 1 and seed >= 0: {self}")
+
 
 def configurations(cfg: TableConfig) -> list[tuple[str, int]]:
     return [(m, n) for m in cfg.methods for n in cfg.queries]
@@ -105,11 +111,15 @@ def published_labels(datasets_root: Path) -> dict[str, str]:
     return {m: str(datasets_root / name) for m, name in METHODS.items()}
 
 
-def _label_inputs(spec: str) -> tuple[Path, ...]:
+def _label_inputs(spec: str, most: int) -> tuple[Path, ...]:
+    """The folders a method's cells depend on; its labels must hold ``most`` pairs."""
     from enquery.datasets.versions import parse_ref
     from enquery.queries.dataset import read_labels
 
     prefs = read_labels(*parse_ref(spec))
+    if len(prefs.preferences) < most:
+        raise InvalidInputError(f"{prefs.version.path}: {len(prefs.preferences)} labels, the "
+                                f"table asks for N_Q = {most}")
     return (prefs.version.path, prefs.queries.version.path, prefs.queries.pool_version.path)
 
 
@@ -121,10 +131,14 @@ def run_table(out: Path, cfg: TableConfig, raw_dir: Path, buffer: str, labels: d
     from enquery.align.relabel import resolve_buffer
     from enquery.experiments.parallel import run_tasks
 
+    unknown = sorted(set(cfg.methods) - set(METHODS))
+    if unknown:
+        raise InvalidInputError(f"table methods {unknown} unknown; choose from {sorted(METHODS)}")
+    label_inputs = {m: _label_inputs(labels[m], max(cfg.queries)) for m in cfg.methods}
+    buffer_file = resolve_buffer(buffer)[0]
     out = claim_run_folder(Path(out), "alignment-table")
     runner = StageRunner(out, markers="cells")
     cfg_dict = asdict(cfg)
-    buffer_file = resolve_buffer(buffer)[0]
     stages: dict[str, tuple[Stage, str]] = {}
     tasks: dict[Any, tuple[Any, ...]] = {}
 
@@ -138,10 +152,6 @@ def run_table(out: Path, cfg: TableConfig, raw_dir: Path, buffer: str, labels: d
 
     plan("RAW", {"eval_seed": cfg.eval_seed, "eval_episodes": cfg.eval_episodes}, (raw_dir,),
          (str(raw_dir), cfg_dict))
-    unknown = sorted(set(cfg.methods) - set(METHODS))
-    if unknown:
-        raise InvalidInputError(f"table methods {unknown} unknown; choose from {sorted(METHODS)}")
-    label_inputs = {m: _label_inputs(labels[m]) for m in cfg.methods}
     for method, n in configurations(cfg):
         for start in range(0, cfg.repeats, cfg.runs_per_task):
             repeats = list(range(start, min(start + cfg.runs_per_task, cfg.repeats)))

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from enquery.configuration import from_dict
+from enquery.errors import InvalidInputError
 from enquery.queries.dataset import read_labels
 from enquery.reward.train import LabelledPair, RewardTrainConfig, evaluate, train_reward_model
 
@@ -75,6 +76,11 @@ def run_query_efficiency(labels: dict[str, str], out: Path, counts: list[int], r
 
     from enquery.checkpoints.folder import claim_run_folder
 
+    data = _load(labels, seed)  # bad label datasets are refused before any work
+    for m, (train_pool, _) in data.items():
+        if max(counts) > len(train_pool):
+            raise InvalidInputError(f"{labels[m]}: {len(train_pool)} training pairs, fewer than "
+                                    f"N_Q = {max(counts)}")
     out = claim_run_folder(Path(out), "query-efficiency")
     jobs = [(m, n, r, seed) for m in labels for n in counts for r in range(repeats)]
     rows = []
@@ -84,7 +90,6 @@ def run_query_efficiency(labels: dict[str, str], out: Path, counts: list[int], r
                              ) as pool:
         for row in tqdm(pool.map(_cell, jobs), total=len(jobs), desc="reward models"):
             rows.append(row)
-    data = _load(labels, seed)
     result = {"labels": labels, "counts": counts, "repeats": repeats, "seed": seed,
               "reward": asdict(reward or RewardTrainConfig()),
               "test_sizes": {m: len(t) for m, (_, t) in data.items()},

@@ -43,6 +43,11 @@ def run_pipeline(run_dir: Path, cfg: PipelineConfig, preferences: str | None = N
                  from_scratch: bool = False, stop_after: str | None = None,
                  progress: bool = True) -> dict[str, Any]:
     run_dir = Path(run_dir)
+    if preferences:  # a bad label dataset is refused before the run folder is made
+        from enquery.datasets.versions import parse_ref
+        from enquery.queries.dataset import read_labels
+
+        read_labels(*parse_ref(preferences))
     _claim(run_dir)
     atomic_write(run_dir / "config.json", to_json(cfg))
     atomic_write(run_dir / "pipeline.json", json.dumps(

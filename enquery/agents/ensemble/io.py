@@ -53,7 +53,7 @@ def is_ensemble(folder: Path) -> bool:
     path = Path(folder) / CONFIG_FILE
     try:
         return json.loads(path.read_text()).get("kind") == ENSEMBLE_KIND
-    except (OSError, json.JSONDecodeError, AttributeError):
+    except (OSError, ValueError, AttributeError):  # ValueError: not JSON, not UTF-8
         return False
 
 
