@@ -1,0 +1,85 @@
+"""SIGKILL a writing command at several points of its run: what was there stays readable, and
+the target is either the old artefact or the complete new one, never a half-written one."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from enquery.datasets.pool import write_pool
+from enquery.datasets.versions import dataset_problems, version_names
+from enquery.envs import evaluation_scenes
+from enquery.queries.dataset import read_labels, read_queries, write_labels, write_queries
+from enquery.queries.segments import segment_queries
+from enquery.reward.model import RewardModel
+from enquery.rollouts import rollout
+from enquery.rollouts.scripted import GoToGoalController
+
+pytestmark = pytest.mark.slow
+KILL_POINTS = 4
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("faults")
+    pool = rollout(GoToGoalController(), evaluation_scenes(7, 3), max_steps=50)
+    write_queries(root / "q", write_pool(root / "pool", pool),
+                  segment_queries(pool, 8, 20, np.random.default_rng(0)), method="bl")
+    write_labels(root / "labels", read_queries(root / "q"), {i: float(i % 2) for i in range(8)},
+                 teacher="oracle")
+    return root
+
+
+def _enquery(*args: str) -> list[str]:
+    return [sys.executable, "-m", "enquery.cli", *args]
+
+
+def _kill_at_points(command: list[str], check) -> int:
+    """Run ``command`` once to time it, then kill it at KILL_POINTS points spread over that
+    time; ``check()`` after each. Returns how many kills landed before the command ended."""
+    t0 = time.perf_counter()
+    subprocess.run(command, check=True, capture_output=True)
+    duration = time.perf_counter() - t0
+    check()
+    landed = 0
+    for k in range(KILL_POINTS):
+        proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(duration * (k + 0.5) / KILL_POINTS)
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGKILL)
+            landed += 1
+        proc.wait()
+        check()
+    return landed
+
+
+def test_killed_train_reward_keeps_a_loadable_model(data, tmp_path):
+    out = tmp_path / "rm"
+    command = _enquery("train-reward", "--preferences", str(data / "labels"), "--out", str(out),
+                       "--steps", "200", "--overwrite")
+
+    def check() -> None:
+        model = RewardModel.load(out)  # the old model or the new one, complete
+        assert np.isfinite(model.rewards(np.zeros((2, model.obs_dim)), np.zeros((2, 2)))).all()
+
+    assert _kill_at_points(command, check) >= KILL_POINTS // 2
+
+
+def test_killed_label_keeps_every_version(data, tmp_path):
+    out = tmp_path / "labels"
+    command = _enquery("label", "--queries", str(data / "q"), "--out", str(out))
+
+    def check() -> None:
+        assert dataset_problems(out) == []
+        for name in version_names(out):
+            assert len(read_labels(out, name).preferences) == 8
+
+    assert _kill_at_points(command, check) >= KILL_POINTS // 2
+    assert dataset_problems(data / "labels") == []  # the inputs were only read
