@@ -17,7 +17,7 @@ import torch
 from tqdm import tqdm
 
 from enquery.agents.ensemble.batched_nets import StateDict
-from enquery.agents.ensemble.ensemble_td3 import EnsembleTD3
+from enquery.agents.ensemble.ensemble_td3 import OPTIMIZERS, PRECISIONS, EnsembleTD3
 from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.ensemble.selection import member_policy
 from enquery.agents.policy_io import LoadedPolicy
@@ -67,6 +67,9 @@ class AlignConfig:
     # RAW's validation SR (uses no oracle knowledge; a lingering epoch fails the SR floor).
     epoch_rule: str = "reward"
     sr_floor: float = 0.9
+    # Speed (enquery.agents.ensemble.ensemble_td3): "bf16" matrix products, a fused Adam.
+    precision: str = "fp32"
+    optimizer: str = "adam"
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.lam <= 1.0:
@@ -77,6 +80,9 @@ class AlignConfig:
             raise InvalidInputError(f"epoch_rule must be one of {EPOCH_RULES}, got {self.epoch_rule!r}")
         if self.bc_alpha < 0 or not 0.0 <= self.sr_floor <= 1.0:
             raise InvalidInputError(f"bc_alpha must be >= 0 and sr_floor in [0, 1]: {self}")
+        if self.precision not in PRECISIONS or self.optimizer not in OPTIMIZERS:
+            raise InvalidInputError(f"precision must be one of {PRECISIONS}, optimizer one of "
+                                    f"{OPTIMIZERS}: {self}")
         if self.step_cost_quantile is not None and not 0.0 <= self.step_cost_quantile <= 1.0:
             raise InvalidInputError(f"step_cost_quantile must lie in [0, 1]: {self.step_cost_quantile}")
 
@@ -112,7 +118,8 @@ def _align(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig, progre
     env_cfg, td3 = raw.env_config, raw.td3_config
     k = buffer.runs
     ens = EnsembleTD3(k, env_cfg.obs_dim, env_cfg.polar_dim, td3, GMDRConfig(kappa=0.0),
-                      env_cfg.distance_scale, bc_alpha=cfg.bc_alpha)
+                      env_cfg.distance_scale, bc_alpha=cfg.bc_alpha, precision=cfg.precision,
+                      optimizer=cfg.optimizer)
     ens.load_members([dict(raw.model.policy.state_dict())] * k)
     nav = NavBatch(env_cfg)
     raw_success = None

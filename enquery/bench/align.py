@@ -1,11 +1,13 @@
 """Alignment update throughput against SB3's own ``TD3.train`` on the same relabelled buffer.
 
-    python -m enquery.bench.align [--updates 300] [--runs 10] [--threads 1]
+    python -m enquery.bench.align [--updates 300] [--runs 10] [--threads 1,2]
 
 SB3: pi_raw loaded into a TD3 whose ReplayBuffer holds pi_raw's relabelled transitions,
-``model.train(gradient_steps=N, batch_size=128)``. Ours: :func:`align_policies`' update loop
-(sampling included) for one run, and for ``--runs`` alignment runs batched in one process.
-Prints updates/s per alignment run and the ratios.
+``model.train(gradient_steps=N, batch_size=128)``. Ours: :class:`EnsembleTD3`'s update loop
+(sampling included) for one run and for ``--runs`` alignment runs stacked in one process, in
+each precision / optimiser variant. Per thread count it prints run-updates/s, the ratio to SB3
+measured in the same run, and the achieved GFLOP/s (counted by ``torch.utils.flop_counter``)
+next to the machine's matmul peak measured in the same run (fp32 and bf16).
 """
 
 from __future__ import annotations
@@ -16,12 +18,27 @@ import time
 import numpy as np
 import torch
 from stable_baselines3.common.logger import configure
+from torch.utils.flop_counter import FlopCounterMode
 
 from enquery import paths
 from enquery.agents.ensemble.ensemble_td3 import EnsembleTD3
 from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.policy_io import load_policy
 from enquery.align.relabel import RelabelledBuffer, load_buffer
+
+VARIANTS = (("fp32", "adam"), ("fp32", "fused-adam"), ("bf16", "fused-adam"))
+
+
+def matmul_peak(dtype: torch.dtype, seconds: float = 1.0) -> float:
+    """GFLOP/s of a (10 x 128 x 400) @ (400 x 300) batched product, the layers' shape."""
+    x, w = torch.randn(10, 128, 400, dtype=dtype), torch.randn(10, 400, 300, dtype=dtype)
+    for _ in range(5):
+        torch.bmm(x, w)
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        torch.bmm(x, w)
+        n += 1
+    return 2 * 10 * 128 * 400 * 300 * n / (time.perf_counter() - t0) / 1e9
 
 
 def sb3_updates_per_s(arrays: dict[str, np.ndarray], rewards: np.ndarray, updates: int) -> float:
@@ -44,38 +61,52 @@ def sb3_updates_per_s(arrays: dict[str, np.ndarray], rewards: np.ndarray, update
     return updates / (time.perf_counter() - t0)
 
 
-def ours_updates_per_s(arrays: dict[str, np.ndarray], rewards: np.ndarray, runs: int,
-                       updates: int) -> float:
+def ours(arrays: dict[str, np.ndarray], rewards: np.ndarray, runs: int, updates: int,
+         precision: str, optimizer: str) -> tuple[float, float]:
+    """(run-updates/s, FLOPs per update of all runs)."""
     raw = load_policy(paths.RAW_POLICY)
     e, td3 = raw.env_config, raw.td3_config
-    ens = EnsembleTD3(runs, e.obs_dim, e.polar_dim, td3, GMDRConfig(kappa=0.0), e.distance_scale)
+    ens = EnsembleTD3(runs, e.obs_dim, e.polar_dim, td3, GMDRConfig(kappa=0.0), e.distance_scale,
+                      bc_alpha=20.0, precision=precision, optimizer=optimizer)
     ens.load_members([dict(raw.model.policy.state_dict())] * runs)
     buffer = RelabelledBuffer(arrays, np.tile(rewards, (runs, 1)))
     rng = np.random.default_rng(0)
+    counter = FlopCounterMode(display=False)
+    with counter:  # two updates: one with and one without the (delayed) actor step
+        ens.update(buffer.sample(rng, td3.batch_size))
+        ens.update(buffer.sample(rng, td3.batch_size))
+    flops = counter.get_total_flops() / 2
     for _ in range(5):
         ens.update(buffer.sample(rng, td3.batch_size))
     t0 = time.perf_counter()
     for _ in range(updates):
         ens.update(buffer.sample(rng, td3.batch_size))
-    return runs * updates / (time.perf_counter() - t0)
+    return runs * updates / (time.perf_counter() - t0), flops
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--updates", type=int, default=300)
     parser.add_argument("--runs", type=int, default=10)
-    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--threads", default="1,2")
     args = parser.parse_args()
-    torch.set_num_threads(args.threads)
     arrays, _, label = load_buffer(str(paths.DATASETS / "pi_raw_replay_buffer"))
     rewards = arrays["reward"].astype(np.float32)  # relabelling does not change the cost
-    sb3 = sb3_updates_per_s(arrays, rewards, args.updates)
-    one = ours_updates_per_s(arrays, rewards, 1, args.updates)
-    many = ours_updates_per_s(arrays, rewards, args.runs, max(1, args.updates // args.runs * 2))
-    print(f"buffer {label}, {len(rewards)} transitions, batch 128, {args.threads} thread(s)")
-    print(f"SB3 TD3.train:                {sb3:7.1f} updates/s")
-    print(f"align, 1 run:                 {one:7.1f} updates/s ({one / sb3:.2f}x SB3)")
-    print(f"align, {args.runs} runs batched:       {many:7.1f} run-updates/s ({many / sb3:.2f}x SB3)")
+    print(f"buffer {label}, {len(rewards)} transitions, batch 128, TD3+BC (alpha 20)")
+    for threads in (int(t) for t in args.threads.split(",")):
+        torch.set_num_threads(threads)
+        peak32, peak16 = matmul_peak(torch.float32), matmul_peak(torch.bfloat16)
+        sb3 = sb3_updates_per_s(arrays, rewards, args.updates)
+        print(f"\n{threads} thread(s): matmul peak fp32 {peak32:.0f} GFLOP/s, bf16 "
+              f"{peak16:.0f} GFLOP/s")
+        print(f"  SB3 TD3.train                      {sb3:7.1f} updates/s   1.00x SB3")
+        for runs in (1, args.runs):
+            for precision, optimizer in VARIANTS:
+                n = max(20, args.updates // runs * (2 if runs > 1 else 1))
+                rate, flops = ours(arrays, rewards, runs, n, precision, optimizer)
+                gflops = rate / runs * flops / 1e9
+                print(f"  ours, {runs:>2} run(s), {precision} {optimizer:<10} {rate:7.1f} "
+                      f"run-updates/s {rate / sb3:5.2f}x SB3   {gflops:6.1f} GFLOP/s")
 
 
 if __name__ == "__main__":

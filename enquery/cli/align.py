@@ -44,6 +44,9 @@ def align(
     sr_floor: float = typer.Option(default(AlignConfig, "sr_floor"), min=0.0, max=1.0),
     literal: bool = typer.Option(False, help="The paper's literal recipe at this scale "
                                  "(lambda 0.06, no cost, plain TD3, best-SR epoch)."),
+    precision: str = typer.Option(default(AlignConfig, "precision"),
+                                  help="fp32 | bf16 (matrix products in bfloat16)."),
+    optimizer: str = typer.Option(default(AlignConfig, "optimizer"), help="adam | fused-adam"),
     overwrite: bool = typer.Option(False, help=OVERWRITE_HELP),
 ) -> None:
     """Relabel the buffer with r* = lambda R_hat + (1 - lambda) r and align by batch TD3 updates."""
@@ -53,7 +56,8 @@ def align(
     cfg = AlignConfig(lam=lam, epochs=epochs, updates_per_epoch=updates_per_epoch,
                       normalisation=normalisation, val_episodes=val_episodes, seed=seed,
                       step_cost_quantile=None if no_step_cost else step_cost_quantile,
-                      bc_alpha=bc_alpha, epoch_rule=epoch_rule, sr_floor=sr_floor)
+                      bc_alpha=bc_alpha, epoch_rule=epoch_rule, sr_floor=sr_floor,
+                      precision=precision, optimizer=optimizer)
     if literal:
         cfg = cfg.literal()
     result = run_align(policy or paths.RAW_POLICY, buffer or str(paths.RAW_BUFFER_DATASET),

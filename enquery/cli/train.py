@@ -64,6 +64,8 @@ def train_ensemble_command(
     select_every: int = typer.Option(
         default(SelectionConfig, "every"), min=0,
         help="Validate every N steps; each member keeps its best (0 = off)."),
+    precision: str = typer.Option(default(EnsembleConfig, "precision"), help="fp32 | bf16"),
+    optimizer: str = typer.Option(default(EnsembleConfig, "optimizer"), help="adam | fused-adam"),
     overwrite: bool = typer.Option(False, help=OVERWRITE_HELP),
 ) -> None:
     """Train an EnQuery ensemble with GMDR from pi_raw's weights and replay buffer."""
@@ -72,7 +74,8 @@ def train_ensemble_command(
 
     evaluation = run_train_ensemble(
         raw or paths.RAW_POLICY, buffer or paths.RAW_REPLAY_BUFFER, out,
-        EnsembleConfig(members=members, steps=steps, seed=seed), GMDRConfig(kappa=kappa),
+        EnsembleConfig(members=members, steps=steps, seed=seed, precision=precision,
+                       optimizer=optimizer), GMDRConfig(kappa=kappa),
         command=_command_line(), eval_seed=eval_seed, eval_episodes=eval_episodes,
         selection=SelectionConfig(every=select_every), overwrite=overwrite)
     typer.echo(json.dumps({"diversity": evaluation["diversity"], **evaluation["mean"]}, indent=2))

@@ -43,8 +43,8 @@ class EnsembleQueryConfig:
 
     def __post_init__(self) -> None:
         if self.queries < 1 or self.seed < 0 or self.max_scenes_per_query < 1:
-            raise InvalidInputError(f"queries and max_scenes_per_query must be >= 1 and seed "
-                                    f">= 0: {self}")
+            raise InvalidInputError(f"queries must be >= 1, max_scenes_per_query >= 1 and "
+                                    f"seed >= 0: {self}")
 
 
 @dataclass(frozen=True)

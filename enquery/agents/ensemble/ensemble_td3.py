@@ -7,6 +7,8 @@ averaging. With kappa = 0 a member's update equals SB3's on the same batch (test
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import torch
@@ -35,9 +37,24 @@ class Batch:
     dones: torch.Tensor  # (E, B, 1), terminal and not a time limit
 
 
+PRECISIONS = ("fp32", "bf16")
+OPTIMIZERS = ("adam", "fused-adam")
+
+
 class EnsembleTD3:
+    """``precision="bf16"`` runs the networks' matrix products in bfloat16 (the CPU's AMX
+    tiles), with fp32 master weights, fp32 losses and fp32 Adam state; ``optimizer=
+    "fused-adam"`` steps all parameters of a network in one fused kernel. Both change float
+    rounding, so the defaults stay fp32 and the looped Adam that SB3 uses (see
+    ``cards/benchmarks.md`` for what they buy and the A/B of learning quality)."""
+
     def __init__(self, members: int, obs_dim: int, polar_dim: int, td3: TD3Config,
-                 gmdr: GMDRConfig, distance_scale: float, bc_alpha: float = 0.0) -> None:
+                 gmdr: GMDRConfig, distance_scale: float, bc_alpha: float = 0.0,
+                 precision: str = "fp32", optimizer: str = "adam") -> None:
+        if precision not in PRECISIONS or optimizer not in OPTIMIZERS:
+            raise InvalidInputError(f"precision must be one of {PRECISIONS} and optimizer one of "
+                                    f"{OPTIMIZERS}, got {precision!r}, {optimizer!r}")
+        self.precision, self.optimizer = precision, optimizer
         self.members, self.td3, self.gmdr = members, td3, gmdr
         # > 0: TD3+BC (Fujimoto & Gu 2021): the actor loss is -alpha Q / mean|Q| plus the squared
         # distance of its action to the batch's, which keeps offline updates near the data.
@@ -48,9 +65,17 @@ class EnsembleTD3:
         self.critic, self.critic_target = BatchedCritic(*args), BatchedCritic(*args)
         self.layers = layer_map(self.actor, self.critic, self.actor_target, self.critic_target)
         actor_lr = td3.learning_rate if td3.actor_learning_rate is None else td3.actor_learning_rate
-        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=actor_lr)
-        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=td3.learning_rate)
+        fused = True if optimizer == "fused-adam" else None
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=actor_lr, fused=fused)
+        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=td3.learning_rate,
+                                                 fused=fused)
         self.n_updates = 0
+
+    @contextlib.contextmanager
+    def _fast(self) -> Iterator[None]:
+        """The networks' passes in bf16 (autocast caches each weight's cast per region)."""
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.precision == "bf16"):
+            yield
 
     def load_members(self, states: list[StateDict]) -> None:
         if len(states) != self.members:
@@ -62,7 +87,8 @@ class EnsembleTD3:
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor) -> torch.Tensor:
-        """Deterministic actions: obs (E, N, obs_dim) -> (E, N, 2)."""
+        """Deterministic actions: obs (E, N, obs_dim) -> (E, N, 2), always in fp32 (the
+        policy that is saved and evaluated)."""
         return self.actor(obs)
 
     def update(self, batch: Batch, noise: torch.Tensor | None = None) -> dict[str, float]:
@@ -73,11 +99,15 @@ class EnsembleTD3:
             if noise is None:
                 noise = batch.actions.clone().normal_(0, td3.target_policy_noise)
             noise = noise.clamp(-td3.target_noise_clip, td3.target_noise_clip)
-            next_actions = (self.actor_target(batch.next_observations) + noise).clamp(-1, 1)
-            next_q = torch.cat(self.critic_target(batch.next_observations, next_actions), dim=-1)
+            with self._fast():
+                next_actions = (self.actor_target(batch.next_observations).float()
+                                + noise).clamp(-1, 1)
+                next_q = torch.cat(self.critic_target(batch.next_observations, next_actions),
+                                   dim=-1).float()
             next_q, _ = next_q.min(dim=-1, keepdim=True)
             target = batch.rewards + (1 - batch.dones) * td3.gamma * next_q
-        current = self.critic(batch.observations, batch.actions)
+        with self._fast():
+            current = [q.float() for q in self.critic(batch.observations, batch.actions)]
         # Per member: sum over the two critics of the batch-mean squared error, as SB3 does.
         critic_loss = sum(((q - target) ** 2).mean(dim=(1, 2)) for q in current)
         assert isinstance(critic_loss, torch.Tensor)
@@ -93,17 +123,19 @@ class EnsembleTD3:
     def _actor_step(self, batch: Batch) -> dict[str, float]:
         obs = batch.observations  # (E, B, D)
         e, b, d = obs.shape
-        own = self.actor(obs)  # (E, B, A): member i on its own batch, with gradient
+        with self._fast():
+            own = self.actor(obs).float()  # (E, B, A): member i on its own batch, with gradient
         if self.gmdr.kappa > 0:
             # The others' actions are fixed targets: one gradient-free pass of every actor over
             # every member's states, (E_j, E_i * B, D) -> (E_j, E_i, B, A).
-            with torch.no_grad():
-                everyone = self.actor(obs.reshape(1, e * b, d).expand(e, e * b, d))
+            with torch.no_grad(), self._fast():
+                everyone = self.actor(obs.reshape(1, e * b, d).expand(e, e * b, d)).float()
             distance = obs[..., 0] * self.distance_scale
             diversity = gmdr_loss(own, everyone.reshape(e, e, b, -1), distance, self.gmdr)
         else:
             diversity = torch.zeros(e)
-        q = self.critic.q1(obs, own)
+        with self._fast():
+            q = self.critic.q1(obs, own).float()
         q_loss = -q.mean(dim=(1, 2))
         if self.bc_alpha > 0:
             scale = self.bc_alpha / q.detach().abs().mean(dim=(1, 2)).clamp_min(1e-6)

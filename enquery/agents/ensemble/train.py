@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from enquery.agents.ensemble.ensemble_td3 import Batch, EnsembleTD3
+from enquery.agents.ensemble.ensemble_td3 import OPTIMIZERS, PRECISIONS, Batch, EnsembleTD3
 from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.policy_io import LoadedPolicy
 from enquery.agents.threads import torch_threads
@@ -31,8 +31,13 @@ class EnsembleConfig:
     steps: int = 25_000  # T, environment steps per member
     seed: int = 0
     threads: int = 1
+    precision: str = "fp32"  # "bf16": matrix products in bfloat16 (EnsembleTD3)
+    optimizer: str = "adam"  # "fused-adam": one fused Adam kernel per network
 
     def __post_init__(self) -> None:
+        if self.precision not in PRECISIONS or self.optimizer not in OPTIMIZERS:
+            raise InvalidInputError(f"precision must be one of {PRECISIONS}, optimizer one of "
+                                    f"{OPTIMIZERS}: {self}")
         if self.members < 2 or self.steps < 1 or self.seed < 0 or self.threads < 1:
             raise InvalidInputError(f"an ensemble needs members >= 2, steps >= 1, seed >= 0 and "
                                     f"threads >= 1: {self}")
@@ -101,7 +106,7 @@ def _train(raw: LoadedPolicy, buffer: dict[str, np.ndarray], cfg: EnsembleConfig
     rng = np.random.default_rng(cfg.seed)
     env_cfg, td3 = raw.env_config, raw.td3_config
     ens = EnsembleTD3(cfg.members, env_cfg.obs_dim, env_cfg.polar_dim, td3, gmdr,
-                      env_cfg.distance_scale)
+                      env_cfg.distance_scale, precision=cfg.precision, optimizer=cfg.optimizer)
     state = dict(raw.model.policy.state_dict())
     ens.load_members([state] * cfg.members)
     buffers = MemberBuffers(cfg.members, buffer, cfg.steps)
