@@ -2,8 +2,9 @@
 
     python -m enquery.bench.env [--seconds 3]
 
-Prints robot-steps per second for the single env and for NavBatch at 1, 100 and 1,000 robots,
-each with its ratio to the single env.
+Prints robot-steps per second for the single env (pybullet lidar, the reference) and for
+NavBatch at 1, 100 and 1,000 robots with each lidar backend (pybullet's ``rayTestBatch``, or the
+exact planar ray casting vectorised over all robots), each with its ratio to the single env.
 """
 
 from __future__ import annotations
@@ -48,10 +49,11 @@ def robot_scenes(robots: int, config: EnvConfig, seed: int) -> list[Scene]:
     return out
 
 
-def bench_batch(robots: int, config: EnvConfig, seconds: float, seed: int) -> float:
+def bench_batch(robots: int, config: EnvConfig, seconds: float, seed: int,
+                lidar: str = "pybullet") -> float:
     scenes = robot_scenes(robots, config, seed)
     rng = np.random.default_rng(seed)
-    nav = NavBatch(config)
+    nav = NavBatch(config, lidar=lidar)
     nav.reset(scenes)
     robot_steps = 0
     t0 = time.perf_counter()
@@ -73,11 +75,13 @@ def main() -> None:
     config = EnvConfig()
     single = bench_single(config, args.seconds, args.seed)
     print(f"lidar: {config.lidar_raw_rays} pybullet rays per robot-step, pooled to {config.lidar_rays}")
-    print(f"{'setting':<28}{'robot-steps/s':>15}{'x single env':>14}")
-    print(f"{'gymnasium env (1 robot)':<28}{single:>15.0f}{1.0:>14.2f}")
-    for robots in (1, 100, 1000):
-        rate = bench_batch(robots, config, args.seconds, args.seed)
-        print(f"{f'NavBatch, {robots} robots':<28}{rate:>15.0f}{rate / single:>14.2f}")
+    print(f"{'setting':<34}{'robot-steps/s':>15}{'x single env':>14}")
+    print(f"{'gymnasium env (1 robot)':<34}{single:>15.0f}{1.0:>14.2f}")
+    for lidar in ("pybullet", "planar"):
+        for robots in (1, 100, 1000):
+            rate = bench_batch(robots, config, args.seconds, args.seed, lidar)
+            name = f"NavBatch {lidar}, {robots} robots"
+            print(f"{name:<34}{rate:>15.0f}{rate / single:>14.2f}")
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ import numpy as np
 
 from enquery.envs.config import EnvConfig
 from enquery.envs.geometry import disc_box_distance, path_touches_itself, polar, unicycle_step
-from enquery.envs.lidar import planar_lidar
+from enquery.envs.lidar import planar_lidar_boxes
 from enquery.envs.scene import Scene, validate_scene
 from enquery.envs.world import RoomKey, WorldPool, min_pool, room_key
 from enquery.errors import InvalidInputError
@@ -126,6 +126,9 @@ class NavBatch:
 
     def lidar(self, rows: np.ndarray) -> np.ndarray:
         """Raw ray ranges (len(rows), raw_rays), casting each scene's rays in one pybullet call."""
+        if self.lidar_backend == "planar":  # every room at once
+            return planar_lidar_boxes(self._boxes[rows], self.human[rows], self.config,
+                                      self.x[rows], self.y[rows], self.heading[rows])
         out = np.empty((rows.size, self.config.lidar_raw_rays))
         mask = np.zeros(self.size, dtype=bool)
         mask[rows] = True
@@ -136,10 +139,7 @@ class NavBatch:
             if not members.size:
                 continue
             pose = self.x[members], self.y[members], self.heading[members]
-            if self.lidar_backend == "planar":
-                out[position[members]] = planar_lidar(self.scenes[members[0]], self.config, *pose)
-            else:
-                out[position[members]] = self.worlds.rooms[key].raw_lidar(*pose)
+            out[position[members]] = self.worlds.rooms[key].raw_lidar(*pose)
         return out
 
     def _observe(self, rows: np.ndarray) -> None:

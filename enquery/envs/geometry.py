@@ -106,11 +106,17 @@ def path_touches_itself(
         return out
     tip = path[rows, length[rows] - 1]
     prev = path[rows, length[rows] - 2]
-    idx = np.arange(horizon)
+    # Only the points up to the youngest qualifying end point matter: the rest of the horizon
+    # is never read (early in an episode that is most of it).
+    cols = min(horizon, int(last_old[rows].max()) + 1)
+    idx = np.arange(cols)
     valid_end = (idx[None, :] >= 1) & (idx[None, :] <= last_old[rows, None])
-    # A qualifying segment can only touch if one of its end points is this close to the tip.
-    reach = 2 * max_step + tolerance + 1e-9
-    near = np.linalg.norm(path[rows] - tip[:, None, :], axis=-1) <= reach
+    # A qualifying segment can only touch if one of its end points is this close to the tip
+    # (a conservative prefilter on squared distances; the exact test below decides).
+    reach = (2 * max_step + tolerance + 1e-9) * (1 + 1e-9)
+    old = path[rows, :cols]
+    near = ((old[..., 0] - tip[:, None, 0]) ** 2 + (old[..., 1] - tip[:, None, 1]) ** 2
+            <= reach * reach)
     candidate = valid_end & (near | np.roll(near, 1, axis=1))
     r_idx, j_end = np.nonzero(candidate)
     if r_idx.size == 0:

@@ -55,3 +55,52 @@ def planar_lidar(scene: Scene, config: EnvConfig, x: np.ndarray, y: np.ndarray,
         hit = (disc >= 0) & (t >= 0)
         best = np.where(hit, np.minimum(best, t), best)
     return best
+
+
+def planar_lidar_boxes(boxes: np.ndarray, human: np.ndarray, config: EnvConfig, x: np.ndarray,
+                       y: np.ndarray, heading: np.ndarray, chunk: int = 256) -> np.ndarray:
+    """``planar_lidar`` for robots in different rooms at once: robot i sees the cubes
+    ``boxes[i]`` (K, 4: x, y, half size, yaw; padding boxes far away with zero size never hit)
+    and a human at ``human[i]``. Vectorised over robots, rays and cubes (in chunks of robots),
+    so 1,000 robots in 100 rooms cost a few array passes instead of a loop over rooms."""
+    n = len(x)
+    out = np.empty((n, config.lidar_raw_rays))
+    offsets = ray_offsets(config)
+    for lo in range(0, n, chunk):
+        sl = slice(lo, min(lo + chunk, n))
+        out[sl] = _boxes_chunk(boxes[sl], human[sl], config, x[sl], y[sl], heading[sl], offsets)
+    return out
+
+
+def _boxes_chunk(boxes: np.ndarray, human: np.ndarray, config: EnvConfig, x: np.ndarray,
+                 y: np.ndarray, heading: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    angles = heading[:, None] + offsets[None, :]  # (N, R)
+    dx, dy = np.cos(angles)[..., None], np.sin(angles)[..., None]  # (N, R, 1)
+    bx, by, half, yaw = (boxes[:, None, :, i] for i in range(4))  # (N, 1, K)
+    c, s = np.cos(yaw), np.sin(yaw)
+    ox, oy = x[:, None, None] - bx, y[:, None, None] - by  # (N, 1, K)
+    lx, ly = c * ox + s * oy, -s * ox + c * oy
+    ldx, ldy = c * dx + s * dy, -s * dx + c * dy  # (N, R, K)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_near = t_far = None
+        for p, d in ((lx, ldx), (ly, ldy)):
+            t1, t2 = (-half - p) / d, (half - p) / d
+            lo, hi = np.minimum(t1, t2), np.maximum(t1, t2)
+            parallel = d == 0
+            if parallel.any():  # a ray along a face: inside the slab or never in it
+                inside = np.abs(p) <= half
+                lo = np.where(parallel, np.where(inside, -np.inf, np.inf), lo)
+                hi = np.where(parallel, np.where(inside, np.inf, -np.inf), hi)
+            t_near = lo if t_near is None else np.maximum(t_near, lo)
+            t_far = hi if t_far is None else np.minimum(t_far, hi)
+        assert t_near is not None and t_far is not None
+        hit = (t_far >= t_near) & (t_far >= 0)
+        box_range = np.where(hit, np.maximum(t_near, 0.0), np.inf).min(axis=-1, initial=np.inf)
+        best = np.minimum(np.full(angles.shape, config.lidar_range), box_range)
+        hx, hy = (x - human[:, 0])[:, None], (y - human[:, 1])[:, None]
+        b = dx[..., 0] * hx + dy[..., 0] * hy
+        disc = b * b - (hx * hx + hy * hy - config.human_radius**2)
+        t = -b - np.sqrt(np.maximum(disc, 0.0))
+        hit = (disc >= 0) & (t >= 0)
+        return np.where(hit, np.minimum(best, t), best)
+
