@@ -1,9 +1,10 @@
 """Ensemble training cost: N_E members updated together against one after another, in one run.
 
-    python -m enquery.bench.ensemble [--members 4] [--updates 200]
+    python -m enquery.bench.ensemble [--members 4] [--updates 200] [--threads 1]
 
 Times GMDR TD3 gradient steps (batch 128, ``--threads`` torch threads) for: all members in one
-batched EnsembleTD3; the same members as separate single-member EnsembleTD3s run in sequence
+batched EnsembleTD3 (fp32 with SB3's looped Adam, fp32 with fused Adam, bf16 with fused Adam);
+the same members as separate single-member EnsembleTD3s run in sequence
 (GMDR needs the others' actions, so each also evaluates the other actors); and SB3's own
 TD3.train, once per member.
 """
@@ -45,13 +46,19 @@ def main() -> None:
     state = build_model(env_cfg, TD3Config(buffer_size=10)).policy.state_dict()
     gmdr = GMDRConfig()
 
-    together = EnsembleTD3(e, env_cfg.obs_dim, env_cfg.polar_dim, td3, gmdr, env_cfg.distance_scale)
-    together.load_members([state] * e)
     batch = _batch(rng, e, td3.batch_size, env_cfg.obs_dim)
-    t0 = time.perf_counter()
-    for _ in range(n):
-        together.update(batch)
-    batched = (time.perf_counter() - t0) / n
+    variants = {}
+    for precision, optimizer in (("fp32", "adam"), ("fp32", "fused-adam"), ("bf16", "fused-adam")):
+        together = EnsembleTD3(e, env_cfg.obs_dim, env_cfg.polar_dim, td3, gmdr,
+                               env_cfg.distance_scale, precision=precision, optimizer=optimizer)
+        together.load_members([state] * e)
+        for _ in range(3):
+            together.update(batch)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            together.update(batch)
+        variants[f"batched EnsembleTD3, {precision} {optimizer}"] = (time.perf_counter() - t0) / n
+    batched = variants["batched EnsembleTD3, fp32 adam"]
 
     singles = []
     for _ in range(e):
@@ -80,11 +87,11 @@ def main() -> None:
 
     print(f"{e} members, batch {td3.batch_size}, {args.threads} torch thread(s); "
           "ms per ensemble update")
-    print(f"{'setting':<48}{'ms':>8}{'x batched':>11}")
-    for name, value in (("batched EnsembleTD3 (all members at once)", batched),
+    print(f"{'setting':<48}{'ms':>8}{'x batched fp32':>16}{'SB3 / this':>12}")
+    for name, value in (*variants.items(),
                         ("members one after another (GMDR)", sequential),
                         ("SB3 TD3.train once per member (no GMDR)", sb3_time)):
-        print(f"{name:<48}{value * 1e3:>8.1f}{value / batched:>11.2f}")
+        print(f"{name:<48}{value * 1e3:>8.1f}{value / batched:>16.2f}{sb3_time / value:>12.2f}")
 
 
 if __name__ == "__main__":

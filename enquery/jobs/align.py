@@ -15,6 +15,7 @@ from enquery.checkpoints.card import ModelCard, render_card
 from enquery.checkpoints.folder import check_target
 from enquery.errors import InvalidInputError
 from enquery.evaluate.runner import evaluate_policy
+from enquery.hashing import file_sha256, tree_hash
 from enquery.reward.model import RewardModel
 from enquery.rollouts.trajectory import Trajectory
 
@@ -130,8 +131,11 @@ def align_with_models(policy_dir: Path, buffer: str | Path,
     runs, wall = align_policies(raw, relabelled, cfg, progress=progress,
                                 desc="align " + "+".join(n for n, _, _ in models))
     results = []
+    # What was read, by content: the policy's and buffer's files, each reward model's weights.
+    read = {"raw_policy_sha256": tree_hash(policy_dir), "buffer_sha256": file_sha256(file)}
     for (name, model, source), run, out in zip(models, runs, outs, strict=True):
         meta = {"raw_policy": paths.shown(policy_dir), "buffer": label, "reward_model": source,
+                "reward_model_sha256": model.content_hash(), **read,
                 "reward_model_meta": model.meta, "align": cfg.to_dict(), "wall_s": wall}
         evaluation, trajectories = evaluate_and_save(raw, run, out, meta, eval_seed,
                                                      eval_episodes, command)

@@ -8,7 +8,9 @@ the training states; the statistics are part of the checkpoint.
 
 from __future__ import annotations
 
+import hashlib
 import itertools
+import json
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -140,6 +142,15 @@ class RewardModel:
     def score(self, trajectory: Trajectory) -> np.ndarray:
         """Per-step rewards of a trajectory: R_hat(s_t, a_t) for t < T."""
         return self.rewards(trajectory.observations[:-1], trajectory.actions)
+
+    def content_hash(self) -> str:
+        """SHA-256 of what scores: every member's weights and the normalisation."""
+        h = hashlib.sha256(json.dumps([self.mean, self.std]).encode())
+        for k, net in enumerate(self.nets):
+            for name, t in sorted(net.state_dict().items()):
+                h.update(f"{k}.{name}".encode())
+                h.update(t.detach().contiguous().numpy().tobytes())
+        return h.hexdigest()
 
     def save(self, path: Path, card: str) -> Path:
         cfg = self.nets[0].config
