@@ -252,3 +252,25 @@ def test_truncated_training_state_is_refused(tmp_path):
 
 def test_episode_bound_matches_the_scene_bound():
     assert MAX_EPISODES == MAX_SCENES
+
+
+def test_reward_model_with_nan_normalisation_is_refused(w, tmp_path):
+    model = tmp_path / "rm"
+    shutil.copytree(paths.CARDS / "reward_enq_oracle", model)
+    config = json.loads((model / "config.json").read_text())
+    config["normalisation"]["mean"] = [float("nan")] * len(config["normalisation"]["mean"])
+    (model / "config.json").write_text(json.dumps(config))  # Python writes the NaN literal
+    result = runner.invoke(app, ["score", str(model), str(w["good"] / "pool")])
+    assert result.exit_code == 2 and "finite means" in result.output, result.output
+
+
+def test_a_single_label_trains_with_standard_json(w, tmp_path):
+    one = tmp_path / "one"
+    write_labels(one, read_queries(w["good"] / "q"), {0: 1.0}, teacher="oracle")
+    result = runner.invoke(app, ["train-reward", "--preferences", str(one), "--out",
+                                 str(tmp_path / "rm"), "--steps", "5"])
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.output[result.output.index("{"):])  # standard JSON: no NaN
+    assert report["test_accuracy"] is None and report["test_pairs"] == 0
+    config = (tmp_path / "rm" / "config.json").read_text()
+    assert "NaN" not in config and json.loads(config)["meta"]["test_accuracy"] is None
