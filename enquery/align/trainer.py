@@ -67,9 +67,10 @@ class AlignConfig:
     # RAW's validation SR (uses no oracle knowledge; a lingering epoch fails the SR floor).
     epoch_rule: str = "reward"
     sr_floor: float = 0.9
-    # Speed (enquery.agents.ensemble.ensemble_td3): "bf16" matrix products, a fused Adam.
-    precision: str = "fp32"
-    optimizer: str = "adam"
+    # Speed (enquery.agents.ensemble.ensemble_td3): bf16 matrix products and a fused Adam, 2.0x
+    # the fp32 updates for 10 stacked runs with no loss on validation scenes (cards/benchmarks.md).
+    precision: str = "bf16"
+    optimizer: str = "fused-adam"
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.lam <= 1.0:
@@ -91,9 +92,9 @@ class AlignConfig:
 
     def literal(self) -> AlignConfig:
         """The paper's literal recipe at this config's scale: lambda 0.06, plain TD3 updates, no
-        step cost, the epoch of best validation SR."""
+        step cost, the epoch of best validation SR, fp32 with SB3's Adam."""
         return replace(self, lam=0.06, step_cost_quantile=None, bc_alpha=0.0,
-                       epoch_rule="success")
+                       epoch_rule="success", precision="fp32", optimizer="adam")
 
 
 @dataclass(frozen=True)
