@@ -27,15 +27,11 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from enquery import __version__
-from enquery.datasets.arrow import column_matrix, fixed_size_list
+from enquery.datasets.arrow import DatasetError, column_matrix, fixed_size_list, read_table
 from enquery.errors import InvalidInputError
 from enquery.fileio import atomic_path
 
 FIELDS = ("observation", "action", "reward", "next_observation", "done", "timeout")
-
-
-class DatasetError(InvalidInputError):
-    """A dataset file is missing, corrupt, or does not fit what reads it."""
 
 
 def _fixed(array: np.ndarray) -> pa.Array:
@@ -72,13 +68,7 @@ def read_replay_buffer(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any
     path = Path(path)
     if not path.is_file():
         raise DatasetError(f"{path}: replay buffer file not found")
-    try:
-        table = pq.read_table(path)
-    except (pa.ArrowInvalid, OSError) as exc:
-        raise DatasetError(f"{path}: not a readable parquet file ({exc})") from exc
-    missing = [f for f in FIELDS if f not in table.column_names]
-    if missing:
-        raise DatasetError(f"{path}: missing columns {missing}")
+    table = read_table(path, FIELDS)
     meta = table.schema.metadata or {}
     env_config = json.loads(meta.get(b"enquery.env_config", b"{}"))
 

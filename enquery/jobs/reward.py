@@ -126,19 +126,9 @@ def run_train_reward(preferences: str, out: Path, cfg: RewardTrainConfig | None 
 def _score_frames_file(model: RewardModel, path: Path) -> dict[str, Any]:
     """A single parquet file of frames (``observation.state``, ``action``, optional
     ``episode_index``), e.g. one exported trajectory or a pool's data file."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
+    from enquery.datasets.arrow import column_matrix, read_table
 
-    from enquery.datasets.arrow import column_matrix
-    from enquery.datasets.replay_buffer import DatasetError
-
-    try:
-        table = pq.read_table(path)
-    except (pa.ArrowInvalid, OSError) as exc:
-        raise DatasetError(f"{path}: not a readable parquet file ({exc})") from exc
-    missing = [c for c in ("observation.state", "action") if c not in table.column_names]
-    if missing:
-        raise DatasetError(f"{path}: missing columns {missing}")
+    table = read_table(path, ("observation.state", "action"))
 
     obs, act = column_matrix(table, "observation.state"), column_matrix(table, "action")
     if obs.shape[1] != model.obs_dim:

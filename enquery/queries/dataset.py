@@ -18,6 +18,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from enquery.datasets.arrow import read_table
 from enquery.datasets.card import write_dataset_card
 from enquery.datasets.pool import EPISODES_FILE, read_pool
 from enquery.datasets.replay_buffer import DatasetError
@@ -33,13 +34,7 @@ PREFERENCES = (0.0, 0.5, 1.0)  # B preferred, equal, A preferred
 
 def _read_table(path: Path, columns: Sequence[str]) -> dict[str, list[Any]]:
     """The named columns of a parquet file; an error naming the file when one is missing."""
-    try:
-        table = pq.read_table(path)
-    except (pa.ArrowInvalid, OSError) as exc:
-        raise DatasetError(f"{path}: not a readable parquet file ({exc})") from exc
-    missing = [c for c in columns if c not in table.column_names]
-    if missing:
-        raise DatasetError(f"{path}: missing columns {missing} (has {table.column_names})")
+    table = read_table(path, columns)
     return {c: table.column(c).to_pylist() for c in columns}
 
 
