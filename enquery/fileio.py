@@ -7,6 +7,8 @@ import os
 from collections.abc import Iterator
 from pathlib import Path
 
+from enquery.errors import InvalidInputError
+
 
 @contextlib.contextmanager
 def atomic_path(path: Path) -> Iterator[Path]:
@@ -46,4 +48,12 @@ def unwritable(target: Path) -> str | None:
                 return f"{target}: {where} is not writable"
             return None
     return None
+
+
+def check_output_file(path: Path) -> None:
+    """Refuse, before the work, an output *file* that cannot be written or names a folder."""
+    problem = unwritable(path) or (f"{path}: is a folder; name the file to write"
+                                   if Path(path).is_dir() else None)
+    if problem:
+        raise InvalidInputError(problem)
 

@@ -150,19 +150,22 @@ def test_obstacle_counts_can_differ_in_one_batch(config):
     assert [t.outcome for t in out] == ["collision", "success"]
 
 
-def test_batched_planar_lidar_equals_the_per_room_one():
-    """All rooms at once (padded cube arrays) gives the per-room ranges bit for bit."""
-    from enquery.envs.lidar import planar_lidar, planar_lidar_boxes
+def test_planar_batch_over_many_rooms_agrees_with_pybullet():
+    """All rooms at once (padded cube arrays, split in chunks, one room without cubes) against
+    pybullet's rays in each room, as tests/test_explain.py checks one room."""
+    from enquery.envs.lidar import planar_lidar_boxes
 
     cfg = EnvConfig()
     scenes = evaluation_scenes(3, 40, cfg)
     scenes[0] = dataclasses.replace(scenes[0], obstacles=())
-    nav = NavBatch(cfg, lidar="planar")
-    nav.reset(scenes)
+    reference = NavBatch(cfg, lidar="pybullet")
+    reference.reset(scenes)
     rng = np.random.default_rng(0)
-    x, y = nav.x + rng.normal(0, 1, 40), nav.y + rng.normal(0, 1, 40)
-    heading = rng.uniform(-np.pi, np.pi, 40)
-    together = planar_lidar_boxes(nav._boxes, nav.human, cfg, x, y, heading, chunk=16)
-    alone = np.stack([planar_lidar(s, cfg, x[i:i + 1], y[i:i + 1], heading[i:i + 1])[0]
-                      for i, s in enumerate(scenes)])
-    assert np.array_equal(together, alone)
+    reference.heading = rng.uniform(-np.pi, np.pi, 40)  # from each free start, any direction
+    rows = np.arange(40)
+    expected = reference.lidar(rows)
+    got = planar_lidar_boxes(reference._boxes, reference.human, cfg, reference.x, reference.y,
+                             reference.heading, chunk=16)
+    reference.close()
+    d = np.abs(got - expected)
+    assert np.median(d) < 1e-5 and (d > 0.01).mean() < 0.005

@@ -114,11 +114,13 @@ def number_list(text: str, option: str, kind: type = float, low: float = 0.0) ->
 
 def check_json_out(path: Path | None) -> None:
     """Refuse a ``--json`` file that cannot be written, before the work."""
-    from enquery.fileio import unwritable
+    from enquery.fileio import check_output_file
 
-    problem = unwritable(path) if path is not None else None
-    if problem:
-        raise typer.BadParameter(problem, param_hint="--json")
+    if path is not None:
+        try:
+            check_output_file(path)
+        except ValueError as exc:
+            raise typer.BadParameter(str(exc), param_hint="--json") from None
 
 
 # Commands that take ``--section.field VALUE`` config overrides after their own options.

@@ -32,6 +32,7 @@ from typing import Any
 from enquery import __version__
 from enquery.datasets.replay_buffer import DatasetError
 from enquery.fileio import atomic_write, unwritable
+from enquery.hashing import file_sha256
 
 MANIFEST = "manifest.json"
 LATEST = "LATEST"
@@ -65,19 +66,11 @@ def parse_ref(spec: str | Path) -> tuple[Path, str | None]:
     return Path(path), version or None
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def _files(folder: Path) -> dict[str, dict[str, Any]]:
     out = {}
     for p in sorted(folder.rglob("*")):
         if p.is_file() and p.name != MANIFEST:
-            out[p.relative_to(folder).as_posix()] = {"sha256": _sha256(p), "bytes": p.stat().st_size}
+            out[p.relative_to(folder).as_posix()] = {"sha256": file_sha256(p), "bytes": p.stat().st_size}
     return out
 
 
@@ -165,7 +158,7 @@ def _checked_sha256(path: Path) -> str:
     st = path.stat()
     key = (str(path.resolve()), st.st_size, st.st_mtime_ns, st.st_ino)
     if key not in _CHECKED:
-        _CHECKED[key] = _sha256(path)
+        _CHECKED[key] = file_sha256(path)
     return _CHECKED[key]
 
 
@@ -240,8 +233,7 @@ def dataset_problems(root: Path) -> list[str]:
 def remove_stale_staging(root: Path) -> list[Path]:
     """Delete staging folders a killed write left behind (never a version); returns them."""
     folder = Path(root) / VERSIONS
-    stale = [p for p in sorted(folder.glob(".staging-*")) if folder.is_dir()
-             and not _writer_alive(p.name)]
+    stale = [p for p in sorted(folder.glob(".staging-*")) if not _writer_alive(p.name)]
     for p in stale:
         shutil.rmtree(p, ignore_errors=True)
     return stale

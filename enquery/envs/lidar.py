@@ -26,40 +26,17 @@ def ray_offsets(config: EnvConfig) -> np.ndarray:
 def planar_lidar(scene: Scene, config: EnvConfig, x: np.ndarray, y: np.ndarray,
                  heading: np.ndarray) -> np.ndarray:
     """Ranges in metres (N, raw_rays) for robots at (x, y, heading) in ``scene``."""
-    reach = config.lidar_range
-    angles = heading[:, None] + ray_offsets(config)[None, :]
-    dx, dy = np.cos(angles), np.sin(angles)
-    ox, oy = x[:, None], y[:, None]
-    best = np.full(angles.shape, reach)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        for o in scene.obstacles:
-            c, s = math.cos(o.yaw), math.sin(o.yaw)
-            # Ray origin and direction in the box frame, then the slab test on both axes.
-            lx, ly = c * (ox - o.x) + s * (oy - o.y), -s * (ox - o.x) + c * (oy - o.y)
-            ldx, ldy = c * dx + s * dy, -s * dx + c * dy
-            t_near = np.full(angles.shape, -np.inf)
-            t_far = np.full(angles.shape, np.inf)
-            for p, d in ((lx, ldx), (ly, ldy)):
-                t1, t2 = (-o.half_size - p) / d, (o.half_size - p) / d
-                parallel = d == 0
-                inside = np.abs(p) <= o.half_size
-                lo = np.where(parallel, np.where(inside, -np.inf, np.inf), np.minimum(t1, t2))
-                hi = np.where(parallel, np.where(inside, np.inf, -np.inf), np.maximum(t1, t2))
-                t_near, t_far = np.maximum(t_near, lo), np.minimum(t_far, hi)
-            hit = (t_far >= t_near) & (t_far >= 0)
-            best = np.where(hit, np.minimum(best, np.maximum(t_near, 0.0)), best)
-        hx, hy = ox - scene.human[0], oy - scene.human[1]
-        b = dx * hx + dy * hy
-        disc = b * b - (hx * hx + hy * hy - config.human_radius**2)
-        t = -b - np.sqrt(np.maximum(disc, 0.0))
-        hit = (disc >= 0) & (t >= 0)
-        best = np.where(hit, np.minimum(best, t), best)
-    return best
+    boxes = np.array([[o.x, o.y, o.half_size, o.yaw] for o in scene.obstacles],
+                     dtype=float).reshape(1, -1, 4)
+    n = len(x)
+    return planar_lidar_boxes(np.broadcast_to(boxes, (n, *boxes.shape[1:])),
+                              np.broadcast_to(np.asarray(scene.human, dtype=float), (n, 2)),
+                              config, x, y, heading)
 
 
 def planar_lidar_boxes(boxes: np.ndarray, human: np.ndarray, config: EnvConfig, x: np.ndarray,
                        y: np.ndarray, heading: np.ndarray, chunk: int = 256) -> np.ndarray:
-    """``planar_lidar`` for robots in different rooms at once: robot i sees the cubes
+    """The planar lidar for robots in different rooms at once: robot i sees the cubes
     ``boxes[i]`` (K, 4: x, y, half size, yaw; padding boxes far away with zero size never hit)
     and a human at ``human[i]``. Vectorised over robots, rays and cubes (in chunks of robots),
     so 1,000 robots in 100 rooms cost a few array passes instead of a loop over rooms."""

@@ -8,8 +8,7 @@ from typing import Any
 
 from enquery.datasets.replay_buffer import DatasetError
 from enquery.datasets.versions import open_version, parse_ref
-from enquery.errors import InvalidInputError
-from enquery.fileio import unwritable
+from enquery.fileio import check_output_file
 
 
 def _kind(source: Path, version: str | None) -> str:
@@ -39,9 +38,7 @@ def run_record(source: str, out: Path, episodes: int = 10, seed: int = 2026,
         send_layout,
     )
 
-    problem = unwritable(out)
-    if problem or Path(out).is_dir():
-        raise InvalidInputError(problem or f"{out}: is a folder; --out names the .rrd file")
+    check_output_file(out)
     path, version = parse_ref(source)
     kind = _kind(path, version or None)
     score = None

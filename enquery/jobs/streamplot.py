@@ -11,7 +11,7 @@ from enquery.envs.config import EnvConfig
 from enquery.envs.scene import Scene, evaluation_scenes
 from enquery.errors import InvalidInputError
 from enquery.explain.flow_field import GridSpec, flow_field
-from enquery.fileio import unwritable
+from enquery.fileio import check_output_file
 
 
 @dataclass(frozen=True)
@@ -47,9 +47,7 @@ def run_streamplot(policies: dict[str, Path], scene: Scene | None, cfg: StreamPl
     evaluation scene of ``scene_seed``)."""
     from enquery.viz.stream_plot import plot_stream_plots
 
-    problem = unwritable(out)
-    if problem or Path(out).is_dir():
-        raise InvalidInputError(problem or f"{out}: is a folder; --out names the image file")
+    check_output_file(out)
     loaded = {name: load_policy(folder) for name, folder in policies.items()}
     config: EnvConfig = next(iter(loaded.values())).env_config
     room = scene if scene is not None else evaluation_scenes(scene_seed, 1, config)[0]

@@ -182,10 +182,6 @@ def make_server(app: LabelApp, port: int = 0, token: str | None = None) -> Threa
     session: str = token or secrets.token_urlsafe(24)
     page = _PAGE.read_text().replace("__ENQUERY_TOKEN__", session).encode()
     known = {p.query_id for p in app.queries.pairs}
-    server = ThreadingHTTPServer(("127.0.0.1", port), BaseHTTPRequestHandler)
-    bound = server.server_address[1]
-    hosts = {f"127.0.0.1:{bound}", f"localhost:{bound}"}
-    origins = {f"http://{h}" for h in hosts}
 
     class Handler(BaseHTTPRequestHandler):
         timeout = 10  # seconds a client may take to send its request
@@ -208,8 +204,11 @@ def make_server(app: LabelApp, port: int = 0, token: str | None = None) -> Threa
 
         def _refused(self, api: bool) -> bool:
             """Answer 403 to a request from anywhere but the page; True when refused."""
+            bound = self.server.server_address[1]  # type: ignore[index]
+            hosts = {f"127.0.0.1:{bound}", f"localhost:{bound}"}
             origin = self.headers.get("Origin")
-            if self.headers.get("Host") not in hosts or (origin is not None and origin not in origins):
+            if self.headers.get("Host") not in hosts or (
+                    origin is not None and origin not in {f"http://{h}" for h in hosts}):
                 self._json(403, {"error": "requests must come from the labelling page"})
                 return True
             if api and not secrets.compare_digest(
@@ -260,13 +259,13 @@ def make_server(app: LabelApp, port: int = 0, token: str | None = None) -> Threa
                 sys.stderr.write(f"query {query_id}: answer replaced by {answer!r}\n")
             self._json(200, app.next_payload())
 
-    def handle_error(request: Any, client_address: Any) -> None:  # one line, no traceback
+    return _LabelServer(("127.0.0.1", port), Handler)
+
+
+class _LabelServer(ThreadingHTTPServer):
+    def handle_error(self, request: Any, client_address: Any) -> None:  # one line, no traceback
         sys.stderr.write(f"labelling server: dropped a request from {client_address[0]} "
                          f"({sys.exc_info()[1]!r})\n")
-
-    server.RequestHandlerClass = Handler
-    server.handle_error = handle_error  # type: ignore[method-assign]
-    return server
 
 
 def serve_until_done(app: LabelApp, port: int = 0, poll: float = 0.5,
