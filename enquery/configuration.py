@@ -124,31 +124,43 @@ def from_dict(cls: type[T], data: Mapping[str, Any], prefix: str = "") -> T:
 
 
 def apply_overrides(cfg: T, overrides: Mapping[str, str] | Iterable[tuple[str, str]]) -> T:
-    """``cfg`` with each dotted field set from its text value (validated by the dataclasses)."""
+    """``cfg`` with each dotted field set from its text value. Every value is parsed first and
+    each dataclass is rebuilt once with all of its new fields, so fields validated together
+    (e.g. a count and the list it must belong to) may be given in any order."""
     items = overrides.items() if isinstance(overrides, Mapping) else overrides
+    tree: dict[str, Any] = {}
     for key, text in items:
-        cfg = _set(cfg, key.split("."), text, key)
-    return cfg
+        node, path = tree, key.split(".")
+        for part in path[:-1]:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError(f"{key}: {part} is not a config section")
+            node = child
+        node[path[-1]] = (text, key)
+    return _apply(cfg, tree, "")
 
 
-def _set(cfg: Any, path: list[str], text: str, full: str) -> Any:
+def _apply(cfg: Any, tree: dict[str, Any], prefix: str) -> Any:
     if not dataclasses.is_dataclass(cfg) or isinstance(cfg, type):
-        raise ConfigError(f"{full}: {'.'.join(path)} is not a config section")
+        raise ConfigError(f"{prefix.rstrip('.')}: is not a config section")
     hints = _hints(type(cfg))
-    head = path[0]
-    if head not in hints:
-        choices = ", ".join(sorted(hints))
-        raise ConfigError(f"{full}: no field {head!r} in {type(cfg).__name__} (fields: {choices})")
-    if len(path) == 1:
-        if _is_dataclass_type(hints[head]):
+    changes: dict[str, Any] = {}
+    for head, sub in tree.items():
+        full = prefix + head
+        if head not in hints:
+            choices = ", ".join(sorted(hints))
+            raise ConfigError(f"{full}: no field {head!r} in {type(cfg).__name__} (fields: {choices})")
+        if isinstance(sub, dict):
+            changes[head] = _apply(getattr(cfg, head), sub, full + ".")
+        elif _is_dataclass_type(hints[head]):
             raise ConfigError(f"{full}: is a section; set one of its fields, e.g. {full}.<field>")
-        value = _parse(text, hints[head], full)
-    else:
-        value = _set(getattr(cfg, head), path[1:], text, full)
+        else:
+            changes[head] = _parse(sub[0], hints[head], sub[1])
     try:
-        return dataclasses.replace(cfg, **{head: value})
+        return dataclasses.replace(cfg, **changes)
     except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{full}={text}: {exc}") from exc
+        shown = " ".join(f"{prefix}{k}" for k in changes)
+        raise ConfigError(f"{shown}: {exc}") from exc
 
 
 def config_fields(cfg: Any, prefix: str = "") -> list[tuple[str, str, Any]]:

@@ -7,8 +7,10 @@ from pathlib import Path
 
 import typer
 
+from enquery.active.rounds import ActiveConfig
 from enquery.cli.app import MAX_EPISODES, app, default
 from enquery.cli.app import command_line as _command_line
+from enquery.jobs.active_queries import ActiveQueryConfig
 from enquery.jobs.queries import EnsembleQueryConfig, LabelConfig, SegmentQueryConfig
 
 
@@ -129,6 +131,47 @@ def query_segments(
                                   pool or out.with_name(out.name + "-pool"), _command_line())
     typer.echo(f"pool {pv.root}@{pv.name} ({pv.manifest['episodes']} episodes); "
                f"queries {qv.root}@{qv.name} ({qv.manifest['queries']})")
+
+
+@query_app.command("active")
+def query_active(
+    method: str = typer.Option("enq", help="enq (ensemble pairs of one scene) or bl (segments)."),
+    select: str = typer.Option(default(ActiveConfig, "select"),
+                               help="uniform, disagreement or entropy."),
+    queries: int = typer.Option(default(ActiveConfig, "queries"), min=1, help="N_Q in all."),
+    rounds: int = typer.Option(default(ActiveConfig, "rounds"), min=1),
+    reward_ensemble: int = typer.Option(default(ActiveConfig, "reward_ensemble"), min=1,
+                                        help="Nets of the selection model."),
+    scenes: int = typer.Option(default(ActiveQueryConfig, "scenes"), min=1, max=MAX_EPISODES,
+                               help="EnQ: candidate scenes; BL: pi_raw episodes."),
+    candidate_pairs: int = typer.Option(default(ActiveQueryConfig, "candidate_pairs"), min=1,
+                                        help="BL: segment pairs to choose from."),
+    teacher: str = typer.Option(default(LabelConfig, "teacher"), help="Simulated teacher."),
+    seed: int = typer.Option(default(ActiveConfig, "seed"), min=0),
+    source: Path | None = typer.Option(None, help="Ensemble (EnQ) or pi_raw (BL) folder "
+                                       "(default: the shipped one)."),
+    out: Path = typer.Option(..., help="Query dataset folder (one version per round)."),
+    pool: Path | None = typer.Option(None, help="Candidate pool folder (default: OUT-pool)."),
+    labels: Path | None = typer.Option(None, help="Label dataset folder, one version per round "
+                                       "(default: OUT-labels)."),
+) -> None:
+    """Active queries: label a round, retrain a reward ensemble, ask where it is least sure.
+
+    Resumable: run it again with the same options and it continues after the last round.
+    """
+    from enquery import paths
+    from enquery.jobs.active_queries import make_active_queries
+
+    cfg = ActiveQueryConfig(method=method, scenes=scenes, candidate_pairs=candidate_pairs,
+                            active=ActiveConfig(select=select, queries=queries, rounds=rounds,
+                                                reward_ensemble=reward_ensemble, seed=seed))
+    src = source or (paths.ENSEMBLE if method == "enq" else paths.RAW_POLICY)
+    pv, qv, lv = make_active_queries(
+        src, cfg, out, pool or out.with_name(out.name + "-pool"),
+        labels or out.with_name(out.name + "-labels"), LabelConfig(teacher, seed),
+        _command_line(), progress=typer.echo)
+    typer.echo(f"pool {pv.root}@{pv.name}; queries {qv.root}@{qv.name} ({qv.manifest['queries']}, "
+               f"round {qv.manifest['round']}); labels {lv.root}@{lv.name} ({lv.manifest['labels']})")
 
 
 @app.command()

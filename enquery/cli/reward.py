@@ -102,3 +102,35 @@ def query_efficiency_command(
         typer.echo(f"{row['method']:>3} on {row['test']:>3}  N_Q {row['n_queries']:>3}: "
                    f"{row['mean']:.3f} +/- {row['std']:.3f}  (Spearman d_h "
                    f"{row['spearman_human_distance']:+.2f})")
+
+
+@app.command("active-queries", context_settings=OVERRIDABLE)
+def active_queries_command(
+    ctx: typer.Context,
+    out: Path = typer.Option(..., help="Folder for active_queries.json, the plot and cells."),
+    workers: int = typer.Option(0, help="Processes (0 = one per core)."),
+    show_config: bool = typer.Option(False, help="Print the resolved config and exit."),
+) -> None:
+    """Active vs uniform queries (EnQ and BL): accuracy vs N_Q, optional aligned cells (resumable).
+
+    Any ActiveExperimentConfig field can be set after the options, e.g. --methods enq
+    --selections uniform,disagreement --counts 3,6,15 --repeats 10
+    --align_cells enq-disagreement,bl-uniform (aligns those cells at N_Q = align_queries).
+    """
+    from enquery import paths
+    from enquery.configuration import apply_overrides, parse_override_args, to_json
+    from enquery.experiments.active_queries import ActiveExperimentConfig, run_active_experiment
+
+    cfg = apply_overrides(ActiveExperimentConfig(), parse_override_args(list(ctx.args)))
+    if show_config:
+        typer.echo(to_json(cfg), nl=False)
+        return
+    labels = {m: str(paths.DATASETS / f"{m}_labels_oracle") for m in cfg.methods}
+    result = run_active_experiment(out, cfg, labels, workers or None)
+    for row in result["summary"]:
+        accs = "  ".join(f"on {m}: {row[f'accuracy_on_{m}']:.3f}" for m in cfg.methods)
+        typer.echo(f"{row['method']:>3}-{row['select']:<12} N_Q {row['n_queries']:>3}  {accs}  "
+                   f"(Spearman d_h {row['spearman_human_distance']:+.2f})")
+    for row in result.get("alignment", {}).get("rows", []):
+        typer.echo(f"{row['name']}: min(d_h) {row['min_human_distance']:.2f} m, "
+                   f"SR {100 * row['success_rate']:.1f} %")

@@ -1,0 +1,242 @@
+"""Active vs uniform queries: reward-model accuracy against N_Q, and aligned policies at N_Q 15.
+
+Candidates are made once per method (EnQ: every usable member pair of ``enq_scenes`` scenes
+of the shipped ensemble; BL: ``bl_pairs`` uniform segment pairs of ``bl_episodes`` pi_raw
+trajectories), on scenes no published dataset or reported figure uses. For each method,
+selection rule and repeat, rounds run up to each N_Q of ``counts`` with the oracle as teacher;
+after every round a reward model of the default recipe (seed = repeat, the same for every rule)
+is trained on the labels so far and tested on the held-out halves of both published label sets
+(the split of figure b2), and diagnosed on pi_raw's buffer states. Optionally, the cells named
+in ``align_cells`` are aligned at N_Q = ``align_queries`` (one policy per repeat) and
+evaluated on the reported scenes, with RAW on the same scenes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field, replace
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from enquery.active.rounds import ActiveConfig, RoundState, labelled_pairs, run_rounds
+from enquery.active.selection import SELECTIONS
+from enquery.align.trainer import AlignConfig
+from enquery.configuration import from_dict
+from enquery.errors import InvalidInputError
+from enquery.reward.train import RewardTrainConfig
+
+_W: dict[str, Any] = {}  # per worker process: candidates, test pairs, diagnostic states
+
+
+@dataclass(frozen=True)
+class ActiveExperimentConfig:
+    methods: tuple[str, ...] = ("enq", "bl")
+    selections: tuple[str, ...] = ("uniform", "disagreement")
+    counts: tuple[int, ...] = (3, 6, 9, 12, 15, 30, 60)  # the rounds' cumulative N_Q
+    repeats: int = 10
+    reward_ensemble: int = 3  # nets of the selection model
+    enq_scenes: int = 120
+    bl_episodes: int = 100
+    bl_pairs: int = 2_000
+    segment_length: int = 20
+    seed: int = 0
+    reward: RewardTrainConfig = field(default_factory=RewardTrainConfig)
+    align_cells: tuple[str, ...] = ()  # e.g. ("enq-disagreement", "bl-uniform")
+    align_queries: int = 15
+    align: AlignConfig = field(default_factory=lambda: AlignConfig(
+        epochs=4, updates_per_epoch=2_500, val_episodes=100))  # Table II's settings
+    eval_seed: int = 2026
+    eval_episodes: int = 100
+
+    def __post_init__(self) -> None:
+        bad = [s for s in self.selections if s not in SELECTIONS]
+        if bad or not self.selections:
+            raise InvalidInputError(f"selections must be some of {list(SELECTIONS)}: {bad}")
+        if not set(self.methods) <= {"enq", "bl"} or not self.methods:
+            raise InvalidInputError(f"methods must be some of ['enq', 'bl']: {self.methods}")
+        if (not self.counts or min(self.counts) < 1 or list(self.counts) != sorted(set(self.counts))
+                or self.repeats < 1):
+            raise InvalidInputError(f"counts must increase from >= 1 and repeats be >= 1: {self}")
+        for cell in self.align_cells:
+            m, _, s = cell.partition("-")
+            if m not in self.methods or s not in self.selections:
+                raise InvalidInputError(f"align cell {cell!r} is not METHOD-SELECTION of this run")
+        if self.align_cells and self.align_queries not in self.counts:
+            raise InvalidInputError(f"align_queries {self.align_queries} must be one of the counts")
+
+
+def _candidates(method: str, cfg: ActiveExperimentConfig, out: Path) -> Path:
+    """Write (once) the method's candidate pool and all its candidate pairs as datasets."""
+    from enquery import paths
+    from enquery.datasets.pool import write_pool
+    from enquery.datasets.versions import version_names
+    from enquery.jobs.active_queries import ActiveQueryConfig, candidates
+    from enquery.queries.dataset import write_queries
+
+    folder = out / "candidates" / method
+    if (folder / "pairs").exists() and version_names(folder / "pairs"):
+        return folder / "pairs"
+    qcfg = ActiveQueryConfig(method=method, scenes=cfg.enq_scenes if method == "enq"
+                             else cfg.bl_episodes, candidate_pairs=cfg.bl_pairs,
+                             segment_length=cfg.segment_length,
+                             active=ActiveConfig(queries=max(cfg.counts), rounds=1))
+    source = paths.ENSEMBLE if method == "enq" else paths.RAW_POLICY
+    pool, pairs, env = candidates(source, qcfg, 100 + cfg.seed)  # scenes of no other dataset
+    pv = write_pool(folder / "pool", pool, command="enquery active-queries",
+                    metadata={"source": paths.shown(source), "env": env.to_dict()})
+    write_queries(folder / "pairs", pv, pairs, method=method, command="enquery active-queries",
+                  metadata={"candidates": True})
+    return folder / "pairs"
+
+
+def _init(candidate_dirs: dict[str, str], labels: dict[str, str], seed: int) -> None:
+    import torch
+
+    from enquery.experiments.query_efficiency import _load
+    from enquery.jobs.reward import diagnostic_states
+    from enquery.queries.dataset import read_queries
+
+    torch.set_num_threads(1)
+    _W["candidates"] = {m: read_queries(Path(d)) for m, d in candidate_dirs.items()}
+    _W["tests"] = {m: test for m, (_, test) in _load(labels, seed).items()}
+    obs_dim = next(iter(_W["candidates"].values())).pool[0].observations.shape[1]
+    _W["states"] = diagnostic_states(None, obs_dim, seed, [])
+
+
+def _cell(job: tuple[str, str, int, dict[str, Any]]) -> dict[str, Any]:
+    """One method x rule x repeat: rounds to every N_Q, a reward model tested after each."""
+    from enquery.reward.diagnostics import diagnose
+    from enquery.reward.train import evaluate, train_reward_model
+    from enquery.teachers.simulated import Oracle
+
+    method, rule, repeat, cfg_dict = job
+    cfg = from_dict(ActiveExperimentConfig, cfg_dict)
+    qset = _W["candidates"][method]
+    pairs, pool = qset.pairs, qset.pool
+    oracle = Oracle()
+    active = ActiveConfig(select=rule, queries=max(cfg.counts), rounds=len(cfg.counts),
+                          reward_ensemble=cfg.reward_ensemble, seed=repeat, reward=cfg.reward)
+    rows: list[dict[str, Any]] = []
+
+    def label(batch: Any, _round: int) -> list[float | None]:
+        return [oracle(qset.segment(p.a), qset.segment(p.b), np.random.default_rng(0))
+                for p in batch]
+
+    def measure(state: RoundState, _new: list[int]) -> None:
+        chosen = labelled_pairs(pairs, pool, state)
+        model = train_reward_model(chosen, replace(cfg.reward, seed=repeat))[0]
+        obs, act, d_h, source = _W["states"]
+        diag = diagnose(model, obs, act, d_h, source)
+        rows.append({"method": method, "select": rule, "repeat": repeat,
+                     "n_queries": len(state.chosen),
+                     **{f"accuracy_on_{m}": evaluate(model, test)["accuracy"]
+                        for m, test in _W["tests"].items()},
+                     "spearman_human_distance": diag.spearman_human_distance,
+                     "speed_effect": diag.speed_effect,
+                     "equal_labels": sum(1 for p in chosen if p[2] == 0.5)})
+
+    state = run_rounds(pairs, pool, label, active, on_round=measure, targets=cfg.counts)
+    return {"method": method, "select": rule, "repeat": repeat, "rows": rows,
+            "chosen": list(state.chosen), "labels": list(state.labels)}
+
+
+def run_active_experiment(out: Path, cfg: ActiveExperimentConfig, labels: dict[str, str],
+                          workers: int | None = None) -> dict[str, Any]:
+    from tqdm import tqdm
+
+    from enquery.checkpoints.folder import claim_run_folder
+
+    out = claim_run_folder(Path(out), "active-queries")
+    cells_dir = out / "cells"
+    cells_dir.mkdir(exist_ok=True)
+    candidate_dirs = {m: str(_candidates(m, cfg, out)) for m in cfg.methods}
+    key = json.dumps(asdict(replace(cfg, align_cells=())), sort_keys=True)
+    jobs, cells = [], []
+    for m in cfg.methods:
+        for s in cfg.selections:
+            for r in range(cfg.repeats):
+                path = cells_dir / f"{m}-{s}-r{r}.json"
+                if path.exists() and json.loads(path.read_text()).get("key") == key:
+                    cells.append(json.loads(path.read_text()))
+                else:
+                    jobs.append((m, s, r, asdict(cfg)))
+    with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
+                             mp_context=get_context("spawn"), initializer=_init,
+                             initargs=(candidate_dirs, labels, cfg.seed)) as pool:
+        for cell in tqdm(pool.map(_cell, jobs), total=len(jobs), desc="active cells"):
+            cell["key"] = key
+            name = f"{cell['method']}-{cell['select']}-r{cell['repeat']}.json"
+            tmp = cells_dir / (name + ".tmp")
+            tmp.write_text(json.dumps(cell) + "\n")
+            tmp.replace(cells_dir / name)  # a killed run keeps only whole cells
+            cells.append(cell)
+    rows = [row for c in cells for row in c["rows"]]
+    result: dict[str, Any] = {"config": asdict(cfg), "labels": labels,
+                              "candidates": candidate_dirs, "rows": rows,
+                              "summary": summarise(rows, cfg)}
+    if cfg.align_cells:
+        from enquery.experiments.active_alignment import align_cells
+
+        result["alignment"] = align_cells(out, cfg, cells, candidate_dirs, workers)
+    (out / "active_queries.json").write_text(json.dumps(result, indent=2) + "\n")
+    plot(result, out / "active_queries.png")
+    return result
+
+
+def summarise(rows: list[dict[str, Any]], cfg: ActiveExperimentConfig) -> list[dict[str, Any]]:
+    out = []
+    for m in cfg.methods:
+        for s in cfg.selections:
+            for n in cfg.counts:
+                mine = [r for r in rows if (r["method"], r["select"], r["n_queries"]) == (m, s, n)]
+                if not mine:
+                    continue
+                entry: dict[str, Any] = {"method": m, "select": s, "n_queries": n,
+                                         "repeats": len(mine)}
+                for test in cfg.methods:
+                    acc = [r[f"accuracy_on_{test}"] for r in mine]
+                    entry[f"accuracy_on_{test}"] = float(np.nanmean(acc))
+                    entry[f"accuracy_on_{test}_std"] = float(np.nanstd(acc))
+                entry["spearman_human_distance"] = float(np.nanmean(
+                    [r["spearman_human_distance"] for r in mine]))
+                entry["speed_effect"] = float(np.nanmean([r["speed_effect"] for r in mine]))
+                out.append(entry)
+    return out
+
+
+def plot(result: dict[str, Any], path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    cfg = result["config"]
+    tests = cfg["methods"]
+    fig, axes = plt.subplots(1, len(tests), figsize=(6.5 * len(tests), 4.5), squeeze=False)
+    colors = {"enq": "tab:blue", "bl": "tab:orange"}
+    styles = {"uniform": "--", "disagreement": "-", "entropy": ":"}
+    for ax, test in zip(axes[0], tests, strict=True):
+        for m in cfg["methods"]:
+            for s in cfg["selections"]:
+                rows = [r for r in result["summary"] if r["method"] == m and r["select"] == s]
+                if not rows:
+                    continue
+                n = np.array([r["n_queries"] for r in rows])
+                mean = np.array([r[f"accuracy_on_{test}"] for r in rows])
+                std = np.array([r[f"accuracy_on_{test}_std"] for r in rows])
+                ax.plot(n, mean, color=colors[m], ls=styles[s], marker="o",
+                        label=f"{m.upper()}-{s}")
+                ax.fill_between(n, mean - std, mean + std, color=colors[m], alpha=0.08)
+        ax.set_xscale("log")
+        ax.set_xticks(cfg["counts"], [str(c) for c in cfg["counts"]])
+        ax.set_xlabel("number of queries N_Q")
+        ax.set_ylabel(f"test accuracy on held-out {test.upper()} pairs")
+        ax.axhline(0.5, color="0.6", lw=0.8)
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.suptitle(f"active vs uniform queries: mean +/- std over {cfg['repeats']} repeats")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

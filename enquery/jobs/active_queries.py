@@ -1,0 +1,229 @@
+"""The active query job: candidates once, then rounds, each round a dataset version.
+
+A run writes one pool version (every candidate's trajectories), and per round one version of
+the query dataset (all queries asked so far, in the order asked; ``query_id`` = position) and
+one of the label dataset (all answers so far). Each version's manifest carries the run's key
+(a hash of the settings and of the policy files read) and the round; a killed run restarted
+with the same settings reads the latest versions and continues with the next round, labelling
+first a round whose queries were written but not yet answered.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from enquery import paths
+from enquery.active.rounds import ActiveConfig, Preference, RoundState, run_rounds
+from enquery.active.selection import enq_candidates
+from enquery.datasets.pool import POOL_KIND, read_pool, write_pool
+from enquery.datasets.versions import Version, check_dataset_target, open_version, version_names
+from enquery.envs.config import EnvConfig
+from enquery.envs.scene import sample_scene
+from enquery.errors import InvalidInputError
+from enquery.hashing import tree_hash
+from enquery.jobs.queries import LabelConfig
+from enquery.queries.dataset import (
+    LABEL_KIND,
+    QUERY_KIND,
+    QuerySet,
+    read_labels,
+    read_queries,
+    slice_trajectory,
+    write_labels,
+    write_queries,
+)
+from enquery.queries.segments import segment_queries
+from enquery.queries.types import QueryPair
+from enquery.rollouts.rollout import rollout
+from enquery.rollouts.trajectory import Trajectory
+from enquery.teachers.simulated import make_teacher
+
+METHODS = ("enq", "bl")
+
+
+@dataclass(frozen=True)
+class ActiveQueryConfig:
+    """Active queries of one method: candidates, then ``active.rounds`` rounds."""
+
+    method: str = "enq"  # "enq": member pairs of one scene; "bl": pi_raw segment pairs
+    scenes: int = 100  # EnQ: candidate scenes (every usable member pair); BL: pi_raw episodes
+    candidate_pairs: int = 2_000  # BL: uniform segment pairs to choose from
+    segment_length: int = 20  # BL: k
+    active: ActiveConfig = field(default_factory=ActiveConfig)
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise InvalidInputError(f"method must be one of {list(METHODS)}, got {self.method!r}")
+        if min(self.scenes, self.candidate_pairs, self.segment_length) < 1:
+            raise InvalidInputError(f"scenes, candidate_pairs and segment_length must be >= 1: {self}")
+
+
+def candidates(source: Path, cfg: ActiveQueryConfig, seed: int
+               ) -> tuple[list[Trajectory], list[QueryPair], EnvConfig]:
+    """The candidate pool and pairs of ``cfg.method`` from ``source`` (an ensemble for EnQ,
+    pi_raw for BL), on scenes of ``seed``."""
+    if cfg.method == "enq":
+        from enquery.agents.ensemble.io import load_ensemble
+
+        members, _ = load_ensemble(source)
+        env = members[0].env_config
+        rng = np.random.default_rng([seed, 0xAC1])
+        scenes = [sample_scene(rng, env) for _ in range(cfg.scenes)]
+        per_member = [rollout(m.act, scenes, env, policy_id=f"member_{i}")
+                      for i, m in enumerate(members)]
+        pool = [per_member[m][s] for s in range(len(scenes)) for m in range(len(members))]
+        pairs = enq_candidates(pool, len(members))
+    else:
+        from enquery.agents.policy_io import load_policy
+
+        policy = load_policy(source)
+        env = policy.env_config
+        rng = np.random.default_rng([seed, 0xAC2])
+        scenes = [sample_scene(rng, env) for _ in range(cfg.scenes)]
+        pool = rollout(policy.act, scenes, env, policy_id="pi_raw")
+        pairs = segment_queries(pool, cfg.candidate_pairs, cfg.segment_length, rng)
+    if len(pairs) < cfg.active.queries:
+        raise InvalidInputError(f"{paths.shown(source)}: {len(pairs)} candidate pairs for "
+                                f"N_Q = {cfg.active.queries}; use more scenes")
+    return pool, pairs, env
+
+
+def run_key(source: Path, cfg: ActiveQueryConfig, teacher: LabelConfig) -> str:
+    text = json.dumps({"config": asdict(cfg), "teacher": asdict(teacher),
+                       "source_sha256": tree_hash(source)}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _latest(root: Path, kind: str, key: str) -> Version | None:
+    """The latest version of the run ``key`` at ``root`` (None: no dataset yet); another run's
+    dataset is refused, so two runs never interleave their rounds."""
+    if not Path(root).exists() or not version_names(root):
+        return None
+    v = open_version(root)
+    if v.manifest.get("kind") != kind or v.manifest.get("active_key") != key:
+        raise InvalidInputError(f"{root}: holds another run's {kind} (other settings, teacher or "
+                                "policy); resume with the same settings or choose another folder")
+    return v
+
+
+def _teacher_fn(teacher: LabelConfig, pool: Sequence[Trajectory]
+                ) -> Callable[[Sequence[QueryPair], int], list[Preference]]:
+    """Labels of a round's pairs; a stochastic teacher's generator is seeded per round, so a
+    resumed run's answers equal an uninterrupted run's."""
+    judge = make_teacher(teacher.teacher)
+
+    def label(pairs: Sequence[QueryPair], round_index: int) -> list[Preference]:
+        rng = np.random.default_rng([teacher.seed, 0x1A, round_index])
+        return [judge(slice_trajectory(pool[p.a.episode], p.a.start, p.a.stop),
+                      slice_trajectory(pool[p.b.episode], p.b.start, p.b.stop), rng)
+                for p in pairs]
+
+    return label
+
+
+def make_active_queries(source: Path, cfg: ActiveQueryConfig, out: Path, pool_dir: Path,
+                        labels_dir: Path, teacher: LabelConfig | None = None,
+                        command: str = "", progress: Callable[[str], None] | None = None
+                        ) -> tuple[Version, Version, Version]:
+    """Run (or resume) every round; returns the pool, the last query and label versions."""
+    teacher = teacher or LabelConfig()
+    if teacher.teacher == "human":
+        raise InvalidInputError("active rounds with a person: use `enquery label --teacher human` "
+                                "on each round's query version")
+    make_teacher(teacher.teacher)  # unknown teachers fail before any work
+    dirs = [Path(out).resolve(), Path(pool_dir).resolve(), Path(labels_dir).resolve()]
+    if len(set(dirs)) != 3:
+        raise InvalidInputError(f"{out}: queries, pool and labels need three folders")
+    check_dataset_target(out, QUERY_KIND)
+    check_dataset_target(pool_dir, POOL_KIND)
+    check_dataset_target(labels_dir, LABEL_KIND)
+    key = run_key(source, cfg, teacher)
+    seed = cfg.active.seed
+    pool_version = _latest(pool_dir, POOL_KIND, key)
+    pairs: list[QueryPair]
+    if pool_version is None:
+        pool, pairs, env = candidates(source, cfg, seed)
+        pool_version = write_pool(pool_dir, pool, command=command, metadata={
+            "active_key": key, "source": paths.shown(source), "source_sha256": tree_hash(source),
+            "seed": seed, "env": env.to_dict(),
+            "candidates": [[p.a.episode, p.a.start, p.a.stop, p.b.episode, p.b.start, p.b.stop]
+                           for p in pairs]})
+    else:
+        pool, _ = read_pool(pool_version.root, pool_version.name)
+        pairs = _stored_candidates(pool_version)
+    state, pending = _resume_state(out, labels_dir, key, pairs, pool_version)
+    label_version = None
+    if pending is not None:  # a round's queries were written, its labels were not
+        qset, new = pending
+        answers = _teacher_fn(teacher, pool)([pairs[i] for i in new], state.rounds_done - 1)
+        state = RoundState(state.chosen, state.labels[:-len(new)] + tuple(answers),
+                           state.rounds_done)
+        label_version = _write_round_labels(labels_dir, qset, state, key, teacher, command)
+
+    def on_round(new_state: RoundState, new: list[int]) -> None:
+        nonlocal label_version
+        qset = _write_round_queries(out, pool_version, pairs, new_state, key, cfg, command)
+        label_version = _write_round_labels(labels_dir, qset, new_state, key, teacher, command)
+        if progress is not None:
+            progress(f"round {new_state.rounds_done}/{cfg.active.rounds}: "
+                     f"{len(new_state.chosen)} queries asked")
+
+    run_rounds(pairs, pool, _teacher_fn(teacher, pool), cfg.active, state, on_round)
+    if label_version is None:
+        label_version = open_version(labels_dir)
+    return pool_version, open_version(out), label_version
+
+
+def _stored_candidates(v: Version) -> list[QueryPair]:
+    from enquery.queries.types import SegmentRef
+
+    rows = v.manifest.get("candidates")
+    if not isinstance(rows, list) or not rows:
+        raise InvalidInputError(f"{v.path / 'manifest.json'}: no candidate list")
+    return [QueryPair(i, SegmentRef(*r[:3]), SegmentRef(*r[3:])) for i, r in enumerate(rows)]
+
+
+def _resume_state(out: Path, labels_dir: Path, key: str, pairs: list[QueryPair],
+                  pool_version: Version) -> tuple[RoundState, tuple[QuerySet, list[int]] | None]:
+    qv = _latest(out, QUERY_KIND, key)
+    lv = _latest(labels_dir, LABEL_KIND, key)
+    if qv is None:
+        return RoundState(), None
+    chosen = [int(c) for c in qv.manifest["candidates"]]
+    q_round = int(qv.manifest["round"])
+    prefs = read_labels(lv.root, lv.name).preferences if lv is not None else {}
+    l_round = int(lv.manifest["round"]) if lv is not None else 0
+    labels: list[Preference] = [prefs.get(i) for i in range(len(chosen))]
+    state = RoundState(tuple(chosen), tuple(labels), q_round)
+    if l_round == q_round:
+        return state, None
+    if l_round != q_round - 1:
+        raise InvalidInputError(f"{labels_dir}: labels of round {l_round}, queries of round "
+                                f"{q_round}; the datasets do not belong together")
+    asked_before = int(lv.manifest["asked"]) if lv is not None else 0
+    return state, (read_queries(qv.root, qv.name), chosen[asked_before:])
+
+
+def _write_round_queries(out: Path, pool_version: Version, pairs: list[QueryPair],
+                         state: RoundState, key: str, cfg: ActiveQueryConfig,
+                         command: str) -> QuerySet:
+    asked = [QueryPair(i, pairs[c].a, pairs[c].b) for i, c in enumerate(state.chosen)]
+    v = write_queries(out, pool_version, asked, method=cfg.method, command=command, metadata={
+        "active_key": key, "round": state.rounds_done, "rounds": cfg.active.rounds,
+        "select": cfg.active.select, "candidates": list(state.chosen),
+        "active": asdict(cfg)})
+    return read_queries(v.root, v.name)
+
+
+def _write_round_labels(labels_dir: Path, qset: QuerySet, state: RoundState, key: str,
+                        teacher: LabelConfig, command: str) -> Version:
+    labels = {i: float(p) for i, p in enumerate(state.labels) if p is not None}
+    return write_labels(labels_dir, qset, labels, teacher=teacher.teacher, command=command,
+                        metadata={"active_key": key, "round": state.rounds_done,
+                                  "asked": len(state.chosen), "seed": teacher.seed})
