@@ -196,3 +196,54 @@ def test_active_job_resumes_after_a_kill_without_repeating_or_skipping(tmp_path,
     other = replace(cfg, active=replace(cfg.active, select="uniform"))
     with pytest.raises(InvalidInputError, match="another run"):
         _run(tmp_path / "whole", other, teacher)
+
+
+@pytest.mark.slow
+def test_a_person_answers_every_round_on_one_page(tmp_path):
+    """The labelling page serves round after round (real HTTP): between rounds it says the
+    model is training and the page polls; each round becomes one label version."""
+    import json
+    import queue
+    import re
+    import threading
+
+    from test_label_server import _request
+
+    cfg = job.ActiveQueryConfig(method="enq", scenes=6, active=ActiveConfig(
+        queries=4, rounds=2, reward_ensemble=2, reward=RewardTrainConfig(steps=5)))
+    urls: queue.Queue[str] = queue.Queue()
+    errors: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            _run(tmp_path, cfg, LabelConfig("human"), on_ready=urls.put)
+        except BaseException as exc:  # reported by the test below
+            errors.append(exc)
+
+    worker = threading.Thread(target=run, daemon=True)
+    worker.start()
+    port = int(urls.get(timeout=120).rsplit(":", 1)[1].strip("/"))
+    token = re.search(r'const TOKEN = "([^"]+)"', _request(port, "GET", "/")[1]).group(1)
+    headers = {"X-Enquery-Token": token}
+    seen_rounds, waited = set(), False
+    for _ in range(2000):
+        status, text = _request(port, "GET", "/api/next", headers=headers)
+        assert status == 200, text
+        q = json.loads(text)
+        if q["done"]:
+            break
+        if q.get("waiting"):
+            waited = True
+            assert "training the reward model" in q["message"]
+            threading.Event().wait(0.2)
+            continue
+        seen_rounds.add(q["round"])
+        body = json.dumps({"query_id": q["query_id"], "answer": "A"})
+        status, text = _request(port, "POST", "/api/answer", body,
+                                {**headers, "Content-Type": "application/json"})
+        assert status == 200, text
+    worker.join(timeout=120)
+    assert not errors and not worker.is_alive()
+    assert seen_rounds == {1, 2} and waited
+    assert len(version_names(tmp_path / "labels")) == 2
+    assert read_labels(tmp_path / "labels").preferences == {i: 1.0 for i in range(4)}

@@ -146,7 +146,10 @@ def query_active(
                                help="EnQ: candidate scenes; BL: pi_raw episodes."),
     candidate_pairs: int = typer.Option(default(ActiveQueryConfig, "candidate_pairs"), min=1,
                                         help="BL: segment pairs to choose from."),
-    teacher: str = typer.Option(default(LabelConfig, "teacher"), help="Simulated teacher."),
+    teacher: str = typer.Option(default(LabelConfig, "teacher"),
+                                help="A simulated teacher, or 'human' (one labelling page "
+                                "serves every round)."),
+    port: int = typer.Option(8765, help="With --teacher human: port on 127.0.0.1 (0 = any)."),
     seed: int = typer.Option(default(ActiveConfig, "seed"), min=0),
     source: Path | None = typer.Option(None, help="Ensemble (EnQ) or pi_raw (BL) folder "
                                        "(default: the shipped one)."),
@@ -169,7 +172,9 @@ def query_active(
     pv, qv, lv = make_active_queries(
         src, cfg, out, pool or out.with_name(out.name + "-pool"),
         labels or out.with_name(out.name + "-labels"), LabelConfig(teacher, seed),
-        _command_line(), progress=typer.echo)
+        _command_line(), progress=typer.echo, port=port,
+        on_ready=lambda url: typer.echo(f"labelling page: {url} (Ctrl-C stops; run the same "
+                                        "command again to continue)"))
     typer.echo(f"pool {pv.root}@{pv.name}; queries {qv.root}@{qv.name} ({qv.manifest['queries']}, "
                f"round {qv.manifest['round']}); labels {lv.root}@{lv.name} ({lv.manifest['labels']})")
 

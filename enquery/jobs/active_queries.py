@@ -12,14 +12,15 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from enquery import paths
-from enquery.active.rounds import ActiveConfig, Preference, RoundState, run_rounds
+from enquery.active.rounds import ActiveConfig, Preference, RoundState, next_batch
 from enquery.active.selection import enq_candidates
 from enquery.datasets.pool import POOL_KIND, read_pool, write_pool
 from enquery.datasets.versions import Version, check_dataset_target, open_version, version_names
@@ -34,7 +35,6 @@ from enquery.queries.dataset import (
     QuerySet,
     read_labels,
     read_queries,
-    slice_trajectory,
     write_labels,
     write_queries,
 )
@@ -112,31 +112,54 @@ def _latest(root: Path, kind: str, key: str) -> Version | None:
     return v
 
 
-def _teacher_fn(teacher: LabelConfig, pool: Sequence[Trajectory]
-                ) -> Callable[[Sequence[QueryPair], int], list[Preference]]:
-    """Labels of a round's pairs; a stochastic teacher's generator is seeded per round, so a
+RoundTeacher = Callable[[QuerySet, list[int], int], list[Preference]]
+
+
+def _simulated(teacher: LabelConfig) -> RoundTeacher:
+    """Labels of a round's queries; a stochastic teacher's generator is seeded per round, so a
     resumed run's answers equal an uninterrupted run's."""
     judge = make_teacher(teacher.teacher)
 
-    def label(pairs: Sequence[QueryPair], round_index: int) -> list[Preference]:
+    def label(qset: QuerySet, ids: list[int], round_index: int) -> list[Preference]:
         rng = np.random.default_rng([teacher.seed, 0x1A, round_index])
-        return [judge(slice_trajectory(pool[p.a.episode], p.a.start, p.a.stop),
-                      slice_trajectory(pool[p.b.episode], p.b.start, p.b.stop), rng)
-                for p in pairs]
+        by_id = {p.query_id: p for p in qset.pairs}
+        return [judge(qset.segment(by_id[i].a), qset.segment(by_id[i].b), rng) for i in ids]
+
+    return label
+
+
+def _human(server: Any, labels_dir: Path, rounds: int) -> RoundTeacher:
+    """A person answers each round on one open labelling page; each round's answers go to its
+    own journal (bound to that round's query version), so an interrupted round continues."""
+    from dataclasses import replace
+
+    from enquery.teachers.human import Journal
+
+    def label(qset: QuerySet, ids: list[int], round_index: int) -> list[Preference]:
+        r = round_index + 1
+        journal = Journal(labels_dir.with_name(f"{labels_dir.name}.round{r:03d}.journal.jsonl"),
+                          f"{qset.version.root}@{qset.version.name}", qset.version.content_hash)
+        wanted = set(ids)
+        round_set = replace(qset, pairs=[p for p in qset.pairs if p.query_id in wanted])
+        message = (f"round {r} answered; training the reward model that chooses round "
+                   f"{r + 1} (this page updates by itself)" if r < rounds else None)
+        prefs = server.serve_round(round_set, journal, (r, rounds), message)
+        return [prefs.get(i) for i in ids]
 
     return label
 
 
 def make_active_queries(source: Path, cfg: ActiveQueryConfig, out: Path, pool_dir: Path,
                         labels_dir: Path, teacher: LabelConfig | None = None,
-                        command: str = "", progress: Callable[[str], None] | None = None
+                        command: str = "", progress: Callable[[str], None] | None = None,
+                        port: int = 0, on_ready: Callable[[str], None] | None = None
                         ) -> tuple[Version, Version, Version]:
-    """Run (or resume) every round; returns the pool, the last query and label versions."""
+    """Run (or resume) every round; returns the pool, the last query and label versions.
+    With ``teacher.teacher == "human"`` one labelling page on 127.0.0.1:``port`` serves the
+    rounds (``on_ready`` gets its address)."""
     teacher = teacher or LabelConfig()
-    if teacher.teacher == "human":
-        raise InvalidInputError("active rounds with a person: use `enquery label --teacher human` "
-                                "on each round's query version")
-    make_teacher(teacher.teacher)  # unknown teachers fail before any work
+    if teacher.teacher != "human":
+        make_teacher(teacher.teacher)  # unknown teachers fail before any work
     dirs = [Path(out).resolve(), Path(pool_dir).resolve(), Path(labels_dir).resolve()]
     if len(set(dirs)) != 3:
         raise InvalidInputError(f"{out}: queries, pool and labels need three folders")
@@ -157,27 +180,37 @@ def make_active_queries(source: Path, cfg: ActiveQueryConfig, out: Path, pool_di
     else:
         pool, _ = read_pool(pool_version.root, pool_version.name)
         pairs = _stored_candidates(pool_version)
-    state, pending = _resume_state(out, labels_dir, key, pairs, pool_version)
-    label_version = None
-    if pending is not None:  # a round's queries were written, its labels were not
-        qset, new = pending
-        answers = _teacher_fn(teacher, pool)([pairs[i] for i in new], state.rounds_done - 1)
-        state = RoundState(state.chosen, state.labels[:-len(new)] + tuple(answers),
-                           state.rounds_done)
-        label_version = _write_round_labels(labels_dir, qset, state, key, teacher, command)
+    state, pending = _resume_state(out, labels_dir, key)
+    server = None
+    if teacher.teacher == "human":
+        from enquery.teachers.human import RoundServer
 
-    def on_round(new_state: RoundState, new: list[int]) -> None:
-        nonlocal label_version
-        qset = _write_round_queries(out, pool_version, pairs, new_state, key, cfg, command)
-        label_version = _write_round_labels(labels_dir, qset, new_state, key, teacher, command)
+        server = RoundServer(port, on_ready)
+        teach = _human(server, Path(labels_dir), cfg.active.rounds)
+    else:
+        teach = _simulated(teacher)
+    targets = cfg.active.targets()
+
+    def finish_round(qset: QuerySet, asked: RoundState, before: int) -> RoundState:
+        answers = teach(qset, list(range(before, len(asked.chosen))), asked.rounds_done - 1)
+        done = RoundState(asked.chosen, asked.labels[:before] + tuple(answers), asked.rounds_done)
+        _write_round_labels(labels_dir, qset, done, key, teacher, command)
         if progress is not None:
-            progress(f"round {new_state.rounds_done}/{cfg.active.rounds}: "
-                     f"{len(new_state.chosen)} queries asked")
+            progress(f"round {done.rounds_done}/{len(targets)}: {len(done.chosen)} queries asked")
+        return done
 
-    run_rounds(pairs, pool, _teacher_fn(teacher, pool), cfg.active, state, on_round)
-    if label_version is None:
-        label_version = open_version(labels_dir)
-    return pool_version, open_version(out), label_version
+    try:
+        if pending is not None:  # a round's queries were written, its labels were not
+            state = finish_round(pending[0], state, pending[1])
+        for r in range(state.rounds_done, len(targets)):
+            new = next_batch(pairs, pool, state, targets[r] - len(state.chosen), cfg.active)
+            asked = RoundState(state.chosen + tuple(new), state.labels + (None,) * len(new), r + 1)
+            qset = _write_round_queries(out, pool_version, pairs, asked, key, cfg, command)
+            state = finish_round(qset, asked, len(state.chosen))
+    finally:
+        if server is not None:
+            server.close()
+    return pool_version, open_version(out), open_version(labels_dir)
 
 
 def _stored_candidates(v: Version) -> list[QueryPair]:
@@ -189,8 +222,10 @@ def _stored_candidates(v: Version) -> list[QueryPair]:
     return [QueryPair(i, SegmentRef(*r[:3]), SegmentRef(*r[3:])) for i, r in enumerate(rows)]
 
 
-def _resume_state(out: Path, labels_dir: Path, key: str, pairs: list[QueryPair],
-                  pool_version: Version) -> tuple[RoundState, tuple[QuerySet, list[int]] | None]:
+def _resume_state(out: Path, labels_dir: Path, key: str
+                  ) -> tuple[RoundState, tuple[QuerySet, int] | None]:
+    """The state after the last labelled round, and the last round's query set with the number
+    of queries asked before it when its labels are missing."""
     qv = _latest(out, QUERY_KIND, key)
     lv = _latest(labels_dir, LABEL_KIND, key)
     if qv is None:
@@ -207,7 +242,7 @@ def _resume_state(out: Path, labels_dir: Path, key: str, pairs: list[QueryPair],
         raise InvalidInputError(f"{labels_dir}: labels of round {l_round}, queries of round "
                                 f"{q_round}; the datasets do not belong together")
     asked_before = int(lv.manifest["asked"]) if lv is not None else 0
-    return state, (read_queries(qv.root, qv.name), chosen[asked_before:])
+    return state, (read_queries(qv.root, qv.name), asked_before)
 
 
 def _write_round_queries(out: Path, pool_version: Version, pairs: list[QueryPair],

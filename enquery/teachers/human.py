@@ -130,23 +130,53 @@ def _segment_json(t: Trajectory) -> dict[str, Any]:
 
 
 class LabelApp:
+    """What the page shows: the next unanswered query of ``queries``. With active rounds,
+    :meth:`switch` moves it to the next round's queries, and between rounds ``waiting`` is the
+    message the page shows (it polls until the next round is there)."""
+
     def __init__(self, queries: QuerySet, journal: Journal) -> None:
         self.queries = queries
         self.journal = journal
+        self.round: tuple[int, int] | None = None  # (round, rounds) of active rounds
+        self.waiting: str | None = None
+        self._lock = threading.Lock()
+
+    def switch(self, queries: QuerySet, journal: Journal, round_info: tuple[int, int],
+               waiting: str | None = None) -> None:
+        with self._lock:
+            self.queries, self.journal, self.round, self.waiting = (queries, journal,
+                                                                     round_info, waiting)
+
+    def known(self) -> set[int]:
+        with self._lock:
+            return {p.query_id for p in self.queries.pairs}
+
+    def record(self, query_id: int, answer: str, replace: bool = False) -> None:
+        with self._lock:
+            self.journal.record(query_id, answer, replace)
+
+    def unanswered(self) -> int:
+        with self._lock:
+            return sum(p.query_id not in self.journal.answers for p in self.queries.pairs)
 
     def next_payload(self) -> dict[str, Any]:
-        pairs = self.queries.pairs
-        total = len(pairs)
-        todo = [p for p in pairs if p.query_id not in self.journal.answers]
-        if not todo:
-            return {"done": True, "total": total, "answered": total}
-        p = todo[0]
-        a, b = self.queries.segment(p.a), self.queries.segment(p.b)
-        return {
-            "done": False, "query_id": p.query_id, "position": total - len(todo) + 1,
-            "total": total, "answered": total - len(todo),
-            "a": _segment_json(a), "b": _segment_json(b),
-        }
+        with self._lock:
+            pairs = self.queries.pairs
+            total = len(pairs)
+            todo = [p for p in pairs if p.query_id not in self.journal.answers]
+            extra = {} if self.round is None else {"round": self.round[0], "rounds": self.round[1]}
+            if not todo:
+                if self.waiting is not None:
+                    return {"done": False, "waiting": True, "message": self.waiting,
+                            "total": total, "answered": total, **extra}
+                return {"done": True, "total": total, "answered": total, **extra}
+            p = todo[0]
+            a, b = self.queries.segment(p.a), self.queries.segment(p.b)
+            return {
+                "done": False, "query_id": p.query_id, "position": total - len(todo) + 1,
+                "total": total, "answered": total - len(todo),
+                "a": _segment_json(a), "b": _segment_json(b), **extra,
+            }
 
 
 def parse_answer(body: bytes, known: set[int]) -> tuple[int, str, bool]:
@@ -181,7 +211,6 @@ def make_server(app: LabelApp, port: int = 0, token: str | None = None) -> Threa
     """
     session: str = token or secrets.token_urlsafe(24)
     page = _PAGE.read_text().replace("__ENQUERY_TOKEN__", session).encode()
-    known = {p.query_id for p in app.queries.pairs}
 
     class Handler(BaseHTTPRequestHandler):
         timeout = 10  # seconds a client may take to send its request
@@ -245,8 +274,9 @@ def make_server(app: LabelApp, port: int = 0, token: str | None = None) -> Threa
                 self._json(413, {"error": f"the body may have at most {MAX_BODY} bytes"})
                 return
             try:
-                query_id, answer, replace = parse_answer(self.rfile.read(int(length)), known)
-                app.journal.record(query_id, answer, replace)
+                query_id, answer, replace = parse_answer(self.rfile.read(int(length)),
+                                                         app.known())
+                app.record(query_id, answer, replace)
             except DuplicateAnswerError as exc:
                 self._json(409, {"error": str(exc)})
                 return
@@ -279,10 +309,47 @@ def serve_until_done(app: LabelApp, port: int = 0, poll: float = 0.5,
     done = threading.Event()
     try:
         while not done.wait(poll):
-            if len(app.journal.answers) >= len(app.queries.pairs):
+            if app.unanswered() == 0:
                 done.set()
     except KeyboardInterrupt:
         pass
     finally:
         server.shutdown()
         server.server_close()
+
+
+class RoundServer:
+    """One labelling server for all rounds of an active run: the page stays open; when a round
+    is answered it shows ``next_message`` (e.g. "training the reward model") and polls until
+    the next round's queries are there."""
+
+    def __init__(self, port: int = 0, on_ready: Any = None, poll: float = 0.5) -> None:
+        self.port, self.on_ready, self.poll = port, on_ready, poll
+        self.app: LabelApp | None = None
+        self.server: ThreadingHTTPServer | None = None
+
+    def serve_round(self, queries: QuerySet, journal: Journal, round_info: tuple[int, int],
+                    next_message: str | None) -> dict[int, float]:
+        """Serve ``queries`` until each has an answer (Ctrl-C propagates; the journal keeps
+        what was answered); returns the round's preferences (skipped queries absent)."""
+        # The message is in place before the first answer: the moment the last one lands,
+        # the page must read "waiting", never "done", unless this is the last round.
+        if self.app is None:
+            self.app = LabelApp(queries, journal)
+            self.app.round, self.app.waiting = round_info, next_message
+            self.server = make_server(self.app, self.port)
+            threading.Thread(target=self.server.serve_forever, daemon=True).start()
+            if self.on_ready is not None:
+                self.on_ready(f"http://127.0.0.1:{self.server.server_address[1]}/")
+        else:
+            self.app.switch(queries, journal, round_info, next_message)
+        stop = threading.Event()
+        while self.app.unanswered() and not stop.wait(self.poll):
+            pass
+        return journal.preferences()
+
+    def close(self) -> None:
+        if self.server is not None:
+            self.server.shutdown()
+            self.server.server_close()
+            self.server = None
