@@ -11,7 +11,7 @@ import enquery
 LAYERS = [
     {"__init__", "__version__", "errors", "hashing", "configuration", "fileio", "paths"},
     {"envs"}, {"rollouts"}, {"evaluate"}, {"checkpoints"}, {"datasets"}, {"agents"},
-    {"queries"}, {"teachers"}, {"reward"}, {"align"}, {"explain"}, {"viz"}, {"jobs"},
+    {"queries"}, {"teachers"}, {"reward"}, {"active"}, {"align"}, {"explain"}, {"viz"}, {"jobs"},
     {"experiments"}, {"pipeline"}, {"cli"}, {"bench"},
 ]
 RANK = {name: i for i, layer in enumerate(LAYERS) for name in layer}

@@ -34,7 +34,7 @@ class ActiveConfig:
     select: str = "disagreement"  # see enquery.active.selection.SELECTIONS
     queries: int = 15  # N_Q after the last round
     rounds: int = 5  # equal batches (the first drawn uniformly: no model yet)
-    reward_ensemble: int = 5  # nets of the selection model (different initialisations)
+    reward_ensemble: int = 3  # nets of the selection model (different initialisations)
     seed: int = 0
     reward: RewardTrainConfig = field(default_factory=RewardTrainConfig)  # the nets' recipe
 

@@ -11,6 +11,7 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
 from typing import Any
 
+from enquery.active.rounds import ActiveConfig
 from enquery.agents.ensemble.train import EnsembleConfig
 from enquery.align.trainer import AlignConfig
 from enquery.configuration import apply_overrides
@@ -32,6 +33,25 @@ class TableSection:
 
 
 @dataclass(frozen=True)
+class ActiveSection:
+    """Active EnQ (beyond the paper): the N_Q = ``enq.queries`` EnQ queries are asked in
+    ``rounds`` rounds, each chosen by ``select`` over every usable member pair of ``scenes``
+    scenes, with a reward ensemble of the ``reward`` recipe retrained after every round."""
+
+    enabled: bool = False
+    select: str = "disagreement"
+    rounds: int = 5
+    reward_ensemble: int = 3
+    scenes: int = 100
+
+    def __post_init__(self) -> None:
+        ActiveConfig(select=self.select, rounds=self.rounds, queries=max(self.rounds, 1),
+                     reward_ensemble=self.reward_ensemble)  # validates the fields
+        if self.scenes < 1:
+            raise InvalidInputError(f"active.scenes must be >= 1, got {self.scenes}")
+
+
+@dataclass(frozen=True)
 class PipelineConfig:
     name: str = "quick"
     seed: int = 0  # every stage's seed (set by ``resolve``; a stage's own seed may override)
@@ -45,6 +65,7 @@ class PipelineConfig:
     streamplot: StreamPlotConfig = field(default_factory=StreamPlotConfig)
     record_episodes: int = 4
     table: TableSection = field(default_factory=TableSection)
+    active: ActiveSection = field(default_factory=ActiveSection)
     # With --from-scratch: pi_raw and the ensemble are trained first.
     raw: TrainRawConfig = field(default_factory=TrainRawConfig)
     ensemble: EnsembleConfig = field(default_factory=EnsembleConfig)

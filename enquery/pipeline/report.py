@@ -19,7 +19,13 @@ def _inputs_text(cfg: PipelineConfig, names: list[str], summaries: dict[str, Any
                  f"{summaries.get('reward_PREF', {}).get('trained_on', {}).get('version', '?')})")
     else:
         counts = {m: summaries.get(f"{m}_labels", {}).get("count", "?") for m in ("enq", "bl")}
-        prefs = (f"{cfg.enq.queries} EnQ queries (ensemble pairs, {counts['enq']} labelled) and "
+        how = "ensemble pairs"
+        if cfg.active.enabled:
+            counts["enq"] = summaries.get("enq_active", {}).get("count", "?")
+            how = (f"ensemble pairs chosen actively in {cfg.active.rounds} rounds by "
+                   f"`{cfg.active.select}` over a {cfg.active.reward_ensemble}-net reward "
+                   f"ensemble, from every usable member pair of {cfg.active.scenes} scenes")
+        prefs = (f"{cfg.enq.queries} EnQ queries ({how}, {counts['enq']} labelled) and "
                  f"{cfg.bl.queries} BL queries ({cfg.bl.segment_length}-step segments, "
                  f"{counts['bl']} labelled), labelled by the `{cfg.labels.teacher}` teacher")
     rows = ", ".join(n for n in names)

@@ -104,15 +104,20 @@ def _stages(run_dir: Path, cfg: PipelineConfig, preferences: str | None,
     if preferences:
         labels["PREF"] = preferences
     else:
-        out += [
-            lambda _: Stage("enq_queries", {"enq": asdict(cfg.enq)},
-                            ("datasets/enq_pool", "datasets/enq_queries"),
-                            lambda: s.enq_queries(run_dir, ensemble_dir, cfg), inputs=(ensemble_dir,)),
-            lambda _: Stage("bl_queries", {"bl": asdict(cfg.bl)},
-                            ("datasets/bl_pool", "datasets/bl_queries"),
-                            lambda: s.bl_queries(run_dir, raw_dir, cfg), inputs=(raw_dir,)),
-        ]
-        for m in ("enq", "bl"):
+        if cfg.active.enabled:  # queries and labels come together, round by round
+            out.append(lambda _: Stage(
+                "enq_active", {"enq": asdict(cfg.enq), "active": asdict(cfg.active),
+                               "labels": asdict(cfg.labels), "reward": asdict(cfg.reward)},
+                ("datasets/enq_pool", "datasets/enq_queries", "datasets/enq_labels"),
+                lambda: s.enq_active(run_dir, ensemble_dir, cfg), inputs=(ensemble_dir,)))
+        else:
+            out.append(lambda _: Stage(
+                "enq_queries", {"enq": asdict(cfg.enq)}, ("datasets/enq_pool", "datasets/enq_queries"),
+                lambda: s.enq_queries(run_dir, ensemble_dir, cfg), inputs=(ensemble_dir,)))
+        out.append(lambda _: Stage(
+            "bl_queries", {"bl": asdict(cfg.bl)}, ("datasets/bl_pool", "datasets/bl_queries"),
+            lambda: s.bl_queries(run_dir, raw_dir, cfg), inputs=(raw_dir,)))
+        for m in ("bl",) if cfg.active.enabled else ("enq", "bl"):
             out.append(lambda _, m=m: Stage(
                 f"{m}_labels", {"labels": asdict(cfg.labels)}, (f"datasets/{m}_labels",),
                 lambda: s.labels(run_dir, m, cfg), inputs=(d / f"{m}_queries", d / f"{m}_pool")))

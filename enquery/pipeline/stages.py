@@ -60,6 +60,22 @@ def enq_queries(run_dir: Path, ensemble_dir: Path, cfg: PipelineConfig) -> dict[
     return {"pool": f"datasets/enq_pool@{pv.name}", "queries": f"datasets/enq_queries@{qv.name}"}
 
 
+def enq_active(run_dir: Path, ensemble_dir: Path, cfg: PipelineConfig) -> dict[str, Any]:
+    from enquery.active.rounds import ActiveConfig
+    from enquery.jobs.active_queries import ActiveQueryConfig, make_active_queries
+
+    a = cfg.active
+    active = ActiveQueryConfig(method="enq", scenes=a.scenes, active=ActiveConfig(
+        select=a.select, queries=cfg.enq.queries, rounds=a.rounds,
+        reward_ensemble=a.reward_ensemble, seed=cfg.enq.seed, reward=cfg.reward))
+    d = run_dir / "datasets"
+    pv, qv, lv = make_active_queries(ensemble_dir, active, d / "enq_queries", d / "enq_pool",
+                                     d / "enq_labels", cfg.labels, command=COMMAND)
+    return {"pool": f"datasets/enq_pool@{pv.name}", "queries": f"datasets/enq_queries@{qv.name}",
+            "labels": f"datasets/enq_labels@{lv.name}", "count": lv.manifest["labels"],
+            "rounds": qv.manifest["round"], "select": a.select, "teacher": cfg.labels.teacher}
+
+
 def bl_queries(run_dir: Path, raw_dir: Path, cfg: PipelineConfig) -> dict[str, Any]:
     from enquery.jobs.queries import make_segment_queries
 
