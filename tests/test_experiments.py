@@ -30,3 +30,30 @@ def test_tiny_query_efficiency_writes_figures(tmp_path):
     for row in result["rows"]:
         assert 0.0 <= row["accuracy_on_enq"] <= 1.0 and 0.0 <= row["accuracy_on_bl"] <= 1.0
     assert (tmp_path / "query_efficiency.png").stat().st_size > 1000
+
+
+@pytest.mark.slow
+def test_tiny_active_experiment_resumes_and_aligns(tmp_path):
+    from enquery.align.trainer import AlignConfig
+    from enquery.experiments.active_queries import ActiveExperimentConfig, run_active_experiment
+    from enquery.reward.train import RewardTrainConfig
+
+    labels = {m: str(paths.DATASETS / f"{m}_labels_oracle") for m in ("enq", "bl")}
+    cfg = ActiveExperimentConfig(counts=(2, 4), repeats=1, enq_scenes=6, bl_episodes=6,
+                                 bl_pairs=40, reward=RewardTrainConfig(steps=5))
+    first = run_active_experiment(tmp_path, cfg, labels, workers=2)
+    assert {(r["method"], r["select"], r["n_queries"]) for r in first["rows"]} == {
+        (m, s, n) for m in ("enq", "bl") for s in ("uniform", "disagreement") for n in (2, 4)}
+    assert (tmp_path / "active_queries.png").stat().st_size > 1000
+    # Resumed with aligned cells: the accuracy cells are reused, only the alignment runs.
+    cells = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "cells").iterdir()}
+    aligned_cfg = ActiveExperimentConfig(
+        counts=(2, 4), repeats=1, enq_scenes=6, bl_episodes=6, bl_pairs=40,
+        reward=RewardTrainConfig(steps=5), align_queries=4, align_cells=("enq-disagreement",),
+        align=AlignConfig(epochs=1, updates_per_epoch=5, val_episodes=3), eval_episodes=4)
+    second = run_active_experiment(tmp_path, aligned_cfg, labels, workers=1)
+    assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "cells").iterdir()} == cells
+    assert second["rows"] == first["rows"]
+    names = [r["name"] for r in second["alignment"]["rows"]]
+    assert names == ["enq-disagreement-4", "RAW"]
+    assert "enq-disagreement-4" in (tmp_path / "active_queries.md").read_text()

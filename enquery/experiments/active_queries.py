@@ -30,7 +30,8 @@ from enquery.configuration import from_dict
 from enquery.errors import InvalidInputError
 from enquery.reward.train import RewardTrainConfig
 
-_W: dict[str, Any] = {}  # per worker process: candidates, test pairs, diagnostic states
+_W: dict[str, Any] = {}
+ALIGN_FIELDS = ("align_cells", "align_queries", "align", "eval_seed", "eval_episodes")  # per worker process: candidates, test pairs, diagnostic states
 
 
 @dataclass(frozen=True)
@@ -155,7 +156,9 @@ def run_active_experiment(out: Path, cfg: ActiveExperimentConfig, labels: dict[s
     cells_dir = out / "cells"
     cells_dir.mkdir(exist_ok=True)
     candidate_dirs = {m: str(_candidates(m, cfg, out)) for m in cfg.methods}
-    key = json.dumps(asdict(replace(cfg, align_cells=())), sort_keys=True)
+    # A cell depends on the query and reward settings, not on the aligned part.
+    key = json.dumps({k: v for k, v in asdict(cfg).items() if k not in ALIGN_FIELDS},
+                     sort_keys=True)
     jobs, cells = [], []
     for m in cfg.methods:
         for s in cfg.selections:
@@ -184,8 +187,47 @@ def run_active_experiment(out: Path, cfg: ActiveExperimentConfig, labels: dict[s
 
         result["alignment"] = align_cells(out, cfg, cells, candidate_dirs, workers)
     (out / "active_queries.json").write_text(json.dumps(result, indent=2) + "\n")
+    (out / "active_queries.md").write_text(render_markdown(result) + "\n")
     plot(result, out / "active_queries.png")
     return result
+
+
+def render_markdown(result: dict[str, Any]) -> str:
+    """Accuracy (mean +/- std over repeats) per N_Q on each held-out set, then Spearman with
+    d_h; the aligned cells when there are any."""
+    summary = result["summary"]
+    cells = sorted({(r["method"], r["select"]) for r in summary},
+                   key=lambda c: (result["config"]["methods"].index(c[0]),
+                                  result["config"]["selections"].index(c[1])))
+    lines = []
+    for test in result["config"]["methods"]:
+        lines += [f"Held-out accuracy on {test.upper()} pairs:", "",
+                  "| N_Q | " + " | ".join(f"{m.upper()}-{s}" for m, s in cells) + " |",
+                  "| --- |" + " --- |" * len(cells)]
+        for n in result["config"]["counts"]:
+            row = {(r["method"], r["select"]): r for r in summary if r["n_queries"] == n}
+            lines.append(f"| {n} | " + " | ".join(
+                f"{row[c][f'accuracy_on_{test}']:.3f} ± {row[c][f'accuracy_on_{test}_std']:.3f}"
+                if c in row else "-" for c in cells) + " |")
+        lines.append("")
+    lines += ["Spearman(R_hat, d_h) on 20k pi_raw buffer states:", "",
+              "| N_Q | " + " | ".join(f"{m.upper()}-{s}" for m, s in cells) + " |",
+              "| --- |" + " --- |" * len(cells)]
+    for n in result["config"]["counts"]:
+        row = {(r["method"], r["select"]): r for r in summary if r["n_queries"] == n}
+        lines.append(f"| {n} | " + " | ".join(
+            f"{row[c]['spearman_human_distance']:+.2f}" if c in row else "-" for c in cells) + " |")
+    aligned = result.get("alignment", {}).get("rows", [])
+    if aligned:
+        lines += ["", "| aligned | min(d_h) [m] | SR [%] | CR [%] | TR [%] | p (> RAW) | runs |",
+                  "| --- | --- | --- | --- | --- | --- | --- |"]
+        for r in aligned:
+            p = f"{r['p_above_raw']:.1e}" if "p_above_raw" in r else "-"
+            lines.append(f"| {r['name']} | {r['min_human_distance']:.2f} "
+                         f"(± {r['min_human_distance_run_std']:.2f}) | "
+                         f"{100 * r['success_rate']:.1f} | {100 * r['collision_rate']:.1f} | "
+                         f"{100 * r['timeout_rate']:.1f} | {p} | {r['runs']} |")
+    return "\n".join(lines)
 
 
 def summarise(rows: list[dict[str, Any]], cfg: ActiveExperimentConfig) -> list[dict[str, Any]]:
