@@ -65,3 +65,24 @@ def test_pipeline_from_published_preferences(tmp_path: Path) -> None:
 def test_unknown_preset_is_named() -> None:
     with pytest.raises(ValueError, match="unknown preset 'huge'"):
         preset("huge")
+
+
+@pytest.mark.slow
+def test_pipeline_with_active_enq_asks_in_rounds(tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    from enquery.datasets.versions import version_names
+    from enquery.pipeline.config import ActiveSection
+    from enquery.queries.dataset import read_labels
+
+    cfg = preset("tiny")
+    cfg = replace(cfg, active=ActiveSection(enabled=True, rounds=2, reward_ensemble=2, scenes=6),
+                  reward=replace(cfg.reward, steps=10))
+    out = tmp_path / "run"
+    run_pipeline(out, cfg, progress=False)
+    d = out / "datasets"
+    assert len(version_names(d / "enq_queries")) == 2 and len(version_names(d / "enq_labels")) == 2
+    assert read_labels(d / "enq_labels").queries.version.manifest["select"] == "disagreement"
+    assert "chosen actively in 2 rounds by `disagreement`" in (out / "report.md").read_text()
+    again = run_pipeline(out, cfg, progress=False)  # resumes with nothing to do
+    assert "enq_active" in again["skipped"]

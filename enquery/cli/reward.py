@@ -125,7 +125,7 @@ def active_queries_command(
     if show_config:
         typer.echo(to_json(cfg), nl=False)
         return
-    labels = {m: str(paths.DATASETS / f"{m}_labels_oracle") for m in cfg.methods}
+    labels = {m: str(paths.DATASETS / f"{m}_labels_oracle") for m in ("enq", "bl")}
     result = run_active_experiment(out, cfg, labels, workers or None)
     for row in result["summary"]:
         accs = "  ".join(f"on {m}: {row[f'accuracy_on_{m}']:.3f}" for m in cfg.methods)

@@ -31,7 +31,14 @@ from enquery.errors import InvalidInputError
 from enquery.reward.train import RewardTrainConfig
 
 _W: dict[str, Any] = {}
-ALIGN_FIELDS = ("align_cells", "align_queries", "align", "eval_seed", "eval_episodes")  # per worker process: candidates, test pairs, diagnostic states
+# What a cell does not depend on: the aligned part, and which other cells the run has.
+NOT_IN_CELL_KEY = ("align_cells", "align_queries", "align", "eval_seed", "eval_episodes",
+                   "methods", "selections", "repeats")
+
+
+def cell_key(cfg: Any) -> str:
+    return json.dumps({k: v for k, v in asdict(cfg).items() if k not in NOT_IN_CELL_KEY},
+                      sort_keys=True)  # per worker process: candidates, test pairs, diagnostic states
 
 
 @dataclass(frozen=True)
@@ -148,6 +155,8 @@ def _cell(job: tuple[str, str, int, dict[str, Any]]) -> dict[str, Any]:
 
 def run_active_experiment(out: Path, cfg: ActiveExperimentConfig, labels: dict[str, str],
                           workers: int | None = None) -> dict[str, Any]:
+    """``labels``: the published label dataset of every method ("enq", "bl"), whatever
+    ``cfg.methods`` runs: each cell is tested on both held-out halves."""
     from tqdm import tqdm
 
     from enquery.checkpoints.folder import claim_run_folder
@@ -156,9 +165,7 @@ def run_active_experiment(out: Path, cfg: ActiveExperimentConfig, labels: dict[s
     cells_dir = out / "cells"
     cells_dir.mkdir(exist_ok=True)
     candidate_dirs = {m: str(_candidates(m, cfg, out)) for m in cfg.methods}
-    # A cell depends on the query and reward settings, not on the aligned part.
-    key = json.dumps({k: v for k, v in asdict(cfg).items() if k not in ALIGN_FIELDS},
-                     sort_keys=True)
+    key = cell_key(cfg)
     jobs, cells = [], []
     for m in cfg.methods:
         for s in cfg.selections:
@@ -200,7 +207,7 @@ def render_markdown(result: dict[str, Any]) -> str:
                    key=lambda c: (result["config"]["methods"].index(c[0]),
                                   result["config"]["selections"].index(c[1])))
     lines = []
-    for test in result["config"]["methods"]:
+    for test in _tests(result["rows"]):
         lines += [f"Held-out accuracy on {test.upper()} pairs:", "",
                   "| N_Q | " + " | ".join(f"{m.upper()}-{s}" for m, s in cells) + " |",
                   "| --- |" + " --- |" * len(cells)]
@@ -230,6 +237,11 @@ def render_markdown(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _tests(rows: list[dict[str, Any]]) -> list[str]:
+    """The held-out sets the rows were tested on."""
+    return [m for m in ("enq", "bl") if rows and f"accuracy_on_{m}" in rows[0]]
+
+
 def summarise(rows: list[dict[str, Any]], cfg: ActiveExperimentConfig) -> list[dict[str, Any]]:
     out = []
     for m in cfg.methods:
@@ -240,7 +252,7 @@ def summarise(rows: list[dict[str, Any]], cfg: ActiveExperimentConfig) -> list[d
                     continue
                 entry: dict[str, Any] = {"method": m, "select": s, "n_queries": n,
                                          "repeats": len(mine)}
-                for test in cfg.methods:
+                for test in _tests(rows):
                     acc = [r[f"accuracy_on_{test}"] for r in mine]
                     entry[f"accuracy_on_{test}"] = float(np.nanmean(acc))
                     entry[f"accuracy_on_{test}_std"] = float(np.nanstd(acc))
@@ -255,7 +267,7 @@ def plot(result: dict[str, Any], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     cfg = result["config"]
-    tests = cfg["methods"]
+    tests = _tests(result["rows"])
     fig, axes = plt.subplots(1, len(tests), figsize=(6.5 * len(tests), 4.5), squeeze=False)
     colors = {"enq": "tab:blue", "bl": "tab:orange"}
     styles = {"uniform": "--", "disagreement": "-", "entropy": ":"}
