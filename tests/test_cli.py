@@ -29,3 +29,20 @@ def test_evaluate_missing_policy_exits_nonzero(tmp_path):
     result = runner.invoke(app, ["evaluate", str(tmp_path / "nothing")])
     assert result.exit_code == 2
     assert "does not exist" in result.output
+
+
+@pytest.mark.slow
+def test_query_active_end_to_end_from_the_shipped_defaults(tmp_path):
+    from enquery.datasets.versions import version_names
+    from enquery.queries.dataset import read_labels
+
+    args = ["query", "active", "--out", str(tmp_path / "q"), "--queries", "3", "--rounds", "2",
+            "--scenes", "4", "--reward-ensemble", "2"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "round 2/2: 3 queries asked" in result.output
+    assert len(version_names(tmp_path / "q")) == 2 and len(version_names(tmp_path / "q-labels")) == 2
+    labels = read_labels(tmp_path / "q-labels")
+    assert labels.queries.version.manifest["select"] == "disagreement" and len(labels.preferences) >= 2
+    again = runner.invoke(app, args)  # everything done: nothing new is written
+    assert again.exit_code == 0 and len(version_names(tmp_path / "q")) == 2

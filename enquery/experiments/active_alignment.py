@@ -88,7 +88,10 @@ def align_cells(out: Path, cfg: Any, cells: list[dict[str, Any]], candidate_dirs
                 cell, method, [c["repeat"] for c in group], [c["chosen"][:n] for c in group],
                 [c["labels"][:n] for c in group], candidate_dirs[method], asdict(cfg), str(out)))
 
-    for task, result in run_tasks(_call, tasks, workers):
+    from tqdm import tqdm
+
+    for task, result in tqdm(run_tasks(_call, tasks, workers), total=len(tasks),
+                             desc="aligned tasks", disable=not tasks):
         result["key"] = key
         tmp = folder / f"{task}.json.tmp"
         tmp.write_text(json.dumps(result) + "\n")

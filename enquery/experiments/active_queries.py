@@ -175,10 +175,11 @@ def run_active_experiment(out: Path, cfg: ActiveExperimentConfig, labels: dict[s
                     cells.append(json.loads(path.read_text()))
                 else:
                     jobs.append((m, s, r, asdict(cfg)))
-    with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
+    with ProcessPoolExecutor(max_workers=max(1, min(workers or os.cpu_count() or 1, len(jobs))),
                              mp_context=get_context("spawn"), initializer=_init,
                              initargs=(candidate_dirs, labels, cfg.seed)) as pool:
-        for cell in tqdm(pool.map(_cell, jobs), total=len(jobs), desc="active cells"):
+        for cell in tqdm(pool.map(_cell, jobs), total=len(jobs), desc="active cells",
+                         disable=not jobs):
             cell["key"] = key
             name = f"{cell['method']}-{cell['select']}-r{cell['repeat']}.json"
             tmp = cells_dir / (name + ".tmp")
@@ -284,6 +285,7 @@ def plot(result: dict[str, Any], path: Path) -> None:
                         label=f"{m.upper()}-{s}")
                 ax.fill_between(n, mean - std, mean + std, color=colors[m], alpha=0.08)
         ax.set_xscale("log")
+        ax.minorticks_off()
         ax.set_xticks(cfg["counts"], [str(c) for c in cfg["counts"]])
         ax.set_xlabel("number of queries N_Q")
         ax.set_ylabel(f"test accuracy on held-out {test.upper()} pairs")
