@@ -120,6 +120,8 @@ CASES = [
     ("record {missing} --out {out}.rrd", "{missing}"),
     ("pipeline --preset tiny --preferences {missing} --out {out}", "{missing}"),
     ("query-efficiency --enq {missing} --out {out}", "{missing}: does not exist"),
+    ("query active --source {missing} --out {out}", "{missing}: not a checkpoint folder"),
+    ("query active --method bl --source {missing} --out {out}", "{missing}: not a checkpoint folder"),
     # a file or folder of the wrong kind
     ("evaluate {user}", "{user}/config.json: missing"),
     ("datasets list {user}", "{user}: is not a versioned dataset"),
@@ -163,6 +165,13 @@ CASES = [
     ("pipeline --preset tiny --align.nofield 1 --out {out}", "align.nofield"),
     ("alignment-table --out {out} --queries 999", "the table asks for N_Q = 999"),
     ("alignment-table --out {out} --repeats 0", "repeats"),
+    ("query active --select margin --out {out}", "select must be one of"),
+    ("query active --queries 2 --rounds 5 --out {out}", "rounds <= queries"),
+    ("query active --teacher nobody --out {out}", "unknown teacher 'nobody'"),
+    ("query active --method nope --out {out}", "method must be one of"),
+    ("active-queries --out {out} --selections foo", "selections must be some of"),
+    ("active-queries --out {out} --counts 6,3", "counts must increase"),
+    ("active-queries --out {out} --align_cells enq-nope", "align cell 'enq-nope'"),
     # outputs that cannot be written
     ("train-raw --out {file}/run --steps 64", "{file} is a file"),
     ("evaluate @raw --episodes 1 --json {file}/m.json", "--json"),
@@ -170,6 +179,7 @@ CASES = [
     ("streamplot --out {file}/x.png", "{file} is a file"),
     ("train-reward --preferences {good}/labels --out {file}/rm", "{file} is a file"),
     ("query segments --episodes 2 --out {file}/q", "{file} is a file"),
+    ("query active --out {file}/q", "{file} is a file"),
 ]
 
 
