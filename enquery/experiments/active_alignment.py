@@ -48,15 +48,9 @@ def _task(name: str, method: str, repeats: list[int], chosen: list[list[int]],
 
 def _raw(cfg_dict: dict[str, Any]) -> dict[str, Any]:
     from enquery import paths
-    from enquery.agents.policy_io import load_policy
-    from enquery.evaluate.runner import evaluate_policy
+    from enquery.experiments.alignment_table import _raw_task
 
-    raw = load_policy(paths.RAW_POLICY)
-    result, trajectories = evaluate_policy(raw.act, raw.env_config, cfg_dict["eval_seed"],
-                                           cfg_dict["eval_episodes"])
-    return {"name": "RAW", "runs": [{"repeat": 0, "evaluation": result.to_dict(),
-                                     "episode_min_human_distance": [
-                                         t.min_human_distance for t in trajectories]}]}
+    return {"name": "RAW", "runs": _raw_task(str(paths.RAW_POLICY), cfg_dict)["runs"]}
 
 
 def align_cells(out: Path, cfg: Any, cells: list[dict[str, Any]], candidate_dirs: dict[str, str],

@@ -229,12 +229,10 @@ def render_markdown(result: dict[str, Any]) -> str:
     if aligned:
         lines += ["", "| aligned | min(d_h) [m] | SR [%] | CR [%] | TR [%] | p (> RAW) | runs |",
                   "| --- | --- | --- | --- | --- | --- | --- |"]
+        from enquery.experiments.alignment_table import markdown_row
+
         for r in aligned:
-            p = f"{r['p_above_raw']:.1e}" if "p_above_raw" in r else "-"
-            lines.append(f"| {r['name']} | {r['min_human_distance']:.2f} "
-                         f"(± {r['min_human_distance_run_std']:.2f}) | "
-                         f"{100 * r['success_rate']:.1f} | {100 * r['collision_rate']:.1f} | "
-                         f"{100 * r['timeout_rate']:.1f} | {p} | {r['runs']} |")
+            lines.append(markdown_row(r, f"{r['p_above_raw']:.1e}" if "p_above_raw" in r else "-"))
     return "\n".join(lines)
 
 
@@ -267,6 +265,8 @@ def summarise(rows: list[dict[str, Any]], cfg: ActiveExperimentConfig) -> list[d
 def plot(result: dict[str, Any], path: Path) -> None:
     import matplotlib.pyplot as plt
 
+    from enquery.experiments.query_efficiency import save_figure, style_accuracy_axes
+
     cfg = result["config"]
     tests = _tests(result["rows"])
     fig, axes = plt.subplots(1, len(tests), figsize=(6.5 * len(tests), 4.5), squeeze=False)
@@ -287,12 +287,6 @@ def plot(result: dict[str, Any], path: Path) -> None:
         ax.set_xscale("log")
         ax.minorticks_off()
         ax.set_xticks(cfg["counts"], [str(c) for c in cfg["counts"]])
-        ax.set_xlabel("number of queries N_Q")
-        ax.set_ylabel(f"test accuracy on held-out {test.upper()} pairs")
-        ax.axhline(0.5, color="0.6", lw=0.8)
-        ax.grid(alpha=0.3)
-        ax.legend()
+        style_accuracy_axes(ax, f"test accuracy on held-out {test.upper()} pairs")
     fig.suptitle(f"active vs uniform queries: mean +/- std over {cfg['repeats']} repeats")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)

@@ -224,8 +224,13 @@ def render_markdown(table: dict[str, Any]) -> str:
              "| --- | --- | --- | --- | --- | --- | --- |"]
     for r in table["rows"]:
         p = f"{r['p_value']:.1e} {r['significance']}" if "p_value" in r else "-"
-        lines.append(f"| {r['name']} | {r['min_human_distance']:.2f} "
-                     f"(± {r['min_human_distance_run_std']:.2f}) | {100 * r['success_rate']:.1f} | "
-                     f"{100 * r['collision_rate']:.1f} | {100 * r['timeout_rate']:.1f} | {p} | "
-                     f"{r['runs']} |")
+        lines.append(markdown_row(r, p))
     return "\n".join(lines)
+
+
+def markdown_row(r: dict[str, Any], p: str) -> str:
+    """One aligned configuration: min(d_h) (± over runs), SR, CR, TR, a p-value text, runs."""
+    return (f"| {r['name']} | {r['min_human_distance']:.2f} "
+            f"(± {r['min_human_distance_run_std']:.2f}) | {100 * r['success_rate']:.1f} | "
+            f"{100 * r['collision_rate']:.1f} | {100 * r['timeout_rate']:.1f} | {p} | "
+            f"{r['runs']} |")

@@ -135,12 +135,23 @@ def plot(result: dict[str, Any], path: Path) -> None:
         name = f"{m.upper()} on D_{'ens' if t == 'enq' else 'seg'}"
         ax.plot(n, mean, color=color, ls=ls, marker="o", label=name)
         ax.fill_between(n, mean - std, mean + std, color=color, alpha=0.12)
+    style_accuracy_axes(ax, "reward-model test accuracy")
+    ax.set_title(f"mean +/- std over {result['repeats']} query samples")
+    save_figure(fig, path)
+
+
+def style_accuracy_axes(ax: Any, ylabel: str) -> None:
+    """Accuracy-vs-N_Q axes: labels, the chance line, grid and legend."""
     ax.set_xlabel("number of queries N_Q")
-    ax.set_ylabel("reward-model test accuracy")
+    ax.set_ylabel(ylabel)
     ax.axhline(0.5, color="0.6", lw=0.8)
     ax.grid(alpha=0.3)
     ax.legend()
-    ax.set_title(f"mean +/- std over {result['repeats']} query samples")
+
+
+def save_figure(fig: Any, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -39,7 +39,7 @@ from enquery.queries.dataset import (
     write_queries,
 )
 from enquery.queries.segments import segment_queries
-from enquery.queries.types import QueryPair
+from enquery.queries.types import QueryPair, SegmentRef
 from enquery.rollouts.rollout import rollout
 from enquery.rollouts.trajectory import Trajectory
 from enquery.teachers.simulated import make_teacher
@@ -214,8 +214,6 @@ def make_active_queries(source: Path, cfg: ActiveQueryConfig, out: Path, pool_di
 
 
 def _stored_candidates(v: Version) -> list[QueryPair]:
-    from enquery.queries.types import SegmentRef
-
     rows = v.manifest.get("candidates")
     if not isinstance(rows, list) or not rows:
         raise InvalidInputError(f"{v.path / 'manifest.json'}: no candidate list")

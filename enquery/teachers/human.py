@@ -301,32 +301,39 @@ class _LabelServer(ThreadingHTTPServer):
 def serve_until_done(app: LabelApp, port: int = 0, poll: float = 0.5,
                      on_ready: Any = None) -> None:
     """Serve until every query has an answer or the process is interrupted (Ctrl-C)."""
-    server = make_server(app, port)
-    thread = threading.Thread(target=server.serve_forever, daemon=True)
-    thread.start()
-    if on_ready is not None:
-        on_ready(f"http://127.0.0.1:{server.server_address[1]}/")
-    done = threading.Event()
+    server = RoundServer(port, on_ready, poll)
     try:
-        while not done.wait(poll):
-            if app.unanswered() == 0:
-                done.set()
+        server.start(app)
+        server.wait()
     except KeyboardInterrupt:
         pass
     finally:
-        server.shutdown()
-        server.server_close()
+        server.close()
 
 
 class RoundServer:
-    """One labelling server for all rounds of an active run: the page stays open; when a round
-    is answered it shows ``next_message`` (e.g. "training the reward model") and polls until
-    the next round's queries are there."""
+    """A labelling server in a background thread. For active runs one server serves every
+    round: the page stays open; when a round is answered it shows ``next_message`` (e.g.
+    "training the reward model") and polls until the next round's queries are there."""
 
     def __init__(self, port: int = 0, on_ready: Any = None, poll: float = 0.5) -> None:
         self.port, self.on_ready, self.poll = port, on_ready, poll
         self.app: LabelApp | None = None
         self.server: ThreadingHTTPServer | None = None
+
+    def start(self, app: LabelApp) -> None:
+        self.app = app
+        self.server = make_server(app, self.port)
+        threading.Thread(target=self.server.serve_forever, daemon=True).start()
+        if self.on_ready is not None:
+            self.on_ready(f"http://127.0.0.1:{self.server.server_address[1]}/")
+
+    def wait(self) -> None:
+        """Until every query of the app's current set has an answer."""
+        assert self.app is not None
+        stop = threading.Event()
+        while self.app.unanswered() and not stop.wait(self.poll):
+            pass
 
     def serve_round(self, queries: QuerySet, journal: Journal, round_info: tuple[int, int],
                     next_message: str | None) -> dict[int, float]:
@@ -335,17 +342,12 @@ class RoundServer:
         # The message is in place before the first answer: the moment the last one lands,
         # the page must read "waiting", never "done", unless this is the last round.
         if self.app is None:
-            self.app = LabelApp(queries, journal)
-            self.app.round, self.app.waiting = round_info, next_message
-            self.server = make_server(self.app, self.port)
-            threading.Thread(target=self.server.serve_forever, daemon=True).start()
-            if self.on_ready is not None:
-                self.on_ready(f"http://127.0.0.1:{self.server.server_address[1]}/")
+            app = LabelApp(queries, journal)
+            app.round, app.waiting = round_info, next_message
+            self.start(app)
         else:
             self.app.switch(queries, journal, round_info, next_message)
-        stop = threading.Event()
-        while self.app.unanswered() and not stop.wait(self.poll):
-            pass
+        self.wait()
         return journal.preferences()
 
     def close(self) -> None:
