@@ -64,7 +64,8 @@ def test_default_recipe_learns_the_oracle_well_above_chance():
                   for a, b, p in held_out)
     n = len(held_out)
     assert (correct - n / 2) / math.sqrt(n / 4) > 3, (correct, n)
-    assert history[-1]["step"] == 300 and model.meta["best_epoch"] == 300
+    steps = RewardTrainConfig().steps
+    assert history[-1]["step"] == steps and model.meta["best_epoch"] == steps
 
 
 def test_oracle_preference_is_learned_well_above_chance(trained):
@@ -152,3 +153,36 @@ def test_reward_ensemble_option(tmp_path):
     assert spread.shape == (len(traj),) and (spread > 0).all()
     model.save(tmp_path / "ens", card="c")
     assert np.array_equal(RewardModel.load(tmp_path / "ens").score(traj), model.score(traj))
+
+
+def test_input_normalisation_is_fitted_saved_and_checked(tmp_path):
+    import json
+
+    from enquery.checkpoints.folder import WEIGHTS_FILE
+    from enquery.reward.model import RewardNet, RewardNetConfig
+
+    pairs = _oracle_pairs(1, 30)
+    model, _ = train_reward_model(pairs, RewardTrainConfig(steps=20, normalise_inputs=True))
+    net = model.nets[0]
+    states = np.concatenate([t.observations[:-1] for p in pairs for t in p[:2]])
+    # Fitted on the training states: d_h (index 2) is standardised, constant features keep 1.
+    assert float(net.input_shift[2]) == pytest.approx(states[:, 2].mean(), rel=1e-5)
+    assert float(net.input_scale[2]) == pytest.approx(states[:, 2].std(), rel=1e-4)
+    model.save(tmp_path / "rm", card="c")
+    loaded = RewardModel.load(tmp_path / "rm")
+    traj = pairs[0][0]
+    assert np.array_equal(loaded.score(traj), model.score(traj))
+    assert loaded.content_hash() == model.content_hash()
+    # Without the option the buffers are not part of the checkpoint (older checkpoints load).
+    plain = RewardNet(RewardNetConfig())
+    assert "input_shift" not in plain.state_dict()
+    # A zero scale would divide by zero: refused on load, naming the weights file.
+    from safetensors.torch import load_file, save_file
+
+    weights = load_file(tmp_path / "rm" / WEIGHTS_FILE)
+    weights["member0.input_scale"][2] = 0.0
+    save_file(weights, tmp_path / "rm" / WEIGHTS_FILE)
+    manifest = tmp_path / "rm" / "config.json"
+    assert json.loads(manifest.read_text())["net"]["normalise_inputs"] is True
+    with pytest.raises(CheckpointError, match="input normalisation"):
+        RewardModel.load(tmp_path / "rm")

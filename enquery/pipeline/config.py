@@ -60,7 +60,7 @@ class PipelineConfig:
     labels: LabelConfig = field(default_factory=LabelConfig)
     reward: RewardTrainConfig = field(default_factory=RewardTrainConfig)
     align: AlignConfig = field(default_factory=lambda: AlignConfig(
-        epochs=2, updates_per_epoch=2_000, val_episodes=50))
+        epochs=4, updates_per_epoch=2_000, val_episodes=50))
     evaluation: EvaluateConfig = field(default_factory=EvaluateConfig)
     streamplot: StreamPlotConfig = field(default_factory=StreamPlotConfig)
     record_episodes: int = 4

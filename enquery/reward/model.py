@@ -52,6 +52,11 @@ class RewardNetConfig:
     stream_layers: int = 2
     net_arch: tuple[int, ...] = (400, 300)
     inputs: str = "state-action"
+    # Standardise each observation feature by the (mean, std) of the training states before the
+    # net sees it (stored as the ``input_shift``/``input_scale`` buffers). Unscaled, the human
+    # distance spans ~0.3 (metres / 10) next to a bearing spanning 2: a net trained on a few
+    # pairs then fits the bearing and stays flat in d_h near the human.
+    normalise_inputs: bool = False
 
     def __post_init__(self) -> None:
         if self.inputs not in INPUTS:
@@ -72,6 +77,8 @@ class RewardNet(nn.Module):
 
     obs_mask: torch.Tensor
     act_mask: torch.Tensor
+    input_shift: torch.Tensor
+    input_scale: torch.Tensor
 
     def __init__(self, config: RewardNetConfig) -> None:
         super().__init__()
@@ -89,9 +96,26 @@ class RewardNet(nn.Module):
             obs_mask[:2] = 0.0  # goal distance and bearing
         self.register_buffer("obs_mask", obs_mask, persistent=False)
         self.register_buffer("act_mask", act_mask, persistent=False)
+        # Saved with the weights when used, so a loaded model scores exactly as trained.
+        self.register_buffer("input_shift", torch.zeros(c.obs_dim), persistent=c.normalise_inputs)
+        self.register_buffer("input_scale", torch.ones(c.obs_dim), persistent=c.normalise_inputs)
+
+    def fit_input_normalisation(self, obs: np.ndarray) -> None:
+        """Set the input standardisation from training states (N, obs_dim); constant features
+        keep scale 1. Does nothing unless the config asks for it."""
+        if not self.config.normalise_inputs:
+            return
+        obs = np.asarray(obs, dtype=np.float64)
+        std = obs.std(axis=0)
+        with torch.no_grad():
+            self.input_shift.copy_(torch.as_tensor(obs.mean(axis=0), dtype=torch.float32))
+            self.input_scale.copy_(torch.as_tensor(np.where(std > 1e-6, std, 1.0),
+                                                   dtype=torch.float32))
 
     def forward(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """Raw (unnormalised) per-step rewards, shape (N,)."""
+        if self.config.normalise_inputs:
+            obs = (obs - self.input_shift) / self.input_scale
         x = torch.cat([self.features(obs * self.obs_mask), actions * self.act_mask], dim=1)
         return self.head(x).squeeze(-1)
 
@@ -187,4 +211,9 @@ class RewardModel:
             prefix = f"member{k}."
             net.load_state_dict({n[len(prefix):]: t for n, t in weights.items() if n.startswith(prefix)})
             net.eval()
+            if net_cfg.normalise_inputs and not (bool(torch.isfinite(net.input_shift).all())
+                                                 and bool((net.input_scale > 0).all())
+                                                 and bool(torch.isfinite(net.input_scale).all())):
+                raise CheckpointError(f"{path / WEIGHTS_FILE}: member {k}'s input normalisation "
+                                      "must be finite with positive scales")
         return cls(nets, mean, std, config.get("meta", {}))

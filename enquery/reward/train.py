@@ -34,9 +34,10 @@ class RewardTrainConfig:
     val_fraction: float = 0.0  # held out for the best-epoch / best-step choice (0: none)
     seed: int = 0
     ensemble: int = 1  # > 1: that many nets, each from its own seed (B-Pref/PEBBLE style)
-    steps: int = 300  # > 0: this many optimisation steps instead of epochs
+    steps: int = 50  # > 0: this many optimisation steps instead of epochs
     weight_decay: float = 1e-4  # AdamW's decoupled weight decay (0: Adam)
     inputs: str = "human"  # see enquery.reward.model.INPUTS
+    normalise_inputs: bool = True  # standardise observation features (RewardNetConfig)
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_pairs < 1 or self.ensemble < 1 or self.steps < 0:
@@ -50,7 +51,7 @@ class RewardTrainConfig:
         """The paper's literal recipe (seed and ensemble kept): (s, a) inputs, 10 epochs at
         learning rate 1e-4 over batches of 16 pairs, the best epoch on a 20 % validation split."""
         return replace(self, epochs=10, learning_rate=1e-4, batch_pairs=16, val_fraction=0.2,
-                       steps=0, weight_decay=0.0, inputs="state-action")
+                       steps=0, weight_decay=0.0, inputs="state-action", normalise_inputs=False)
 
 
 @dataclass(frozen=True)
@@ -121,7 +122,8 @@ def train_reward_model(pairs: Sequence[LabelledPair], config: RewardTrainConfig 
     if not pairs:
         raise InvalidInputError("no labelled pairs: a reward model needs at least one preference")
     obs_dim = pairs[0][0].observations.shape[1]
-    net_cfg = net_config or RewardNetConfig(obs_dim=obs_dim, inputs=cfg.inputs)
+    net_cfg = net_config or RewardNetConfig(obs_dim=obs_dim, inputs=cfg.inputs,
+                                            normalise_inputs=cfg.normalise_inputs)
     if net_cfg.obs_dim != obs_dim:
         raise InvalidInputError(f"preferences have observations of size {obs_dim}, the reward net "
                          f"expects {net_cfg.obs_dim}")
@@ -151,6 +153,7 @@ def _train_one(train: list[LabelledPair], val: list[LabelledPair], cfg: RewardTr
     rng = np.random.default_rng(seed)
     torch.manual_seed(seed)
     net = RewardNet(net_cfg)
+    net.fit_input_normalisation(np.concatenate([t.observations[:-1] for p in train for t in p[:2]]))
     if cfg.steps > 0:
         return _train_steps(net, train, val, cfg, rng)
     optimizer = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
