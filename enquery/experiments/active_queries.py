@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from enquery import paths
 from enquery.active.rounds import ActiveConfig, RoundState, labelled_pairs, run_rounds
 from enquery.active.selection import SELECTIONS
 from enquery.align.trainer import AlignConfig
@@ -187,7 +188,8 @@ def run_active_experiment(out: Path, cfg: ActiveExperimentConfig, labels: dict[s
             tmp.replace(cells_dir / name)  # a killed run keeps only whole cells
             cells.append(cell)
     rows = [row for c in cells for row in c["rows"]]
-    result: dict[str, Any] = {"config": asdict(cfg), "labels": labels,
+    result: dict[str, Any] = {"config": asdict(cfg),
+                              "labels": {m: paths.shown(Path(v)) for m, v in labels.items()},
                               "candidates": candidate_dirs, "rows": rows,
                               "summary": summarise(rows, cfg)}
     if cfg.align_cells:

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from enquery import paths
 from enquery.align.trainer import AlignConfig
 from enquery.checkpoints.folder import claim_run_folder
 from enquery.configuration import from_dict
@@ -72,14 +73,14 @@ def _task(method: str, n_queries: int, repeats: list[int], labels: str, raw_dir:
     cfg = from_dict(TableConfig, cfg_dict)
     prefs = read_labels(*parse_ref(labels))
     pairs = prefs.pairs()
-    label_ref = f"{prefs.version.root}@{prefs.version.name}"
+    label_ref = f"{paths.shown(prefs.version.root)}@{prefs.version.name}"
     name = f"{method}-{n_queries}"
     models = []
     for r in repeats:
         subset = sample_pairs(pairs, n_queries, cfg.seed, method, r)
         model = train_reward_model(subset, replace(cfg.reward, seed=cfg.seed * 1000 + r))[0]
         models.append((f"{name}_r{r}", model,
-                       f"trained on {n_queries} pairs of {label_ref}, repeat {r}"))
+                       f"a reward model trained on {n_queries} pairs of {label_ref}, repeat {r}"))
     results = align_with_models(Path(raw_dir), buffer, models,
                                 [Path(out) / "policies" / m[0] for m in models], cfg.align,
                                 cfg.eval_seed, cfg.eval_episodes,

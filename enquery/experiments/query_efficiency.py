@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from enquery import paths
 from enquery.configuration import from_dict
 from enquery.errors import InvalidInputError
 from enquery.queries.dataset import read_labels
@@ -90,7 +91,8 @@ def run_query_efficiency(labels: dict[str, str], out: Path, counts: list[int], r
                              ) as pool:
         for row in tqdm(pool.map(_cell, jobs), total=len(jobs), desc="reward models"):
             rows.append(row)
-    result = {"labels": labels, "counts": counts, "repeats": repeats, "seed": seed,
+    result = {"labels": {m: paths.shown(Path(v)) for m, v in labels.items()}, "counts": counts,
+              "repeats": repeats, "seed": seed,
               "reward": asdict(reward or RewardTrainConfig()),
               "test_sizes": {m: len(t) for m, (_, t) in data.items()},
               "train_pool_sizes": {m: len(p) for m, (p, _) in data.items()}, "rows": rows,

@@ -26,8 +26,10 @@ class BatchedLinear(nn.Module):
         self.bias = nn.Parameter(torch.zeros(members, out_features))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """x: (E, N, in) -> (E, N, out)."""
-        return torch.baddbmm(self.bias.unsqueeze(1), x, self.weight.transpose(1, 2))
+        """x: (E, N, in) -> (E, N, out), computed as (W x^T + b)^T: the weight's gradient then
+        comes out in the weight's own (E, out, in) layout, where x W^T would give it
+        transposed and autograd would copy every weight gradient once more."""
+        return torch.baddbmm(self.bias.unsqueeze(2), self.weight, x.transpose(1, 2)).transpose(1, 2)
 
 
 class BatchedMLP(nn.Module):
