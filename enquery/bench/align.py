@@ -96,18 +96,24 @@ def main() -> None:
     for threads in (int(t) for t in args.threads.split(",")):
         torch.set_num_threads(threads)
         peak32, peak16 = matmul_peak(torch.float32), matmul_peak(torch.bfloat16)
-        sb3 = sb3_updates_per_s(arrays, rewards, args.updates)
-        print(f"\n{threads} thread(s): matmul peak fp32 {peak32:.0f} GFLOP/s, bf16 "
-              f"{peak16:.0f} GFLOP/s")
-        print(f"  SB3 TD3.train                      {sb3:7.1f} updates/s   1.00x SB3")
+        # SB3's rate drifts by tens of percent between runs on a shared machine: it is measured
+        # before and after every variant, and every ratio uses the median of those runs.
+        sb3_rates = [sb3_updates_per_s(arrays, rewards, args.updates)]
+        rows = []
         for runs in (1, args.runs):
             for precision, optimizer in VARIANTS:
                 n = max(20, args.updates // runs * (2 if runs > 1 else 1))
                 rate, flops = ours(arrays, rewards, runs, n, precision, optimizer)
-                gflops = rate / runs * flops / 1e9
-                print(f"  ours, {runs:>2} run(s), {precision} {optimizer:<10} {rate:7.1f} "
-                      f"run-updates/s {rate / sb3:5.2f}x SB3   {gflops:6.1f} GFLOP/s")
-
+                rows.append((runs, precision, optimizer, rate, rate / runs * flops / 1e9))
+                sb3_rates.append(sb3_updates_per_s(arrays, rewards, args.updates))
+        sb3 = float(np.median(sb3_rates))
+        print(f"\n{threads} thread(s): matmul peak fp32 {peak32:.0f} GFLOP/s, bf16 "
+              f"{peak16:.0f} GFLOP/s")
+        print(f"  SB3 TD3.train                      {sb3:7.1f} updates/s   1.00x SB3   (median of "
+              f"{len(sb3_rates)}: {min(sb3_rates):.1f}-{max(sb3_rates):.1f})")
+        for runs, precision, optimizer, rate, gflops in rows:
+            print(f"  ours, {runs:>2} run(s), {precision} {optimizer:<10} {rate:7.1f} "
+                  f"run-updates/s {rate / sb3:5.2f}x SB3   {gflops:6.1f} GFLOP/s")
 
 if __name__ == "__main__":
     main()

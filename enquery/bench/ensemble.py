@@ -46,6 +46,19 @@ def main() -> None:
     state = build_model(env_cfg, TD3Config(buffer_size=10)).policy.state_dict()
     gmdr = GMDRConfig()
 
+    sb3 = build_model(env_cfg, TD3Config(buffer_size=10_000, learning_starts=0), seed=0)
+    sb3.set_logger(configure(None, []))
+    sb3.learn(td3.batch_size + 64)
+
+    def sb3_ensemble_time() -> float:
+        """Seconds for one SB3 update per member."""
+        t0 = time.perf_counter()
+        sb3.train(gradient_steps=n, batch_size=td3.batch_size)
+        return (time.perf_counter() - t0) / n * e
+
+    # SB3's time drifts between runs on a shared machine: sampled before and after every
+    # setting, and the ratios use the median.
+    sb3_times = [sb3_ensemble_time()]
     batch = _batch(rng, e, td3.batch_size, env_cfg.obs_dim)
     variants = {}
     for precision, optimizer in (("fp32", "adam"), ("fp32", "fused-adam"), ("bf16", "fused-adam")):
@@ -58,6 +71,7 @@ def main() -> None:
         for _ in range(n):
             together.update(batch)
         variants[f"batched EnsembleTD3, {precision} {optimizer}"] = (time.perf_counter() - t0) / n
+        sb3_times.append(sb3_ensemble_time())
     batched = variants["batched EnsembleTD3, fp32 adam"]
 
     singles = []
@@ -78,15 +92,12 @@ def main() -> None:
                             other.act(one.observations)
     sequential = (time.perf_counter() - t0) / n
 
-    sb3 = build_model(env_cfg, TD3Config(buffer_size=10_000, learning_starts=0), seed=0)
-    sb3.set_logger(configure(None, []))
-    sb3.learn(td3.batch_size + 64)
-    t0 = time.perf_counter()
-    sb3.train(gradient_steps=n, batch_size=td3.batch_size)
-    sb3_time = (time.perf_counter() - t0) / n * e
+    sb3_times.append(sb3_ensemble_time())
+    sb3_time = float(np.median(sb3_times))
 
     print(f"{e} members, batch {td3.batch_size}, {args.threads} torch thread(s); "
-          "ms per ensemble update")
+          f"ms per ensemble update (SB3: median of {len(sb3_times)}, "
+          f"{min(sb3_times) * 1e3:.1f}-{max(sb3_times) * 1e3:.1f} ms)")
     print(f"{'setting':<48}{'ms':>8}{'x batched fp32':>16}{'SB3 / this':>12}")
     for name, value in (*variants.items(),
                         ("members one after another (GMDR)", sequential),
