@@ -39,12 +39,14 @@ def _inputs_text(cfg: PipelineConfig, names: list[str], summaries: dict[str, Any
     rule = ("the epoch of highest learned return among those with validation SR >= "
             f"{a.sr_floor:g} x RAW's" if a.epoch_rule == "reward" else "the epoch of best validation SR")
     literal = (a.lam == 0.06 and a.step_cost_quantile is None and a.bc_alpha == 0
-               and a.epoch_rule == "success" and r.inputs == "state-action" and r.steps == 0)
+               and a.epoch_rule == "success" and r.inputs == "state-action" and r.steps == 0
+               and not r.normalise_inputs)
+    inputs = f"{r.inputs} inputs" + (", standardised" if r.normalise_inputs else "")
     return (f"RAW is {source['policy']}; each other row ({rows}) is RAW aligned with a reward "
             f"model learned from {prefs}: {source['buffer']} relabelled with r* = {a.lam} "
             f"{learned} + (1 - {a.lam}) r, then {a.epochs} epochs of {a.updates_per_epoch} "
             f"{update} updates, {rule} on {a.val_episodes} validation scenes of seed "
-            f"{a.val_seed}. Reward models ({r.inputs} inputs): {budget}, {r.batch_pairs} pairs "
+            f"{a.val_seed}. Reward models ({inputs}): {budget}, {r.batch_pairs} pairs "
             f"per batch, seed {r.seed}. Recipe: "
             + ("the paper's literal one." if literal else "enquery's defaults (`--literal` runs "
                "the paper's literal recipe)."))
