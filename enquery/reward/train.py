@@ -130,10 +130,12 @@ def train_reward_model(pairs: Sequence[LabelledPair], config: RewardTrainConfig 
     train, val = (split(pairs, cfg.val_fraction, np.random.default_rng(cfg.seed))
                   if cfg.val_fraction > 0 else (list(pairs), []))
     nets, means, stds, histories, best_epochs = [], [], [], [], []
+    states = encode(train)
+    train_obs = np.concatenate([t.observations[:-1] for p in train for t in p[:2]])
     for member in range(cfg.ensemble):
-        net, history, best_epoch = _train_one(train, val, cfg, net_cfg, cfg.seed + 1000 * member)
+        net, history, best_epoch = _train_one(train, val, cfg, net_cfg, cfg.seed + 1000 * member,
+                                              train_obs)
         with torch.no_grad():
-            states = encode(train)
             raw = torch.cat([net(states.obs_a, states.act_a), net(states.obs_b, states.act_b)])
         if not bool(torch.isfinite(raw).all()):
             raise InvalidInputError(f"reward net {member} diverged (non-finite rewards); lower "
@@ -149,11 +151,12 @@ def train_reward_model(pairs: Sequence[LabelledPair], config: RewardTrainConfig 
 
 
 def _train_one(train: list[LabelledPair], val: list[LabelledPair], cfg: RewardTrainConfig,
-               net_cfg: RewardNetConfig, seed: int) -> tuple[RewardNet, list[dict[str, Any]], int]:
+               net_cfg: RewardNetConfig, seed: int, train_obs: np.ndarray
+               ) -> tuple[RewardNet, list[dict[str, Any]], int]:
     rng = np.random.default_rng(seed)
     torch.manual_seed(seed)
     net = RewardNet(net_cfg)
-    net.fit_input_normalisation(np.concatenate([t.observations[:-1] for p in train for t in p[:2]]))
+    net.fit_input_normalisation(train_obs)
     if cfg.steps > 0:
         return _train_steps(net, train, val, cfg, rng)
     optimizer = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate)
