@@ -212,7 +212,8 @@ def test_step_cost_makes_the_learned_term_a_cost_on_most_states() -> None:
 @pytest.mark.slow
 def test_improved_recipe_keeps_the_task_when_the_learned_reward_is_zero() -> None:
     """R_hat = 0 everywhere, lambda 0.25 with the step cost, TD3+BC on, the reward epoch rule:
-    the relabelled task reward is pi_raw's own (scaled), and the success rate stays."""
+    the relabelled task reward is pi_raw's own (scaled), and the success rate stays (on
+    average over three runs: one 300-update run's SR over 30 scenes varies by ~0.05)."""
     raw = load_policy(paths.RAW_POLICY)
     arrays, _, _ = load_buffer(str(paths.RAW_BUFFER_DATASET))
     zero = RewardModel([RewardNet(RewardNetConfig(inputs="human"))], [0.0], [1.0], {})
@@ -221,11 +222,13 @@ def test_improved_recipe_keeps_the_task_when_the_learned_reward_is_zero() -> Non
     from enquery.align.relabel import relabel
 
     cfg = AlignConfig(lam=0.25, epochs=1, updates_per_epoch=300, val_episodes=10, bc_alpha=10.0)
-    buffer = relabel(arrays, [zero], cfg.lam, cfg.normalisation, cfg.step_cost_quantile)
+    buffer = relabel(arrays, [zero] * 3, cfg.lam, cfg.normalisation, cfg.step_cost_quantile)
     assert np.allclose(buffer.rewards[0].numpy(), 0.75 * arrays["reward"], atol=1e-5)
     before, _ = evaluate_policy(raw.act, raw.env_config, 1001, 30)
     runs, _ = align_policies(raw, buffer, cfg, progress=False)
-    raw.model.policy.load_state_dict(runs[0].state)
-    after, _ = evaluate_policy(raw.act, raw.env_config, 1001, 30)
-    assert after.success_rate >= before.success_rate - 0.1
+    after = []
+    for run in runs:
+        raw.model.policy.load_state_dict(run.state)
+        after.append(evaluate_policy(raw.act, raw.env_config, 1001, 30)[0].success_rate)
+    assert np.mean(after) >= before.success_rate - 0.1, after
     assert runs[0].raw_success_rate is not None

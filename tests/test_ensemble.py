@@ -61,7 +61,48 @@ def test_kappa_zero_member_update_equals_sb3_td3_update():
         ens.update(b)
     ours = ens.member_state(0)
     for key, value in model.policy.state_dict().items():
-        assert torch.allclose(ours[key], value, atol=1e-6, rtol=1e-5), key
+        # float32 rounding only (the sums run in another order; the float64 test below shows
+        # the same gradients to 1e-12): Adam's normalised step turns a near-zero gradient's
+        # rounding into up to ~1e-6 of weight change over 4 steps (lr 1e-3).
+        assert torch.allclose(ours[key], value, atol=1e-5, rtol=1e-5), (key, (ours[key] - value).abs().max())
+
+
+def test_batched_networks_equal_sb3_networks_in_float64():
+    # Three different members through the fused layers (block-diagonal streams, stacked critic
+    # heads) against each member's own SB3 actor and critics: outputs and every gradient.
+    from enquery.agents.ensemble.batched_nets import member_state_dict
+
+    models = [build_model(CFG, TD3, seed=s) for s in (1, 2, 3)]
+    ens = EnsembleTD3(3, CFG.obs_dim, CFG.polar_dim, TD3, GMDRConfig(kappa=0.0), CFG.distance_scale)
+    ens.load_members([m.policy.state_dict() for m in models])
+    ens.actor.double()
+    ens.critic.double()
+    rng = np.random.default_rng(5)
+    obs = torch.as_tensor(rng.uniform(0, 1, (3, 16, CFG.obs_dim)))
+    act = torch.as_tensor(rng.uniform(-1, 1, (3, 16, 2)))
+    q = ens.critic.q_values(obs, act)  # (E, 2, B)
+    a = ens.actor(obs)
+    (q.square().sum() + a.pow(3).sum()).backward()
+    assert torch.allclose(ens.critic.q1(obs, act)[..., 0], q[:, 0], atol=1e-12)
+    for p in (*ens.actor.parameters(), *ens.critic.parameters()):
+        p.data = p.grad  # read the gradients through the SB3 key views
+    for i, model in enumerate(models):
+        policy = model.policy.double()
+        x = torch.cat([policy.critic.features_extractor(obs[i]), act[i]], dim=1)
+        qs = [qf(x) for qf in policy.critic.q_networks]
+        mu = policy.actor.mu(policy.actor.features_extractor(obs[i]))
+        assert torch.allclose(a[i], mu, atol=1e-12)
+        for j, qj in enumerate(qs):
+            assert torch.allclose(q[i, j], qj[:, 0], atol=1e-12)
+        (sum(qj.square().sum() for qj in qs) + mu.pow(3).sum()).backward()
+        grads = member_state_dict(ens.views, i)
+        for name, param in (*policy.actor.named_parameters(prefix="actor"),
+                            *policy.critic.named_parameters(prefix="critic")):
+            assert torch.allclose(grads[name], param.grad, atol=1e-12), name
+    # the streams' off-diagonal blocks get no gradient, so they stay zero
+    w = ens.critic.features.width
+    for grad, (_, polar_in) in zip(ens.critic.features.weights, ens.critic.features.splits, strict=True):
+        assert not grad[:, :w, polar_in:].any() and not grad[:, w:, :polar_in].any()
 
 
 def test_gmdr_pushes_members_apart():

@@ -1,6 +1,6 @@
 """Ensemble training cost: N_E members updated together against one after another, in one run.
 
-    python -m enquery.bench.ensemble [--members 4] [--updates 200] [--threads 1]
+    python -m enquery.bench.ensemble [--members 4] [--updates 200] [--threads 1] [--repeats 3]
 
 Times GMDR TD3 gradient steps (batch 128, ``--threads`` torch threads) for: all members in one
 batched EnsembleTD3 (fp32 with SB3's looped Adam, fp32 with fused Adam, bf16 with fused Adam);
@@ -38,6 +38,7 @@ def main() -> None:
     parser.add_argument("--members", type=int, default=4)
     parser.add_argument("--updates", type=int, default=200)
     parser.add_argument("--threads", type=int, default=1, help="torch threads for all settings")
+    parser.add_argument("--repeats", type=int, default=3, help="timings of each setting (median)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     env_cfg, td3 = shaped_config(), TD3Config()
@@ -56,22 +57,27 @@ def main() -> None:
         sb3.train(gradient_steps=n, batch_size=td3.batch_size)
         return (time.perf_counter() - t0) / n * e
 
-    # SB3's time drifts between runs on a shared machine: sampled before and after every
-    # setting, and the ratios use the median.
+    # SB3's time drifts between runs on a shared machine: every setting is timed ``--repeats``
+    # times, alternating with SB3, and the figures are medians.
     sb3_times = [sb3_ensemble_time()]
     batch = _batch(rng, e, td3.batch_size, env_cfg.obs_dim)
-    variants = {}
+    ensembles = {}
     for precision, optimizer in (("fp32", "adam"), ("fp32", "fused-adam"), ("bf16", "fused-adam")):
         together = EnsembleTD3(e, env_cfg.obs_dim, env_cfg.polar_dim, td3, gmdr,
                                env_cfg.distance_scale, precision=precision, optimizer=optimizer)
         together.load_members([state] * e)
         for _ in range(3):
             together.update(batch)
-        t0 = time.perf_counter()
-        for _ in range(n):
-            together.update(batch)
-        variants[f"batched EnsembleTD3, {precision} {optimizer}"] = (time.perf_counter() - t0) / n
-        sb3_times.append(sb3_ensemble_time())
+        ensembles[f"batched EnsembleTD3, {precision} {optimizer}"] = together
+    timings: dict[str, list[float]] = {name: [] for name in ensembles}
+    for _ in range(args.repeats):
+        for name, together in ensembles.items():
+            t0 = time.perf_counter()
+            for _ in range(n):
+                together.update(batch)
+            timings[name].append((time.perf_counter() - t0) / n)
+            sb3_times.append(sb3_ensemble_time())
+    variants = {name: float(np.median(ts)) for name, ts in timings.items()}
     batched = variants["batched EnsembleTD3, fp32 adam"]
 
     singles = []

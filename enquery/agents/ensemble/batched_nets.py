@@ -1,64 +1,115 @@
-"""The TD3 actor and critics of N_E members as one set of stacked weights.
+"""The TD3 actor and critics of N_E members as one set of stacked weights, few large products.
 
-Every layer holds a weight of shape (E, out, in), so one ``baddbmm`` runs a layer for all members
-at once: the ensemble trains in one process with batched forward and backward passes instead of
-E separate networks. Weights are laid out exactly like SB3's ``TD3Policy`` state dict, so a member
-goes in from, and comes back out as, an ordinary SB3 policy (see :func:`stack_policies` and
-:func:`member_state_dict`).
+Every layer holds the weights of all members, so one ``baddbmm`` runs it for all of them: the
+ensemble (or a stack of alignment runs) trains in one process with batched forward and backward
+passes. Activations stay in column layout, (E, features, batch), so that ``W x + b`` chains
+without copies and each weight's gradient comes out in the weight's own layout.
+
+Fewer, larger products matter more on a CPU than the arithmetic (each op costs tens of
+microseconds of dispatch), so two structures are fused:
+
+- the two feature streams (polar and lidar) run as one block-diagonal MLP: layer 1 maps the
+  whole observation to (polar | lidar) units, later layers are block-diagonal; the off-diagonal
+  blocks are zero and stay zero (their gradients are masked, so Adam never moves them);
+- the critics' first layers, which read the same input, are one product; their later layers run
+  as one batch of E x n_critics matrices.
+
+The values are those of SB3's ``TD3Policy`` networks, and a member goes in from, and comes back
+out as, an ordinary SB3 policy state dict (:func:`stack_policies`, :func:`member_state_dict`).
 """
 
 from __future__ import annotations
 
 import itertools
-from collections.abc import Sequence
-from typing import cast
+from collections.abc import Callable, Sequence
 
 import torch
 from torch import nn
 
 StateDict = dict[str, torch.Tensor]
+# An SB3 state-dict key and the view of one member's tensor that it names.
+MemberView = tuple[str, Callable[[int], torch.Tensor]]
 
 
-class BatchedLinear(nn.Module):
-    def __init__(self, members: int, in_features: int, out_features: int) -> None:
-        super().__init__()
-        self.weight = nn.Parameter(torch.zeros(members, out_features, in_features))
-        self.bias = nn.Parameter(torch.zeros(members, out_features))
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """x: (E, N, in) -> (E, N, out), computed as (W x^T + b)^T: the weight's gradient then
-        comes out in the weight's own (E, out, in) layout, where x W^T would give it
-        transposed and autograd would copy every weight gradient once more."""
-        return torch.baddbmm(self.bias.unsqueeze(2), self.weight, x.transpose(1, 2)).transpose(1, 2)
+def _linear(weight: torch.Tensor, bias: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """(E, out, in), (E, out), (E, in, N) -> (E, out, N)."""
+    return torch.baddbmm(bias.unsqueeze(-1), weight, x)
 
 
-class BatchedMLP(nn.Module):
-    """Linear layers with ReLU between them (and after the last one when ``last_relu``)."""
+class _GradientMask:
+    """Keeps a block-diagonal weight block-diagonal: zero gradient off the blocks."""
 
-    def __init__(self, members: int, sizes: Sequence[int], last_relu: bool) -> None:
-        super().__init__()
-        self.layers = nn.ModuleList(
-            BatchedLinear(members, a, b) for a, b in itertools.pairwise(sizes))
-        self.last_relu = last_relu
+    def __init__(self, mask: torch.Tensor) -> None:
+        self.mask = mask
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        for i, layer in enumerate(self.layers):
-            x = layer(x)
-            if i < len(self.layers) - 1 or self.last_relu:
-                x = torch.relu(x)
-        return x
+    def __call__(self, grad: torch.Tensor) -> torch.Tensor:
+        return grad * self.mask
 
 
 class BatchedTwoStream(nn.Module):
+    """The polar and lidar streams of the two-stream extractor as one block-diagonal MLP."""
+
     def __init__(self, members: int, obs_dim: int, polar_dim: int, width: int, layers: int) -> None:
         super().__init__()
-        self.polar_dim = polar_dim
-        self.polar = BatchedMLP(members, [polar_dim] + [width] * layers, last_relu=True)
-        self.lidar = BatchedMLP(members, [obs_dim - polar_dim] + [width] * layers, last_relu=True)
+        self.width = width
+        self.weights, self.biases = nn.ParameterList(), nn.ParameterList()
+        for i in range(layers):
+            fan_in, polar_in = (obs_dim, polar_dim) if i == 0 else (2 * width, width)
+            mask = torch.zeros(2 * width, fan_in)
+            mask[:width, :polar_in] = 1
+            mask[width:, polar_in:] = 1
+            weight = nn.Parameter(torch.zeros(members, 2 * width, fan_in))
+            weight.register_hook(_GradientMask(mask))
+            self.weights.append(weight)
+            self.biases.append(nn.Parameter(torch.zeros(members, 2 * width)))
+        self.splits = [(obs_dim, polar_dim)] + [(2 * width, width)] * (layers - 1)
 
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return torch.cat([self.polar(obs[..., : self.polar_dim]),
-                          self.lidar(obs[..., self.polar_dim:])], dim=-1)
+    def forward(self, obs_t: torch.Tensor) -> torch.Tensor:
+        """(E, obs_dim, N) -> (E, 2 * width, N): polar features, then lidar features."""
+        x = obs_t
+        for weight, bias in zip(self.weights, self.biases, strict=True):
+            x = torch.relu_(_linear(weight, bias, x))
+        return x
+
+    def views(self, prefix: str) -> list[MemberView]:
+        w, out = self.width, []
+        for i, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
+            polar_in = self.splits[i][1]
+            # SB3's Sequential interleaves ReLUs, so its linear layers sit at even indices.
+            key = f"{prefix}.features_extractor.{{}}.{2 * i}"
+            out += [(key.format("polar") + ".weight", _view(weight, slice(None, w), slice(None, polar_in))),
+                    (key.format("polar") + ".bias", _view(bias, slice(None, w))),
+                    (key.format("lidar") + ".weight", _view(weight, slice(w, None), slice(polar_in, None))),
+                    (key.format("lidar") + ".bias", _view(bias, slice(w, None)))]
+        return out
+
+
+def _view(tensor: torch.Tensor, *index: slice | int) -> Callable[[int], torch.Tensor]:
+    return lambda member: tensor[(member, *index)]
+
+
+class BatchedMLP(nn.Module):
+    """Linear layers with ReLU between them, in column layout."""
+
+    def __init__(self, members: int, sizes: Sequence[int]) -> None:
+        super().__init__()
+        self.weights = nn.ParameterList(
+            nn.Parameter(torch.zeros(members, b, a)) for a, b in itertools.pairwise(sizes))
+        self.biases = nn.ParameterList(nn.Parameter(torch.zeros(members, b)) for b in sizes[1:])
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        last = len(self.weights) - 1
+        for i, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = _linear(weight, bias, x)
+            if i < last:
+                x = torch.relu_(x)
+        return x
+
+    def views(self, prefix: str) -> list[MemberView]:
+        out: list[MemberView] = []
+        for i, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
+            out += [(f"{prefix}.{2 * i}.weight", _view(weight)), (f"{prefix}.{2 * i}.bias", _view(bias))]
+        return out
 
 
 class BatchedActor(nn.Module):
@@ -66,69 +117,103 @@ class BatchedActor(nn.Module):
                  net_arch: Sequence[int], action_dim: int = 2) -> None:
         super().__init__()
         self.features = BatchedTwoStream(members, obs_dim, polar_dim, width, layers)
-        self.mu = BatchedMLP(members, [2 * width, *net_arch, action_dim], last_relu=False)
+        self.mu = BatchedMLP(members, [2 * width, *net_arch, action_dim])
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return torch.tanh(self.mu(self.features(obs)))
+        """(E, N, obs_dim) -> (E, N, action_dim)."""
+        return torch.tanh(self.mu(self.features(obs.transpose(1, 2)))).transpose(1, 2)
+
+    def views(self, prefix: str) -> list[MemberView]:
+        return self.features.views(prefix) + self.mu.views(f"{prefix}.mu")
 
 
 class BatchedCritic(nn.Module):
+    """n_critics Q heads on one feature extractor (SB3's ``share_features_extractor=False``
+    critic: the critics share the critic's extractor, not the actor's)."""
+
     def __init__(self, members: int, obs_dim: int, polar_dim: int, width: int, layers: int,
                  net_arch: Sequence[int], action_dim: int = 2, n_critics: int = 2) -> None:
         super().__init__()
+        self.members, self.n_critics = members, n_critics
         self.features = BatchedTwoStream(members, obs_dim, polar_dim, width, layers)
-        self.q = nn.ModuleList(
-            BatchedMLP(members, [2 * width + action_dim, *net_arch, 1], last_relu=False)
-            for _ in range(n_critics))
+        sizes = [2 * width + action_dim, *net_arch, 1]
+        self.hidden = sizes[1]
+        # Layer 1 of all critics as one (E, n_critics * hidden, in) product; later layers as
+        # E * n_critics matrices, member-major (leaf tensors, so autocast casts each once).
+        self.weights = nn.ParameterList([nn.Parameter(torch.zeros(members, n_critics * sizes[1], sizes[0]))])
+        self.biases = nn.ParameterList([nn.Parameter(torch.zeros(members, n_critics * sizes[1]))])
+        for a, b in itertools.pairwise(sizes[1:]):
+            self.weights.append(nn.Parameter(torch.zeros(members * n_critics, b, a)))
+            self.biases.append(nn.Parameter(torch.zeros(members * n_critics, b)))
+
+    def q_values(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """(E, N, obs_dim), (E, N, A) -> (E, n_critics, N)."""
+        e, n = obs.shape[:2]
+        x = torch.cat([self.features(obs.transpose(1, 2)), actions.transpose(1, 2)], dim=1)
+        x = torch.relu_(_linear(self.weights[0], self.biases[0], x))
+        x = x.reshape(e * self.n_critics, self.hidden, n)
+        last = len(self.weights) - 1
+        for i in range(1, last + 1):
+            x = _linear(self.weights[i], self.biases[i], x)
+            if i < last:
+                x = torch.relu_(x)
+        return x.reshape(e, self.n_critics, n)
 
     def forward(self, obs: torch.Tensor, actions: torch.Tensor) -> list[torch.Tensor]:
-        x = torch.cat([self.features(obs), actions], dim=-1)
-        return [q(x) for q in self.q]
+        """Each critic's Q values, (E, N, 1), as SB3's critic returns them."""
+        q = self.q_values(obs, actions)
+        return [q[:, j, :, None] for j in range(self.n_critics)]
 
     def q1(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        # As in SB3: the actor's gradient reaches the critic only through the actions.
+        """The first critic only, (E, N, 1), for the actor loss: the gradient reaches the
+        actions only. SB3 also fills the critic's gradients here and zeroes them before the
+        next critic step; detached weights skip that work and change no result."""
         with torch.no_grad():
-            features = self.features(obs)
-        return self.q[0](torch.cat([features, actions], dim=-1))
+            features = self.features(obs.transpose(1, 2))
+        x = torch.cat([features, actions.transpose(1, 2)], dim=1)
+        h = self.hidden
+        x = torch.relu_(_linear(self.weights[0].detach()[:, :h], self.biases[0].detach()[:, :h], x))
+        last = len(self.weights) - 1
+        for i in range(1, last + 1):
+            c = self.n_critics
+            x = _linear(self.weights[i].detach()[::c], self.biases[i].detach()[::c], x)
+            if i < last:
+                x = torch.relu_(x)
+        return x.transpose(1, 2)
+
+    def views(self, prefix: str) -> list[MemberView]:
+        out = self.features.views(prefix)
+        h = self.hidden
+        for j in range(self.n_critics):
+            key = f"{prefix}.qf{j}"
+            out += [(f"{key}.0.weight", _view(self.weights[0], slice(j * h, (j + 1) * h))),
+                    (f"{key}.0.bias", _view(self.biases[0], slice(j * h, (j + 1) * h)))]
+            for i in range(1, len(self.weights)):
+                out += [(f"{key}.{2 * i}.weight", self._head_view(self.weights[i], j)),
+                        (f"{key}.{2 * i}.bias", self._head_view(self.biases[i], j))]
+        return out
 
 
-def _linears(prefix: str, mlp: nn.Module) -> list[tuple[str, BatchedLinear]]:
-    # SB3's Sequential interleaves ReLUs, so its linear layers sit at even indices.
-    assert isinstance(mlp, BatchedMLP)
-    return [(f"{prefix}.{2 * i}", cast(BatchedLinear, layer)) for i, layer in enumerate(mlp.layers)]
+    def _head_view(self, tensor: torch.Tensor, critic: int) -> Callable[[int], torch.Tensor]:
+        return lambda member: tensor[member * self.n_critics + critic]
 
 
-def _pairs(prefix: str, batched: BatchedActor | BatchedCritic) -> list[tuple[str, BatchedLinear]]:
-    """(SB3 key prefix, batched layer) for every linear layer of an actor or critic."""
-    feats = batched.features
-    out = (_linears(f"{prefix}.features_extractor.polar", feats.polar)
-           + _linears(f"{prefix}.features_extractor.lidar", feats.lidar))
-    if isinstance(batched, BatchedActor):
-        return out + _linears(f"{prefix}.mu", batched.mu)
-    for q_index, q in enumerate(batched.q):
-        out += _linears(f"{prefix}.qf{q_index}", q)
-    return out
-
-
-def layer_map(actor: BatchedActor, critic: BatchedCritic, actor_target: BatchedActor,
-              critic_target: BatchedCritic) -> list[tuple[str, BatchedLinear]]:
-    return (_pairs("actor", actor) + _pairs("critic", critic)
-            + _pairs("actor_target", actor_target) + _pairs("critic_target", critic_target))
+def sb3_views(actor: BatchedActor, critic: BatchedCritic, actor_target: BatchedActor,
+              critic_target: BatchedCritic) -> list[MemberView]:
+    """Every tensor of an SB3 ``TD3Policy`` state dict, as a view into the stacked weights."""
+    return (actor.views("actor") + critic.views("critic")
+            + actor_target.views("actor_target") + critic_target.views("critic_target"))
 
 
 @torch.no_grad()
-def stack_policies(layers: list[tuple[str, BatchedLinear]], states: Sequence[StateDict]) -> None:
+def stack_policies(views: list[MemberView], states: Sequence[StateDict]) -> None:
     """Copy SB3 policy state dicts, one per member, into the batched layers."""
-    for key, layer in layers:
-        layer.weight.copy_(torch.stack([s[f"{key}.weight"] for s in states]))
-        layer.bias.copy_(torch.stack([s[f"{key}.bias"] for s in states]))
+    for key, view in views:
+        for member, state in enumerate(states):
+            view(member).copy_(state[key])
 
 
 @torch.no_grad()
-def member_state_dict(layers: list[tuple[str, BatchedLinear]], member: int) -> StateDict:
+def member_state_dict(views: list[MemberView], member: int) -> StateDict:
     """Member ``member`` as an SB3 ``TD3Policy`` state dict."""
-    out: StateDict = {}
-    for key, layer in layers:
-        out[f"{key}.weight"] = layer.weight[member].clone()
-        out[f"{key}.bias"] = layer.bias[member].clone()
-    return out
+    return {key: view(member).clone() for key, view in views}

@@ -17,8 +17,8 @@ from enquery.agents.ensemble.batched_nets import (
     BatchedActor,
     BatchedCritic,
     StateDict,
-    layer_map,
     member_state_dict,
+    sb3_views,
     stack_policies,
 )
 from enquery.agents.ensemble.gmdr import GMDRConfig, gmdr_loss
@@ -63,13 +63,26 @@ class EnsembleTD3:
         args = (members, obs_dim, polar_dim, td3.stream_width, td3.stream_layers, td3.net_arch)
         self.actor, self.actor_target = BatchedActor(*args), BatchedActor(*args)
         self.critic, self.critic_target = BatchedCritic(*args), BatchedCritic(*args)
-        self.layers = layer_map(self.actor, self.critic, self.actor_target, self.critic_target)
+        self.views = sb3_views(self.actor, self.critic, self.actor_target, self.critic_target)
         actor_lr = td3.learning_rate if td3.actor_learning_rate is None else td3.actor_learning_rate
         fused = True if optimizer == "fused-adam" else None
         self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=actor_lr, fused=fused)
         self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=td3.learning_rate,
                                                  fused=fused)
+        # bf16: the target networks' bf16 casts, made once per Polyak step instead of at every
+        # use (the casts are memory-bound and cost about as much as the products).
+        self._targets_bf16: tuple[BatchedActor, BatchedCritic] | None = None
+        if precision == "bf16":
+            self._targets_bf16 = (BatchedActor(*args).to(torch.bfloat16).requires_grad_(False),
+                                  BatchedCritic(*args).to(torch.bfloat16).requires_grad_(False))
         self.n_updates = 0
+
+    @torch.no_grad()
+    def _refresh_targets(self) -> None:
+        if self._targets_bf16 is not None:
+            actor, critic = self._targets_bf16
+            torch._foreach_copy_([*actor.parameters(), *critic.parameters()],
+                                 [*self.actor_target.parameters(), *self.critic_target.parameters()])
 
     @contextlib.contextmanager
     def _fast(self) -> Iterator[None]:
@@ -80,16 +93,17 @@ class EnsembleTD3:
     def load_members(self, states: list[StateDict]) -> None:
         if len(states) != self.members:
             raise InvalidInputError(f"expected {self.members} member state dicts, got {len(states)}")
-        stack_policies(self.layers, states)
+        stack_policies(self.views, states)
+        self._refresh_targets()
 
     def member_state(self, member: int) -> StateDict:
-        return member_state_dict(self.layers, member)
+        return member_state_dict(self.views, member)
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         """Deterministic actions: obs (E, N, obs_dim) -> (E, N, 2), always in fp32 (the
         policy that is saved and evaluated)."""
-        return self.actor(obs)
+        return self.actor(obs).contiguous()
 
     def update(self, batch: Batch, noise: torch.Tensor | None = None) -> dict[str, float]:
         """One gradient step for every member. ``noise`` overrides the target smoothing noise."""
@@ -99,18 +113,20 @@ class EnsembleTD3:
             if noise is None:
                 noise = batch.actions.clone().normal_(0, td3.target_policy_noise)
             noise = noise.clamp(-td3.target_noise_clip, td3.target_noise_clip)
-            with self._fast():
-                next_actions = (self.actor_target(batch.next_observations).float()
-                                + noise).clamp(-1, 1)
-                next_q = torch.cat(self.critic_target(batch.next_observations, next_actions),
-                                   dim=-1).float()
-            next_q, _ = next_q.min(dim=-1, keepdim=True)
+            if self._targets_bf16 is not None:  # the same values autocast would give
+                actor_target, critic_target = self._targets_bf16
+                next_obs = batch.next_observations.to(torch.bfloat16)
+                next_actions = (actor_target(next_obs).float() + noise).clamp(-1, 1)
+                next_q = critic_target.q_values(next_obs, next_actions.to(torch.bfloat16))
+            else:
+                next_actions = (self.actor_target(batch.next_observations) + noise).clamp(-1, 1)
+                next_q = self.critic_target.q_values(batch.next_observations, next_actions)
+            next_q = next_q.float().min(dim=1).values.unsqueeze(-1)  # (E, B, 1)
             target = batch.rewards + (1 - batch.dones) * td3.gamma * next_q
         with self._fast():
-            current = [q.float() for q in self.critic(batch.observations, batch.actions)]
-        # Per member: sum over the two critics of the batch-mean squared error, as SB3 does.
-        critic_loss = sum(((q - target) ** 2).mean(dim=(1, 2)) for q in current)
-        assert isinstance(critic_loss, torch.Tensor)
+            current = self.critic.q_values(batch.observations, batch.actions).float()
+        # Per member: sum over the critics of the batch-mean squared error, as SB3 does.
+        critic_loss = ((current - target.transpose(1, 2)) ** 2).mean(dim=2).sum(dim=1)
         self.critic_optimizer.zero_grad()
         critic_loss.sum().backward()
         self.critic_optimizer.step()
@@ -123,13 +139,14 @@ class EnsembleTD3:
     def _actor_step(self, batch: Batch) -> dict[str, float]:
         obs = batch.observations  # (E, B, D)
         e, b, d = obs.shape
-        with self._fast():
+        with self._fast():  # one autocast region: the actor's weights are cast once
             own = self.actor(obs).float()  # (E, B, A): member i on its own batch, with gradient
+            if self.gmdr.kappa > 0:
+                # The others' actions are fixed targets: one gradient-free pass of every actor
+                # over every member's states, (E_j, E_i * B, D) -> (E_j, E_i, B, A).
+                with torch.no_grad():
+                    everyone = self.actor(obs.reshape(1, e * b, d).expand(e, e * b, d)).float()
         if self.gmdr.kappa > 0:
-            # The others' actions are fixed targets: one gradient-free pass of every actor over
-            # every member's states, (E_j, E_i * B, D) -> (E_j, E_i, B, A).
-            with torch.no_grad(), self._fast():
-                everyone = self.actor(obs.reshape(1, e * b, d).expand(e, e * b, d)).float()
             distance = obs[..., 0] * self.distance_scale
             diversity = gmdr_loss(own, everyone.reshape(e, e, b, -1), distance, self.gmdr)
         else:
@@ -152,7 +169,8 @@ class EnsembleTD3:
     @torch.no_grad()
     def _polyak(self) -> None:
         tau = self.td3.tau
-        for net, target in ((self.critic, self.critic_target), (self.actor, self.actor_target)):
-            for p, t in zip(net.parameters(), target.parameters(), strict=True):
-                torch.mul(t.data, 1 - tau, out=t.data)
-                torch.add(t.data, p.data, alpha=tau, out=t.data)
+        params = [*self.critic.parameters(), *self.actor.parameters()]
+        targets = [*self.critic_target.parameters(), *self.actor_target.parameters()]
+        # SB3's polyak_update, t <- (1 - tau) t + tau p, as one pass over the weights.
+        torch._foreach_lerp_(targets, params, tau)
+        self._refresh_targets()
