@@ -169,8 +169,8 @@ class EnsembleTD3:
     @torch.no_grad()
     def _polyak(self) -> None:
         tau = self.td3.tau
-        params = [*self.critic.parameters(), *self.actor.parameters()]
-        targets = [*self.critic_target.parameters(), *self.actor_target.parameters()]
+        params: list[torch.Tensor] = [*self.critic.parameters(), *self.actor.parameters()]
+        targets: list[torch.Tensor] = [*self.critic_target.parameters(), *self.actor_target.parameters()]
         # SB3's polyak_update, t <- (1 - tau) t + tau p, as one pass over the weights.
         torch._foreach_lerp_(targets, params, tau)
         self._refresh_targets()
