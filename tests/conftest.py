@@ -1,9 +1,21 @@
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
+import torch
 
 from enquery.envs import EnvConfig, Obstacle, Scene
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    # Under pytest-xdist each worker is its own process: one torch thread per worker (and per
+    # job it starts) keeps the workers from oversubscribing the cores; two workers of two
+    # threads each on two cores ran the matmul-heavy tests several times slower.
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        os.environ["OMP_NUM_THREADS"] = "1"
+        torch.set_num_threads(1)
 
 
 @pytest.fixture

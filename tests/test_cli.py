@@ -25,6 +25,25 @@ def test_demo_and_evaluate(tmp_path):
     assert report["episodes"] == 3 and 0 <= report["success_rate"] <= 1
 
 
+@pytest.mark.skipif(not paths.RAW_POLICY.is_dir(), reason="no shipped pi_raw")
+def test_evaluate_with_the_planar_lidar_agrees_with_pybullet():
+    reports = {}
+    for lidar in ("pybullet", "planar"):
+        result = runner.invoke(app, ["evaluate", str(paths.RAW_POLICY), "--episodes", "8",
+                                     "--seed", "1001", "--lidar", lidar])
+        assert result.exit_code == 0, result.output
+        reports[lidar] = json.loads(result.output[result.output.index("{"):])
+        assert reports[lidar]["lidar"] == lidar
+    # The backends differ by ~1e-3 of the range near cube edges, and closed-loop rollouts
+    # amplify that, so single episodes may part ways (their statistical agreement over 500
+    # scenes is in cards/benchmarks.md); a broken sensor would fail the scenes outright.
+    assert min(r["success_rate"] for r in reports.values()) >= 0.75, reports
+    assert abs(reports["planar"]["min_human_distance"]
+               - reports["pybullet"]["min_human_distance"]) < 0.2, reports
+    result = runner.invoke(app, ["evaluate", str(paths.RAW_POLICY), "--lidar", "sonar"])
+    assert result.exit_code != 0 and "lidar must be one of" in result.output
+
+
 def test_evaluate_missing_policy_exits_nonzero(tmp_path):
     result = runner.invoke(app, ["evaluate", str(tmp_path / "nothing")])
     assert result.exit_code == 2

@@ -179,3 +179,70 @@ def test_killed_and_resumed_training_equals_an_uninterrupted_run(tmp_path):
         _weights(whole / "state" / "policy.safetensors")
     with (killed / "learning_curve.csv").open() as f:
         assert [int(r["steps"]) for r in csv.DictReader(f)] == [96, 192, 288, 384]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("precision,optimizer", [("fp32", "adam"), ("bf16", "fused-adam")])
+def test_batched_update_path_learns_the_trivial_scene(precision, optimizer):
+    """The same trivial-scene test for :class:`EnsembleTD3` (kappa 0: five independent TD3
+    learners stacked, from the five seeds' fresh networks), once in fp32 with SB3's Adam and
+    once on the fast path (bf16 products, fused Adam). Both must learn as SB3 does above: the
+    A/B of learning quality on the trivial scene (issue 16)."""
+    import torch
+
+    from enquery.agents.ensemble.ensemble_td3 import EnsembleTD3
+    from enquery.agents.ensemble.gmdr import GMDRConfig
+    from enquery.agents.ensemble.selection import member_policy
+    from enquery.agents.ensemble.train import MemberBuffers
+    from enquery.agents.td3 import make_td3
+    from enquery.envs import Scene
+    from enquery.rollouts.rollout import rollout
+
+    config = dataclasses.replace(SHAPED, max_steps=3, rewards=RewardConfig(
+        progress_shaping=1.0, shaping_gamma=1.0))
+    scenes = [Scene(start=(0.0, 0.0, float(h)), goal=(0.58, 0.0), human=(1.0, 4.0), obstacles=())
+              for h in np.linspace(-0.2, 0.2, 16)]
+    td3 = TD3Config(learning_starts=100, train_freq=8, batch_size=64, buffer_size=10_000,
+                    exploration_noise=0.3, actor_learning_rate=1e-5)
+    members, steps = 5, 600
+    envs = [trivial_env(config, seed) for seed in range(members)]
+    torch.manual_seed(0)
+    ens = EnsembleTD3(members, config.obs_dim, config.polar_dim, td3, GMDRConfig(kappa=0.0),
+                      config.distance_scale, precision=precision, optimizer=optimizer)
+    ens.load_members([make_td3(env, td3, seed).policy.state_dict()
+                      for seed, env in enumerate(envs)])
+
+    def success():
+        return [float(np.mean([t.outcome == "success"
+                               for t in rollout(member_policy(ens, i), scenes, config)]))
+                for i in range(members)]
+
+    before = success()
+    empty = {"observation": np.zeros((0, config.obs_dim), np.float32),
+             "next_observation": np.zeros((0, config.obs_dim), np.float32),
+             "action": np.zeros((0, 2), np.float32), "reward": np.zeros(0, np.float32),
+             "done": np.zeros(0, bool), "timeout": np.zeros(0, bool)}
+    buffers = MemberBuffers(members, empty, steps)
+    rng = np.random.default_rng(0)
+    obs = np.stack([env.reset(seed=i)[0] for i, env in enumerate(envs)])
+    for step in range(1, steps + 1):
+        if step <= td3.learning_starts:  # uniform random actions first, as SB3 does
+            actions = rng.uniform(-1, 1, (members, 2))
+        else:
+            actions = ens.act(torch.from_numpy(obs)[:, None, :])[:, 0].numpy()
+            actions = np.clip(actions + rng.normal(0, td3.exploration_noise, actions.shape), -1, 1)
+        next_obs, stored, rewards = np.empty_like(obs), np.empty_like(obs), np.zeros(members)
+        terminal = np.zeros(members, np.float32)
+        for i, env in enumerate(envs):
+            o, rewards[i], term, trunc, _ = env.step(actions[i])
+            stored[i], terminal[i] = o, float(term)
+            next_obs[i] = env.reset()[0] if term or trunc else o
+        buffers.add(obs, actions.astype(np.float32), rewards.astype(np.float32), stored, terminal)
+        obs = next_obs
+        if step > td3.learning_starts and step % td3.train_freq == 0:
+            for _ in range(td3.train_freq):
+                ens.update(buffers.sample(rng, td3.batch_size))
+    after = success()
+    print(f"{precision}/{optimizer}: success before {before}, after {steps} steps {after}")
+    assert max(before) <= 0.1, before
+    assert sum(a >= 0.9 for a in after) >= 4, after

@@ -1,19 +1,24 @@
 """Alignment update throughput against SB3's own ``TD3.train`` on the same relabelled buffer.
 
-    python -m enquery.bench.align [--updates 300] [--runs 10] [--threads 1,2]
+    python -m enquery.bench.align [--updates 300] [--runs 10] [--threads 1,2] [--processes 2]
 
 SB3: pi_raw loaded into a TD3 whose ReplayBuffer holds pi_raw's relabelled transitions,
 ``model.train(gradient_steps=N, batch_size=128)``. Ours: :class:`EnsembleTD3`'s update loop
 (sampling included) for one run and for ``--runs`` alignment runs stacked in one process, in
 each precision / optimiser variant. Per thread count it prints run-updates/s, the ratio to SB3
 measured in the same run, and the achieved GFLOP/s (counted by ``torch.utils.flop_counter``)
-next to the machine's matmul peak measured in the same run (fp32 and bf16).
+next to the machine's matmul peak measured in the same run (fp32 and bf16). Last, the thread
+policy: ``--runs`` bf16 runs as ``--processes`` processes of one thread each (the experiments'
+process pools) against one process with that many threads.
 """
 
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
 
 import numpy as np
 import torch
@@ -84,11 +89,35 @@ def ours(arrays: dict[str, np.ndarray], rewards: np.ndarray, runs: int, updates:
     return runs * updates / (time.perf_counter() - t0), flops
 
 
+def _one_thread_worker(barrier: Any, runs: int, updates: int) -> float:
+    torch.set_num_threads(1)
+    arrays, _, _ = load_buffer(str(paths.DATASETS / "pi_raw_replay_buffer"))
+    rewards = arrays["reward"].astype(np.float32)
+    ours(arrays, rewards, runs, 10, "bf16", "fused-adam")  # warm-up
+    barrier.wait()  # the processes' timed loops overlap
+    return ours(arrays, rewards, runs, updates, "bf16", "fused-adam")[0]
+
+
+def processes_vs_threads(arrays: dict[str, np.ndarray], rewards: np.ndarray, runs: int,
+                         updates: int, processes: int) -> tuple[float, float]:
+    """(run-updates/s of ``processes`` one-thread processes together, of one process with
+    ``processes`` threads), ``runs`` bf16 runs in all."""
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Manager() as manager, ProcessPoolExecutor(processes, mp_context=ctx) as pool:
+        barrier = manager.Barrier(processes)
+        rates = list(pool.map(_one_thread_worker, [barrier] * processes,
+                              [runs // processes] * processes, [updates] * processes))
+    torch.set_num_threads(processes)
+    threaded = ours(arrays, rewards, runs, updates, "bf16", "fused-adam")[0]
+    return float(sum(rates)), threaded
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--updates", type=int, default=300)
     parser.add_argument("--runs", type=int, default=10)
     parser.add_argument("--threads", default="1,2")
+    parser.add_argument("--processes", type=int, default=2, help="0: skip the thread policy")
     args = parser.parse_args()
     arrays, _, label = load_buffer(str(paths.DATASETS / "pi_raw_replay_buffer"))
     rewards = arrays["reward"].astype(np.float32)  # relabelling does not change the cost
@@ -114,6 +143,12 @@ def main() -> None:
         for runs, precision, optimizer, rate, gflops in rows:
             print(f"  ours, {runs:>2} run(s), {precision} {optimizer:<10} {rate:7.1f} "
                   f"run-updates/s {rate / sb3:5.2f}x SB3   {gflops:6.1f} GFLOP/s")
+    if args.processes > 1:
+        procs, threaded = processes_vs_threads(arrays, rewards, args.runs,
+                                               args.updates, args.processes)
+        print(f"\nthread policy, {args.runs} bf16 runs: {args.processes} processes x 1 thread "
+              f"{procs:.1f} run-updates/s, 1 process x {args.processes} threads {threaded:.1f} "
+              f"({procs / threaded:.2f}x)")
 
 if __name__ == "__main__":
     main()

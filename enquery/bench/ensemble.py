@@ -6,7 +6,8 @@ Times GMDR TD3 gradient steps (batch 128, ``--threads`` torch threads) for: all 
 batched EnsembleTD3 (fp32 with SB3's looped Adam, fp32 with fused Adam, bf16 with fused Adam);
 the same members as separate single-member EnsembleTD3s run in sequence
 (GMDR needs the others' actions, so each also evaluates the other actors); and SB3's own
-TD3.train, once per member.
+TD3.train, once per member. The batched settings' achieved GFLOP/s (counted by
+``torch.utils.flop_counter``) are printed next to the matmul peak measured in the same run.
 """
 
 from __future__ import annotations
@@ -17,11 +18,13 @@ import time
 import numpy as np
 import torch
 from stable_baselines3.common.logger import configure
+from torch.utils.flop_counter import FlopCounterMode
 
 from enquery.agents.ensemble.ensemble_td3 import Batch, EnsembleTD3
 from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.policy_io import build_model
 from enquery.agents.td3 import TD3Config
+from enquery.bench.align import matmul_peak
 from enquery.envs import shaped_config
 
 
@@ -61,15 +64,22 @@ def main() -> None:
     # times, alternating with SB3, and the figures are medians.
     sb3_times = [sb3_ensemble_time()]
     batch = _batch(rng, e, td3.batch_size, env_cfg.obs_dim)
-    ensembles = {}
+    ensembles, flops_per_update = {}, {}
     for precision, optimizer in (("fp32", "adam"), ("fp32", "fused-adam"), ("bf16", "fused-adam")):
         together = EnsembleTD3(e, env_cfg.obs_dim, env_cfg.polar_dim, td3, gmdr,
                                env_cfg.distance_scale, precision=precision, optimizer=optimizer)
         together.load_members([state] * e)
         for _ in range(3):
             together.update(batch)
+        counter = FlopCounterMode(display=False)
+        with counter:  # one update with and one without the (delayed) actor step
+            together.update(batch)
+            together.update(batch)
+        flops = counter.get_total_flops() / 2
         ensembles[f"batched EnsembleTD3, {precision} {optimizer}"] = together
+        flops_per_update[f"batched EnsembleTD3, {precision} {optimizer}"] = flops
     timings: dict[str, list[float]] = {name: [] for name in ensembles}
+    peak32, peak16 = matmul_peak(torch.float32), matmul_peak(torch.bfloat16)
     for _ in range(args.repeats):
         for name, together in ensembles.items():
             t0 = time.perf_counter()
@@ -104,11 +114,15 @@ def main() -> None:
     print(f"{e} members, batch {td3.batch_size}, {args.threads} torch thread(s); "
           f"ms per ensemble update (SB3: median of {len(sb3_times)}, "
           f"{min(sb3_times) * 1e3:.1f}-{max(sb3_times) * 1e3:.1f} ms)")
-    print(f"{'setting':<48}{'ms':>8}{'x batched fp32':>16}{'SB3 / this':>12}")
+    print(f"matmul peak (10 x 128 x 400 @ 400 x 300): fp32 {peak32:.0f} GFLOP/s, bf16 "
+          f"{peak16:.0f} GFLOP/s")
+    print(f"{'setting':<48}{'ms':>8}{'x batched fp32':>16}{'SB3 / this':>12}{'GFLOP/s':>9}")
     for name, value in (*variants.items(),
                         ("members one after another (GMDR)", sequential),
                         ("SB3 TD3.train once per member (no GMDR)", sb3_time)):
-        print(f"{name:<48}{value * 1e3:>8.1f}{value / batched:>16.2f}{sb3_time / value:>12.2f}")
+        rate = f"{flops_per_update[name] / value / 1e9:>9.1f}" if name in flops_per_update else ""
+        print(f"{name:<48}{value * 1e3:>8.1f}{value / batched:>16.2f}{sb3_time / value:>12.2f}"
+              f"{rate}")
 
 
 if __name__ == "__main__":

@@ -115,6 +115,8 @@ def evaluate(
                                  help="Number of evaluation scenes."),
     seed: int = typer.Option(default(EvaluateConfig, "seed"), min=0,
                              help="Seed of the evaluation scene set."),
+    lidar: str = typer.Option(default(EvaluateConfig, "lidar"),
+                              help="Lidar backend: pybullet (the reference) or planar (faster)."),
     json_out: Path | None = typer.Option(None, "--json", help="Write the metrics here."),
     card: bool = typer.Option(False, help="Also write the results into the pi_raw model card."),
 ) -> None:
@@ -126,7 +128,7 @@ def evaluate(
 
     check_json_out(json_out)
 
-    report = evaluate_checkpoint(policy, EvaluateConfig(seed=seed, episodes=episodes))
+    report = evaluate_checkpoint(policy, EvaluateConfig(seed=seed, episodes=episodes, lidar=lidar))
     if card and not is_ensemble(policy):
         from enquery.agents.policy_io import load_policy
         from enquery.jobs.train_raw import rewrite_raw_card

@@ -18,6 +18,7 @@ from enquery.agents.policy_io import LoadedPolicy, load_policy
 from enquery.checkpoints.card import ModelCard, render_card
 from enquery.checkpoints.folder import check_target
 from enquery.datasets.replay_buffer import read_replay_buffer
+from enquery.envs.batch import NavBatch
 from enquery.envs.config import EnvConfig
 from enquery.errors import InvalidInputError
 from enquery.evaluate.metrics import EvaluationResult
@@ -43,9 +44,11 @@ def members_diversity(members: list[LoadedPolicy], buffer_path: Path, seed: int 
     return action_diversity(member_actions(members, states)), len(states)
 
 
-def evaluate_members(members: list[LoadedPolicy], seed: int,
-                     episodes: int) -> tuple[list[EvaluationResult], dict[str, float]]:
-    results = [evaluate_policy(m.act, m.env_config, seed, episodes)[0] for m in members]
+def evaluate_members(members: list[LoadedPolicy], seed: int, episodes: int,
+                     lidar: str = "pybullet") -> tuple[list[EvaluationResult], dict[str, float]]:
+    nav = NavBatch(members[0].env_config, lidar=lidar)
+    results = [evaluate_policy(m.act, m.env_config, seed, episodes, batch=nav)[0] for m in members]
+    nav.close()
     mean = {k: float(np.mean([getattr(r, k) for r in results]))
             for k in ("success_rate", "collision_rate", "timeout_rate", "min_human_distance",
                       "path_length")}
