@@ -67,8 +67,9 @@ class AlignConfig:
     # RAW's validation SR (uses no oracle knowledge; a lingering epoch fails the SR floor).
     epoch_rule: str = "reward"
     sr_floor: float = 0.9
-    # Speed (enquery.agents.ensemble.ensemble_td3): bf16 matrix products and a fused Adam, 2.0x
-    # the fp32 updates for 10 stacked runs with no loss on validation scenes (cards/benchmarks.md).
+    # Speed (enquery.agents.ensemble.ensemble_td3): bf16 matrix products and a fused Adam, 3.2x
+    # SB3's updates (2.1x our fp32 path) for 10 stacked runs with no loss on validation scenes
+    # (cards/benchmarks.md).
     precision: str = "bf16"
     optimizer: str = "fused-adam"
 
