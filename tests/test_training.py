@@ -92,14 +92,10 @@ def trivial_env(config, seed):
     return TrivialScenes(SocialNavEnv(config))
 
 
-@pytest.mark.slow
-def test_policy_trained_a_few_hundred_steps_on_a_trivial_scene_improves():
-    """Five seeds, 600 steps each: the success rate on 16 fixed trivial scenes rises from 0 to
-    (nearly) 1 in at least four. Without learning it stays 0, so this is no luck."""
-    from enquery.agents.policy_io import actor_fn
-    from enquery.agents.td3 import make_td3
+def trivial_task():
+    """The trivial-scene learning task: its env config (3 steps, progress shaping), 16 fixed
+    evaluation scenes and a TD3 config that learns it in a few hundred steps."""
     from enquery.envs import Scene
-    from enquery.rollouts.rollout import rollout
 
     config = dataclasses.replace(SHAPED, max_steps=3, rewards=RewardConfig(
         progress_shaping=1.0, shaping_gamma=1.0))
@@ -107,6 +103,18 @@ def test_policy_trained_a_few_hundred_steps_on_a_trivial_scene_improves():
               for h in np.linspace(-0.2, 0.2, 16)]
     td3 = TD3Config(learning_starts=100, train_freq=8, batch_size=64, buffer_size=10_000,
                     exploration_noise=0.3, actor_learning_rate=1e-5)
+    return config, scenes, td3
+
+
+@pytest.mark.slow
+def test_policy_trained_a_few_hundred_steps_on_a_trivial_scene_improves():
+    """Five seeds, 600 steps each: the success rate on 16 fixed trivial scenes rises from 0 to
+    (nearly) 1 in at least four. Without learning it stays 0, so this is no luck."""
+    from enquery.agents.policy_io import actor_fn
+    from enquery.agents.td3 import make_td3
+    from enquery.rollouts.rollout import rollout
+
+    config, scenes, td3 = trivial_task()
 
     def success(model):
         return np.mean([t.outcome == "success" for t in rollout(actor_fn(model), scenes, config)])
@@ -195,15 +203,9 @@ def test_batched_update_path_learns_the_trivial_scene(precision, optimizer):
     from enquery.agents.ensemble.selection import member_policy
     from enquery.agents.ensemble.train import MemberBuffers
     from enquery.agents.td3 import make_td3
-    from enquery.envs import Scene
     from enquery.rollouts.rollout import rollout
 
-    config = dataclasses.replace(SHAPED, max_steps=3, rewards=RewardConfig(
-        progress_shaping=1.0, shaping_gamma=1.0))
-    scenes = [Scene(start=(0.0, 0.0, float(h)), goal=(0.58, 0.0), human=(1.0, 4.0), obstacles=())
-              for h in np.linspace(-0.2, 0.2, 16)]
-    td3 = TD3Config(learning_starts=100, train_freq=8, batch_size=64, buffer_size=10_000,
-                    exploration_noise=0.3, actor_learning_rate=1e-5)
+    config, scenes, td3 = trivial_task()
     members, steps = 5, 600
     envs = [trivial_env(config, seed) for seed in range(members)]
     torch.manual_seed(0)

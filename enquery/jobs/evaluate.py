@@ -54,6 +54,9 @@ def evaluate_checkpoint(policy: Path, cfg: EvaluateConfig) -> dict[str, Any]:
                 "members": [r.to_dict() for r in results]}
     loaded = load_policy(policy)
     nav = NavBatch(loaded.env_config, lidar=cfg.lidar)
-    result, _ = evaluate_policy(loaded.act, loaded.env_config, cfg.seed, cfg.episodes, batch=nav)
-    nav.close()
+    try:
+        result, _ = evaluate_policy(loaded.act, loaded.env_config, cfg.seed, cfg.episodes,
+                                    batch=nav)
+    finally:
+        nav.close()
     return {**result.to_dict(), "seed": cfg.seed, "lidar": cfg.lidar, "policy": paths.shown(policy)}

@@ -47,8 +47,11 @@ def members_diversity(members: list[LoadedPolicy], buffer_path: Path, seed: int 
 def evaluate_members(members: list[LoadedPolicy], seed: int, episodes: int,
                      lidar: str = "pybullet") -> tuple[list[EvaluationResult], dict[str, float]]:
     nav = NavBatch(members[0].env_config, lidar=lidar)
-    results = [evaluate_policy(m.act, m.env_config, seed, episodes, batch=nav)[0] for m in members]
-    nav.close()
+    try:
+        results = [evaluate_policy(m.act, m.env_config, seed, episodes, batch=nav)[0]
+                   for m in members]
+    finally:
+        nav.close()
     mean = {k: float(np.mean([getattr(r, k) for r in results]))
             for k in ("success_rate", "collision_rate", "timeout_rate", "min_human_distance",
                       "path_length")}
