@@ -224,3 +224,48 @@ def test_member_selection_keeps_each_members_best_snapshot():
     for i in range(2):
         result, _ = evaluate_policy(member_policy(ens, i), CFG, 7, 3)
         assert result.success_rate == record["best_validation_success"][i]
+
+
+def test_bf16_copies_give_autocasts_values_bit_for_bit():
+    # The bf16 path runs on bf16 copies refreshed after each step, instead of torch.autocast on
+    # the fp32 masters: the same casts in another place, so the same values and gradients.
+    models = [build_model(CFG, TD3, seed=s) for s in (1, 2)]
+    fast = EnsembleTD3(2, CFG.obs_dim, CFG.polar_dim, TD3, GMDRConfig(kappa=0.0),
+                       CFG.distance_scale, precision="bf16", optimizer="fused-adam")
+    ref = EnsembleTD3(2, CFG.obs_dim, CFG.polar_dim, TD3, GMDRConfig(kappa=0.0), CFG.distance_scale)
+    for ens in (fast, ref):
+        ens.load_members([m.policy.state_dict() for m in models])
+    batch = _batch(np.random.default_rng(3), 2)
+    target = torch.as_tensor(np.random.default_rng(4).normal(size=(2, 16, 1)), dtype=torch.float32)
+    fast.critic_loss(batch, target).sum().backward()
+    assert fast._bf16 is not None
+    fast._bf16[1].grads_to_master()
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        q = ref.critic.q_values(batch.observations, batch.actions).float()
+    ((q - target.transpose(1, 2)) ** 2).mean(dim=2).sum(dim=1).sum().backward()
+    for mine, theirs in zip(fast.critic.parameters(), ref.critic.parameters(), strict=True):
+        assert theirs.grad is not None and torch.equal(mine.grad, theirs.grad)
+    # and the actor's pass, on the same weights
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        expected = ref.actor(batch.observations).float()
+    actor, _ = fast._pass_nets()
+    assert torch.equal(actor(batch.observations.bfloat16()).float(), expected)
+
+
+def test_stacked_evaluation_equals_one_member_at_a_time():
+    from enquery.agents.ensemble.selection import member_policy
+    from enquery.evaluate.runner import evaluate_policy, evaluate_stacked
+
+    models = [build_model(CFG, TD3, seed=s) for s in (1, 2)]
+    ens = EnsembleTD3(2, CFG.obs_dim, CFG.polar_dim, TD3, GMDRConfig(kappa=0.0), CFG.distance_scale)
+    ens.load_members([m.policy.state_dict() for m in models])
+    stacked = evaluate_stacked(lambda x: ens.act(torch.as_tensor(x)).numpy(), 2, CFG, 11, 4)
+    from enquery.envs.batch import NavBatch
+
+    for i, (result, trajectories) in enumerate(stacked):
+        nav = NavBatch(CFG, lidar="planar")
+        alone, alone_t = evaluate_policy(member_policy(ens, i), CFG, 11, 4, batch=nav)
+        nav.close()
+        assert result == alone
+        for a, b in zip(trajectories, alone_t, strict=True):
+            assert a.outcome == b.outcome and np.allclose(a.poses, b.poses, atol=1e-5)

@@ -19,13 +19,12 @@ from tqdm import tqdm
 from enquery.agents.ensemble.batched_nets import StateDict
 from enquery.agents.ensemble.ensemble_td3 import OPTIMIZERS, PRECISIONS, EnsembleTD3
 from enquery.agents.ensemble.gmdr import GMDRConfig
-from enquery.agents.ensemble.selection import member_policy
 from enquery.agents.policy_io import LoadedPolicy
 from enquery.agents.threads import torch_threads
 from enquery.align.relabel import RelabelledBuffer
-from enquery.envs.batch import NavBatch
+from enquery.envs.batch import LIDAR_BACKENDS, NavBatch
 from enquery.errors import InvalidInputError
-from enquery.evaluate.runner import evaluate_policy
+from enquery.evaluate.runner import evaluate_policy, evaluate_stacked
 
 EPOCH_RULES = ("success", "reward")
 
@@ -57,6 +56,10 @@ class AlignConfig:
     updates_per_epoch: int = 10_000  # the paper's epoch
     val_episodes: int = 100
     val_seed: int = 1_000  # validation scenes for the epoch choice; reports use another seed
+    # The validation rollouts' lidar: "planar" (exact 2D casting, all runs in one batch, 10x
+    # faster; agrees with pybullet within sampling error, enquery.bench.lidar) or "pybullet"
+    # (the reference sensor, which reported evaluations always use).
+    val_lidar: str = "planar"
     seed: int = 0
     threads: int = 1
     # Beyond the paper:
@@ -85,6 +88,8 @@ class AlignConfig:
         if self.precision not in PRECISIONS or self.optimizer not in OPTIMIZERS:
             raise InvalidInputError(f"precision must be one of {PRECISIONS}, optimizer one of "
                                     f"{OPTIMIZERS}: {self}")
+        if self.val_lidar not in LIDAR_BACKENDS:
+            raise InvalidInputError(f"val_lidar must be one of {LIDAR_BACKENDS}, got {self.val_lidar!r}")
         if self.step_cost_quantile is not None and not 0.0 <= self.step_cost_quantile <= 1.0:
             raise InvalidInputError(f"step_cost_quantile must lie in [0, 1]: {self.step_cost_quantile}")
 
@@ -123,11 +128,18 @@ def _align(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig, progre
                       env_cfg.distance_scale, bc_alpha=cfg.bc_alpha, precision=cfg.precision,
                       optimizer=cfg.optimizer)
     ens.load_members([dict(raw.model.policy.state_dict())] * k)
-    nav = NavBatch(env_cfg)
     raw_success = None
     if cfg.epoch_rule == "reward":  # the SR floor is relative to RAW on the same scenes
-        raw_success = evaluate_policy(raw.act, env_cfg, cfg.val_seed, cfg.val_episodes,
-                                      batch=nav)[0].success_rate
+        nav = NavBatch(env_cfg, lidar=cfg.val_lidar)
+        try:
+            raw_success = evaluate_policy(raw.act, env_cfg, cfg.val_seed, cfg.val_episodes,
+                                          batch=nav)[0].success_rate
+        finally:
+            nav.close()
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        return ens.act(torch.as_tensor(obs)).numpy()
+
     states: list[list[StateDict]] = [[] for _ in range(k)]
     history: list[list[dict[str, float]]] = [[] for _ in range(k)]
     t0 = time.perf_counter()
@@ -137,9 +149,8 @@ def _align(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig, progre
         for _ in range(cfg.updates_per_epoch):
             ens.update(buffer.sample(rng, td3.batch_size))
             bar.update(1)
-        for i in range(k):
-            result, trajectories = evaluate_policy(member_policy(ens, i), env_cfg, cfg.val_seed,
-                                                   cfg.val_episodes, batch=nav)
+        validation = evaluate_stacked(act, k, env_cfg, cfg.val_seed, cfg.val_episodes, cfg.val_lidar)
+        for i, (result, trajectories) in enumerate(validation):
             scorer = buffer.scorers[i] if buffer.scorers else None
             learned = float(np.mean([scorer(t) for t in trajectories])) if scorer else 0.0
             history[i].append({"epoch": epoch, "success_rate": result.success_rate,

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
+import numpy as np
+
 from enquery.envs.batch import NavBatch
 from enquery.envs.config import EnvConfig
 from enquery.envs.scene import evaluation_scenes
@@ -17,3 +21,32 @@ def evaluate_policy(policy: PolicyFn, config: EnvConfig, seed: int, episodes: in
     scenes = evaluation_scenes(seed, episodes, config)
     trajectories = rollout(policy, scenes, config, batch=batch, policy_id=policy_id)
     return summarize(trajectories), trajectories
+
+
+StackedPolicyFn = Callable[[np.ndarray], np.ndarray]  # (members, episodes, obs) -> (..., 2)
+
+
+def evaluate_stacked(act: StackedPolicyFn, members: int, config: EnvConfig, seed: int,
+                     episodes: int = 100, lidar: str = "planar"
+                     ) -> list[tuple[EvaluationResult, list[Trajectory]]]:
+    """``members`` stacked policies (an ensemble, or stacked alignment runs) on the same
+    ``episodes`` scenes of ``seed``, all robots of all members in one batch: one actor pass
+    and one ray batch per step for everyone. Per member, as :func:`evaluate_policy` gives it."""
+    scenes = evaluation_scenes(seed, episodes, config)
+    nav = NavBatch(config, lidar=lidar)
+    full = np.zeros((members * episodes, config.obs_dim), dtype=np.float32)
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        # rollout hands over the robots still running; finished ones keep their last
+        # observation here, and their actions are dropped.
+        rows = np.flatnonzero(nav.active)
+        full[rows] = obs
+        out = np.asarray(act(full.reshape(members, episodes, -1))).reshape(members * episodes, 2)
+        return out[rows]
+
+    try:
+        trajectories = rollout(policy, list(scenes) * members, config, batch=nav)
+    finally:
+        nav.close()
+    per_member = [trajectories[m * episodes:(m + 1) * episodes] for m in range(members)]
+    return [(summarize(t), t) for t in per_member]

@@ -43,6 +43,8 @@ class _GradientMask:
         self.mask = mask
 
     def __call__(self, grad: torch.Tensor) -> torch.Tensor:
+        if self.mask.dtype != grad.dtype:  # a bf16 copy of the network (0 and 1 stay exact)
+            self.mask = self.mask.to(grad.dtype)
         return grad * self.mask
 
 
@@ -139,7 +141,7 @@ class BatchedCritic(nn.Module):
         sizes = [2 * width + action_dim, *net_arch, 1]
         self.hidden = sizes[1]
         # Layer 1 of all critics as one (E, n_critics * hidden, in) product; later layers as
-        # E * n_critics matrices, member-major (leaf tensors, so autocast casts each once).
+        # E * n_critics matrices, member-major.
         self.weights = nn.ParameterList([nn.Parameter(torch.zeros(members, n_critics * sizes[1], sizes[0]))])
         self.biases = nn.ParameterList([nn.Parameter(torch.zeros(members, n_critics * sizes[1]))])
         for a, b in itertools.pairwise(sizes[1:]):

@@ -7,11 +7,11 @@ averaging. With kappa = 0 a member's update equals SB3's on the same batch (test
 
 from __future__ import annotations
 
-import contextlib
-from collections.abc import Iterator
 from dataclasses import dataclass
+from typing import cast
 
 import torch
+from torch import nn
 
 from enquery.agents.ensemble.batched_nets import (
     BatchedActor,
@@ -39,6 +39,38 @@ class Batch:
 
 PRECISIONS = ("fp32", "bf16")
 OPTIMIZERS = ("adam", "fused-adam")
+
+
+class _Bf16Copy:
+    """A network's bf16 copy that its passes run on, with the fp32 master weights that the
+    optimiser steps. The values are those of ``torch.autocast`` on the master (tested): the
+    same casts, made once per optimiser step into preallocated tensors instead of once per
+    autocast region into fresh ones, and the gradients copied back into preallocated fp32
+    ``.grad`` tensors. (The casts are memory-bound and fresh allocations fault in new pages.)"""
+
+    def __init__(self, master: nn.Module, copy: nn.Module) -> None:
+        self.net = copy.to(torch.bfloat16)
+        self.master: list[torch.Tensor] = [*master.parameters()]
+        self.params: list[torch.Tensor] = [*self.net.parameters()]
+        self.master_grads = [torch.zeros_like(p) for p in self.master]
+        for p, grad in zip(self.master, self.master_grads, strict=True):
+            p.grad = grad  # the optimiser reads these; never set to None on this path
+        self.refresh()
+
+    @torch.no_grad()
+    def refresh(self) -> None:
+        torch._foreach_copy_(self.params, self.master)
+
+    @torch.no_grad()
+    def grads_to_master(self) -> None:
+        """Every copy parameter's gradient into the master's (each network's loss reaches all
+        of its parameters), then drop them so the next backward writes fresh ones."""
+        grads = [p.grad for p in self.params]
+        if any(g is None for g in grads):
+            raise RuntimeError("a bf16 copy's parameter got no gradient")
+        torch._foreach_copy_(self.master_grads, cast(list[torch.Tensor], grads))
+        for p in self.params:
+            p.grad = None
 
 
 class EnsembleTD3:
@@ -69,32 +101,56 @@ class EnsembleTD3:
         self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=actor_lr, fused=fused)
         self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=td3.learning_rate,
                                                  fused=fused)
-        # bf16: the target networks' bf16 casts, made once per Polyak step instead of at every
-        # use (the casts are memory-bound and cost about as much as the products).
+        # bf16: every pass runs on bf16 copies, refreshed after each optimiser (or Polyak) step.
+        self._bf16: tuple[_Bf16Copy, _Bf16Copy] | None = None
         self._targets_bf16: tuple[BatchedActor, BatchedCritic] | None = None
         if precision == "bf16":
+            self._bf16 = (_Bf16Copy(self.actor, BatchedActor(*args)),
+                          _Bf16Copy(self.critic, BatchedCritic(*args)))
             self._targets_bf16 = (BatchedActor(*args).to(torch.bfloat16).requires_grad_(False),
                                   BatchedCritic(*args).to(torch.bfloat16).requires_grad_(False))
         self.n_updates = 0
 
     @torch.no_grad()
-    def _refresh_targets(self) -> None:
+    def _refresh_target_copies(self) -> None:
         if self._targets_bf16 is not None:
             actor, critic = self._targets_bf16
             torch._foreach_copy_([*actor.parameters(), *critic.parameters()],
                                  [*self.actor_target.parameters(), *self.critic_target.parameters()])
 
-    @contextlib.contextmanager
-    def _fast(self) -> Iterator[None]:
-        """The networks' passes in bf16 (autocast caches each weight's cast per region)."""
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.precision == "bf16"):
-            yield
+    def _refresh_copies(self) -> None:
+        for copy in self._bf16 or ():
+            copy.refresh()
+        self._refresh_target_copies()
+
+    def _pass_nets(self) -> tuple[BatchedActor, BatchedCritic]:
+        """The actor and critic that the passes run on: the bf16 copies, or the fp32 masters."""
+        if self._bf16 is None:
+            return self.actor, self.critic
+        actor, critic = self._bf16[0].net, self._bf16[1].net
+        assert isinstance(actor, BatchedActor) and isinstance(critic, BatchedCritic)
+        return actor, critic
+
+    def _inputs(self, x: torch.Tensor) -> torch.Tensor:
+        return x.to(torch.bfloat16) if self._bf16 is not None else x
+
+    def _step(self, optimizer: torch.optim.Optimizer, loss: torch.Tensor, copy: int) -> None:
+        """Backward, optimiser step, and (bf16) the fresh copy of the network it stepped."""
+        if self._bf16 is None:
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            return
+        loss.backward()
+        self._bf16[copy].grads_to_master()
+        optimizer.step()
+        self._bf16[copy].refresh()
 
     def load_members(self, states: list[StateDict]) -> None:
         if len(states) != self.members:
             raise InvalidInputError(f"expected {self.members} member state dicts, got {len(states)}")
         stack_policies(self.views, states)
-        self._refresh_targets()
+        self._refresh_copies()
 
     def member_state(self, member: int) -> StateDict:
         return member_state_dict(self.views, member)
@@ -123,36 +179,37 @@ class EnsembleTD3:
                 next_q = self.critic_target.q_values(batch.next_observations, next_actions)
             next_q = next_q.float().min(dim=1).values.unsqueeze(-1)  # (E, B, 1)
             target = batch.rewards + (1 - batch.dones) * td3.gamma * next_q
-        with self._fast():
-            current = self.critic.q_values(batch.observations, batch.actions).float()
-        # Per member: sum over the critics of the batch-mean squared error, as SB3 does.
-        critic_loss = ((current - target.transpose(1, 2)) ** 2).mean(dim=2).sum(dim=1)
-        self.critic_optimizer.zero_grad()
-        critic_loss.sum().backward()
-        self.critic_optimizer.step()
+        critic_loss = self.critic_loss(batch, target)
+        self._step(self.critic_optimizer, critic_loss.sum(), copy=1)
         out = {"critic_loss": float(critic_loss.detach().mean())}
         if self.n_updates % td3.policy_delay == 0:
             out.update(self._actor_step(batch))
             self._polyak()
         return out
 
+    def critic_loss(self, batch: Batch, target: torch.Tensor) -> torch.Tensor:
+        """Per member: the sum over the critics of the batch-mean squared TD error, as SB3's."""
+        _, critic = self._pass_nets()
+        current = critic.q_values(self._inputs(batch.observations),
+                                  self._inputs(batch.actions)).float()
+        return ((current - target.transpose(1, 2)) ** 2).mean(dim=2).sum(dim=1)
+
     def _actor_step(self, batch: Batch) -> dict[str, float]:
         obs = batch.observations  # (E, B, D)
         e, b, d = obs.shape
-        with self._fast():  # one autocast region: the actor's weights are cast once
-            own = self.actor(obs).float()  # (E, B, A): member i on its own batch, with gradient
-            if self.gmdr.kappa > 0:
-                # The others' actions are fixed targets: one gradient-free pass of every actor
-                # over every member's states, (E_j, E_i * B, D) -> (E_j, E_i, B, A).
-                with torch.no_grad():
-                    everyone = self.actor(obs.reshape(1, e * b, d).expand(e, e * b, d)).float()
+        actor, critic = self._pass_nets()
+        obs_in = self._inputs(obs)
+        own = actor(obs_in).float()  # (E, B, A): member i on its own batch, with gradient
         if self.gmdr.kappa > 0:
+            # The others' actions are fixed targets: one gradient-free pass of every actor
+            # over every member's states, (E_j, E_i * B, D) -> (E_j, E_i, B, A).
+            with torch.no_grad():
+                everyone = actor(obs_in.reshape(1, e * b, d).expand(e, e * b, d)).float()
             distance = obs[..., 0] * self.distance_scale
             diversity = gmdr_loss(own, everyone.reshape(e, e, b, -1), distance, self.gmdr)
         else:
             diversity = torch.zeros(e)
-        with self._fast():
-            q = self.critic.q1(obs, own).float()
+        q = critic.q1(obs_in, self._inputs(own)).float()
         q_loss = -q.mean(dim=(1, 2))
         if self.bc_alpha > 0:
             scale = self.bc_alpha / q.detach().abs().mean(dim=(1, 2)).clamp_min(1e-6)
@@ -160,9 +217,7 @@ class EnsembleTD3:
             loss = scale * q_loss + bc + diversity
         else:
             loss = q_loss + diversity
-        self.actor_optimizer.zero_grad()
-        loss.sum().backward()
-        self.actor_optimizer.step()
+        self._step(self.actor_optimizer, loss.sum(), copy=0)
         return {"actor_loss": float(q_loss.detach().mean()),
                 "gmdr_loss": float(diversity.detach().mean())}
 
@@ -173,4 +228,4 @@ class EnsembleTD3:
         targets: list[torch.Tensor] = [*self.critic_target.parameters(), *self.actor_target.parameters()]
         # SB3's polyak_update, t <- (1 - tau) t + tau p, as one pass over the weights.
         torch._foreach_lerp_(targets, params, tau)
-        self._refresh_targets()
+        self._refresh_target_copies()
