@@ -232,3 +232,10 @@ def test_improved_recipe_keeps_the_task_when_the_learned_reward_is_zero() -> Non
         after.append(evaluate_policy(raw.act, raw.env_config, 1001, 30)[0].success_rate)
     assert np.mean(after) >= before.success_rate - 0.1, after
     assert runs[0].raw_success_rate is not None
+
+
+def test_validation_lidar_is_checked() -> None:
+    from enquery.errors import InvalidInputError
+
+    with pytest.raises(InvalidInputError, match="val_lidar must be one of"):
+        AlignConfig(val_lidar="sonar")

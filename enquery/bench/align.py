@@ -1,6 +1,7 @@
 """Alignment update throughput against SB3's own ``TD3.train`` on the same relabelled buffer.
 
     python -m enquery.bench.align [--updates 300] [--runs 10] [--threads 1,2] [--processes 2]
+    python -m enquery.bench.align --policy-only --runs 20 --updates 2000   # sustained rates
 
 SB3: pi_raw loaded into a TD3 whose ReplayBuffer holds pi_raw's relabelled transitions,
 ``model.train(gradient_steps=N, batch_size=128)``. Ours: :class:`EnsembleTD3`'s update loop
@@ -118,11 +119,13 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=10)
     parser.add_argument("--threads", default="1,2")
     parser.add_argument("--processes", type=int, default=2, help="0: skip the thread policy")
+    parser.add_argument("--policy-only", action="store_true",
+                        help="only the thread policy (long --updates: the sustained rates)")
     args = parser.parse_args()
     arrays, _, label = load_buffer(str(paths.DATASETS / "pi_raw_replay_buffer"))
     rewards = arrays["reward"].astype(np.float32)  # relabelling does not change the cost
     print(f"buffer {label}, {len(rewards)} transitions, batch 128, TD3+BC (alpha 20)")
-    for threads in (int(t) for t in args.threads.split(",")):
+    for threads in () if args.policy_only else (int(t) for t in args.threads.split(",")):
         torch.set_num_threads(threads)
         peak32, peak16 = matmul_peak(torch.float32), matmul_peak(torch.bfloat16)
         # SB3's rate drifts by tens of percent between runs on a shared machine: it is measured

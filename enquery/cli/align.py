@@ -47,6 +47,8 @@ def align(
     precision: str = typer.Option(default(AlignConfig, "precision"),
                                   help="fp32 | bf16 (matrix products in bfloat16)."),
     optimizer: str = typer.Option(default(AlignConfig, "optimizer"), help="adam | fused-adam"),
+    val_lidar: str = typer.Option(default(AlignConfig, "val_lidar"),
+                                  help="Validation rollouts' lidar: planar | pybullet."),
     overwrite: bool = typer.Option(False, help=OVERWRITE_HELP),
 ) -> None:
     """Relabel the buffer with r* = lambda R_hat + (1 - lambda) r and align by batch TD3 updates."""
@@ -57,7 +59,7 @@ def align(
                       normalisation=normalisation, val_episodes=val_episodes, seed=seed,
                       step_cost_quantile=None if no_step_cost else step_cost_quantile,
                       bc_alpha=bc_alpha, epoch_rule=epoch_rule, sr_floor=sr_floor,
-                      precision=precision, optimizer=optimizer)
+                      precision=precision, optimizer=optimizer, val_lidar=val_lidar)
     if literal:
         cfg = cfg.literal()
     result = run_align(policy or paths.RAW_POLICY, buffer or str(paths.RAW_BUFFER_DATASET),
