@@ -254,14 +254,13 @@ def test_bf16_copies_give_autocasts_values_bit_for_bit():
 
 def test_stacked_evaluation_equals_one_member_at_a_time():
     from enquery.agents.ensemble.selection import member_policy
+    from enquery.envs.batch import NavBatch
     from enquery.evaluate.runner import evaluate_policy, evaluate_stacked
 
     models = [build_model(CFG, TD3, seed=s) for s in (1, 2)]
     ens = EnsembleTD3(2, CFG.obs_dim, CFG.polar_dim, TD3, GMDRConfig(kappa=0.0), CFG.distance_scale)
     ens.load_members([m.policy.state_dict() for m in models])
     stacked = evaluate_stacked(lambda x: ens.act(torch.as_tensor(x)).numpy(), 2, CFG, 11, 4)
-    from enquery.envs.batch import NavBatch
-
     for i, (result, trajectories) in enumerate(stacked):
         nav = NavBatch(CFG, lidar="planar")
         alone, alone_t = evaluate_policy(member_policy(ens, i), CFG, 11, 4, batch=nav)

@@ -9,6 +9,7 @@ every epoch each run is validated, and each keeps its epoch of best validation s
 from __future__ import annotations
 
 import time
+from contextlib import closing
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
@@ -114,12 +115,13 @@ class AlignedRun:
 def align_policies(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig,
                    progress: bool = True, desc: str = "align") -> tuple[list[AlignedRun], float]:
     """Align ``buffer.runs`` copies of ``raw``, one per reward column; returns runs and wall s."""
-    with torch_threads(cfg.threads):
-        return _align(raw, buffer, cfg, progress, desc)
+    # One batch (and, with pybullet, one set of rooms) for every validation rollout of the call.
+    with torch_threads(cfg.threads), closing(NavBatch(raw.env_config, lidar=cfg.val_lidar)) as nav:
+        return _align(raw, buffer, cfg, nav, progress, desc)
 
 
-def _align(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig, progress: bool,
-           desc: str) -> tuple[list[AlignedRun], float]:
+def _align(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig, nav: NavBatch,
+           progress: bool, desc: str) -> tuple[list[AlignedRun], float]:
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng([cfg.seed, 0xA11])
     env_cfg, td3 = raw.env_config, raw.td3_config
@@ -130,12 +132,8 @@ def _align(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig, progre
     ens.load_members([dict(raw.model.policy.state_dict())] * k)
     raw_success = None
     if cfg.epoch_rule == "reward":  # the SR floor is relative to RAW on the same scenes
-        nav = NavBatch(env_cfg, lidar=cfg.val_lidar)
-        try:
-            raw_success = evaluate_policy(raw.act, env_cfg, cfg.val_seed, cfg.val_episodes,
-                                          batch=nav)[0].success_rate
-        finally:
-            nav.close()
+        raw_success = evaluate_policy(raw.act, env_cfg, cfg.val_seed, cfg.val_episodes,
+                                      batch=nav)[0].success_rate
 
     def act(obs: np.ndarray) -> np.ndarray:
         return ens.act(torch.as_tensor(obs)).numpy()
@@ -149,7 +147,7 @@ def _align(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig, progre
         for _ in range(cfg.updates_per_epoch):
             ens.update(buffer.sample(rng, td3.batch_size))
             bar.update(1)
-        validation = evaluate_stacked(act, k, env_cfg, cfg.val_seed, cfg.val_episodes, cfg.val_lidar)
+        validation = evaluate_stacked(act, k, env_cfg, cfg.val_seed, cfg.val_episodes, batch=nav)
         for i, (result, trajectories) in enumerate(validation):
             scorer = buffer.scorers[i] if buffer.scorers else None
             learned = float(np.mean([scorer(t) for t in trajectories])) if scorer else 0.0

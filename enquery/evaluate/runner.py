@@ -27,13 +27,14 @@ StackedPolicyFn = Callable[[np.ndarray], np.ndarray]  # (members, episodes, obs)
 
 
 def evaluate_stacked(act: StackedPolicyFn, members: int, config: EnvConfig, seed: int,
-                     episodes: int = 100, lidar: str = "planar"
+                     episodes: int = 100, batch: NavBatch | None = None
                      ) -> list[tuple[EvaluationResult, list[Trajectory]]]:
     """``members`` stacked policies (an ensemble, or stacked alignment runs) on the same
     ``episodes`` scenes of ``seed``, all robots of all members in one batch: one actor pass
-    and one ray batch per step for everyone. Per member, as :func:`evaluate_policy` gives it."""
+    and one ray batch per step for everyone. Per member, as :func:`evaluate_policy` gives it.
+    ``batch`` (its lidar backend) is reused; without one, a planar batch is made and closed."""
     scenes = evaluation_scenes(seed, episodes, config)
-    nav = NavBatch(config, lidar=lidar)
+    nav = batch or NavBatch(config, lidar="planar")
     full = np.zeros((members * episodes, config.obs_dim), dtype=np.float32)
 
     def policy(obs: np.ndarray) -> np.ndarray:
@@ -47,6 +48,7 @@ def evaluate_stacked(act: StackedPolicyFn, members: int, config: EnvConfig, seed
     try:
         trajectories = rollout(policy, list(scenes) * members, config, batch=nav)
     finally:
-        nav.close()
+        if batch is None:
+            nav.close()
     per_member = [trajectories[m * episodes:(m + 1) * episodes] for m in range(members)]
     return [(summarize(t), t) for t in per_member]
