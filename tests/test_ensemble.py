@@ -231,7 +231,8 @@ def test_bf16_copies_give_autocasts_values_bit_for_bit():
     # the fp32 masters: the same casts in another place, so the same values and gradients.
     models = [build_model(CFG, TD3, seed=s) for s in (1, 2)]
     fast = EnsembleTD3(2, CFG.obs_dim, CFG.polar_dim, TD3, GMDRConfig(kappa=0.0),
-                       CFG.distance_scale, precision="bf16", optimizer="fused-adam")
+                       CFG.distance_scale, precision="bf16", optimizer="fused-adam",
+                       bf16_kernels=False)  # the kernels' path: test_bf16_kernels_give_...
     ref = EnsembleTD3(2, CFG.obs_dim, CFG.polar_dim, TD3, GMDRConfig(kappa=0.0), CFG.distance_scale)
     for ens in (fast, ref):
         ens.load_members([m.policy.state_dict() for m in models])
@@ -268,3 +269,30 @@ def test_stacked_evaluation_equals_one_member_at_a_time():
         assert result == alone
         for a, b in zip(trajectories, alone_t, strict=True):
             assert a.outcome == b.outcome and np.allclose(a.poses, b.poses, atol=1e-5)
+
+
+@pytest.mark.parametrize("kappa,bc_alpha", [(0.0, 20.0), (0.5, 0.0)])
+def test_bf16_kernels_give_pytorchs_updates_bit_for_bit(kappa, bc_alpha):
+    # The kernels fuse Adam, Polyak and the bf16 casts into single passes; the weights, the
+    # bf16 copies and the losses must be those of PyTorch's fused Adam, lerp and casts.
+    models = [build_model(CFG, TD3, seed=s) for s in (1, 2, 3)]
+    runs = [EnsembleTD3(3, CFG.obs_dim, CFG.polar_dim, TD3, GMDRConfig(kappa=kappa),
+                        CFG.distance_scale, bc_alpha=bc_alpha, precision="bf16",
+                        optimizer="fused-adam", bf16_kernels=kernels) for kernels in (True, False)]
+    for ens in runs:
+        ens.load_members([m.policy.state_dict() for m in models])
+    assert runs[0]._kernels and not runs[1]._kernels
+    rng = np.random.default_rng(5)
+    for step in range(6):
+        batch = _batch(rng, 3)
+        noise = torch.as_tensor(rng.normal(0, 0.2, (3, 16, 2)), dtype=torch.float32)
+        assert runs[0].update(batch, noise) == runs[1].update(batch, noise), step
+    fast, ref = runs
+    for mine, theirs in zip(fast.views, ref.views, strict=True):
+        for i in range(3):
+            assert torch.equal(mine[1](i), theirs[1](i)), mine[0]
+    assert fast._bf16 is not None and ref._bf16 is not None
+    assert fast._targets_bf16 is not None and ref._targets_bf16 is not None
+    for a, b in ((fast._bf16[0].net, ref._bf16[0].net), (fast._bf16[1].net, ref._bf16[1].net),
+                 *zip(fast._targets_bf16, ref._targets_bf16, strict=True)):
+        assert all(torch.equal(p, q) for p, q in zip(a.parameters(), b.parameters(), strict=True))

@@ -8,7 +8,7 @@ averaging. With kappa = 0 a member's update equals SB3's on the same batch (test
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import cast
+from typing import Any, Protocol, cast
 
 import torch
 from torch import nn
@@ -21,6 +21,7 @@ from enquery.agents.ensemble.batched_nets import (
     sb3_views,
     stack_policies,
 )
+from enquery.agents.ensemble.bf16_kernels import Bf16Adam, Bf16Polyak
 from enquery.agents.ensemble.gmdr import GMDRConfig, gmdr_loss
 from enquery.agents.td3 import TD3Config
 from enquery.errors import InvalidInputError
@@ -45,15 +46,16 @@ class _Bf16Copy:
     """A network's bf16 copy that its passes run on, with the fp32 master weights that the
     optimiser steps. The values are those of ``torch.autocast`` on the master (tested): the
     same casts, made once per optimiser step into preallocated tensors instead of once per
-    autocast region into fresh ones, and the gradients copied back into preallocated fp32
-    ``.grad`` tensors. (The casts are memory-bound and fresh allocations fault in new pages.)"""
+    autocast region into fresh ones. With ``master_grads`` the copy's gradients go back into
+    preallocated fp32 ``.grad`` tensors for a PyTorch optimiser; without, a
+    :class:`~enquery.agents.ensemble.bf16_kernels.Bf16Adam` reads them where they are."""
 
-    def __init__(self, master: nn.Module, copy: nn.Module) -> None:
+    def __init__(self, master: nn.Module, copy: nn.Module, master_grads: bool = True) -> None:
         self.net = copy.to(torch.bfloat16)
         self.master: list[torch.Tensor] = [*master.parameters()]
         self.params: list[torch.Tensor] = [*self.net.parameters()]
-        self.master_grads = [torch.zeros_like(p) for p in self.master]
-        for p, grad in zip(self.master, self.master_grads, strict=True):
+        self.master_grads = [torch.zeros_like(p) for p in self.master] if master_grads else []
+        for p, grad in zip(self.master, self.master_grads, strict=False):
             p.grad = grad  # the optimiser reads these; never set to None on this path
         self.refresh()
 
@@ -73,16 +75,25 @@ class _Bf16Copy:
             p.grad = None
 
 
+class _Optimizer(Protocol):
+    def step(self) -> Any: ...
+
+
 class EnsembleTD3:
     """``precision="bf16"`` runs the networks' matrix products in bfloat16 (the CPU's AMX
     tiles), with fp32 master weights, fp32 losses and fp32 Adam state; ``optimizer=
     "fused-adam"`` steps all parameters of a network in one fused kernel. Both change float
     rounding, so the defaults stay fp32 and the looped Adam that SB3 uses (see
-    ``cards/benchmarks.md`` for what they buy and the A/B of learning quality)."""
+    ``cards/benchmarks.md`` for what they buy and the A/B of learning quality).
+
+    bf16 with the fused Adam runs by default on the kernels of
+    :mod:`~enquery.agents.ensemble.bf16_kernels`, which give PyTorch's fused Adam and lerp bit
+    for bit and write the bf16 copies in the same pass; ``bf16_kernels=False`` runs PyTorch's
+    own ops instead (the same values; for the benchmark and the tests)."""
 
     def __init__(self, members: int, obs_dim: int, polar_dim: int, td3: TD3Config,
                  gmdr: GMDRConfig, distance_scale: float, bc_alpha: float = 0.0,
-                 precision: str = "fp32", optimizer: str = "adam") -> None:
+                 precision: str = "fp32", optimizer: str = "adam", bf16_kernels: bool = True) -> None:
         if precision not in PRECISIONS or optimizer not in OPTIMIZERS:
             raise InvalidInputError(f"precision must be one of {PRECISIONS} and optimizer one of "
                                     f"{OPTIMIZERS}, got {precision!r}, {optimizer!r}")
@@ -97,18 +108,35 @@ class EnsembleTD3:
         self.critic, self.critic_target = BatchedCritic(*args), BatchedCritic(*args)
         self.views = sb3_views(self.actor, self.critic, self.actor_target, self.critic_target)
         actor_lr = td3.learning_rate if td3.actor_learning_rate is None else td3.actor_learning_rate
-        fused = True if optimizer == "fused-adam" else None
-        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=actor_lr, fused=fused)
-        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=td3.learning_rate,
-                                                 fused=fused)
         # bf16: every pass runs on bf16 copies, refreshed after each optimiser (or Polyak) step.
         self._bf16: tuple[_Bf16Copy, _Bf16Copy] | None = None
         self._targets_bf16: tuple[BatchedActor, BatchedCritic] | None = None
+        self._kernels = precision == "bf16" and optimizer == "fused-adam" and bf16_kernels
+        self._polyak_kernel: Bf16Polyak | None = None
+        self.actor_optimizer: _Optimizer
+        self.critic_optimizer: _Optimizer
         if precision == "bf16":
-            self._bf16 = (_Bf16Copy(self.actor, BatchedActor(*args)),
-                          _Bf16Copy(self.critic, BatchedCritic(*args)))
+            grads = not self._kernels
+            self._bf16 = (_Bf16Copy(self.actor, BatchedActor(*args), master_grads=grads),
+                          _Bf16Copy(self.critic, BatchedCritic(*args), master_grads=grads))
             self._targets_bf16 = (BatchedActor(*args).to(torch.bfloat16).requires_grad_(False),
                                   BatchedCritic(*args).to(torch.bfloat16).requires_grad_(False))
+        if self._kernels:
+            assert self._bf16 is not None and self._targets_bf16 is not None
+            actor_copy, critic_copy = self._bf16
+            self.actor_optimizer = Bf16Adam(actor_copy.master, actor_copy.params, lr=actor_lr)
+            self.critic_optimizer = Bf16Adam(critic_copy.master, critic_copy.params,
+                                             lr=td3.learning_rate)
+            if td3.tau < 0.5:  # the lerp form the kernel gives bit for bit
+                self._polyak_kernel = Bf16Polyak(
+                    [*self.critic_target.parameters(), *self.actor_target.parameters()],
+                    [*self.critic.parameters(), *self.actor.parameters()],
+                    [*self._targets_bf16[1].parameters(), *self._targets_bf16[0].parameters()])
+        else:
+            fused = True if optimizer == "fused-adam" else None
+            self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=actor_lr, fused=fused)
+            self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=td3.learning_rate,
+                                                     fused=fused)
         self.n_updates = 0
 
     @torch.no_grad()
@@ -134,14 +162,18 @@ class EnsembleTD3:
     def _inputs(self, x: torch.Tensor) -> torch.Tensor:
         return x.to(torch.bfloat16) if self._bf16 is not None else x
 
-    def _step(self, optimizer: torch.optim.Optimizer, loss: torch.Tensor, copy: int) -> None:
+    def _step(self, optimizer: _Optimizer, loss: torch.Tensor, copy: int) -> None:
         """Backward, optimiser step, and (bf16) the fresh copy of the network it stepped."""
         if self._bf16 is None:
+            assert isinstance(optimizer, torch.optim.Optimizer)
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
             return
         loss.backward()
+        if self._kernels:  # reads the copy's gradients, writes the fresh copy
+            optimizer.step()
+            return
         self._bf16[copy].grads_to_master()
         optimizer.step()
         self._bf16[copy].refresh()
@@ -224,6 +256,9 @@ class EnsembleTD3:
     @torch.no_grad()
     def _polyak(self) -> None:
         tau = self.td3.tau
+        if self._polyak_kernel is not None:  # also writes the targets' bf16 copies
+            self._polyak_kernel.step(tau)
+            return
         params: list[torch.Tensor] = [*self.critic.parameters(), *self.actor.parameters()]
         targets: list[torch.Tensor] = [*self.critic_target.parameters(), *self.actor_target.parameters()]
         # SB3's polyak_update, t <- (1 - tau) t + tau p, as one pass over the weights.
