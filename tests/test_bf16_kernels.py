@@ -4,8 +4,9 @@ import torch
 
 from enquery.agents.ensemble.bf16_kernels import Bf16Adam, Bf16Polyak
 
-# Sizes off the 16-lane vectors too: PyTorch's kernels finish those elements in scalar code.
-SHAPES = [(4, 64, 35), (4, 64), (3, 7), (1,), (2, 300, 40)]
+# Sizes off the 16-lane vectors too (PyTorch's kernels finish those elements in scalar code),
+# many of them: a rounding difference shows in a fraction of the elements and steps only.
+SHAPES = [(4, 64, 35), (4, 64), (2, 300, 40), *[(n,) for n in range(1, 50)] * 4, (10, 2), (20, 1)]
 
 
 def test_adam_equals_pytorchs_fused_adam_bit_for_bit():
@@ -15,8 +16,8 @@ def test_adam_equals_pytorchs_fused_adam_bit_for_bit():
     copies = [m.bfloat16().requires_grad_(True) for m in master]
     ours = Bf16Adam(master, copies, lr=3e-4, betas=(0.8, 0.99), eps=1e-6)
     theirs = torch.optim.Adam(reference, lr=3e-4, betas=(0.8, 0.99), eps=1e-6, fused=True)
-    for step in range(5):
-        grads = [(torch.randn(s, generator=gen) * 10.0 ** (step - 2)).bfloat16() for s in SHAPES]
+    for step in range(20):
+        grads = [(torch.randn(s, generator=gen) * 10.0 ** (step % 5 - 2)).bfloat16() for s in SHAPES]
         for c, g in zip(copies, grads, strict=True):
             c.grad = g.clone()
         for r, g in zip(reference, grads, strict=True):
@@ -52,7 +53,7 @@ def test_polyak_equals_pytorchs_lerp_and_cast_bit_for_bit():
     reference = [t.clone() for t in targets]
     copies = [torch.empty(s, dtype=torch.bfloat16) for s in SHAPES]
     polyak = Bf16Polyak(targets, sources, copies)
-    for _ in range(3):
+    for _ in range(20):
         polyak.step(0.005)
         torch._foreach_lerp_(reference, sources, 0.005)
     for t, r, c in zip(targets, reference, copies, strict=True):

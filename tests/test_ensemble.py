@@ -275,21 +275,21 @@ def test_stacked_evaluation_equals_one_member_at_a_time():
 def test_bf16_kernels_give_pytorchs_updates_bit_for_bit(kappa, bc_alpha):
     # The kernels fuse Adam, Polyak and the bf16 casts into single passes; the weights, the
     # bf16 copies and the losses must be those of PyTorch's fused Adam, lerp and casts.
-    models = [build_model(CFG, TD3, seed=s) for s in (1, 2, 3)]
-    runs = [EnsembleTD3(3, CFG.obs_dim, CFG.polar_dim, TD3, GMDRConfig(kappa=kappa),
+    models = [build_model(CFG, TD3, seed=s % 3) for s in range(10)]  # 10: tails past 16 lanes
+    runs = [EnsembleTD3(10, CFG.obs_dim, CFG.polar_dim, TD3, GMDRConfig(kappa=kappa),
                         CFG.distance_scale, bc_alpha=bc_alpha, precision="bf16",
                         optimizer="fused-adam", bf16_kernels=kernels) for kernels in (True, False)]
     for ens in runs:
         ens.load_members([m.policy.state_dict() for m in models])
     assert runs[0]._kernels and not runs[1]._kernels
     rng = np.random.default_rng(5)
-    for step in range(6):
-        batch = _batch(rng, 3)
-        noise = torch.as_tensor(rng.normal(0, 0.2, (3, 16, 2)), dtype=torch.float32)
+    for step in range(8):
+        batch = _batch(rng, 10)
+        noise = torch.as_tensor(rng.normal(0, 0.2, (10, 16, 2)), dtype=torch.float32)
         assert runs[0].update(batch, noise) == runs[1].update(batch, noise), step
     fast, ref = runs
     for mine, theirs in zip(fast.views, ref.views, strict=True):
-        for i in range(3):
+        for i in range(10):
             assert torch.equal(mine[1](i), theirs[1](i)), mine[0]
     assert fast._bf16 is not None and ref._bf16 is not None
     assert fast._targets_bf16 is not None and ref._targets_bf16 is not None

@@ -27,6 +27,17 @@ def test_local_pool_returns_every_task() -> None:
     assert dict(run_tasks(_square, {"a": (3,)}, workers=1)) == {"a": 9}
 
 
+def _torch_threads(_: int) -> int:
+    import torch
+
+    return torch.get_num_threads()
+
+
+def test_pool_workers_run_one_torch_thread() -> None:
+    # More torch threads than cores across the workers slows every task (the thread policy).
+    assert set(dict(run_tasks(_torch_threads, {i: (i,) for i in range(4)}, workers=2)).values()) == {1}
+
+
 @pytest.fixture(scope="module")
 def ray_cluster() -> Iterator[str]:
     pytest.importorskip("ray")

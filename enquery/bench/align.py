@@ -6,7 +6,8 @@
 SB3: pi_raw loaded into a TD3 whose ReplayBuffer holds pi_raw's relabelled transitions,
 ``model.train(gradient_steps=N, batch_size=128)``. Ours: :class:`EnsembleTD3`'s update loop
 (sampling included) for one run and for ``--runs`` alignment runs stacked in one process, in
-each precision / optimiser variant. Per thread count it prints run-updates/s, the ratio to SB3
+each precision / optimiser variant (bf16 with PyTorch's ops for Adam, Polyak and the casts, and
+with the fused kernels that give the same values). Per thread count it prints run-updates/s, the ratio to SB3
 measured in the same run, and the achieved GFLOP/s (counted by ``torch.utils.flop_counter``)
 next to the machine's matmul peak measured in the same run (fp32 and bf16). Last, the thread
 policy: ``--runs`` bf16 runs as ``--processes`` processes of one thread each (the experiments'
@@ -32,7 +33,10 @@ from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.policy_io import load_policy
 from enquery.align.relabel import RelabelledBuffer, load_buffer
 
-VARIANTS = (("fp32", "adam"), ("fp32", "fused-adam"), ("bf16", "fused-adam"))
+# (precision, optimizer, bf16 kernels): the last two differ only in how the bf16 path's Adam,
+# Polyak and casts run (PyTorch's ops, or the fused kernels); their values are the same.
+VARIANTS = (("fp32", "adam", False), ("fp32", "fused-adam", False), ("bf16", "fused-adam", False),
+            ("bf16", "fused-adam", True))
 
 
 def matmul_peak(dtype: torch.dtype, seconds: float = 1.0) -> float:
@@ -68,12 +72,12 @@ def sb3_updates_per_s(arrays: dict[str, np.ndarray], rewards: np.ndarray, update
 
 
 def ours(arrays: dict[str, np.ndarray], rewards: np.ndarray, runs: int, updates: int,
-         precision: str, optimizer: str) -> tuple[float, float]:
+         precision: str, optimizer: str, kernels: bool = True) -> tuple[float, float]:
     """(run-updates/s, FLOPs per update of all runs)."""
     raw = load_policy(paths.RAW_POLICY)
     e, td3 = raw.env_config, raw.td3_config
     ens = EnsembleTD3(runs, e.obs_dim, e.polar_dim, td3, GMDRConfig(kappa=0.0), e.distance_scale,
-                      bc_alpha=20.0, precision=precision, optimizer=optimizer)
+                      bc_alpha=20.0, precision=precision, optimizer=optimizer, bf16_kernels=kernels)
     ens.load_members([dict(raw.model.policy.state_dict())] * runs)
     buffer = RelabelledBuffer(arrays, np.tile(rewards, (runs, 1)))
     rng = np.random.default_rng(0)
@@ -133,18 +137,20 @@ def main() -> None:
         sb3_rates = [sb3_updates_per_s(arrays, rewards, args.updates)]
         rows = []
         for runs in (1, args.runs):
-            for precision, optimizer in VARIANTS:
+            for precision, optimizer, kernels in VARIANTS:
                 n = max(20, args.updates // runs * (2 if runs > 1 else 1))
-                rate, flops = ours(arrays, rewards, runs, n, precision, optimizer)
-                rows.append((runs, precision, optimizer, rate, rate / runs * flops / 1e9))
+                rate, flops = ours(arrays, rewards, runs, n, precision, optimizer, kernels)
+                name = f"{precision} {optimizer}" + ("" if precision == "fp32" else
+                                                     " kernels" if kernels else " torch-ops")
+                rows.append((runs, name, rate, rate / runs * flops / 1e9))
                 sb3_rates.append(sb3_updates_per_s(arrays, rewards, args.updates))
         sb3 = float(np.median(sb3_rates))
         print(f"\n{threads} thread(s): matmul peak fp32 {peak32:.0f} GFLOP/s, bf16 "
               f"{peak16:.0f} GFLOP/s")
-        print(f"  SB3 TD3.train                      {sb3:7.1f} updates/s   1.00x SB3   (median of "
+        print(f"  {'SB3 TD3.train':<43} {sb3:7.1f} updates/s   1.00x SB3   (median of "
               f"{len(sb3_rates)}: {min(sb3_rates):.1f}-{max(sb3_rates):.1f})")
-        for runs, precision, optimizer, rate, gflops in rows:
-            print(f"  ours, {runs:>2} run(s), {precision} {optimizer:<10} {rate:7.1f} "
+        for runs, name, rate, gflops in rows:
+            print(f"  ours, {runs:>2} run(s), {name:<26} {rate:7.1f} "
                   f"run-updates/s {rate / sb3:5.2f}x SB3   {gflops:6.1f} GFLOP/s")
     if args.processes > 1:
         procs, threaded = processes_vs_threads(arrays, rewards, args.runs,

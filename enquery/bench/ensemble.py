@@ -65,9 +65,13 @@ def main() -> None:
     sb3_times = [sb3_ensemble_time()]
     batch = _batch(rng, e, td3.batch_size, env_cfg.obs_dim)
     ensembles, flops_per_update = {}, {}
-    for precision, optimizer in (("fp32", "adam"), ("fp32", "fused-adam"), ("bf16", "fused-adam")):
+    # bf16 twice: with PyTorch's ops for Adam, Polyak and the casts, and with the fused kernels
+    # (the same values).
+    for precision, optimizer, kernels in (("fp32", "adam", False), ("fp32", "fused-adam", False),
+                                          ("bf16", "fused-adam", False), ("bf16", "fused-adam", True)):
         together = EnsembleTD3(e, env_cfg.obs_dim, env_cfg.polar_dim, td3, gmdr,
-                               env_cfg.distance_scale, precision=precision, optimizer=optimizer)
+                               env_cfg.distance_scale, precision=precision, optimizer=optimizer,
+                               bf16_kernels=kernels)
         together.load_members([state] * e)
         for _ in range(3):
             together.update(batch)
@@ -76,8 +80,9 @@ def main() -> None:
             together.update(batch)
             together.update(batch)
         flops = counter.get_total_flops() / 2
-        ensembles[f"batched EnsembleTD3, {precision} {optimizer}"] = together
-        flops_per_update[f"batched EnsembleTD3, {precision} {optimizer}"] = flops
+        name = f"batched EnsembleTD3, {precision} {optimizer}" + (
+            "" if precision == "fp32" else ", kernels" if kernels else ", torch ops")
+        ensembles[name], flops_per_update[name] = together, flops
     timings: dict[str, list[float]] = {name: [] for name in ensembles}
     peak32, peak16 = matmul_peak(torch.float32), matmul_peak(torch.bfloat16)
     for _ in range(args.repeats):
@@ -116,12 +121,12 @@ def main() -> None:
           f"{min(sb3_times) * 1e3:.1f}-{max(sb3_times) * 1e3:.1f} ms)")
     print(f"matmul peak (10 x 128 x 400 @ 400 x 300): fp32 {peak32:.0f} GFLOP/s, bf16 "
           f"{peak16:.0f} GFLOP/s")
-    print(f"{'setting':<48}{'ms':>8}{'x batched fp32':>16}{'SB3 / this':>12}{'GFLOP/s':>9}")
+    print(f"{'setting':<52}{'ms':>8}{'x batched fp32':>16}{'SB3 / this':>12}{'GFLOP/s':>9}")
     for name, value in (*variants.items(),
                         ("members one after another (GMDR)", sequential),
                         ("SB3 TD3.train once per member (no GMDR)", sb3_time)):
         rate = f"{flops_per_update[name] / value / 1e9:>9.1f}" if name in flops_per_update else ""
-        print(f"{name:<48}{value * 1e3:>8.1f}{value / batched:>16.2f}{sb3_time / value:>12.2f}"
+        print(f"{name:<52}{value * 1e3:>8.1f}{value / batched:>16.2f}{sb3_time / value:>12.2f}"
               f"{rate}")
 
 

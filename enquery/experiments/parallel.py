@@ -3,6 +3,11 @@
 Tasks are ``fn(*args)`` with picklable arguments (paths, numbers, config dicts) that return
 JSON-able results; results come back as they finish so callers can save each one at once and
 resume after a kill. Ray is an optional extra (``pip install -e ".[ray]"``).
+
+Each worker runs its tasks on one torch thread (the thread policy of ``cards/benchmarks.md``):
+with torch's default of one thread per core, a worker that evaluates or trains a reward model
+while the others run their updates puts more threads than cores on the machine, and on two
+cores that made an evaluation 1.6x slower and slowed the other worker's updates with it.
 """
 
 from __future__ import annotations
@@ -30,10 +35,22 @@ def run_tasks(fn: Callable[..., Any], tasks: dict[Hashable, Task], workers: int 
             yield key, fn(*args)
         return
     # spawn: fresh interpreters, no forked pybullet clients or torch thread pools.
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
+                             initializer=_one_torch_thread) as pool:
         futures = {pool.submit(fn, *args): key for key, args in tasks.items()}
         for future in as_completed(futures):
             yield futures[future], future.result()
+
+
+def _one_torch_thread() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def _one_thread_call(fn: Callable[..., Any], *args: Any) -> Any:
+    _one_torch_thread()
+    return fn(*args)
 
 
 def _run_ray(fn: Callable[..., Any], tasks: dict[Hashable, Task],
@@ -44,8 +61,8 @@ def _run_ray(fn: Callable[..., Any], tasks: dict[Hashable, Task],
         raise RuntimeError("--ray needs the optional extra: pip install -e '.[ray]'") from exc
     if not ray.is_initialized():
         ray.init(address=address, log_to_driver=False)
-    remote = ray.remote(num_cpus=1)(fn)
-    refs = {remote.remote(*args): key for key, args in tasks.items()}
+    remote = ray.remote(num_cpus=1)(_one_thread_call)
+    refs = {remote.remote(fn, *args): key for key, args in tasks.items()}
     pending = list(refs)
     while pending:
         done, pending = ray.wait(pending, num_returns=1)

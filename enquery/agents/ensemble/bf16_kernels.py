@@ -9,16 +9,18 @@ bf16 copy from the value still in a register: Adam's pass costs what PyTorch's f
 costs, and the casts come free (``python -m enquery.bench.align``).
 
 The arithmetic is PyTorch's: its fused CPU Adam (same float32 coefficients, same operation
-order, bias corrections in double) and its lerp (``t + w (p - t)`` as one fused multiply-add for
-w < 0.5); the casts round to nearest even, as ``Tensor.to(torch.bfloat16)`` does. The tests hold
-the results to PyTorch's bit for bit. Numba compiles the kernels on first use (cached on disk).
+order and fused multiply-adds, bias corrections in double; a tensor's last n % 16 elements,
+which PyTorch finishes in scalar code, go to PyTorch's kernel) and its lerp (``t + w (p - t)``
+as one fused multiply-add for w < 0.5); the casts round to nearest even, as
+``Tensor.to(torch.bfloat16)`` does. The tests hold the results to PyTorch's bit for bit.
+Numba compiles the kernels on first use (cached on disk).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import numba
 import numpy as np
@@ -108,6 +110,11 @@ def _floats(t: torch.Tensor) -> np.ndarray:
     return t.detach().numpy().reshape(-1)
 
 
+# PyTorch's fused Adam runs 16-float vectors and finishes a tensor's last n % 16 elements in
+# scalar code that rounds differently; those few elements go to PyTorch's own kernel.
+_LANES = 16
+
+
 class Bf16Adam:
     """Adam (PyTorch's defaults: no weight decay, no amsgrad) on fp32 master weights, stepped
     by the gradients of their bf16 copies, which each step rewrites from the new masters."""
@@ -120,8 +127,18 @@ class Bf16Adam:
         self.lr, self.betas, self.eps = lr, betas, eps
         self.exp_avg = [torch.zeros_like(m) for m in self.master]
         self.exp_avg_sq = [torch.zeros_like(m) for m in self.master]
-        self._arrays = [(_floats(m), _floats(a), _floats(s), _words(c)) for m, a, s, c in
-                        zip(self.master, self.exp_avg, self.exp_avg_sq, self.copy, strict=True)]
+        self._heads = [m.numel() - m.numel() % _LANES for m in self.master]
+        self._arrays = [(_floats(m)[:h], _floats(a)[:h], _floats(s)[:h], _words(c)[:h])
+                        for m, a, s, c, h in zip(self.master, self.exp_avg, self.exp_avg_sq,
+                                                 self.copy, self._heads, strict=True)]
+        # The tails: which tensors have one, and views past the head of (master, exp_avg,
+        # exp_avg_sq, copy).
+        self._tailed = [i for i, (m, h) in enumerate(zip(self.master, self._heads, strict=True))
+                        if h < m.numel()]
+        self._tails = [[t.detach().view(-1)[self._heads[i]:] for t in
+                        (self.master[i], self.exp_avg[i], self.exp_avg_sq[i], self.copy[i])]
+                       for i in self._tailed]
+        self._tail_steps = [torch.zeros((), dtype=torch.float32) for _ in self._tailed]
         self.steps = 0
 
     @torch.no_grad()
@@ -131,6 +148,7 @@ class Bf16Adam:
         grads = [c.grad for c in self.copy]
         if any(g is None for g in grads):
             raise RuntimeError("a bf16 copy's parameter got no gradient")
+        words = [_words(cast(torch.Tensor, g).contiguous()) for g in grads]
         self.steps += 1
         beta1, beta2 = self.betas
         # As PyTorch's fused Adam: the step's scalars in double, then float32.
@@ -138,9 +156,19 @@ class Bf16Adam:
         scalars = (f32(beta1), f32(beta2), f32(1 - beta1), f32(1 - beta2),
                    f32(-self.lr / (1 - beta1 ** self.steps)), f32(math.sqrt(1 - beta2 ** self.steps)),
                    f32(self.eps))
-        for (param, exp_avg, exp_avg_sq, copy), grad in zip(self._arrays, grads, strict=True):
-            assert grad is not None
-            _adam(param, _words(grad.contiguous()), exp_avg, exp_avg_sq, copy, *scalars)
+        for (param, exp_avg, exp_avg_sq, copy), grad, head in zip(self._arrays, words, self._heads,
+                                                                   strict=True):
+            _adam(param, grad[:head], exp_avg, exp_avg_sq, copy, *scalars)
+        if self._tailed:
+            for t in self._tail_steps:
+                t.fill_(self.steps)
+            tail_grads = [cast(torch.Tensor, grads[i]).reshape(-1)[self._heads[i]:].float()
+                          for i in self._tailed]
+            params, exp_avgs, exp_avg_sqs, copies = (list(views) for views in zip(*self._tails, strict=True))
+            torch._fused_adam_(params, tail_grads, exp_avgs, exp_avg_sqs, [], self._tail_steps,
+                               lr=self.lr, beta1=beta1, beta2=beta2, weight_decay=0.0,
+                               eps=self.eps, amsgrad=False, maximize=False)
+            torch._foreach_copy_(copies, params)
         for c in self.copy:
             c.grad = None
 

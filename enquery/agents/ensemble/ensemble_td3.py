@@ -8,7 +8,7 @@ averaging. With kappa = 0 a member's update equals SB3's on the same batch (test
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol, cast
+from typing import TYPE_CHECKING, Any, Protocol, cast
 
 import torch
 from torch import nn
@@ -21,10 +21,12 @@ from enquery.agents.ensemble.batched_nets import (
     sb3_views,
     stack_policies,
 )
-from enquery.agents.ensemble.bf16_kernels import Bf16Adam, Bf16Polyak
 from enquery.agents.ensemble.gmdr import GMDRConfig, gmdr_loss
 from enquery.agents.td3 import TD3Config
 from enquery.errors import InvalidInputError
+
+if TYPE_CHECKING:
+    from enquery.agents.ensemble.bf16_kernels import Bf16Polyak
 
 
 @dataclass(frozen=True)
@@ -122,6 +124,9 @@ class EnsembleTD3:
             self._targets_bf16 = (BatchedActor(*args).to(torch.bfloat16).requires_grad_(False),
                                   BatchedCritic(*args).to(torch.bfloat16).requires_grad_(False))
         if self._kernels:
+            # Imported here: numba (~0.3 s to import) only where the kernels run.
+            from enquery.agents.ensemble.bf16_kernels import Bf16Adam, Bf16Polyak
+
             assert self._bf16 is not None and self._targets_bf16 is not None
             actor_copy, critic_copy = self._bf16
             self.actor_optimizer = Bf16Adam(actor_copy.master, actor_copy.params, lr=actor_lr)
