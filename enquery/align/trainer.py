@@ -73,7 +73,8 @@ class AlignConfig:
     sr_floor: float = 0.9
     # Speed (enquery.agents.ensemble.ensemble_td3): bf16 matrix products and a fused Adam, 3.2x
     # SB3's updates (2.1x our fp32 path) for 10 stacked runs with no loss on validation scenes
-    # (cards/benchmarks.md).
+    # (cards/benchmarks.md); with bf16 the Adam and Polyak steps run as the kernels of
+    # enquery.agents.ensemble.bf16_kernels (PyTorch's values bit for bit, ~1.2x per update).
     precision: str = "bf16"
     optimizer: str = "fused-adam"
 
