@@ -57,8 +57,9 @@ class _Bf16Copy:
         self.master: list[torch.Tensor] = [*master.parameters()]
         self.params: list[torch.Tensor] = [*self.net.parameters()]
         self.master_grads = [torch.zeros_like(p) for p in self.master] if master_grads else []
-        for p, grad in zip(self.master, self.master_grads, strict=False):
-            p.grad = grad  # the optimiser reads these; never set to None on this path
+        if master_grads:
+            for p, grad in zip(self.master, self.master_grads, strict=True):
+                p.grad = grad  # the optimiser reads these; never set to None on this path
         self.refresh()
 
     @torch.no_grad()
