@@ -163,7 +163,7 @@ def test_align_command_writes_a_card_naming_its_inputs(tmp_path: Path) -> None:
     assert "0.25 * (R_hat - c), c the 0.9-quantile" in card and "TD3+BC updates (alpha 20)" in card
     assert "Chosen epoch" in card and "highest mean learned return" in card
     policy = load_policy(out)
-    assert policy.meta["best_epoch"] in (1, 2) and len(policy.meta["history"]) == 2
+    assert policy.meta["best_epoch"] in (0, 1, 2) and len(policy.meta["history"]) == 2
     assert json.loads((out / "evaluation.json").read_text())["episodes"] == 2
     literal = CliRunner().invoke(app, [
         "align", "--reward-model", str(paths.CARDS / "reward_enq_oracle"), "--out",
@@ -175,19 +175,19 @@ def test_align_command_writes_a_card_naming_its_inputs(tmp_path: Path) -> None:
 
 
 def test_epoch_rules_on_a_toy_history() -> None:
-    from enquery.align.trainer import choose_epoch
+    from enquery.align.trainer import RAW_EPOCH, choose_epoch
 
     history = [  # epoch 3 lingers: most learned return, but its SR falls below the floor
         {"epoch": 1, "success_rate": 0.97, "learned_return": -40.0},
-        {"epoch": 2, "success_rate": 0.92, "learned_return": -25.0},
+        {"epoch": 2, "success_rate": 0.95, "learned_return": -25.0},
         {"epoch": 3, "success_rate": 0.70, "learned_return": -5.0},
         {"epoch": 4, "success_rate": 0.92, "learned_return": -30.0},
     ]
     assert choose_epoch(history, "success") == 1
-    assert choose_epoch(history, "reward", raw_success=1.0, sr_floor=0.9) == 2
-    assert choose_epoch(history, "reward", raw_success=0.7, sr_floor=0.9) == 3
-    # No epoch clears the floor: fall back to the best SR; ties go to the later epoch.
-    assert choose_epoch(history, "reward", raw_success=1.0, sr_floor=0.99) == 1
+    assert choose_epoch(history, "reward", raw_success=0.97, sr_margin=0.03) == 2
+    assert choose_epoch(history, "reward", raw_success=0.72, sr_margin=0.03) == 3
+    # No epoch within the margin of RAW: RAW ships (epoch 0), never the best of the unsafe.
+    assert choose_epoch(history, "reward", raw_success=1.0, sr_margin=0.02) == RAW_EPOCH
     tied = [{"epoch": 1, "success_rate": 0.9, "learned_return": 0.0},
             {"epoch": 2, "success_rate": 0.9, "learned_return": 0.0}]
     assert choose_epoch(tied, "success") == 2 and choose_epoch(tied, "reward", 0.9) == 2

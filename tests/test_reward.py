@@ -57,15 +57,20 @@ def trained():
     return model, history
 
 
-def test_default_recipe_learns_the_oracle_well_above_chance():
-    model, history = train_reward_model(_oracle_pairs(1, 120), RewardTrainConfig())
+@pytest.mark.parametrize("recipe", ["default", "human"])
+def test_recipes_learn_the_oracle_well_above_chance(recipe):
+    cfg = RewardTrainConfig() if recipe == "default" else RewardTrainConfig().human()
+    model, history = train_reward_model(_oracle_pairs(1, 120), cfg)
     held_out = _oracle_pairs(2, 120)
     correct = sum((model.score(a).sum() > model.score(b).sum()) == (p == 1.0)
                   for a, b, p in held_out)
     n = len(held_out)
     assert (correct - n / 2) / math.sqrt(n / 4) > 3, (correct, n)
-    steps = RewardTrainConfig().steps
-    assert history[-1]["step"] == steps and model.meta["best_epoch"] == steps
+    if recipe == "human":
+        assert history[-1]["step"] == cfg.steps and model.meta["best_epoch"] == cfg.steps
+    else:  # 120 pairs of a deterministic teacher: strong evidence, a chosen L2 strength
+        evidence = model.meta["evidence"]
+        assert evidence["p_value"] <= 0.05 and evidence["alpha"] in cfg.l2_grid
 
 
 def test_oracle_preference_is_learned_well_above_chance(trained):
@@ -146,7 +151,7 @@ def test_score_cli_and_wrong_observation_size(tmp_path):
 
 def test_reward_ensemble_option(tmp_path):
     pairs = _oracle_pairs(1, 40)
-    model, _ = train_reward_model(pairs, RewardTrainConfig(steps=30, ensemble=3))
+    model, _ = train_reward_model(pairs, RewardTrainConfig(steps=30, ensemble=3, inputs="human"))
     assert len(model.nets) == 3 and len(model.meta["best_epoch"]) == 3
     traj = rollout(GoToGoalController(), evaluation_scenes(3, 1))[0]
     spread = model.uncertainty(traj.observations[:-1], traj.actions)
@@ -162,7 +167,8 @@ def test_input_normalisation_is_fitted_saved_and_checked(tmp_path):
     from enquery.reward.model import RewardNet, RewardNetConfig
 
     pairs = _oracle_pairs(1, 30)
-    model, _ = train_reward_model(pairs, RewardTrainConfig(steps=20, normalise_inputs=True))
+    model, _ = train_reward_model(pairs, RewardTrainConfig(steps=20, normalise_inputs=True,
+                                                           inputs="human"))
     net = model.nets[0]
     states = np.concatenate([t.observations[:-1] for p in pairs for t in p[:2]])
     # Fitted on the training states: d_h (index 2) is standardised, constant features keep 1.

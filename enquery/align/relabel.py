@@ -29,7 +29,10 @@ def mix_rewards(task: np.ndarray, learned: np.ndarray, lam: float) -> np.ndarray
     return lam * learned + (1.0 - lam) * task
 
 
-NORMALISATIONS = ("buffer", "preferences")
+# "buffer": mean 0, std 1 over the buffer; "scale": std 1 over the buffer, the model's own zero
+# kept (a reward over features with a time feature has learnt what a step is worth);
+# "preferences": the model's own normalisation.
+NORMALISATIONS = ("buffer", "scale", "preferences")
 
 
 @dataclass(frozen=True)
@@ -135,8 +138,11 @@ def learned_term(model: RewardModel, arrays: dict[str, np.ndarray], normalisatio
     raw = [model.rewards(obs[i:i + chunk], actions[i:i + chunk]) for i in range(0, len(obs), chunk)]
     r = np.concatenate(raw) if raw else np.zeros(0)
     mean, std = 0.0, 1.0
-    if normalisation == "buffer" and len(r) > 1:
+    if normalisation in ("buffer", "scale") and len(r) > 1:
         mean, std = float(r.mean()), max(float(r.std()), 1e-8)
+        if normalisation == "scale":
+            # The model's zero, in the model's raw units: R = (raw - m) / s gives raw = 0 at -m/s.
+            mean = float(np.mean([-m / s for m, s in zip(model.mean, model.std, strict=True)]))
     normalised = (r - mean) / std
     cost = 0.0
     if step_cost_quantile is not None:

@@ -30,19 +30,25 @@ from enquery.evaluate.runner import evaluate_policy, evaluate_stacked
 EPOCH_RULES = ("success", "reward")
 
 
+RAW_EPOCH = 0  # "epoch 0": RAW's own weights, shipped when no epoch is safe
+
+
 def choose_epoch(history: list[dict[str, float]], rule: str, raw_success: float | None = None,
-                 sr_floor: float = 0.9) -> int:
+                 sr_margin: float = 0.03) -> int:
     """The chosen epoch (1-based) of one run's validation ``history``; ties go to the later,
-    more aligned epoch. "reward" falls back to "success" when no epoch clears the SR floor."""
+    more aligned epoch. "reward" only chooses among epochs whose validation SR is at least
+    RAW's minus ``sr_margin`` and returns :data:`RAW_EPOCH` (ship RAW) when none is; "success"
+    (the paper's) takes the best SR, whatever it is."""
     if not history:
         raise InvalidInputError("no epochs to choose from")
     if rule == "reward":
-        floor = sr_floor * (raw_success if raw_success is not None else 1.0)
+        floor = (raw_success if raw_success is not None else 1.0) - sr_margin
         eligible = [h for h in history if h["success_rate"] >= floor - 1e-9]
-        if eligible:
-            best = max(eligible, key=lambda h: (h["learned_return"], h["epoch"]))
-            return int(best["epoch"])
-    elif rule != "success":
+        if not eligible:
+            return RAW_EPOCH
+        best = max(eligible, key=lambda h: (h["learned_return"], h["epoch"]))
+        return int(best["epoch"])
+    if rule != "success":
         raise InvalidInputError(f"epoch_rule must be one of {EPOCH_RULES}, got {rule!r}")
     return int(max(history, key=lambda h: (h["success_rate"], h["epoch"]))["epoch"])
 
@@ -67,15 +73,23 @@ class AlignConfig:
     step_cost_quantile: float | None = 0.9  # per-step cost: this quantile of R_hat (relabel.py)
     bc_alpha: float = 20.0  # > 0: TD3+BC actor loss with this alpha (0: plain TD3, the paper's)
     # "success": the epoch of best validation SR (the paper's implied rule); "reward": the epoch
-    # of highest mean learned return on validation rollouts among those whose SR >= sr_floor x
-    # RAW's validation SR (uses no oracle knowledge; a lingering epoch fails the SR floor).
+    # of highest mean learned return on validation rollouts among those whose SR >= RAW's
+    # validation SR - sr_margin (uses no oracle knowledge; a lingering epoch fails the floor).
+    # When no epoch clears it, RAW's weights are shipped and the card and report say so.
     epoch_rule: str = "reward"
-    sr_floor: float = 0.9
+    sr_margin: float = 0.03
+    # The learned term is used only when the reward model's labels show a preference: the
+    # permutation p-value of its cross-validated fit (enquery.reward.linear) at most this. A
+    # model that fails ships RAW ("no preference in the labels"); None uses every model.
+    # Models without a recorded p-value (the critic-shaped nets) always pass.
+    evidence_gate: float | None = 0.2
     # Speed (enquery.agents.ensemble.ensemble_td3): bf16 matrix products and a fused Adam, 3.2x
     # SB3's updates (2.1x our fp32 path) for 10 stacked runs with no loss on validation scenes
     # (cards/benchmarks.md); with bf16 the Adam and Polyak steps run as the kernels of
     # enquery.agents.ensemble.bf16_kernels (PyTorch's values bit for bit, ~1.2x per update).
-    precision: str = "bf16"
+    # "auto": bf16 where the CPU multiplies it in hardware (AMX, AVX512-BF16), else fp32 (an
+    # AVX2-only CPU emulates bf16 products ~40x slower than fp32); the card records which ran.
+    precision: str = "auto"
     optimizer: str = "fused-adam"
 
     def __post_init__(self) -> None:
@@ -85,8 +99,10 @@ class AlignConfig:
             raise InvalidInputError(f"epochs, updates per epoch and validation episodes must be >= 1: {self}")
         if self.epoch_rule not in EPOCH_RULES:
             raise InvalidInputError(f"epoch_rule must be one of {EPOCH_RULES}, got {self.epoch_rule!r}")
-        if self.bc_alpha < 0 or not 0.0 <= self.sr_floor <= 1.0:
-            raise InvalidInputError(f"bc_alpha must be >= 0 and sr_floor in [0, 1]: {self}")
+        if self.bc_alpha < 0 or not 0.0 <= self.sr_margin <= 1.0:
+            raise InvalidInputError(f"bc_alpha must be >= 0 and sr_margin in [0, 1]: {self}")
+        if self.evidence_gate is not None and not 0.0 < self.evidence_gate <= 1.0:
+            raise InvalidInputError(f"evidence_gate must lie in (0, 1] or be None: {self.evidence_gate}")
         if self.precision not in PRECISIONS or self.optimizer not in OPTIMIZERS:
             raise InvalidInputError(f"precision must be one of {PRECISIONS}, optimizer one of "
                                     f"{OPTIMIZERS}: {self}")
@@ -102,15 +118,17 @@ class AlignConfig:
         """The paper's literal recipe at this config's scale: lambda 0.06, plain TD3 updates, no
         step cost, the epoch of best validation SR, fp32 with SB3's Adam."""
         return replace(self, lam=0.06, step_cost_quantile=None, bc_alpha=0.0,
-                       epoch_rule="success", precision="fp32", optimizer="adam")
+                       epoch_rule="success", precision="fp32", optimizer="adam",
+                       evidence_gate=None)
 
 
 @dataclass(frozen=True)
 class AlignedRun:
-    state: StateDict  # SB3 policy state dict of the chosen epoch
-    best_epoch: int
+    state: StateDict  # SB3 policy state dict of the chosen epoch (RAW's with best_epoch 0)
+    best_epoch: int  # RAW_EPOCH: RAW's weights were shipped (see ``shipped_raw``)
     history: list[dict[str, float]]  # per epoch: validation SR, CR, TR, min d_h, learned return
     raw_success_rate: float | None = None  # RAW's validation SR (with the "reward" rule)
+    shipped_raw: str | None = None  # why RAW's weights were shipped instead of an epoch
 
 
 def align_policies(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig,
@@ -161,8 +179,15 @@ def _align(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig, nav: N
         bar.set_postfix(val_sr=round(float(np.mean([h[-1]["success_rate"] for h in history])), 3))
     bar.close()
     runs = []
+    raw_state = {name: t.clone() for name, t in raw.model.policy.state_dict().items()}
     for i in range(k):
-        chosen = choose_epoch(history[i], cfg.epoch_rule, raw_success, cfg.sr_floor)
+        chosen = choose_epoch(history[i], cfg.epoch_rule, raw_success, cfg.sr_margin)
+        if chosen == RAW_EPOCH:
+            best_sr = max(h["success_rate"] for h in history[i])
+            reason = (f"no epoch kept the validation SR within {100 * cfg.sr_margin:g} points of "
+                      f"RAW's {raw_success:.2f} (best {best_sr:.2f}): RAW's weights shipped")
+            runs.append(AlignedRun(raw_state, RAW_EPOCH, history[i], raw_success, reason))
+            continue
         runs.append(AlignedRun(state=states[i][chosen - 1], best_epoch=chosen,
                                history=history[i], raw_success_rate=raw_success))
     return runs, time.perf_counter() - t0

@@ -41,7 +41,14 @@ def align(
     epoch_rule: str = typer.Option(default(AlignConfig, "epoch_rule"),
                                    help="'reward' (learned return above an SR floor) or "
                                         "'success' (best validation SR)."),
-    sr_floor: float = typer.Option(default(AlignConfig, "sr_floor"), min=0.0, max=1.0),
+    sr_margin: float = typer.Option(
+        default(AlignConfig, "sr_margin"), min=0.0, max=1.0,
+        help="The chosen epoch's validation SR is at least RAW's minus this; RAW ships when "
+             "no epoch is."),
+    evidence_gate: float | None = typer.Option(
+        default(AlignConfig, "evidence_gate"), min=0.0, max=1.0,
+        help="Align only when the reward model's labels show a preference (permutation "
+             "p-value at most this); otherwise RAW ships."),
     literal: bool = typer.Option(False, help="The paper's literal recipe at this scale "
                                  "(lambda 0.06, no cost, plain TD3, best-SR epoch)."),
     precision: str = typer.Option(default(AlignConfig, "precision"),
@@ -58,7 +65,8 @@ def align(
     cfg = AlignConfig(lam=lam, epochs=epochs, updates_per_epoch=updates_per_epoch,
                       normalisation=normalisation, val_episodes=val_episodes, seed=seed,
                       step_cost_quantile=None if no_step_cost else step_cost_quantile,
-                      bc_alpha=bc_alpha, epoch_rule=epoch_rule, sr_floor=sr_floor,
+                      bc_alpha=bc_alpha, epoch_rule=epoch_rule, sr_margin=sr_margin,
+                      evidence_gate=evidence_gate,
                       precision=precision, optimizer=optimizer, val_lidar=val_lidar)
     if literal:
         cfg = cfg.literal()
@@ -66,7 +74,8 @@ def align(
                        reward_model, out, cfg, eval_seed=eval_seed,
                        eval_episodes=eval_episodes, command=command_line(),
                        overwrite=overwrite)
-    typer.echo(json.dumps({"best_epoch": result.best_epoch, **result.evaluation}, indent=2))
+    typer.echo(json.dumps({"best_epoch": result.best_epoch, "shipped_raw": result.shipped_raw,
+                           **result.evaluation}, indent=2))
 
 
 @app.command("alignment-table",
@@ -100,3 +109,31 @@ def alignment_table(
     table = run_table(out, cfg, paths.RAW_POLICY, str(paths.RAW_BUFFER_DATASET),
                       published_labels(paths.DATASETS), workers=workers or None, ray_address=ray)
     typer.echo(render_markdown(table))
+
+
+@app.command("preference-panel", context_settings=OVERRIDABLE)
+def preference_panel(
+    ctx: typer.Context,
+    out: Path = typer.Option(..., help="Folder for panel.md, panel.json, cells and policies."),
+    workers: int = typer.Option(0, help="Processes (0 = one per core)."),
+    ray: str = typer.Option(None, help="Ray cluster address (needs the 'ray' extra)."),
+    show_config: bool = typer.Option(False, help="Print the resolved config and exit."),
+) -> None:
+    """EnQ and BL aligned to every teacher of a panel and to random labels (the control), each
+    judged by every teacher against RAW (resumable).
+
+    Any PanelConfig field can be set after the options, e.g. --teachers oracle,pass-left
+    --repeats 5 --align.updates_per_epoch 1000 --eval_seed 1001.
+    """
+    from enquery import paths
+    from enquery.configuration import apply_overrides, parse_override_args, to_json
+    from enquery.experiments.preference_panel import PanelConfig, run_panel
+    from enquery.experiments.preference_summary import render_markdown
+
+    cfg = apply_overrides(PanelConfig(), parse_override_args(list(ctx.args)))
+    if show_config:
+        typer.echo(to_json(cfg), nl=False)
+        return
+    summary = run_panel(out, cfg, paths.RAW_POLICY, str(paths.RAW_BUFFER_DATASET), paths.DATASETS,
+                        workers=workers or None, ray_address=ray)
+    typer.echo(render_markdown(summary))

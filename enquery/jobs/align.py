@@ -3,17 +3,23 @@
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+import sys
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from enquery import paths
+from enquery.agents.ensemble.ensemble_td3 import resolve_precision
 from enquery.agents.policy_io import POLICY_KIND, LoadedPolicy, load_policy, save_policy
 from enquery.align.relabel import check_compatible, load_buffer, relabel
-from enquery.align.trainer import AlignConfig, AlignedRun, align_policies
+from enquery.align.trainer import RAW_EPOCH, AlignConfig, AlignedRun, align_policies
 from enquery.checkpoints.card import ModelCard, render_card
 from enquery.checkpoints.folder import check_target
 from enquery.errors import InvalidInputError
+from enquery.evaluate.preference import Judge, predicted_win_probability, win_rate
 from enquery.evaluate.runner import evaluate_policy
 from enquery.hashing import file_sha256, tree_hash
 from enquery.reward.model import RewardModel
@@ -33,8 +39,9 @@ def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, comman
               else "TD3 updates")
     if cfg.get("epoch_rule", "success") == "reward":
         rule = (f"highest mean learned return on {cfg['val_episodes']} validation scenes of seed "
-                f"{cfg['val_seed']} among the epochs whose validation SR is >= {cfg['sr_floor']:g} x "
-                "RAW's; ties to the later epoch")
+                f"{cfg['val_seed']} among the epochs whose validation SR is >= RAW's - "
+                f"{100 * cfg.get('sr_margin', 0.03):g} points, RAW's weights when none is; ties "
+                "to the later epoch")
     else:
         rule = (f"best success rate on {cfg['val_episodes']} validation scenes of seed "
                 f"{cfg['val_seed']}; ties to the later epoch")
@@ -45,7 +52,9 @@ def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, comman
             f"(1 - {cfg['lam']}) * r, R_hat (re-normalised over the buffer) from "
             f"{meta['reward_model']}, then {cfg['epochs']} epochs of {cfg['updates_per_epoch']} "
             f"{update} from all of pi_raw's weights. Chosen epoch: **{meta['best_epoch']}** "
-            f"({rule}).\n\n| epoch | val SR | val CR | val TR | val min d_h [m] | learned return |\n"
+            f"({rule}).\n\n" + (f"**RAW shipped.** {meta['shipped_raw']}.\n\n"
+                                 if meta.get("shipped_raw") else "")
+            + "| epoch | val SR | val CR | val TR | val min d_h [m] | learned return |\n"
             "| --- | --- | --- | --- | --- | --- |\n" + history),
     }
     metrics: dict[str, float] = {}
@@ -67,6 +76,17 @@ def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, comman
         sections=sections))
 
 
+def _verdict_text(evaluation: dict[str, Any]) -> str:
+    parts = [f"{name} {w['rate']:.2f} ({w['scenes']} scenes)"
+             for name, w in evaluation.get("win_rates", {}).items() if w.get("rate") is not None]
+    text = (" Win rate against RAW on the scenes both finish, by teacher: " + ", ".join(parts)
+            + "." if parts else "")
+    if evaluation.get("predicted_win") is not None:
+        text += (f" P[this policy's trajectory > RAW's] under its reward model: "
+                 f"{evaluation['predicted_win']:.2f}.")
+    return text
+
+
 def save_aligned(raw: LoadedPolicy, run: AlignedRun, out: Path, meta: dict[str, Any],
                  evaluation: dict[str, Any] | None, command: str) -> Path:
     raw.model.policy.load_state_dict(run.state)
@@ -78,14 +98,28 @@ def save_aligned(raw: LoadedPolicy, run: AlignedRun, out: Path, meta: dict[str, 
                        aligned_card(meta, evaluation, command), meta=meta, extra_files=extra)
 
 
+def verdicts(judges: Mapping[str, Judge], model: RewardModel, trajectories: list[Trajectory],
+             raw_trajectories: list[Trajectory]) -> dict[str, Any]:
+    """Win rates against RAW (same scenes) under each judge and P[aligned > RAW] under
+    ``model``; every judge draws from its own seeded generator (stochastic teachers)."""
+    rates = {name: win_rate(judge, trajectories, raw_trajectories,
+                            np.random.default_rng([0x3A1, k])).to_dict()
+             for k, (name, judge) in enumerate(sorted(judges.items()))}
+    predicted = predicted_win_probability(lambda t: float(model.score(t).sum()), trajectories,
+                                          raw_trajectories)
+    return {"win_rates": rates, "predicted_win": predicted}
+
+
 def evaluate_and_save(raw: LoadedPolicy, run: AlignedRun, out: Path, meta: dict[str, Any],
-                      eval_seed: int, eval_episodes: int,
-                      command: str) -> tuple[dict[str, Any], list[Trajectory]]:
+                      eval_seed: int, eval_episodes: int, command: str,
+                      judge: Any = None) -> tuple[dict[str, Any], list[Trajectory]]:
     """Evaluate the run's chosen epoch on the scenes of ``eval_seed`` and save it with its card;
-    returns the evaluation and the trajectories (for per-episode figures)."""
+    returns the evaluation and the trajectories (for per-episode figures). ``judge`` maps the
+    trajectories to extra evaluation fields (win rates against RAW)."""
     raw.model.policy.load_state_dict(run.state)
     result, trajectories = evaluate_policy(raw.act, raw.env_config, eval_seed, eval_episodes)
-    evaluation = {"seed": eval_seed, **result.to_dict()}
+    evaluation = {"seed": eval_seed, **result.to_dict(),
+                  **(judge(trajectories) if judge is not None else {})}
     save_aligned(raw, run, out, meta, evaluation, command)
     return evaluation, trajectories
 
@@ -101,6 +135,11 @@ class AlignResult:
     episode_min_human_distance: list[float]
     outcomes: list[str]
     wall_s: float  # of the K stacked runs together
+    shipped_raw: str | None = None  # why RAW's weights were shipped instead of an aligned epoch
+    # The teachers' verdicts against RAW on the reported scenes (enquery.evaluate.preference):
+    # judge name -> WinRate dict; and P[aligned > RAW] under the run's own reward model.
+    win_rates: dict[str, Any] = field(default_factory=dict)
+    predicted_win: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -109,10 +148,13 @@ class AlignResult:
 def align_with_models(policy_dir: Path, buffer: str | Path,
                       models: list[tuple[str, RewardModel, str]], outs: list[Path],
                       cfg: AlignConfig, eval_seed: int = 2026, eval_episodes: int = 100,
-                      command: str = "", progress: bool = True) -> list[AlignResult]:
+                      command: str = "", progress: bool = True,
+                      judges: Mapping[str, Judge] | None = None) -> list[AlignResult]:
     """The align job for K reward models at once: relabel pi_raw's buffer with each model
     (``models``: name, model, where it came from), align K stacked runs, evaluate each chosen
-    epoch on the scenes of ``eval_seed`` and save it to its folder in ``outs``."""
+    epoch on the scenes of ``eval_seed`` and save it to its folder in ``outs``. With
+    ``judges`` (name -> teacher), each run's win rate against RAW on those scenes under every
+    judge, and under its own reward model, is part of its result and card."""
     # Everything that can be wrong with the inputs is checked before the first update.
     if cfg.val_seed == eval_seed:
         raise InvalidInputError(f"validation seed {cfg.val_seed} equals the evaluation seed")
@@ -126,24 +168,60 @@ def align_with_models(policy_dir: Path, buffer: str | Path,
                          f"expects {raw.env_config.obs_dim}")
     for _name, model, source in models:
         check_compatible(file, obs_dim, model, Path(source))
-    relabelled = relabel(arrays, [m for _, m, _ in models], cfg.lam, cfg.normalisation,
-                         cfg.step_cost_quantile)
-    runs, wall = align_policies(raw, relabelled, cfg, progress=progress,
-                                desc="align " + "+".join(n for n, _, _ in models))
+    gated = [evidence_block(model, cfg.evidence_gate) for _, model, _ in models]
+    open_models = [m for (_, m, _), g in zip(models, gated, strict=True) if g is None]
+    aligned: list[AlignedRun] = []
+    wall = 0.0
+    if open_models:
+        relabelled = relabel(arrays, open_models, cfg.lam, cfg.normalisation,
+                             cfg.step_cost_quantile)
+        aligned, wall = align_policies(raw, relabelled, cfg, progress=progress,
+                                       desc="align " + "+".join(n for (n, _, _), g in
+                                                                 zip(models, gated, strict=True)
+                                                                 if g is None))
+    raw_state = {k: t.clone() for k, t in raw.model.policy.state_dict().items()}
+    raw_trajectories = evaluate_policy(raw.act, raw.env_config, eval_seed, eval_episodes)[1]
+    it = iter(aligned)
+    runs = [next(it) if g is None else AlignedRun(raw_state, RAW_EPOCH, [], None, g) for g in gated]
+    for (name, _, _), run in zip(models, runs, strict=True):
+        if run.shipped_raw:
+            warn(f"warning: {name}: {run.shipped_raw}")
     results = []
     # What was read, by content: the policy's and buffer's files, each reward model's weights.
     read = {"raw_policy_sha256": tree_hash(policy_dir), "buffer_sha256": file_sha256(file)}
     for (name, model, source), run, out in zip(models, runs, outs, strict=True):
         meta = {"raw_policy": paths.shown(policy_dir), "buffer": label, "reward_model": source,
                 "reward_model_sha256": model.content_hash(), **read,
-                "reward_model_meta": model.meta, "align": cfg.to_dict(), "wall_s": wall}
-        evaluation, trajectories = evaluate_and_save(raw, run, out, meta, eval_seed,
-                                                     eval_episodes, command)
+                "reward_model_meta": model.meta, "align": cfg.to_dict(),
+                "precision_used": resolve_precision(cfg.precision), "wall_s": wall,
+                "shipped_raw": run.shipped_raw}
+        evaluation, trajectories = evaluate_and_save(
+            raw, run, out, meta, eval_seed, eval_episodes, command,
+            lambda ts, model=model: verdicts(judges or {}, model, ts, raw_trajectories))
         results.append(AlignResult(
             name, run.best_epoch, run.history, evaluation,
             [round(t.min_human_distance, 4) for t in trajectories], [t.outcome for t in trajectories],
-            round(wall, 1)))
+            round(wall, 1), run.shipped_raw, evaluation["win_rates"], evaluation["predicted_win"]))
     return results
+
+
+def evidence_block(model: RewardModel, gate: float | None) -> str | None:
+    """Why ``model``'s labels are not enough to move the policy (None: they are)."""
+    evidence = model.meta.get("evidence")
+    if gate is None or not isinstance(evidence, dict) or evidence.get("p_value") is None:
+        return None
+    p = float(evidence["p_value"])
+    if p <= gate:
+        return None
+    return (f"the labels show no preference the reward model can predict (cross-validated "
+            f"permutation p = {p:.3f} > {gate:g} over {evidence.get('pairs', '?')} pairs): "
+            "RAW's weights shipped")
+
+
+def warn(message: str) -> None:
+    """A line on the terminal for something the user must know (the card says it too)."""
+    sys.stderr.write(message + "\n")
+    sys.stderr.flush()
 
 
 def run_align(policy_dir: Path, buffer: str, reward_model_dir: Path, out: Path, cfg: AlignConfig,

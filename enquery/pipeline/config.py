@@ -64,6 +64,9 @@ class PipelineConfig:
     evaluation: EvaluateConfig = field(default_factory=EvaluateConfig)
     streamplot: StreamPlotConfig = field(default_factory=StreamPlotConfig)
     record_episodes: int = 4
+    # Alignment runs per method (stacked, differing by their batches): the report gives their
+    # mean and spread, and the run chosen on validation scenes ships.
+    runs: int = 3
     table: TableSection = field(default_factory=TableSection)
     active: ActiveSection = field(default_factory=ActiveSection)
     # With --from-scratch: pi_raw and the ensemble are trained first.
@@ -73,6 +76,8 @@ class PipelineConfig:
     def __post_init__(self) -> None:
         if self.record_episodes < 1:
             raise InvalidInputError(f"record_episodes must be >= 1, got {self.record_episodes}")
+        if not 1 <= self.runs <= 64:
+            raise InvalidInputError(f"runs must lie in [1, 64], got {self.runs}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -85,7 +90,7 @@ PRESETS: dict[str, PipelineConfig] = {
         align=AlignConfig(epochs=1, updates_per_epoch=20, val_episodes=3),
         evaluation=EvaluateConfig(episodes=6),
         streamplot=StreamPlotConfig(resolution=1.0, size=4.0, max_steps=40),
-        record_episodes=1, raw=TrainRawConfig(steps=200), ensemble=EnsembleConfig(steps=64)),
+        record_episodes=1, runs=2, raw=TrainRawConfig(steps=200), ensemble=EnsembleConfig(steps=64)),
     "quick": PipelineConfig(),
     "paper": PipelineConfig(
         name="paper", enq=EnsembleQueryConfig(queries=200), bl=SegmentQueryConfig(queries=200),

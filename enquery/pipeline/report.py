@@ -31,23 +31,31 @@ def _inputs_text(cfg: PipelineConfig, names: list[str], summaries: dict[str, Any
     rows = ", ".join(n for n in names)
     r = cfg.reward
     budget = (f"{r.steps} AdamW steps at learning rate {r.learning_rate:g} (weight decay "
-              f"{r.weight_decay:g})" if r.steps else
-              f"{r.epochs} epochs at learning rate {r.learning_rate:g}")
+              f"{r.weight_decay:g}), {r.batch_pairs} pairs per batch" if r.steps else
+              f"{r.epochs} epochs at learning rate {r.learning_rate:g}, {r.batch_pairs} pairs "
+              "per batch")
+    if r.inputs == "features":
+        budget = ("a linear reward over the navigation features, its L2 strength chosen from "
+                  f"{list(r.l2_grid)} by leave-one-out cross-validation on the labels, their "
+                  f"evidence tested against {r.permutations} label permutations"
+                  + (f" (the learned term used only at p <= {a.evidence_gate:g}, else RAW ships)"
+                     if a.evidence_gate is not None else ""))
     learned = ("R_hat" if a.step_cost_quantile is None
                else f"(R_hat - c), c its {a.step_cost_quantile:g}-quantile over the buffer")
     update = f"TD3+BC (alpha {a.bc_alpha:g})" if a.bc_alpha > 0 else "TD3"
-    rule = ("the epoch of highest learned return among those with validation SR >= "
-            f"{a.sr_floor:g} x RAW's" if a.epoch_rule == "reward" else "the epoch of best validation SR")
+    rule = ("the epoch of highest learned return among those with validation SR >= RAW's - "
+            f"{100 * a.sr_margin:g} points (RAW's weights when none is)" if a.epoch_rule == "reward"
+            else "the epoch of best validation SR")
     literal = (a.lam == 0.06 and a.step_cost_quantile is None and a.bc_alpha == 0
                and a.epoch_rule == "success" and r.inputs == "state-action" and r.steps == 0
                and not r.normalise_inputs)
     inputs = f"{r.inputs} inputs" + (", standardised" if r.normalise_inputs else "")
     return (f"RAW is {source['policy']}; each other row ({rows}) is RAW aligned with a reward "
             f"model learned from {prefs}: {source['buffer']} relabelled with r* = {a.lam} "
-            f"{learned} + (1 - {a.lam}) r, then {a.epochs} epochs of {a.updates_per_epoch} "
+            f"{learned} + (1 - {a.lam}) r, then {a.epochs} epoch{'s' * (a.epochs != 1)} of "
+            f"{a.updates_per_epoch} "
             f"{update} updates, {rule} on {a.val_episodes} validation scenes of seed "
-            f"{a.val_seed}. Reward models ({inputs}): {budget}, {r.batch_pairs} pairs "
-            f"per batch, seed {r.seed}. Recipe: "
+            f"{a.val_seed}. Reward models ({inputs}): {budget}, seed {r.seed}. Recipe: "
             + ("the paper's literal one." if literal else "enquery's defaults (`--literal` runs "
                "the paper's literal recipe)."))
 
@@ -55,12 +63,17 @@ def _inputs_text(cfg: PipelineConfig, names: list[str], summaries: dict[str, Any
 def write_report(run_dir: Path, cfg: PipelineConfig, names: list[str], summaries: dict[str, Any],
                  source: dict[str, str], preferences: str | None) -> Path:
     ev = json.loads((run_dir / "evaluation.json").read_text())
-    rows = ["| policy | min(d_h) [m] | SR [%] | CR [%] | TR [%] | path [m] |",
-            "| --- | --- | --- | --- | --- | --- |"]
+    judge = "the teacher" if preferences or cfg.labels.teacher == "human" else f"`{cfg.labels.teacher}`"
+    rows = [f"| policy | min(d_h) [m] | SR [%] | CR [%] | TR [%] | path [m] | win vs RAW "
+            f"({judge}) | P[> RAW] (R_hat) |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, r in ev["policies"].items():
+        win = next(iter(r.get("win_rates", {}).values()), {}).get("rate")
+        pred = r.get("predicted_win")
         rows.append(f"| {name} | {r['min_human_distance']:.2f} | {100 * r['success_rate']:.1f} | "
                     f"{100 * r['collision_rate']:.1f} | {100 * r['timeout_rate']:.1f} | "
-                    f"{r['path_length']:.2f} |")
+                    f"{r['path_length']:.2f} | {'-' if win is None else f'{win:.2f}'} | "
+                    f"{'-' if pred is None else f'{pred:.2f}'} |")
     rewards = []
     for n in names:
         r = summaries.get(f"reward_{n}")
@@ -75,8 +88,9 @@ def write_report(run_dir: Path, cfg: PipelineConfig, names: list[str], summaries
                   f"{d['spearman_human_distance']:+.2f} (on {d['states']} buffer states)"
                   if d else "")
         rewards.append(f"- `models/reward_{n}`: {tested}{learnt}")
-    aligned = [f"- `models/aligned_{n}`: epoch {summaries['align'][n]['best_epoch']} chosen on "
-               "validation scenes" for n in names if n in summaries.get("align", {})]
+    aligned = [f"- `models/aligned_{n}`: run {summaries['align'][n].get('chosen_run', 0)}, epoch "
+               f"{summaries['align'][n]['best_epoch']} chosen on validation scenes; every run in "
+               "`models/align_runs`" for n in names if n in summaries.get("align", {})]
     datasets = sorted(p.relative_to(run_dir).as_posix() for p in (run_dir / "datasets").glob("*")
                       ) if (run_dir / "datasets").is_dir() else []
     table_md = run_dir / "table" / "table.md"
@@ -89,7 +103,7 @@ def write_report(run_dir: Path, cfg: PipelineConfig, names: list[str], summaries
 Evaluation: {ev['episodes']} scenes of seed {ev['seed']}, the same scenes for every policy.
 
 {chr(10).join(rows)}
-
+{_runs_text(cfg, names, summaries)}
 ![trajectories of RAW and the aligned policies from three starts](trajectories.png)
 
 ![stream plots: settled driving direction over the traversal heat map](streamplots.png)
@@ -106,3 +120,31 @@ Evaluation: {ev['episodes']} scenes of seed {ev['seed']}, the same scenes for ev
   a stage only when its settings and inputs are unchanged and its outputs intact
 """
     return atomic_write(run_dir / "report.md", text)
+
+
+def _pm(spread: dict[str, Any], scale: float = 1.0, digits: int = 2) -> str:
+    if spread.get("mean") is None:
+        return "-"
+    return f"{scale * spread['mean']:.{digits}f} ± {scale * spread['std']:.{digits}f}"
+
+
+def _runs_text(cfg: PipelineConfig, names: list[str], summaries: dict[str, Any]) -> str:
+    """Mean ± std over the alignment runs of each method, and a plain notice for every method
+    that shipped RAW's weights."""
+    align = summaries.get("align", {})
+    lines = [f"\nOver the {cfg.runs} alignment runs of each method (the table above shows the "
+             "run chosen on validation scenes):\n",
+             "| method | min(d_h) [m] | SR [%] | win vs RAW | runs that shipped RAW |",
+             "| --- | --- | --- | --- | --- |"]
+    notices = []
+    for n in names:
+        a = align.get(n)
+        if not a or "over_runs" not in a:
+            continue
+        o = a["over_runs"]
+        shipped = sum(1 for r in a["runs"] if r["shipped_raw"])
+        lines.append(f"| {n} | {_pm(o['min_human_distance'])} | {_pm(o['success_rate'], 100, 1)} | "
+                     f"{_pm(o['win_rate'])} | {shipped} of {len(a['runs'])} |")
+        if a.get("shipped_raw"):
+            notices.append(f"\n**{n} shipped RAW's weights**: {a['shipped_raw']}.\n")
+    return "\n".join(lines) + "\n" + "".join(notices) if len(lines) > 3 else "".join(notices)

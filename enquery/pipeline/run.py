@@ -142,15 +142,18 @@ def _stages(run_dir: Path, cfg: PipelineConfig, preferences: str | None,
             inputs=(raw_dir, buffer, *(p for n in names for p in label_inputs[n]()))))
     aligned = tuple(run_dir / f"models/aligned_{n}" for n in names)
     policies = (raw_dir, *aligned)
+    judged = sorted(s.judges(cfg, preferences))
     out += [
         lambda _: Stage("align", {"align": asdict(cfg.align), "eval": asdict(cfg.evaluation),
-                                  "rewards": names},
-                        tuple(f"models/aligned_{n}" for n in names),
-                        lambda: s.align(run_dir, raw_dir, buffer, names, cfg),
+                                  "rewards": names, "runs": cfg.runs, "judges": judged},
+                        (*(f"models/aligned_{n}" for n in names), "models/align_runs"),
+                        lambda: s.align(run_dir, raw_dir, buffer, names, cfg, preferences),
                         inputs=(raw_dir, buffer, *rewards)),
-        lambda _: Stage("evaluate", {"eval": asdict(cfg.evaluation), "policies": names},
+        lambda _: Stage("evaluate", {"eval": asdict(cfg.evaluation), "policies": names,
+                                     "judges": judged},
                         ("evaluation.json", "trajectories.png"),
-                        lambda: s.evaluate(run_dir, raw_dir, names, cfg), inputs=policies),
+                        lambda: s.evaluate(run_dir, raw_dir, names, cfg, preferences),
+                        inputs=(*policies, *rewards)),
         lambda _: Stage("streamplots", {"streamplot": asdict(cfg.streamplot),
                                         "scene_seed": cfg.evaluation.seed, "policies": names},
                         ("streamplots.png",), lambda: s.streamplots(run_dir, raw_dir, names, cfg),

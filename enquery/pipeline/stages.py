@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -105,20 +106,62 @@ def reward(run_dir: Path, name: str, labels: str, others: list[str],
             "diagnostics": result.diagnostics}
 
 
+def judges(cfg: PipelineConfig, preferences: str | None) -> dict[str, Any]:
+    """The teacher that labelled the run, as a judge of the aligned policies (none for a
+    person or for given preferences: their reward model's predicted win stands in)."""
+    from enquery.teachers.simulated import make_teacher
+
+    if preferences or cfg.labels.teacher == "human":
+        return {}
+    return {cfg.labels.teacher: make_teacher(cfg.labels.teacher)}
+
+
+def _spread(values: list[float | None]) -> dict[str, float | None]:
+    kept = [v for v in values if v is not None]
+    return {"mean": float(np.mean(kept)) if kept else None,
+            "std": float(np.std(kept)) if kept else None}
+
+
 def align(run_dir: Path, raw_dir: Path, buffer: Path, names: list[str],
-          cfg: PipelineConfig) -> dict[str, Any]:
+          cfg: PipelineConfig, preferences: str | None = None) -> dict[str, Any]:
+    """``cfg.runs`` stacked alignment runs per reward model; each method ships the run of
+    highest validation learned return among those that kept the SR floor (RAW when none did);
+    the summary holds every run's reported figures, their mean and spread."""
+    from enquery.checkpoints.folder import atomic_folder
     from enquery.jobs.align import align_with_models
     from enquery.reward.model import RewardModel
 
-    models = [(n, RewardModel.load(run_dir / f"models/reward_{n}"), f"models/reward_{n}")
-              for n in names]
-    results = align_with_models(raw_dir, buffer, models,
-                                [run_dir / f"models/aligned_{n}" for n in names], cfg.align,
+    models = [(f"{n}_r{k}", RewardModel.load(run_dir / f"models/reward_{n}"), f"models/reward_{n}")
+              for n in names for k in range(cfg.runs)]
+    outs = [run_dir / "models/align_runs" / m[0] for m in models]
+    results = align_with_models(raw_dir, buffer, models, outs, cfg.align,
                                 cfg.evaluation.seed, cfg.evaluation.episodes,
-                                command=f"{COMMAND} --preset {cfg.name}")
-    return {r.name: {"best_epoch": r.best_epoch,
-                     "success_rate": r.evaluation["success_rate"],
-                     "min_human_distance": r.evaluation["min_human_distance"]} for r in results}
+                                command=f"{COMMAND} --preset {cfg.name}",
+                                judges=judges(cfg, preferences))
+    summary: dict[str, Any] = {}
+    for i, n in enumerate(names):
+        runs = list(enumerate(results[i * cfg.runs:(i + 1) * cfg.runs]))
+        aligned = [(k, r) for k, r in runs if r.shipped_raw is None]
+        k, chosen = (max(aligned, key=lambda kr: (
+            kr[1].history[kr[1].best_epoch - 1]["learned_return"], -kr[0]))
+            if aligned else runs[0])
+        with atomic_folder(run_dir / f"models/aligned_{n}") as tmp:
+            shutil.copytree(outs[i * cfg.runs + k], tmp, dirs_exist_ok=True)
+        wins = [next(iter(r.win_rates.values()), {}).get("rate") for _, r in runs]
+        summary[n] = {
+            "chosen_run": k, "best_epoch": chosen.best_epoch, "shipped_raw": chosen.shipped_raw,
+            "success_rate": chosen.evaluation["success_rate"],
+            "min_human_distance": chosen.evaluation["min_human_distance"],
+            "runs": [{"run": j, "best_epoch": r.best_epoch, "shipped_raw": r.shipped_raw,
+                      "success_rate": r.evaluation["success_rate"],
+                      "min_human_distance": r.evaluation["min_human_distance"],
+                      "win_rate": w, "predicted_win": r.predicted_win}
+                     for (j, r), w in zip(runs, wins, strict=True)],
+            "over_runs": {"success_rate": _spread([r.evaluation["success_rate"] for _, r in runs]),
+                          "min_human_distance": _spread([r.evaluation["min_human_distance"]
+                                                         for _, r in runs]),
+                          "win_rate": _spread(wins)}}
+    return summary
 
 
 def table(run_dir: Path, raw_dir: Path, buffer: Path, labels: dict[str, str],
@@ -137,19 +180,27 @@ def _policies(run_dir: Path, raw_dir: Path, names: list[str]) -> dict[str, Path]
     return {"RAW": raw_dir, **{n: run_dir / f"models/aligned_{n}" for n in names}}
 
 
-def evaluate(run_dir: Path, raw_dir: Path, names: list[str], cfg: PipelineConfig) -> dict[str, Any]:
+def evaluate(run_dir: Path, raw_dir: Path, names: list[str], cfg: PipelineConfig,
+             preferences: str | None = None) -> dict[str, Any]:
     from enquery.agents.policy_io import load_policy
     from enquery.envs.scene import evaluation_scenes
     from enquery.evaluate.runner import evaluate_policy
+    from enquery.jobs.align import verdicts
+    from enquery.reward.model import RewardModel
     from enquery.viz.ensemble_plot import plot_ensemble_trajectories, three_starts
     from enquery.viz.trajectory_plot import save_grid
 
     policies = {n: load_policy(p) for n, p in _policies(run_dir, raw_dir, names).items()}
     ev = cfg.evaluation
-    results = {}
+    results: dict[str, dict[str, Any]] = {}
+    trajectories = {}
     for name, p in policies.items():
-        result, _ = evaluate_policy(p.act, p.env_config, ev.seed, ev.episodes)
+        result, trajectories[name] = evaluate_policy(p.act, p.env_config, ev.seed, ev.episodes)
         results[name] = result.to_dict()
+        if name != "RAW":  # the teacher's verdict against RAW, and the reward model's
+            model = RewardModel.load(run_dir / f"models/reward_{name}")
+            results[name].update(verdicts(judges(cfg, preferences), model, trajectories[name],
+                                          trajectories["RAW"]))
     atomic_write(run_dir / "evaluation.json", json.dumps(
         {"seed": ev.seed, "episodes": ev.episodes, "policies": results}, indent=2) + "\n")
     config = policies["RAW"].env_config
@@ -160,7 +211,8 @@ def evaluate(run_dir: Path, raw_dir: Path, names: list[str], cfg: PipelineConfig
                                                                    enumerate(policies)))
     save_grid(axes, run_dir / "trajectories.png")
     return {n: {k: r[k] for k in ("success_rate", "collision_rate", "timeout_rate",
-                                  "min_human_distance")} for n, r in results.items()}
+                                  "min_human_distance", "win_rates", "predicted_win") if k in r}
+            for n, r in results.items()}
 
 
 def streamplots(run_dir: Path, raw_dir: Path, names: list[str], cfg: PipelineConfig) -> dict[str, Any]:

@@ -32,15 +32,18 @@ from enquery.checkpoints.folder import (
     write_checkpoint,
 )
 from enquery.errors import InvalidInputError
+from enquery.reward.features import FEATURE_NAMES, FeatureScales, nav_features
 from enquery.rollouts.trajectory import Trajectory
 
 REWARD_KIND = "reward-model"
 
 
-# What reaches the net (the others are zeroed, so every variant keeps the critic's shape):
-# "state-action" (the paper's), "state" (no action: no speed shortcut), "polar" (goal and human
-# distance and bearing), "human" (the human's distance and bearing only).
-INPUTS = ("state-action", "state", "polar", "human")
+# What reaches the net. "features": the navigation features phi(s, a) of
+# enquery.reward.features, scored by a linear reward w . phi (the default; its L2 strength is
+# chosen by cross-validation on the labels). The others keep the critic's shape and zero what
+# they leave out: "state-action" (the paper's), "state" (no action: no speed shortcut), "polar"
+# (goal and human distance and bearing), "human" (the human's distance and bearing only).
+INPUTS = ("features", "state-action", "state", "polar", "human")
 
 
 @dataclass(frozen=True)
@@ -57,10 +60,19 @@ class RewardNetConfig:
     # distance spans ~0.3 (metres / 10) next to a bearing spanning 2: a net trained on a few
     # pairs then fits the bearing and stays flat in d_h near the human.
     normalise_inputs: bool = False
+    # How observations and actions are normalised, for the "features" inputs (EnvConfig's).
+    distance_scale: float = 10.0
+    lidar_range: float = 6.0
+    max_linear_velocity: float = 0.5
+    max_angular_velocity: float = math.pi
 
     def __post_init__(self) -> None:
         if self.inputs not in INPUTS:
             raise InvalidInputError(f"reward-model inputs must be one of {INPUTS}, got {self.inputs!r}")
+
+    def feature_scales(self) -> FeatureScales:
+        return FeatureScales(self.distance_scale, self.lidar_range, self.max_linear_velocity,
+                             self.max_angular_velocity, self.polar_dim)
 
 
 def _head(sizes: list[int]) -> nn.Sequential:
@@ -73,17 +85,25 @@ def _head(sizes: list[int]) -> nn.Sequential:
 
 
 class RewardNet(nn.Module):
-    """The critic's network: the policies' own two-stream extractor, then 400 x 300 to one."""
+    """The critic's network (the policies' own two-stream extractor, then 400 x 300 to one),
+    or, with ``inputs="features"``, a linear reward over the navigation features."""
 
     obs_mask: torch.Tensor
     act_mask: torch.Tensor
     input_shift: torch.Tensor
     input_scale: torch.Tensor
+    feature_scale: torch.Tensor
 
     def __init__(self, config: RewardNetConfig) -> None:
         super().__init__()
         c = config
         self.config = c
+        if c.inputs == "features":
+            self.linear = nn.Linear(len(FEATURE_NAMES), 1, bias=False)  # a bias is the time feature
+            nn.init.zeros_(self.linear.weight)
+            # Per-feature scale (the training states' std), saved with the weights.
+            self.register_buffer("feature_scale", torch.ones(len(FEATURE_NAMES)))
+            return
         space = gym.spaces.Box(-np.inf, np.inf, shape=(c.obs_dim,), dtype=np.float32)
         self.features = TwoStreamExtractor(space, c.polar_dim, c.stream_width, c.stream_layers)
         self.head = _head([2 * c.stream_width + c.action_dim, *c.net_arch, 1])
@@ -100,10 +120,14 @@ class RewardNet(nn.Module):
         self.register_buffer("input_shift", torch.zeros(c.obs_dim), persistent=c.normalise_inputs)
         self.register_buffer("input_scale", torch.ones(c.obs_dim), persistent=c.normalise_inputs)
 
+    def scaled_features(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """phi(s, a) divided by the saved per-feature scale ("features" inputs)."""
+        return nav_features(obs, actions, self.config.feature_scales()) / self.feature_scale
+
     def fit_input_normalisation(self, obs: np.ndarray) -> None:
         """Set the input standardisation from training states (N, obs_dim); constant features
         keep scale 1. Does nothing unless the config asks for it."""
-        if not self.config.normalise_inputs:
+        if not self.config.normalise_inputs or self.config.inputs == "features":
             return
         obs = np.asarray(obs, dtype=np.float64)
         std = obs.std(axis=0)
@@ -114,6 +138,8 @@ class RewardNet(nn.Module):
 
     def forward(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """Raw (unnormalised) per-step rewards, shape (N,)."""
+        if self.config.inputs == "features":
+            return self.linear(self.scaled_features(obs, actions)).squeeze(-1)
         if self.config.normalise_inputs:
             obs = (obs - self.input_shift) / self.input_scale
         x = torch.cat([self.features(obs * self.obs_mask), actions * self.act_mask], dim=1)
@@ -211,7 +237,12 @@ class RewardModel:
             prefix = f"member{k}."
             net.load_state_dict({n[len(prefix):]: t for n, t in weights.items() if n.startswith(prefix)})
             net.eval()
-            if net_cfg.normalise_inputs and not (bool(torch.isfinite(net.input_shift).all())
+            if net_cfg.inputs == "features":
+                if not (bool(torch.isfinite(net.feature_scale).all())
+                        and bool((net.feature_scale > 0).all())):
+                    raise CheckpointError(f"{path / WEIGHTS_FILE}: member {k}'s feature scales "
+                                          "must be finite and positive")
+            elif net_cfg.normalise_inputs and not (bool(torch.isfinite(net.input_shift).all())
                                                  and bool((net.input_scale > 0).all())
                                                  and bool(torch.isfinite(net.input_scale).all())):
                 raise CheckpointError(f"{path / WEIGHTS_FILE}: member {k}'s input normalisation "

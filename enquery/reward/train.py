@@ -18,6 +18,7 @@ import torch
 
 from enquery.errors import InvalidInputError
 from enquery.reward.bradley_terry import bradley_terry_loss, preference_accuracy, segment_returns
+from enquery.reward.linear import L2_GRID, fit_weights, select_and_test
 from enquery.reward.model import INPUTS, RewardModel, RewardNet, RewardNetConfig
 from enquery.rollouts.trajectory import Trajectory
 
@@ -36,8 +37,14 @@ class RewardTrainConfig:
     ensemble: int = 1  # > 1: that many nets, each from its own seed (B-Pref/PEBBLE style)
     steps: int = 50  # > 0: this many optimisation steps instead of epochs
     weight_decay: float = 1e-4  # AdamW's decoupled weight decay (0: Adam)
-    inputs: str = "human"  # see enquery.reward.model.INPUTS
+    # See enquery.reward.model.INPUTS. "features": a linear reward over the navigation
+    # features (enquery.reward.features), fitted exactly (no steps, epochs or learning rate),
+    # its L2 strength chosen from ``l2_grid`` by leave-one-out cross-validation on the labels.
+    inputs: str = "features"
     normalise_inputs: bool = True  # standardise observation features (RewardNetConfig)
+    l2_grid: tuple[float, ...] = L2_GRID
+    # Label permutations for the evidence p-value (enquery.reward.linear); 0 skips the test.
+    permutations: int = 200
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_pairs < 1 or self.ensemble < 1 or self.steps < 0:
@@ -46,6 +53,16 @@ class RewardTrainConfig:
             raise InvalidInputError(f"val_fraction in [0, 1), learning_rate > 0, weight_decay >= 0: {self}")
         if self.inputs not in INPUTS:
             raise InvalidInputError(f"inputs must be one of {INPUTS}, got {self.inputs!r}")
+        if not self.l2_grid or min(self.l2_grid) <= 0 or self.permutations < 0:
+            raise InvalidInputError(f"l2_grid must hold positive strengths and permutations be "
+                                    f">= 0: {self.l2_grid}, {self.permutations}")
+
+    def human(self) -> RewardTrainConfig:
+        """The previous default: the critic's net on the human's distance and bearing only
+        (chosen on held-out oracle pairs; it cannot represent a preference about anything
+        else)."""
+        return replace(self, inputs="human", normalise_inputs=True, steps=50,
+                       learning_rate=3e-4, weight_decay=1e-4)
 
     def literal(self) -> RewardTrainConfig:
         """The paper's literal recipe (seed and ensemble kept): (s, a) inputs, 10 epochs at
@@ -127,6 +144,8 @@ def train_reward_model(pairs: Sequence[LabelledPair], config: RewardTrainConfig 
     if net_cfg.obs_dim != obs_dim:
         raise InvalidInputError(f"preferences have observations of size {obs_dim}, the reward net "
                          f"expects {net_cfg.obs_dim}")
+    if net_cfg.inputs == "features":
+        return _train_linear(list(pairs), cfg, net_cfg, meta)
     train, val = (split(pairs, cfg.val_fraction, np.random.default_rng(cfg.seed))
                   if cfg.val_fraction > 0 else (list(pairs), []))
     nets, means, stds, histories, best_epochs = [], [], [], [], []
@@ -212,3 +231,50 @@ def _train_steps(net: RewardNet, train: list[LabelledPair], val: list[LabelledPa
         chosen = best[1]
     net.eval()
     return net, history, chosen
+
+
+def _segment_sums(net: RewardNet, pairs: Sequence[LabelledPair]) -> tuple[np.ndarray, np.ndarray]:
+    """Summed scaled features of every A and B segment, (n, K) each."""
+    with torch.no_grad():
+        def sums(k: int) -> np.ndarray:
+            return np.stack([net.scaled_features(torch.as_tensor(np.array(p[k].observations[:-1])),
+                                                 torch.as_tensor(np.array(p[k].actions))).sum(dim=0).double().numpy()
+                             for p in pairs])
+        return sums(0), sums(1)
+
+
+def _train_linear(pairs: list[LabelledPair], cfg: RewardTrainConfig, net_cfg: RewardNetConfig,
+                  meta: dict[str, object] | None) -> tuple[RewardModel, list[dict[str, Any]]]:
+    """The "features" recipe: scale each feature by its std over the training states, choose
+    the L2 strength by leave-one-out log-likelihood, test the labels' evidence, fit on all
+    pairs (ensemble member k > 0 on a bootstrap resample of the pairs)."""
+    template = RewardNet(net_cfg)
+    obs = torch.as_tensor(np.concatenate([t.observations[:-1] for p in pairs for t in p[:2]]))
+    act = torch.as_tensor(np.concatenate([t.actions for p in pairs for t in p[:2]]))
+    with torch.no_grad():
+        phi = template.scaled_features(obs, act)
+        std = phi.double().std(dim=0) if len(phi) > 1 else torch.ones(phi.shape[1], dtype=torch.float64)
+        scale = torch.where(std > 1e-6, std, torch.ones_like(std)).float()
+        template.feature_scale.copy_(scale)
+    sum_a, sum_b = _segment_sums(template, pairs)
+    D = sum_a - sum_b
+    y = np.array([float(p[2]) for p in pairs])
+    evidence = select_and_test(D, y, cfg.l2_grid, cfg.permutations,
+                               np.random.default_rng([cfg.seed, 0xE71D]))
+    nets, means, stds = [], [], []
+    for member in range(cfg.ensemble):
+        idx = (np.arange(len(y)) if member == 0 else
+               np.random.default_rng([cfg.seed, member]).integers(0, len(y), len(y)))
+        w = fit_weights(D[idx], y[idx], evidence.alpha)
+        net = RewardNet(net_cfg)
+        with torch.no_grad():
+            net.feature_scale.copy_(scale)
+            net.linear.weight.copy_(torch.as_tensor(w, dtype=torch.float32)[None, :])
+            raw = net(obs, act)
+        net.eval()
+        nets.append(net)
+        means.append(float(raw.mean()))
+        stds.append(max(float(raw.std()) if raw.numel() > 1 else 1.0, 1e-8))
+    info = {"best_epoch": 0, "train_pairs": len(pairs), "val_pairs": 0,
+            "evidence": evidence.to_dict(), **(meta or {})}
+    return RewardModel(nets, means, stds, info), [{"evidence": evidence.to_dict()}]

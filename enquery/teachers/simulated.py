@@ -3,7 +3,9 @@ or None (skip).
 
 - :class:`Oracle`: the paper's, prefers the higher minimum human distance.
 - :class:`ScriptedTeacher`: a deterministic preference on one segment statistic (shorter path,
-  smoother path, passing the human on the left or right).
+  smoother path, passing the human on the left or right, less time in the human's personal
+  space, more clearance from anything, slower near the human).
+- :class:`RandomTeacher`: a fair coin, the control whose labels carry no preference.
 - :class:`BPrefTeacher`: the simulated-teacher family of B-Pref (Lee et al. 2021) on per-step
   utilities: myopic weighting gamma^(H-1-t), Boltzmann rationality beta (inf = perfectly
   rational), a mistake rate, and skip and equal thresholds.
@@ -32,13 +34,51 @@ def _human_on_right(t: Trajectory) -> float:
     return float(-cross.sum())
 
 
+PERSONAL_SPACE = 1.2  # m: the outer edge of Hall's personal zone
+NEAR_HUMAN = 2.0  # m
+
+
+def _time_in_personal_space(t: Trajectory) -> float:
+    """Seconds-equivalent: steps whose end state lies within 1.2 m of the human (centre)."""
+    return float(np.sum(t.human_distance[1:] < PERSONAL_SPACE))
+
+
+def _min_clearance(t: Trajectory) -> float:
+    """The nearest lidar reading over the trajectory [m] (default lidar range 6 m): how close
+    the robot came to anything (cubes or the human)."""
+    return float(t.observations[:, 4:].min()) * 6.0
+
+
+def _speed_near_human(t: Trajectory) -> float:
+    """Mean forward speed [m/s] over the steps that start within 2 m of the human; 0 when the
+    trajectory never comes that close."""
+    near = t.human_distance[:-1] < NEAR_HUMAN
+    if not near.any():
+        return 0.0
+    step = np.linalg.norm(np.diff(t.poses[:, :2], axis=0), axis=1) / 0.2
+    return float(step[near].mean())
+
+
 STATISTICS: dict[str, Callable[[Trajectory], float]] = {
     "min-human-distance": lambda t: t.min_human_distance,
     "shorter-path": lambda t: -t.path_length,
     "smoother-path": lambda t: -float(np.abs(np.diff(np.unwrap(t.poses[:, 2]))).sum()),
     "pass-left": _human_on_right,
     "pass-right": lambda t: -_human_on_right(t),
+    # Beyond the project's first panel: preferences people plausibly hold about a robot moving
+    # among people, each on a feature other than the oracle's.
+    "personal-space": lambda t: -_time_in_personal_space(t),
+    "obstacle-clearance": _min_clearance,
+    "slow-near-human": lambda t: -_speed_near_human(t),
 }
+
+
+@dataclass(frozen=True)
+class RandomTeacher:
+    """Labels that carry no preference: a fair coin for every pair (the control)."""
+
+    def __call__(self, a: Trajectory, b: Trajectory, rng: np.random.Generator) -> Preference:
+        return float(rng.random() < 0.5)
 
 
 @dataclass(frozen=True)
@@ -95,6 +135,10 @@ TEACHERS: dict[str, Callable[[], Callable[[Trajectory, Trajectory, np.random.Gen
     "smoother-path": lambda: ScriptedTeacher("smoother-path"),
     "pass-left": lambda: ScriptedTeacher("pass-left"),
     "pass-right": lambda: ScriptedTeacher("pass-right"),
+    "personal-space": lambda: ScriptedTeacher("personal-space"),
+    "obstacle-clearance": lambda: ScriptedTeacher("obstacle-clearance"),
+    "slow-near-human": lambda: ScriptedTeacher("slow-near-human"),
+    "random": RandomTeacher,
     "bpref-oracle": BPrefTeacher,
     "bpref-stoc": lambda: BPrefTeacher(beta=1.0),
     "bpref-mistake": lambda: BPrefTeacher(mistake=0.1),

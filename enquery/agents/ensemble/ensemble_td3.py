@@ -40,7 +40,25 @@ class Batch:
     dones: torch.Tensor  # (E, B, 1), terminal and not a time limit
 
 
-PRECISIONS = ("fp32", "bf16")
+PRECISIONS = ("fp32", "bf16", "auto")
+
+
+def bf16_is_fast() -> bool:
+    """Whether this CPU multiplies bfloat16 in hardware (AMX or AVX512-BF16). Without it
+    PyTorch emulates bf16 products, ~40x slower than fp32 (measured on an AVX2-only EPYC)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = next((line for line in f if line.startswith("flags")), "").split()
+    except OSError:
+        return False
+    return "amx_bf16" in flags or "avx512_bf16" in flags
+
+
+def resolve_precision(precision: str) -> str:
+    """"auto": bf16 where the CPU multiplies it in hardware, else fp32."""
+    if precision == "auto":
+        return "bf16" if bf16_is_fast() else "fp32"
+    return precision
 OPTIMIZERS = ("adam", "fused-adam")
 
 
@@ -100,6 +118,7 @@ class EnsembleTD3:
         if precision not in PRECISIONS or optimizer not in OPTIMIZERS:
             raise InvalidInputError(f"precision must be one of {PRECISIONS} and optimizer one of "
                                     f"{OPTIMIZERS}, got {precision!r}, {optimizer!r}")
+        precision = resolve_precision(precision)
         self.precision, self.optimizer = precision, optimizer
         self.members, self.td3, self.gmdr = members, td3, gmdr
         # > 0: TD3+BC (Fujimoto & Gu 2021): the actor loss is -alpha Q / mean|Q| plus the squared

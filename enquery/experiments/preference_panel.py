@@ -1,0 +1,181 @@
+"""A yardstick of many preferences: align EnQ-N and BL-N to every teacher of a panel, beside a
+control whose labels carry no preference, and judge every aligned policy by every teacher.
+
+For each teacher the published query datasets (``enq_queries``, ``bl_queries``) are labelled
+anew by that teacher (in memory); repeat r draws its own N_Q labelled pairs, trains a reward
+model with the default recipe and aligns pi_raw with it (``runs_per_task`` stacked runs in one
+process, tasks over cores or Ray). Every aligned policy is evaluated on the same reported
+scenes as RAW and its win rate against RAW is measured under every panel teacher, so the
+control's row gives, teacher by teacher, what the recipe does with no preference at all.
+Cells are recorded as resumable stages like Table II's.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from enquery.align.trainer import AlignConfig
+from enquery.checkpoints.folder import claim_run_folder
+from enquery.configuration import from_dict
+from enquery.errors import InvalidInputError
+from enquery.jobs.resume import Stage, StageRunner
+from enquery.reward.train import RewardTrainConfig
+
+PANEL = ("oracle", "shorter-path", "smoother-path", "pass-left", "pass-right", "personal-space",
+         "obstacle-clearance", "slow-near-human", "bpref-oracle", "bpref-stoc", "bpref-mistake",
+         "bpref-myopic", "bpref-skip", "bpref-equal")
+CONTROL = "random"
+QUERIES = {"EnQ": "enq_queries", "BL": "bl_queries"}
+
+
+@dataclass(frozen=True)
+class PanelConfig:
+    teachers: tuple[str, ...] = PANEL
+    control: bool = True  # add the random-label control (teacher "random")
+    methods: tuple[str, ...] = ("EnQ", "BL")
+    queries: int = 15
+    repeats: int = 10
+    runs_per_task: int = 10
+    align: AlignConfig = field(default_factory=lambda: AlignConfig(
+        epochs=3, updates_per_epoch=1_500, val_episodes=100))
+    reward: RewardTrainConfig = field(default_factory=RewardTrainConfig)  # seed set per repeat
+    eval_seed: int = 2026
+    eval_episodes: int = 100
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        from enquery.teachers.simulated import TEACHERS
+
+        unknown = sorted(set(self.teachers) - set(TEACHERS))
+        if unknown or not self.teachers:
+            raise InvalidInputError(f"panel teachers {unknown} unknown; known: {sorted(TEACHERS)}")
+        if sorted(set(self.methods) - set(QUERIES)):
+            raise InvalidInputError(f"methods must be among {sorted(QUERIES)}: {self.methods}")
+        if min(self.queries, self.repeats, self.runs_per_task, self.eval_episodes) < 1:
+            raise InvalidInputError(f"queries, repeats, runs_per_task, eval_episodes >= 1: {self}")
+        if self.eval_seed == self.align.val_seed:
+            raise InvalidInputError(f"eval_seed {self.eval_seed} is the validation seed")
+
+    def labelled(self) -> tuple[str, ...]:
+        return (*self.teachers, CONTROL) if self.control else self.teachers
+
+
+def label_pairs(queries_dir: Path, teacher: str, seed: int) -> list[Any]:
+    """Every pair of the query dataset, labelled by ``teacher`` (skipped pairs dropped)."""
+    from enquery.queries.dataset import read_queries
+    from enquery.teachers.simulated import make_teacher
+
+    queries = read_queries(queries_dir)
+    judge = make_teacher(teacher)
+    rng = np.random.default_rng([seed, 0x1A, sum(map(ord, teacher))])
+    out = []
+    for p in queries.pairs:
+        a, b = queries.segment(p.a), queries.segment(p.b)
+        label = judge(a, b, rng)
+        if label is not None:
+            out.append((a, b, label))
+    return out
+
+
+def _task(teacher: str, method: str, repeats: list[int], queries_dir: str, raw_dir: str,
+          buffer: str, cfg_dict: dict[str, Any], out: str) -> dict[str, Any]:
+    from enquery.jobs.align import align_with_models
+    from enquery.reward.train import train_reward_model
+    from enquery.teachers.simulated import make_teacher
+
+    cfg = from_dict(PanelConfig, cfg_dict)
+    pairs = label_pairs(Path(queries_dir), teacher, cfg.seed)
+    if len(pairs) < cfg.queries:
+        raise InvalidInputError(f"{teacher} labelled {len(pairs)} pairs of {queries_dir}; "
+                                f"N_Q = {cfg.queries} asked")
+    models = []
+    for r in repeats:
+        rng = np.random.default_rng([cfg.seed, r, cfg.queries, sorted(QUERIES).index(method)])
+        subset = [pairs[i] for i in sorted(rng.choice(len(pairs), cfg.queries, replace=False))]
+        model = train_reward_model(subset, replace(cfg.reward, seed=cfg.seed * 1000 + r))[0]
+        models.append((f"{teacher}_{method}_r{r}", model,
+                       f"{cfg.queries} pairs of {queries_dir} labelled by {teacher}, repeat {r}"))
+    judges = {t: make_teacher(t) for t in cfg.teachers}
+    results = align_with_models(Path(raw_dir), buffer, models,
+                                [Path(out) / "policies" / m[0] for m in models], cfg.align,
+                                cfg.eval_seed, cfg.eval_episodes,
+                                command="enquery preference-panel (see the card)",
+                                progress=False, judges=judges)
+    rows = [{"repeat": r, "best_epoch": res.best_epoch, "shipped_raw": res.shipped_raw,
+             "evidence": m[1].meta.get("evidence"), "evaluation": res.evaluation,
+             "win_rates": {k: v["rate"] for k, v in res.win_rates.items()},
+             "predicted_win": res.predicted_win}
+            for r, res, m in zip(repeats, results, models, strict=True)]
+    return {"teacher": teacher, "method": method, "wall_s": results[0].wall_s, "runs": rows}
+
+
+def _raw_task(raw_dir: str, cfg_dict: dict[str, Any]) -> dict[str, Any]:
+    from enquery.agents.policy_io import load_policy
+    from enquery.evaluate.runner import evaluate_policy
+
+    raw = load_policy(Path(raw_dir))
+    result, _ = evaluate_policy(raw.act, raw.env_config, cfg_dict["eval_seed"],
+                                cfg_dict["eval_episodes"])
+    return {"teacher": "RAW", "evaluation": result.to_dict()}
+
+
+def _dispatch(key: str, *args: Any) -> dict[str, Any]:
+    return _raw_task(*args) if key == "RAW" else _task(*args)
+
+
+def run_panel(out: Path, cfg: PanelConfig, raw_dir: Path, buffer: str, datasets_root: Path,
+              workers: int | None = None, ray_address: str | None = None,
+              progress: bool = True) -> dict[str, Any]:
+    from tqdm import tqdm
+
+    from enquery.align.relabel import resolve_buffer
+    from enquery.datasets.versions import open_version
+    from enquery.experiments.parallel import run_tasks
+    from enquery.experiments.preference_summary import render_markdown, summarise
+
+    queries = {m: datasets_root / QUERIES[m] for m in cfg.methods}
+    inputs = {m: open_version(q).path for m, q in queries.items()}
+    buffer_file = resolve_buffer(buffer)[0]
+    out = claim_run_folder(Path(out), "preference-panel")
+    runner = StageRunner(out, markers="cells")
+    cfg_dict = asdict(cfg)
+    stages: dict[str, tuple[Stage, str]] = {}
+    tasks: dict[Any, tuple[Any, ...]] = {}
+
+    def plan(name: str, settings: dict[str, Any], deps: tuple[Path, ...], args: tuple[Any, ...]) -> None:
+        stage = Stage(name, settings, (), lambda: {}, inputs=deps)
+        key = runner.key(stage)
+        stages[name] = (stage, key)
+        if runner.done(stage, key) is None:
+            tasks[name] = (name, *args)
+
+    plan("RAW", {"eval_seed": cfg.eval_seed, "eval_episodes": cfg.eval_episodes}, (raw_dir,),
+         (str(raw_dir), cfg_dict))
+    settings = {k: v for k, v in cfg_dict.items() if k not in ("runs_per_task", "repeats",
+                                                                "teachers", "control")}
+    for teacher in cfg.labelled():
+        for method in cfg.methods:
+            for start in range(0, cfg.repeats, cfg.runs_per_task):
+                repeats = list(range(start, min(start + cfg.runs_per_task, cfg.repeats)))
+                name = f"{teacher}_{method}_r{repeats[0]}-{repeats[-1]}"
+                plan(name, {**settings, "judges": list(cfg.teachers), "teacher": teacher,
+                            "method": method, "repeats": repeats},
+                     (raw_dir, buffer_file, inputs[method]),
+                     (teacher, method, repeats, str(queries[method]), str(raw_dir), buffer,
+                      cfg_dict, str(out)))
+    bar = tqdm(total=len(tasks), desc="panel tasks", disable=not progress)
+    for done, result in run_tasks(_dispatch, tasks, workers, ray_address):
+        stage, key = stages[str(done)]
+        runner.commit(stage, key, result)
+        bar.update(1)
+    bar.close()
+    cells = [r for stage, key in stages.values() if (r := runner.done(stage, key)) is not None]
+    summary = summarise(cells, cfg)
+    (out / "panel.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (out / "panel.md").write_text(render_markdown(summary) + "\n")
+    return summary

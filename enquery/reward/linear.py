@@ -1,0 +1,137 @@
+"""A linear Bradley-Terry reward over navigation features, its L2 strength chosen by
+leave-one-out cross-validation on the labels, and the labels' evidence of a preference.
+
+With R(s, a) = w . phi(s, a) a trajectory's return is w . Phi (Phi the summed features), so
+P[A > B] = sigmoid(w . (Phi_A - Phi_B)): L2-regularised logistic regression on the pairs'
+feature differences, solved exactly by Newton's method (convex, deterministic, no seed). All
+fits of a call (every L2 strength x every left-out pair x every label permutation) run as one
+batch of small Newton problems.
+
+**Evidence.** A person's labels are the only ground truth there is. The criterion is the
+leave-one-out (20-fold beyond 20 pairs) log-likelihood of the labels, maximised over the L2 grid; its p-value is the
+share of random permutations of the labels among the pairs that reach it (the whole selection
+repeated on each permutation). Labels that carry no preference give p ~ U(0, 1); the
+alignment uses the learned reward only when p is small (``AlignConfig.evidence_gate``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+L2_GRID = (0.03, 0.3, 3.0, 30.0)  # on feature differences scaled to unit RMS, per pair
+
+
+@dataclass(frozen=True)
+class Evidence:
+    """What the labels support: the chosen L2 strength, its leave-one-out figures and the
+    permutation p-value of the whole selection."""
+
+    alpha: float
+    pairs: int
+    cv_log_likelihood: float  # mean per pair, nats
+    cv_gain: float  # cv_log_likelihood - log(0.5): > 0 predicts held-out labels better than chance
+    cv_accuracy: float | None  # on strict (0/1) labels; None when there are none
+    p_value: float
+    permutations: int
+
+    def to_dict(self) -> dict[str, float | int | None]:
+        return asdict(self)
+
+
+def _sigmoid(z: np.ndarray) -> np.ndarray:
+    return np.asarray(0.5 * (1.0 + np.tanh(0.5 * z)))
+
+
+def fit_batch(D: np.ndarray, Y: np.ndarray, M: np.ndarray, alphas: np.ndarray,
+              iterations: int = 40) -> np.ndarray:
+    """Newton fits of B problems at once. D (n, K) differences, Y (B, n) labels, M (B, n) pair
+    weights (0 leaves a pair out), alphas (B,) L2 strengths; returns W (B, K) minimising
+    sum_i M_i [softplus(z_i) - Y_i z_i] + alpha/2 |w|^2, z = D w."""
+    B, K = Y.shape[0], D.shape[1]
+    W = np.zeros((B, K))
+    eye = np.eye(K)
+    for _ in range(iterations):
+        Z = W @ D.T
+        P = _sigmoid(Z)
+        grad = ((P - Y) * M) @ D + alphas[:, None] * W
+        H = np.einsum("bn,nk,nl->bkl", M * P * (1.0 - P), D, D) + alphas[:, None, None] * eye
+        step = np.linalg.solve(H, grad[..., None])[..., 0]
+        W -= step
+        if float(np.abs(step).max()) < 1e-10:
+            break
+    return W
+
+
+def _log_likelihood(z: np.ndarray, y: np.ndarray) -> np.ndarray:
+    # y log sigmoid(z) + (1 - y) log sigmoid(-z), stably.
+    return np.asarray(-(y * np.logaddexp(0.0, -z) + (1.0 - y) * np.logaddexp(0.0, z)))
+
+
+def cv_scores(D: np.ndarray, Y: np.ndarray, alphas: Sequence[float], folds: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Cross-validated predictions for every label vector in Y (P, n) and L2 strength, pair j
+    predicted by the fit without its fold ``folds[j]``: returns the held-out logits (P, A, n)
+    and the mean held-out log-likelihood (P, A)."""
+    P_, n = Y.shape
+    A = len(alphas)
+    F = int(folds.max()) + 1
+    # Batch index (p, a, f): label vector p, strength a, fold f left out.
+    Yb = np.repeat(Y, A * F, axis=0)
+    Mb = np.tile((folds[None, :] != np.arange(F)[:, None]).astype(np.float64), (P_ * A, 1))
+    ab = np.tile(np.repeat(np.asarray(alphas, dtype=np.float64), F), P_)
+    W = fit_batch(D, Yb, Mb, ab).reshape(P_, A, F, -1)
+    logits = np.einsum("pank,nk->pan", W[:, :, folds, :], D)
+    ll = _log_likelihood(logits, Y[:, None, :]).mean(axis=2)
+    return logits, ll
+
+
+def fold_ids(n: int, rng: np.random.Generator, max_folds: int = 20) -> np.ndarray:
+    """Leave-one-out up to ``max_folds`` pairs, else ``max_folds`` folds of a seeded shuffle."""
+    if n <= max_folds:
+        return np.arange(n)
+    return np.asarray(rng.permutation(n) % max_folds)
+
+
+def scale_of(D: np.ndarray) -> float:
+    rms = float(np.sqrt(np.mean(D ** 2))) if D.size else 0.0
+    return rms if rms > 1e-12 else 1.0
+
+
+def select_and_test(D: np.ndarray, y: np.ndarray, alphas: Sequence[float] = L2_GRID,
+                    permutations: int = 200, rng: np.random.Generator | None = None,
+                    chunk: int = 50) -> Evidence:
+    """Choose the L2 strength by leave-one-out log-likelihood and test the labels against
+    ``permutations`` random permutations of them (the selection repeated on each)."""
+    n = len(y)
+    if n < 3:  # too few pairs to hold one out and still learn
+        return Evidence(float(max(alphas)), n, float(np.log(0.5)), 0.0, None, 1.0, 0)
+    rng = rng or np.random.default_rng(0)
+    Ds = D / scale_of(D)
+    folds = fold_ids(n, rng)
+    # Many pairs are strong evidence by themselves; fewer permutations bound the work.
+    permutations = min(permutations, max(50, (200 * 15) // n)) if permutations else 0
+    logits, ll = cv_scores(Ds, y[None, :], alphas, folds)
+    best = int(np.flatnonzero(ll[0] >= ll[0].max() - 1e-12)[-1])  # ties: the stronger L2
+    strict = (y == 0.0) | (y == 1.0)
+    accuracy = (float(np.mean((logits[0, best, strict] > 0) == (y[strict] == 1.0)))
+                if strict.any() else None)
+    observed = float(ll[0].max())
+    null: list[np.ndarray] = []
+    for lo in range(0, permutations, chunk):
+        Yp = np.stack([rng.permutation(y) for _ in range(min(chunk, permutations - lo))])
+        null.append(cv_scores(Ds, Yp, alphas, folds)[1].max(axis=1))
+    reached = int(np.sum(np.concatenate(null) >= observed - 1e-12)) if null else 0
+    p = (1 + reached) / (1 + permutations)
+    return Evidence(float(alphas[best]), n, observed, observed - float(np.log(0.5)), accuracy,
+                    float(p), permutations)
+
+
+def fit_weights(D: np.ndarray, y: np.ndarray, alpha: float) -> np.ndarray:
+    """The weights on all pairs at L2 strength ``alpha`` (on the unit-RMS scaled differences),
+    returned for the unscaled differences."""
+    s = scale_of(D)
+    W = fit_batch(D / s, y[None, :], np.ones((1, len(y))), np.array([alpha]))
+    return np.asarray(W[0] / s)

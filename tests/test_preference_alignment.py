@@ -1,0 +1,93 @@
+"""Aligning to the preference a person has: the navigation-feature reward learns teachers on
+features other than the human's distance, its evidence test tells labels from coin flips, the
+teacher's verdict (win rate against RAW) is counted as documented, and a run with no safe epoch
+or no evidence ships RAW and says so."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from enquery import paths
+from enquery.evaluate.preference import predicted_win_probability, win_rate
+from enquery.queries.dataset import read_queries, slice_trajectory
+from enquery.reward.model import RewardModel
+from enquery.reward.train import RewardTrainConfig, train_reward_model
+from enquery.rollouts.trajectory import Trajectory
+from enquery.teachers.simulated import STATISTICS, make_teacher
+
+
+@pytest.fixture(scope="module")
+def enq_segments() -> list[tuple[Trajectory, Trajectory]]:
+    q = read_queries(paths.DATASETS / "enq_queries")
+    return [(q.segment(p.a), q.segment(p.b)) for p in q.pairs]
+
+
+def _draw(segments: list[tuple[Trajectory, Trajectory]], teacher: str, seed: int, n: int = 15
+          ) -> tuple[list[tuple[Trajectory, Trajectory, float]], list[Trajectory]]:
+    judge, rng = make_teacher(teacher), np.random.default_rng(seed)
+    idx = rng.permutation(len(segments))
+    train = [(a, b, judge(a, b, rng)) for a, b in (segments[i] for i in idx[:n])]
+    held_out = [t for i in idx[n:] for t in segments[i]]
+    return [p for p in train if p[2] is not None], held_out
+
+
+@pytest.mark.parametrize("teacher", ["shorter-path", "smoother-path", "personal-space"])
+def test_a_teacher_off_the_human_distance_is_learnt(enq_segments, teacher: str) -> None:
+    """15 labelled pairs, five draws: the learned return ranks held-out trajectories by the
+    teacher's own statistic (positive Spearman every time, clearly so on average)."""
+    rhos = []
+    for seed in range(5):
+        train, held_out = _draw(enq_segments, teacher, seed)
+        model, _ = train_reward_model(train, RewardTrainConfig(seed=seed, permutations=0))
+        predicted = [float(model.score(t).sum()) for t in held_out]
+        truth = [STATISTICS[teacher](t) for t in held_out]
+        rhos.append(stats.spearmanr(predicted, truth)[0])
+    assert min(rhos) > 0.0 and float(np.mean(rhos)) > 0.4, rhos
+
+
+@pytest.mark.slow
+def test_the_evidence_test_tells_a_preference_from_coin_flips(enq_segments) -> None:
+    """Oracle labels pass the default gate (p <= 0.2) in most draws, random labels rarely."""
+    gate = 0.2
+    oracle = [train_reward_model(_draw(enq_segments, "oracle", s)[0],
+                                 RewardTrainConfig(seed=s, permutations=100))[0]
+              .meta["evidence"]["p_value"] for s in range(6)]
+    coin = [train_reward_model(_draw(enq_segments, "random", s)[0],
+                               RewardTrainConfig(seed=s, permutations=100))[0]
+            .meta["evidence"]["p_value"] for s in range(6)]
+    assert sum(p <= gate for p in oracle) >= 4, oracle
+    assert sum(p <= gate for p in coin) <= 1, coin
+
+
+def test_a_feature_model_saves_and_scores_identically(tmp_path: Path, enq_segments) -> None:
+    train, held_out = _draw(enq_segments, "oracle", 0)
+    model, _ = train_reward_model(train, RewardTrainConfig(permutations=20, ensemble=2))
+    model.save(tmp_path / "rm", "card")
+    loaded = RewardModel.load(tmp_path / "rm")
+    assert np.array_equal(model.score(held_out[0]), loaded.score(held_out[0]))
+    assert loaded.meta["evidence"]["permutations"] == 20
+    assert loaded.uncertainty(held_out[0].observations[:-1], held_out[0].actions).max() > 0
+
+
+def test_win_rate_on_hand_made_pairs(enq_segments) -> None:
+    """Scene i against scene i; only scenes both finish count; equal is one half; the same
+    trajectory is equal whatever the judge says; a skip does not count."""
+    finished = [t for pair in enq_segments for t in pair if t.outcome == "success"][:4]
+    unfinished = slice_trajectory(finished[3], 0, 5)
+    shorter = make_teacher("shorter-path")
+    candidate = [finished[0], finished[1], finished[2], unfinished]
+    reference = [finished[1], finished[0], finished[2], finished[3]]
+    w = win_rate(shorter, candidate, reference)
+    assert finished[0].path_length != finished[1].path_length
+    # Scenes 0 and 1 are the same comparison mirrored: one win, one loss; scene 2 is equal.
+    assert (w.scenes, w.wins, w.losses, w.equal) == (3, 1, 1, 1)
+    assert w.rate == pytest.approx(0.5)
+    skip = win_rate(lambda a, b, rng: None, candidate, reference)
+    assert skip.skipped == 2 and skip.equal == 1 and skip.rate == 0.5
+    assert predicted_win_probability(lambda t: 0.0, candidate, reference) == 0.5
+    with pytest.raises(ValueError, match="same scenes"):
+        win_rate(shorter, candidate, reference[:2])
