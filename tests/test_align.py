@@ -118,16 +118,19 @@ def test_table_summary_marks_and_means(tmp_path: Path) -> None:
 def test_tiny_table_end_to_end_and_resume(tmp_path: Path) -> None:
     from enquery.experiments.alignment_table import TableConfig, published_labels, run_table
 
-    cfg = TableConfig(queries=(4,), repeats=2, runs_per_task=2, eval_episodes=4,
+    cfg = TableConfig(queries=(4,), repeats=2, runs_per_task=2, eval_episodes=4, controls=(4,),
                       align=AlignConfig(epochs=2, updates_per_epoch=10, val_episodes=3))
     args = (tmp_path, cfg, paths.RAW_POLICY, str(paths.DATASETS / "pi_raw_replay_buffer"),
             published_labels(paths.DATASETS))
     table = run_table(*args, workers=1, progress=False, figures=False)
-    assert [r["name"] for r in table["rows"]] == ["EnQ-4", "BL-4", "RAW"]
+    assert [r["name"] for r in table["rows"]] == ["EnQ-4", "BL-4", "EnQ-4 random labels",
+                                                  "BL-4 random labels", "RAW"]
     assert all(r["runs"] == (1 if r["name"] == "RAW" else 2) for r in table["rows"])
     assert (tmp_path / "policies" / "EnQ-4_r1" / "model.safetensors").is_file()
+    assert (tmp_path / "policies" / "EnQ-4-random_r1" / "model.safetensors").is_file()
     cells = sorted(p.name for p in (tmp_path / "cells").glob("*.json"))
-    assert cells == ["BL-4_r0-1.json", "EnQ-4_r0-1.json", "RAW.json"]
+    assert cells == ["BL-4-random_r0-1.json", "BL-4_r0-1.json", "EnQ-4-random_r0-1.json",
+                     "EnQ-4_r0-1.json", "RAW.json"]
     stamp = {p: p.stat().st_mtime_ns for p in (tmp_path / "cells").glob("*.json")}
     again = run_table(*args, workers=1, progress=False, figures=False)  # resumes: nothing to do
     assert again == table

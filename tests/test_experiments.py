@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import pytest
 
@@ -57,3 +58,24 @@ def test_tiny_active_experiment_resumes_and_aligns(tmp_path):
     names = [r["name"] for r in second["alignment"]["rows"]]
     assert names == ["enq-disagreement-4", "RAW"]
     assert "enq-disagreement-4" in (tmp_path / "active_queries.md").read_text()
+
+
+@pytest.mark.slow
+def test_tiny_preference_panel_judges_every_policy_and_resumes(tmp_path: Path) -> None:
+    from enquery.align.trainer import AlignConfig
+    from enquery.experiments.preference_panel import PanelConfig, run_panel
+
+    cfg = PanelConfig(teachers=("oracle", "shorter-path"), methods=("EnQ",), queries=6,
+                      repeats=2, runs_per_task=2, eval_episodes=4,
+                      align=AlignConfig(epochs=1, updates_per_epoch=10, val_episodes=3))
+    args = (tmp_path, cfg, paths.RAW_POLICY, str(paths.RAW_BUFFER_DATASET), paths.DATASETS)
+    summary = run_panel(*args, workers=1, progress=False)
+    rows = {(r["teacher"], r["method"]): r for r in summary["rows"]}
+    assert set(rows) == {("oracle", "EnQ"), ("shorter-path", "EnQ"), ("random", "EnQ")}
+    oracle = rows[("oracle", "EnQ")]
+    assert set(oracle["win_rates"]) == {"oracle", "shorter-path"} and oracle["runs"] == 2
+    assert oracle["control_win_rate"] == rows[("random", "EnQ")]["win_rates"]["oracle"]
+    assert "| random | EnQ |" in (tmp_path / "panel.md").read_text()
+    stamp = {p: p.stat().st_mtime_ns for p in (tmp_path / "cells").glob("*.json")}
+    assert run_panel(*args, workers=1, progress=False) == summary
+    assert all(p.stat().st_mtime_ns == t for p, t in stamp.items())

@@ -91,3 +91,56 @@ def test_win_rate_on_hand_made_pairs(enq_segments) -> None:
     assert predicted_win_probability(lambda t: 0.0, candidate, reference) == 0.5
     with pytest.raises(ValueError, match="same scenes"):
         win_rate(shorter, candidate, reference[:2])
+
+
+def _tiny_align(tmp_path: Path, model: RewardModel, cfg_changes: dict) -> tuple[object, Path]:
+    from enquery.align.trainer import AlignConfig
+    from enquery.jobs.align import align_with_models
+
+    cfg = AlignConfig(epochs=1, updates_per_epoch=5, val_episodes=3, **cfg_changes)
+    out = tmp_path / "aligned"
+    result = align_with_models(paths.RAW_POLICY, paths.RAW_BUFFER_DATASET,
+                               [("EnQ", model, "test")], [out], cfg, eval_episodes=3,
+                               progress=False, judges={"oracle": make_teacher("oracle")})[0]
+    return result, out
+
+
+def _same_weights(a: Path, b: Path) -> bool:
+    from safetensors.torch import load_file
+
+    wa, wb = load_file(a / "model.safetensors"), load_file(b / "model.safetensors")
+    return wa.keys() == wb.keys() and all(bool((wa[k] == wb[k]).all()) for k in wa)
+
+
+def test_no_safe_epoch_ships_raw_and_says_so(tmp_path: Path, enq_segments, monkeypatch,
+                                             capsys) -> None:
+    """RAW's validation SR made unreachable: no epoch is within the margin, so the job ships
+    RAW's weights, warns on the terminal, and the card and result say why."""
+    import dataclasses
+
+    import enquery.align.trainer as trainer
+
+    real = trainer.evaluate_policy
+
+    def unreachable(*args, **kwargs):
+        result, trajectories = real(*args, **kwargs)
+        return dataclasses.replace(result, success_rate=2.0), trajectories
+
+    monkeypatch.setattr(trainer, "evaluate_policy", unreachable)
+    model, _ = train_reward_model(_draw(enq_segments, "oracle", 0)[0],
+                                  RewardTrainConfig(permutations=0))
+    result, out = _tiny_align(tmp_path, model, {"evidence_gate": None})
+    assert result.best_epoch == 0 and "no epoch kept the validation SR" in result.shipped_raw
+    assert _same_weights(out, paths.RAW_POLICY)
+    assert "RAW shipped" in (out / "README.md").read_text()
+    assert "RAW's weights shipped" in capsys.readouterr().err
+    assert result.win_rates["oracle"]["rate"] == 0.5  # RAW against RAW: every scene equal
+
+
+def test_labels_without_evidence_ship_raw_without_aligning(tmp_path: Path, enq_segments) -> None:
+    model, _ = train_reward_model(_draw(enq_segments, "random", 3)[0],
+                                  RewardTrainConfig(permutations=50))
+    p = model.meta["evidence"]["p_value"]
+    result, out = _tiny_align(tmp_path, model, {"evidence_gate": min(0.2, p / 2)})
+    assert result.best_epoch == 0 and result.history == [] and "no preference" in result.shipped_raw
+    assert _same_weights(out, paths.RAW_POLICY)

@@ -43,8 +43,13 @@ class TableConfig:
     eval_seed: int = 2026
     eval_episodes: int = 100
     seed: int = 0
+    # N_Q values at which every method also gets a control row: the same pairs with coin-flip
+    # labels, which carry no preference (what the recipe does by itself).
+    controls: tuple[int, ...] = (15,)
 
     def __post_init__(self) -> None:
+        if not set(self.controls) <= set(self.queries):
+            raise InvalidInputError(f"controls {self.controls} must be among queries {self.queries}")
         if (not self.queries or min(self.queries) < 1 or self.repeats < 1
                 or self.runs_per_task < 1 or self.eval_episodes < 1 or self.seed < 0):
             raise InvalidInputError(f"queries, repeats, runs_per_task and eval_episodes must be "
@@ -55,6 +60,16 @@ def configurations(cfg: TableConfig) -> list[tuple[str, int]]:
     return [(m, n) for m in cfg.methods for n in cfg.queries]
 
 
+def row_name(method: str, n: int, control: bool = False) -> str:
+    return f"{method}-{n}" + (" random labels" if control else "")
+
+
+def coin_flips(pairs: list[Any], seed: int, method: str, repeat: int) -> list[Any]:
+    """The same pairs with labels from a fair coin (the control)."""
+    rng = np.random.default_rng([seed, repeat, 0xC01, sorted(METHODS).index(method)])
+    return [(a, b, float(rng.random() < 0.5)) for a, b, _ in pairs]
+
+
 def sample_pairs(pairs: list[Any], n: int, seed: int, method: str, repeat: int) -> list[Any]:
     if n > len(pairs):
         raise InvalidInputError(f"{method}: {n} queries asked, the label dataset holds {len(pairs)}")
@@ -63,7 +78,7 @@ def sample_pairs(pairs: list[Any], n: int, seed: int, method: str, repeat: int) 
 
 
 def _task(method: str, n_queries: int, repeats: list[int], labels: str, raw_dir: str,
-          buffer: str, cfg_dict: dict[str, Any], out: str) -> dict[str, Any]:
+          buffer: str, cfg_dict: dict[str, Any], out: str, control: bool = False) -> dict[str, Any]:
     """One process: train ``len(repeats)`` reward models, align that many runs together."""
     from enquery.datasets.versions import parse_ref
     from enquery.jobs.align import align_with_models
@@ -74,10 +89,12 @@ def _task(method: str, n_queries: int, repeats: list[int], labels: str, raw_dir:
     prefs = read_labels(*parse_ref(labels))
     pairs = prefs.pairs()
     label_ref = f"{paths.shown(prefs.version.root)}@{prefs.version.name}"
-    name = f"{method}-{n_queries}"
+    name = f"{method}-{n_queries}" + ("-random" if control else "")
     models = []
     for r in repeats:
         subset = sample_pairs(pairs, n_queries, cfg.seed, method, r)
+        if control:
+            subset = coin_flips(subset, cfg.seed, method, r)
         model = train_reward_model(subset, replace(cfg.reward, seed=cfg.seed * 1000 + r))[0]
         models.append((f"{name}_r{r}", model,
                        f"a reward model trained on {n_queries} pairs of {label_ref}, repeat {r}"))
@@ -87,10 +104,10 @@ def _task(method: str, n_queries: int, repeats: list[int], labels: str, raw_dir:
                                 command="enquery alignment-table (see the table card)",
                                 progress=False)
     rows = [{"repeat": r, "best_epoch": res.best_epoch, "history": res.history,
-             "evaluation": res.evaluation,
+             "evaluation": res.evaluation, "shipped_raw": res.shipped_raw,
              "episode_min_human_distance": res.episode_min_human_distance,
              "outcomes": res.outcomes} for r, res in zip(repeats, results, strict=True)]
-    return {"method": method, "queries": n_queries, "labels": label_ref,
+    return {"method": method, "queries": n_queries, "labels": label_ref, "control": control,
             "wall_s": results[0].wall_s, "runs": rows}
 
 
@@ -153,14 +170,19 @@ def run_table(out: Path, cfg: TableConfig, raw_dir: Path, buffer: str, labels: d
 
     plan("RAW", {"eval_seed": cfg.eval_seed, "eval_episodes": cfg.eval_episodes}, (raw_dir,),
          (str(raw_dir), cfg_dict))
-    for method, n in configurations(cfg):
+    settings = {k: v for k, v in cfg_dict.items()
+                if k not in ("runs_per_task", "repeats", "controls")}
+    cells = [(m, n, False) for m, n in configurations(cfg)]
+    cells += [(m, n, True) for m in cfg.methods for n in cfg.controls]
+    for method, n, control in cells:
         for start in range(0, cfg.repeats, cfg.runs_per_task):
             repeats = list(range(start, min(start + cfg.runs_per_task, cfg.repeats)))
-            name = f"{method}-{n}_r{repeats[0]}-{repeats[-1]}"
-            settings = {k: v for k, v in cfg_dict.items() if k not in ("runs_per_task", "repeats")}
-            plan(name, {**settings, "method": method, "n": n, "repeats": repeats},
+            name = f"{method}-{n}{'-random' if control else ''}_r{repeats[0]}-{repeats[-1]}"
+            plan(name, {**settings, "method": method, "n": n, "repeats": repeats,
+                        **({"control": True} if control else {})},
                  (raw_dir, buffer_file, *label_inputs[method]),
-                 (method, n, repeats, labels[method], str(raw_dir), buffer, cfg_dict, str(out)))
+                 (method, n, repeats, labels[method], str(raw_dir), buffer, cfg_dict, str(out),
+                  control))
     bar = tqdm(total=len(tasks), desc="table tasks", disable=not progress)
     for done, result in run_tasks(_dispatch, tasks, workers, ray_address):
         stage, key = stages[str(done)]
@@ -191,11 +213,13 @@ def summarise(cells: list[dict[str, Any]], cfg: TableConfig) -> dict[str, Any]:
     min(d_h) of EnQ-15 (all runs pooled) being higher than each other configuration's."""
     from scipy import stats
 
-    names = [f"{m}-{n}" for m, n in configurations(cfg)] + ["RAW"]
+    names = ([row_name(m, n) for m, n in configurations(cfg)]
+             + [row_name(m, n, True) for m in cfg.methods for n in cfg.controls] + ["RAW"])
     runs: dict[str, list[dict[str, Any]]] = {n: [] for n in names}
     for data in cells:
-        name = "RAW" if data["method"] == "RAW" else f"{data['method']}-{data['queries']}"
-        runs[name].extend(data["runs"])
+        name = ("RAW" if data["method"] == "RAW"
+                else row_name(data["method"], data["queries"], data.get("control", False)))
+        runs.setdefault(name, []).extend(data["runs"])
     reference = f"{cfg.methods[0]}-{min(cfg.queries)}"
     ref = np.concatenate([r["episode_min_human_distance"] for r in runs[reference]])
     rows = []
@@ -212,6 +236,7 @@ def summarise(cells: list[dict[str, Any]], cfg: TableConfig) -> dict[str, Any]:
             **{k: float(np.mean([r["evaluation"][k] for r in rs]))
                for k in ("success_rate", "collision_rate", "timeout_rate", "path_length")},
             "best_epochs": [r.get("best_epoch") for r in rs],
+            "shipped_raw": sum(1 for r in rs if r.get("shipped_raw")),
         }
         if name != reference:
             t = stats.ttest_ind(ref, dh, alternative="greater")

@@ -169,6 +169,7 @@ def table(run_dir: Path, raw_dir: Path, buffer: Path, labels: dict[str, str],
     from enquery.experiments.alignment_table import TableConfig, run_table
 
     table_cfg = TableConfig(queries=cfg.table.queries, repeats=cfg.table.repeats, seed=cfg.seed,
+                            controls=(min(cfg.table.queries),),
                             eval_seed=cfg.evaluation.seed, eval_episodes=cfg.evaluation.episodes,
                             align=cfg.align, reward=cfg.reward)
     result = run_table(run_dir / "table", table_cfg, raw_dir, str(buffer), labels)
