@@ -42,7 +42,7 @@ class PanelConfig:
     repeats: int = 10
     runs_per_task: int = 10
     align: AlignConfig = field(default_factory=lambda: AlignConfig(
-        epochs=3, updates_per_epoch=1_500, val_episodes=100))
+        epochs=3, updates_per_epoch=1_000, val_episodes=100))
     reward: RewardTrainConfig = field(default_factory=RewardTrainConfig)  # seed set per repeat
     eval_seed: int = 2026
     eval_episodes: int = 100

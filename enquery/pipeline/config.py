@@ -59,8 +59,10 @@ class PipelineConfig:
     bl: SegmentQueryConfig = field(default_factory=lambda: SegmentQueryConfig(queries=15))
     labels: LabelConfig = field(default_factory=LabelConfig)
     reward: RewardTrainConfig = field(default_factory=RewardTrainConfig)
+    # Three runs per method at 3 x 1,000 updates (the preference panel's budget) on two threads:
+    # the main job stays within a few minutes on two cores.
     align: AlignConfig = field(default_factory=lambda: AlignConfig(
-        epochs=4, updates_per_epoch=2_000, val_episodes=50))
+        epochs=3, updates_per_epoch=1_000, val_episodes=100, threads=2))
     evaluation: EvaluateConfig = field(default_factory=EvaluateConfig)
     streamplot: StreamPlotConfig = field(default_factory=StreamPlotConfig)
     record_episodes: int = 4

@@ -68,7 +68,9 @@ def write_report(run_dir: Path, cfg: PipelineConfig, names: list[str], summaries
             f"({judge}) | P[> RAW] (R_hat) |",
             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, r in ev["policies"].items():
-        win = next(iter(r.get("win_rates", {}).values()), {}).get("rate")
+        rates: dict[str, Any] = r.get("win_rates", {})
+        first: dict[str, Any] = next(iter(rates.values()), {})
+        win = first.get("rate")
         pred = r.get("predicted_win")
         rows.append(f"| {name} | {r['min_human_distance']:.2f} | {100 * r['success_rate']:.1f} | "
                     f"{100 * r['collision_rate']:.1f} | {100 * r['timeout_rate']:.1f} | "

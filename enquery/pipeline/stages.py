@@ -147,7 +147,8 @@ def align(run_dir: Path, raw_dir: Path, buffer: Path, names: list[str],
             if aligned else runs[0])
         with atomic_folder(run_dir / f"models/aligned_{n}") as tmp:
             shutil.copytree(outs[i * cfg.runs + k], tmp, dirs_exist_ok=True)
-        wins = [next(iter(r.win_rates.values()), {}).get("rate") for _, r in runs]
+        empty: dict[str, Any] = {}
+        wins = [next(iter(r.win_rates.values()), empty).get("rate") for _, r in runs]
         summary[n] = {
             "chosen_run": k, "best_epoch": chosen.best_epoch, "shipped_raw": chosen.shipped_raw,
             "success_rate": chosen.evaluation["success_rate"],

@@ -8,10 +8,11 @@ fits of a call (every L2 strength x every left-out pair x every label permutatio
 batch of small Newton problems.
 
 **Evidence.** A person's labels are the only ground truth there is. The criterion is the
-leave-one-out (20-fold beyond 20 pairs) log-likelihood of the labels, maximised over the L2 grid; its p-value is the
-share of random permutations of the labels among the pairs that reach it (the whole selection
-repeated on each permutation). Labels that carry no preference give p ~ U(0, 1); the
-alignment uses the learned reward only when p is small (``AlignConfig.evidence_gate``).
+leave-one-out (20-fold beyond 20 pairs) log-likelihood of the labels, maximised over the L2
+grid; its p-value is the share of random permutations of the labels among the pairs that reach
+it (the whole selection repeated on each permutation; ties count as reached, so the test is
+conservative). The alignment uses the learned reward only when p is small
+(``AlignConfig.evidence_gate``).
 """
 
 from __future__ import annotations
@@ -75,7 +76,7 @@ def cv_scores(D: np.ndarray, Y: np.ndarray, alphas: Sequence[float], folds: np.n
     """Cross-validated predictions for every label vector in Y (P, n) and L2 strength, pair j
     predicted by the fit without its fold ``folds[j]``: returns the held-out logits (P, A, n)
     and the mean held-out log-likelihood (P, A)."""
-    P_, n = Y.shape
+    P_ = Y.shape[0]
     A = len(alphas)
     F = int(folds.max()) + 1
     # Batch index (p, a, f): label vector p, strength a, fold f left out.

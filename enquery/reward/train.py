@@ -236,11 +236,12 @@ def _train_steps(net: RewardNet, train: list[LabelledPair], val: list[LabelledPa
 def _segment_sums(net: RewardNet, pairs: Sequence[LabelledPair]) -> tuple[np.ndarray, np.ndarray]:
     """Summed scaled features of every A and B segment, (n, K) each."""
     with torch.no_grad():
-        def sums(k: int) -> np.ndarray:
-            return np.stack([net.scaled_features(torch.as_tensor(np.array(p[k].observations[:-1])),
-                                                 torch.as_tensor(np.array(p[k].actions))).sum(dim=0).double().numpy()
-                             for p in pairs])
-        return sums(0), sums(1)
+        def total(t: Trajectory) -> np.ndarray:
+            phi = net.scaled_features(torch.as_tensor(np.array(t.observations[:-1])),
+                                      torch.as_tensor(np.array(t.actions)))
+            return np.asarray(phi.sum(dim=0).double().numpy())
+
+        return np.stack([total(a) for a, _, _ in pairs]), np.stack([total(b) for _, b, _ in pairs])
 
 
 def _train_linear(pairs: list[LabelledPair], cfg: RewardTrainConfig, net_cfg: RewardNetConfig,
