@@ -266,7 +266,10 @@ def test_stacked_evaluation_equals_one_member_at_a_time():
         nav = NavBatch(CFG, lidar="planar")
         alone, alone_t = evaluate_policy(member_policy(ens, i), CFG, 11, 4, batch=nav)
         nav.close()
-        assert result == alone
+        # Equal up to float rounding: a batch of 8 robots and one of 4 take different matrix
+        # kernels on some CPUs (AVX2), so sums may differ in the last bits.
+        for field, value in result.to_dict().items():
+            assert value == pytest.approx(alone.to_dict()[field], rel=1e-6, abs=1e-6), field
         for a, b in zip(trajectories, alone_t, strict=True):
             assert a.outcome == b.outcome and np.allclose(a.poses, b.poses, atol=1e-5)
 

@@ -48,8 +48,8 @@ class TableConfig:
     controls: tuple[int, ...] = (15,)
 
     def __post_init__(self) -> None:
-        if not set(self.controls) <= set(self.queries):
-            raise InvalidInputError(f"controls {self.controls} must be among queries {self.queries}")
+        if self.controls and min(self.controls) < 1:
+            raise InvalidInputError(f"controls must be N_Q values >= 1: {self.controls}")
         if (not self.queries or min(self.queries) < 1 or self.repeats < 1
                 or self.runs_per_task < 1 or self.eval_episodes < 1 or self.seed < 0):
             raise InvalidInputError(f"queries, repeats, runs_per_task and eval_episodes must be "
@@ -152,7 +152,8 @@ def run_table(out: Path, cfg: TableConfig, raw_dir: Path, buffer: str, labels: d
     unknown = sorted(set(cfg.methods) - set(METHODS))
     if unknown:
         raise InvalidInputError(f"table methods {unknown} unknown; choose from {sorted(METHODS)}")
-    label_inputs = {m: _label_inputs(labels[m], max(cfg.queries)) for m in cfg.methods}
+    label_inputs = {m: _label_inputs(labels[m], max((*cfg.queries, *cfg.controls)))
+                    for m in cfg.methods}
     buffer_file = resolve_buffer(buffer)[0]
     out = claim_run_folder(Path(out), "alignment-table")
     runner = StageRunner(out, markers="cells")
