@@ -144,3 +144,24 @@ def test_labels_without_evidence_ship_raw_without_aligning(tmp_path: Path, enq_s
     result, out = _tiny_align(tmp_path, model, {"evidence_gate": min(0.2, p / 2)})
     assert result.best_epoch == 0 and result.history == [] and "no preference" in result.shipped_raw
     assert _same_weights(out, paths.RAW_POLICY)
+
+
+def test_evaluate_command_judges_against_raw(tmp_path: Path) -> None:
+    import json
+
+    from typer.testing import CliRunner
+
+    from enquery.cli import app
+
+    out = tmp_path / "eval.json"
+    result = CliRunner().invoke(app, [
+        "evaluate", str(paths.RAW_POLICY), "--episodes", "3", "--lidar", "planar",
+        "--teacher", "oracle", "--reward-model", str(paths.CARDS / "reward_enq_oracle"),
+        "--json", str(out)])
+    assert result.exit_code == 0, result.output
+    report = json.loads(out.read_text())
+    # pi_raw against itself: every finished scene is equal, P = 1/2.
+    assert report["win_rates"]["oracle"]["rate"] == 0.5 and report["predicted_win"] == 0.5
+    bad = CliRunner().invoke(app, ["evaluate", str(paths.RAW_POLICY), "--episodes", "2",
+                                   "--teacher", "nobody"])
+    assert bad.exit_code == 2 and "unknown teacher 'nobody'" in bad.output

@@ -119,16 +119,24 @@ def evaluate(
                               help="Lidar backend: pybullet (the reference) or planar (faster)."),
     json_out: Path | None = typer.Option(None, "--json", help="Write the metrics here."),
     card: bool = typer.Option(False, help="Also write the results into the pi_raw model card."),
+    teacher: list[str] = typer.Option([], help="Judge against --against: this teacher's win "
+                                      "rate on the same scenes (repeatable)."),
+    reward_model: Path | None = typer.Option(None, help="Judge against --against: P[policy > "
+                                             "it] under this reward model."),
+    against: Path | None = typer.Option(None, help="The policy to judge against (default: the "
+                                        "shipped pi_raw)."),
 ) -> None:
     """Evaluate a deterministic policy (or every member of an ensemble, with its action
-    diversity) on the scenes of --seed."""
+    diversity) on the scenes of --seed; with --teacher or --reward-model, also its win rate
+    against pi_raw (or --against) on the same scenes."""
     from enquery.agents.ensemble.io import is_ensemble
     from enquery.fileio import atomic_write
     from enquery.jobs.evaluate import evaluate_checkpoint
 
     check_json_out(json_out)
 
-    report = evaluate_checkpoint(policy, EvaluateConfig(seed=seed, episodes=episodes, lidar=lidar))
+    report = evaluate_checkpoint(policy, EvaluateConfig(seed=seed, episodes=episodes, lidar=lidar),
+                                 tuple(teacher), reward_model, against)
     if card and not is_ensemble(policy):
         from enquery.agents.policy_io import load_policy
         from enquery.jobs.train_raw import rewrite_raw_card

@@ -62,7 +62,8 @@ class PanelConfig:
             raise InvalidInputError(f"eval_seed {self.eval_seed} is the validation seed")
 
     def labelled(self) -> tuple[str, ...]:
-        return (*self.teachers, CONTROL) if self.control else self.teachers
+        """The label sources, the control first (every teacher's gain is read against it)."""
+        return (CONTROL, *self.teachers) if self.control else self.teachers
 
 
 def label_pairs(queries_dir: Path, teacher: str, seed: int) -> list[Any]:

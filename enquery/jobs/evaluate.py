@@ -41,8 +41,13 @@ def _ensemble_buffer(config: dict[str, Any]) -> Path:
     return paths.RAW_REPLAY_BUFFER
 
 
-def evaluate_checkpoint(policy: Path, cfg: EvaluateConfig) -> dict[str, Any]:
-    """Metrics of a policy folder, or per member and mean (and diversity) of an ensemble."""
+def evaluate_checkpoint(policy: Path, cfg: EvaluateConfig, teachers: tuple[str, ...] = (),
+                        reward_model: Path | None = None,
+                        against: Path | None = None) -> dict[str, Any]:
+    """Metrics of a policy folder, or per member and mean (and diversity) of an ensemble. With
+    ``teachers`` or ``reward_model``, a policy is also judged against ``against`` (pi_raw by
+    default) on the same scenes: each teacher's win rate, and P[policy > against] under the
+    reward model (:mod:`enquery.evaluate.preference`)."""
     if is_ensemble(policy):
         members, config = load_ensemble(policy)
         results, mean = evaluate_members(members, cfg.seed, cfg.episodes, cfg.lidar)
@@ -54,9 +59,36 @@ def evaluate_checkpoint(policy: Path, cfg: EvaluateConfig) -> dict[str, Any]:
                 "members": [r.to_dict() for r in results]}
     loaded = load_policy(policy)
     nav = NavBatch(loaded.env_config, lidar=cfg.lidar)
+    verdict: dict[str, Any] = {}
     try:
-        result, _ = evaluate_policy(loaded.act, loaded.env_config, cfg.seed, cfg.episodes,
-                                    batch=nav)
+        result, trajectories = evaluate_policy(loaded.act, loaded.env_config, cfg.seed,
+                                               cfg.episodes, batch=nav)
+        if teachers or reward_model is not None:
+            verdict = _verdict(trajectories, cfg, nav, teachers, reward_model,
+                               against or paths.RAW_POLICY)
     finally:
         nav.close()
-    return {**result.to_dict(), "seed": cfg.seed, "lidar": cfg.lidar, "policy": paths.shown(policy)}
+    return {**result.to_dict(), "seed": cfg.seed, "lidar": cfg.lidar,
+            "policy": paths.shown(policy), **verdict}
+
+
+def _verdict(trajectories: list[Any], cfg: EvaluateConfig, nav: NavBatch,
+             teachers: tuple[str, ...], reward_model: Path | None, against: Path) -> dict[str, Any]:
+    import numpy as np
+
+    from enquery.evaluate.preference import predicted_win_probability, win_rate
+    from enquery.reward.model import RewardModel
+    from enquery.teachers.simulated import make_teacher
+
+    judges = {t: make_teacher(t) for t in teachers}  # unknown names fail before any rollout
+    model = RewardModel.load(reward_model) if reward_model is not None else None
+    other = load_policy(against)
+    reference = evaluate_policy(other.act, other.env_config, cfg.seed, cfg.episodes, batch=nav)[1]
+    out: dict[str, Any] = {"against": paths.shown(against), "win_rates": {
+        t: win_rate(j, trajectories, reference, np.random.default_rng([0x3A1, k])).to_dict()
+        for k, (t, j) in enumerate(sorted(judges.items()))}}
+    if model is not None:
+        out["reward_model"] = paths.shown(reward_model) if reward_model else None
+        out["predicted_win"] = predicted_win_probability(
+            lambda t: float(model.score(t).sum()), trajectories, reference)
+    return out
