@@ -98,13 +98,16 @@ def _task(method: str, n_queries: int, repeats: list[int], labels: str, raw_dir:
         model = train_reward_model(subset, replace(cfg.reward, seed=cfg.seed * 1000 + r))[0]
         models.append((f"{name}_r{r}", model,
                        f"a reward model trained on {n_queries} pairs of {label_ref}, repeat {r}"))
+    from enquery.teachers.simulated import make_teacher
+
     results = align_with_models(Path(raw_dir), buffer, models,
                                 [Path(out) / "policies" / m[0] for m in models], cfg.align,
                                 cfg.eval_seed, cfg.eval_episodes,
                                 command="enquery alignment-table (see the table card)",
-                                progress=False)
+                                progress=False, judges={"oracle": make_teacher("oracle")})
     rows = [{"repeat": r, "best_epoch": res.best_epoch, "history": res.history,
              "evaluation": res.evaluation, "shipped_raw": res.shipped_raw,
+             "win_rate": res.win_rates["oracle"]["rate"],
              "episode_min_human_distance": res.episode_min_human_distance,
              "outcomes": res.outcomes} for r, res in zip(repeats, results, strict=True)]
     return {"method": method, "queries": n_queries, "labels": label_ref, "control": control,
@@ -239,6 +242,9 @@ def summarise(cells: list[dict[str, Any]], cfg: TableConfig) -> dict[str, Any]:
             "best_epochs": [r.get("best_epoch") for r in rs],
             "shipped_raw": sum(1 for r in rs if r.get("shipped_raw")),
         }
+        wins = [r["win_rate"] for r in rs if r.get("win_rate") is not None]
+        if wins:  # the oracle's verdict against RAW on the same scenes
+            row["win_rate"] = float(np.mean(wins))
         if name != reference:
             t = stats.ttest_ind(ref, dh, alternative="greater")
             row["p_value"], row["significance"] = float(t.pvalue), _marks(float(t.pvalue))
@@ -247,11 +253,12 @@ def summarise(cells: list[dict[str, Any]], cfg: TableConfig) -> dict[str, Any]:
 
 
 def render_markdown(table: dict[str, Any]) -> str:
-    lines = ["| | min(d_h) [m] | SR [%] | CR [%] | TR [%] | p | runs |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+    lines = ["| | min(d_h) [m] | SR [%] | CR [%] | TR [%] | p | runs | oracle's win vs RAW |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in table["rows"]:
         p = f"{r['p_value']:.1e} {r['significance']}" if "p_value" in r else "-"
-        lines.append(markdown_row(r, p))
+        win = f"{r['win_rate']:.2f}" if "win_rate" in r else "-"
+        lines.append(markdown_row(r, p) + f" {win} |")
     return "\n".join(lines)
 
 
