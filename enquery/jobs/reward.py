@@ -19,6 +19,7 @@ from enquery.datasets.versions import parse_ref
 from enquery.errors import InvalidInputError
 from enquery.queries.dataset import read_labels
 from enquery.reward.diagnostics import diagnose
+from enquery.reward.features import FEATURE_NAMES
 from enquery.reward.model import REWARD_KIND, RewardModel
 from enquery.reward.train import RewardTrainConfig, evaluate, split, train_reward_model
 from enquery.rollouts.trajectory import Trajectory
@@ -99,11 +100,35 @@ def run_train_reward(preferences: str, out: Path, cfg: RewardTrainConfig | None 
     diagnostics = diagnose(model, obs, act, d_h, state_source, segments)
     model.meta.update(test_accuracy=accuracy, test_pairs=len(test),
                       diagnostics=diagnostics.to_dict())
+    evidence = model.meta.get("evidence")
+    sections: dict[str, str] = {}
+    if cfg.inputs == "features":
+        summary = ("Bradley-Terry reward model, linear over the navigation features "
+                   "(enquery.reward.features), its L2 strength chosen by leave-one-out "
+                   "cross-validation on the labels; output normalised to mean 0, std 1 over the "
+                   "training states.")
+        weights = model.nets[0].linear.weight.detach()[0] / model.nets[0].feature_scale
+        sections["Learnt weights"] = (
+            "Per-step reward per unit of each feature (member 0, before the output "
+            "normalisation):\n\n| feature | weight |\n| --- | --- |\n" + "\n".join(
+                f"| {name} | {w:+.4f} |" for name, w in zip(FEATURE_NAMES, weights.tolist(),
+                                                            strict=True)))
+    else:
+        summary = ("Bradley-Terry reward model with the critic's architecture (two-stream "
+                   "extractor, 400 x 300, one output), output normalised to mean 0, std 1 over "
+                   "the training states.")
+    if isinstance(evidence, dict):
+        acc = evidence.get("cv_accuracy")
+        sections["Evidence of a preference"] = (
+            f"Cross-validated on the {evidence['pairs']} training pairs: log-likelihood gain "
+            f"over chance {evidence['cv_gain']:+.3f} nats per pair, accuracy "
+            f"{'n/a' if acc is None else f'{acc:.2f}'}, L2 strength {evidence['alpha']:g}; "
+            f"permutation p-value **{evidence['p_value']:.3f}** over "
+            f"{evidence['permutations']} label permutations. The alignment uses this model "
+            "only when p is at most its `evidence_gate` (default 0.2); otherwise RAW ships.")
     card = render_card(ModelCard(
         title="EnQuery reward model R_hat(s, a)", library="enquery",
-        summary=("Bradley-Terry reward model with the critic's architecture (two-stream "
-                 "extractor, 400 x 300, one output), output normalised to mean 0, std 1 over the "
-                 "training states."),
+        summary=summary,
         tags=["reward-model", "bradley-terry"],
         datasets=[f"{paths.shown(path)}@{prefs.version.name}"],
         metrics={} if accuracy is None else {"test_accuracy": accuracy},
@@ -113,6 +138,7 @@ def run_train_reward(preferences: str, out: Path, cfg: RewardTrainConfig | None 
         hyperparameters={**asdict(cfg), "best_epoch": model.meta["best_epoch"],
                          "train_pairs": len(train)},
         sections={
+            **sections,
             "Diagnostics": ("What the model learnt, on states it was not trained on (see "
                             "`enquery.reward.diagnostics`): a large speed effect with a small "
                             "d_h correlation is the speed shortcut.\n\n" + diagnostics.markdown()),
