@@ -20,10 +20,8 @@ import numpy as np
 
 from enquery import paths
 from enquery.align.trainer import AlignConfig
-from enquery.checkpoints.folder import claim_run_folder
 from enquery.configuration import from_dict
 from enquery.errors import InvalidInputError
-from enquery.jobs.resume import Stage, StageRunner
 from enquery.reward.train import RewardTrainConfig
 
 METHODS = {"EnQ": "enq_labels_oracle", "BL": "bl_labels_oracle"}
@@ -147,10 +145,8 @@ def _label_inputs(spec: str, most: int) -> tuple[Path, ...]:
 def run_table(out: Path, cfg: TableConfig, raw_dir: Path, buffer: str, labels: dict[str, str],
               workers: int | None = None, ray_address: str | None = None,
               progress: bool = True, figures: bool = True) -> dict[str, Any]:
-    from tqdm import tqdm
-
     from enquery.align.relabel import resolve_buffer
-    from enquery.experiments.parallel import run_tasks
+    from enquery.experiments.cells import CellPlan
 
     unknown = sorted(set(cfg.methods) - set(METHODS))
     if unknown:
@@ -158,22 +154,11 @@ def run_table(out: Path, cfg: TableConfig, raw_dir: Path, buffer: str, labels: d
     label_inputs = {m: _label_inputs(labels[m], max((*cfg.queries, *cfg.controls)))
                     for m in cfg.methods}
     buffer_file = resolve_buffer(buffer)[0]
-    out = claim_run_folder(Path(out), "alignment-table")
-    runner = StageRunner(out, markers="cells")
+    plan = CellPlan(out, "alignment-table")
+    out = plan.out
     cfg_dict = asdict(cfg)
-    stages: dict[str, tuple[Stage, str]] = {}
-    tasks: dict[Any, tuple[Any, ...]] = {}
-
-    def plan(name: str, settings: dict[str, Any], inputs: tuple[Path, ...],
-             args: tuple[Any, ...]) -> None:
-        stage = Stage(name, settings, (), lambda: {}, inputs=inputs)
-        key = runner.key(stage)
-        stages[name] = (stage, key)
-        if runner.done(stage, key) is None:
-            tasks[name] = (name, *args)
-
-    plan("RAW", {"eval_seed": cfg.eval_seed, "eval_episodes": cfg.eval_episodes}, (raw_dir,),
-         (str(raw_dir), cfg_dict))
+    plan.add("RAW", {"eval_seed": cfg.eval_seed, "eval_episodes": cfg.eval_episodes}, (raw_dir,),
+             (str(raw_dir), cfg_dict))
     settings = {k: v for k, v in cfg_dict.items()
                 if k not in ("runs_per_task", "repeats", "controls")}
     cells = [(m, n, False) for m, n in configurations(cfg)]
@@ -182,19 +167,13 @@ def run_table(out: Path, cfg: TableConfig, raw_dir: Path, buffer: str, labels: d
         for start in range(0, cfg.repeats, cfg.runs_per_task):
             repeats = list(range(start, min(start + cfg.runs_per_task, cfg.repeats)))
             name = f"{method}-{n}{'-random' if control else ''}_r{repeats[0]}-{repeats[-1]}"
-            plan(name, {**settings, "method": method, "n": n, "repeats": repeats,
-                        **({"control": True} if control else {})},
-                 (raw_dir, buffer_file, *label_inputs[method]),
-                 (method, n, repeats, labels[method], str(raw_dir), buffer, cfg_dict, str(out),
-                  control))
-    bar = tqdm(total=len(tasks), desc="table tasks", disable=not progress)
-    for done, result in run_tasks(_dispatch, tasks, workers, ray_address):
-        stage, key = stages[str(done)]
-        runner.commit(stage, key, result)
-        bar.update(1)
-    bar.close()
-    results = {name: runner.done(stage, key) for name, (stage, key) in stages.items()}
-    table = summarise([r for r in results.values() if r is not None], cfg)
+            plan.add(name, {**settings, "method": method, "n": n, "repeats": repeats,
+                            **({"control": True} if control else {})},
+                     (raw_dir, buffer_file, *label_inputs[method]),
+                     (method, n, repeats, labels[method], str(raw_dir), buffer, cfg_dict,
+                      str(out), control))
+    finished = plan.run(_dispatch, workers, ray_address, progress, desc="table tasks")
+    table = summarise(finished, cfg)
     (out / "table.json").write_text(json.dumps(table, indent=2) + "\n")
     (out / "table.md").write_text(render_markdown(table) + "\n")
     if figures:

@@ -20,10 +20,8 @@ from typing import Any
 import numpy as np
 
 from enquery.align.trainer import AlignConfig
-from enquery.checkpoints.folder import claim_run_folder
 from enquery.configuration import from_dict
 from enquery.errors import InvalidInputError
-from enquery.jobs.resume import Stage, StageRunner
 from enquery.reward.train import RewardTrainConfig
 
 PANEL = ("oracle", "shorter-path", "smoother-path", "pass-left", "pass-right", "personal-space",
@@ -132,50 +130,32 @@ def _dispatch(key: str, *args: Any) -> dict[str, Any]:
 def run_panel(out: Path, cfg: PanelConfig, raw_dir: Path, buffer: str, datasets_root: Path,
               workers: int | None = None, ray_address: str | None = None,
               progress: bool = True) -> dict[str, Any]:
-    from tqdm import tqdm
-
     from enquery.align.relabel import resolve_buffer
     from enquery.datasets.versions import open_version
-    from enquery.experiments.parallel import run_tasks
+    from enquery.experiments.cells import CellPlan
     from enquery.experiments.preference_summary import render_markdown, summarise
 
     queries = {m: datasets_root / QUERIES[m] for m in cfg.methods}
     inputs = {m: open_version(q).path for m, q in queries.items()}
     buffer_file = resolve_buffer(buffer)[0]
-    out = claim_run_folder(Path(out), "preference-panel")
-    runner = StageRunner(out, markers="cells")
+    plan = CellPlan(out, "preference-panel")
     cfg_dict = asdict(cfg)
-    stages: dict[str, tuple[Stage, str]] = {}
-    tasks: dict[Any, tuple[Any, ...]] = {}
-
-    def plan(name: str, settings: dict[str, Any], deps: tuple[Path, ...], args: tuple[Any, ...]) -> None:
-        stage = Stage(name, settings, (), lambda: {}, inputs=deps)
-        key = runner.key(stage)
-        stages[name] = (stage, key)
-        if runner.done(stage, key) is None:
-            tasks[name] = (name, *args)
-
-    plan("RAW", {"eval_seed": cfg.eval_seed, "eval_episodes": cfg.eval_episodes}, (raw_dir,),
-         (str(raw_dir), cfg_dict))
+    plan.add("RAW", {"eval_seed": cfg.eval_seed, "eval_episodes": cfg.eval_episodes}, (raw_dir,),
+             (str(raw_dir), cfg_dict))
     settings = {k: v for k, v in cfg_dict.items() if k not in ("runs_per_task", "repeats",
                                                                 "teachers", "control")}
     for teacher in cfg.labelled():
         for method in cfg.methods:
             for start in range(0, cfg.repeats, cfg.runs_per_task):
                 repeats = list(range(start, min(start + cfg.runs_per_task, cfg.repeats)))
-                name = f"{teacher}_{method}_r{repeats[0]}-{repeats[-1]}"
-                plan(name, {**settings, "judges": list(cfg.teachers), "teacher": teacher,
-                            "method": method, "repeats": repeats},
-                     (raw_dir, buffer_file, inputs[method]),
-                     (teacher, method, repeats, str(queries[method]), str(raw_dir), buffer,
-                      cfg_dict, str(out)))
-    bar = tqdm(total=len(tasks), desc="panel tasks", disable=not progress)
-    for done, result in run_tasks(_dispatch, tasks, workers, ray_address):
-        stage, key = stages[str(done)]
-        runner.commit(stage, key, result)
-        bar.update(1)
-    bar.close()
-    cells = [r for stage, key in stages.values() if (r := runner.done(stage, key)) is not None]
+                plan.add(f"{teacher}_{method}_r{repeats[0]}-{repeats[-1]}",
+                         {**settings, "judges": list(cfg.teachers), "teacher": teacher,
+                          "method": method, "repeats": repeats},
+                         (raw_dir, buffer_file, inputs[method]),
+                         (teacher, method, repeats, str(queries[method]), str(raw_dir), buffer,
+                          cfg_dict, str(plan.out)))
+    cells = plan.run(_dispatch, workers, ray_address, progress, desc="panel tasks")
+    out = plan.out
     summary = summarise(cells, cfg)
     (out / "panel.json").write_text(json.dumps(summary, indent=2) + "\n")
     (out / "panel.md").write_text(render_markdown(summary) + "\n")

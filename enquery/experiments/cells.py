@@ -1,0 +1,52 @@
+"""Content-keyed experiment cells: plan each cell, run the missing ones over a process pool
+or Ray, read back every finished one.
+
+A cell is a resumable stage (:mod:`enquery.jobs.resume`) whose key covers its settings and the
+content of the files it reads, so a killed experiment restarted with the same inputs runs only
+what is missing, and a changed input reruns exactly the cells it touches. Table II and the
+preference panel plan their cells through this one class.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from enquery.checkpoints.folder import claim_run_folder
+from enquery.jobs.resume import Stage, StageRunner
+
+
+class CellPlan:
+    def __init__(self, out: Path, kind: str) -> None:
+        self.out = claim_run_folder(Path(out), kind)
+        self.runner = StageRunner(self.out, markers="cells")
+        self.stages: dict[str, tuple[Stage, str]] = {}
+        self.tasks: dict[Any, tuple[Any, ...]] = {}
+
+    def add(self, name: str, settings: dict[str, Any], inputs: tuple[Path, ...],
+            args: tuple[Any, ...]) -> None:
+        """Plan cell ``name``: ``fn(name, *args)`` unless a record with its key is on disk."""
+        stage = Stage(name, settings, (), lambda: {}, inputs=inputs)
+        key = self.runner.key(stage)
+        self.stages[name] = (stage, key)
+        if self.runner.done(stage, key) is None:
+            self.tasks[name] = (name, *args)
+
+    def run(self, fn: Callable[..., dict[str, Any]], workers: int | None = None,
+            ray_address: str | None = None, progress: bool = True,
+            desc: str = "tasks") -> list[dict[str, Any]]:
+        """Run the missing cells (each recorded as it finishes); every finished cell's result,
+        in plan order."""
+        from tqdm import tqdm
+
+        from enquery.experiments.parallel import run_tasks
+
+        bar = tqdm(total=len(self.tasks), desc=desc, disable=not progress)
+        for done, result in run_tasks(fn, self.tasks, workers, ray_address):
+            stage, key = self.stages[str(done)]
+            self.runner.commit(stage, key, result)
+            bar.update(1)
+        bar.close()
+        return [r for stage, key in self.stages.values()
+                if (r := self.runner.done(stage, key)) is not None]
