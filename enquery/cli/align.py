@@ -118,6 +118,8 @@ def preference_panel(
     workers: int = typer.Option(0, help="Processes (0 = one per core)."),
     ray: str = typer.Option(None, help="Ray cluster address (needs the 'ray' extra)."),
     show_config: bool = typer.Option(False, help="Print the resolved config and exit."),
+    summary_only: bool = typer.Option(False, help="Summarise the cells finished so far; run "
+                                      "none."),
 ) -> None:
     """EnQ and BL aligned to every teacher of a panel and to random labels (the control), each
     judged by every teacher against RAW (resumable).
@@ -135,5 +137,5 @@ def preference_panel(
         typer.echo(to_json(cfg), nl=False)
         return
     summary = run_panel(out, cfg, paths.RAW_POLICY, str(paths.RAW_BUFFER_DATASET), paths.DATASETS,
-                        workers=workers or None, ray_address=ray)
+                        workers=workers or None, ray_address=ray, summary_only=summary_only)
     typer.echo(render_markdown(summary))

@@ -48,5 +48,9 @@ class CellPlan:
             self.runner.commit(stage, key, result)
             bar.update(1)
         bar.close()
+        return self.finished()
+
+    def finished(self) -> list[dict[str, Any]]:
+        """Every finished cell's result, in plan order (the missing ones left out)."""
         return [r for stage, key in self.stages.values()
                 if (r := self.runner.done(stage, key)) is not None]

@@ -129,7 +129,9 @@ def _dispatch(key: str, *args: Any) -> dict[str, Any]:
 
 def run_panel(out: Path, cfg: PanelConfig, raw_dir: Path, buffer: str, datasets_root: Path,
               workers: int | None = None, ray_address: str | None = None,
-              progress: bool = True) -> dict[str, Any]:
+              progress: bool = True, summary_only: bool = False) -> dict[str, Any]:
+    """Run the panel's missing cells and write panel.json / panel.md; ``summary_only``
+    summarises the cells finished so far without running any."""
     from enquery.align.relabel import resolve_buffer
     from enquery.datasets.versions import open_version
     from enquery.experiments.cells import CellPlan
@@ -154,7 +156,8 @@ def run_panel(out: Path, cfg: PanelConfig, raw_dir: Path, buffer: str, datasets_
                          (raw_dir, buffer_file, inputs[method]),
                          (teacher, method, repeats, str(queries[method]), str(raw_dir), buffer,
                           cfg_dict, str(plan.out)))
-    cells = plan.run(_dispatch, workers, ray_address, progress, desc="panel tasks")
+    cells = (plan.finished() if summary_only
+             else plan.run(_dispatch, workers, ray_address, progress, desc="panel tasks"))
     out = plan.out
     summary = summarise(cells, cfg)
     (out / "panel.json").write_text(json.dumps(summary, indent=2) + "\n")

@@ -38,6 +38,7 @@ def _row(runs: list[dict[str, Any]], judges: tuple[str, ...]) -> dict[str, Any]:
 
 
 def summarise(cells: list[dict[str, Any]], cfg: PanelConfig) -> dict[str, Any]:
+    """Rows of the finished cells (a teacher or the control may be missing)."""
     raw = next(c["evaluation"] for c in cells if c["teacher"] == "RAW")
     runs: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for c in cells:
