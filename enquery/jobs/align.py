@@ -98,15 +98,15 @@ def save_aligned(raw: LoadedPolicy, run: AlignedRun, out: Path, meta: dict[str, 
                        aligned_card(meta, evaluation, command), meta=meta, extra_files=extra)
 
 
-def verdicts(judges: Mapping[str, Judge], model: RewardModel, trajectories: list[Trajectory],
-             raw_trajectories: list[Trajectory]) -> dict[str, Any]:
+def verdicts(judges: Mapping[str, Judge], model: RewardModel | None,
+             trajectories: list[Trajectory], raw_trajectories: list[Trajectory]) -> dict[str, Any]:
     """Win rates against RAW (same scenes) under each judge and P[aligned > RAW] under
-    ``model``; every judge draws from its own seeded generator (stochastic teachers)."""
+    ``model`` (None without one); every judge draws from its own seeded generator."""
     rates = {name: win_rate(judge, trajectories, raw_trajectories,
                             np.random.default_rng([0x3A1, k])).to_dict()
              for k, (name, judge) in enumerate(sorted(judges.items()))}
-    predicted = predicted_win_probability(lambda t: float(model.score(t).sum()), trajectories,
-                                          raw_trajectories)
+    predicted = (None if model is None else predicted_win_probability(
+        lambda t: float(model.score(t).sum()), trajectories, raw_trajectories))
     return {"win_rates": rates, "predicted_win": predicted}
 
 

@@ -74,9 +74,7 @@ def evaluate_checkpoint(policy: Path, cfg: EvaluateConfig, teachers: tuple[str, 
 
 def _verdict(trajectories: list[Any], cfg: EvaluateConfig, nav: NavBatch,
              teachers: tuple[str, ...], reward_model: Path | None, against: Path) -> dict[str, Any]:
-    import numpy as np
-
-    from enquery.evaluate.preference import predicted_win_probability, win_rate
+    from enquery.jobs.align import verdicts
     from enquery.reward.model import RewardModel
     from enquery.teachers.simulated import make_teacher
 
@@ -84,11 +82,7 @@ def _verdict(trajectories: list[Any], cfg: EvaluateConfig, nav: NavBatch,
     model = RewardModel.load(reward_model) if reward_model is not None else None
     other = load_policy(against)
     reference = evaluate_policy(other.act, other.env_config, cfg.seed, cfg.episodes, batch=nav)[1]
-    out: dict[str, Any] = {"against": paths.shown(against), "win_rates": {
-        t: win_rate(j, trajectories, reference, np.random.default_rng([0x3A1, k])).to_dict()
-        for k, (t, j) in enumerate(sorted(judges.items()))}}
-    if model is not None:
-        out["reward_model"] = paths.shown(reward_model) if reward_model else None
-        out["predicted_win"] = predicted_win_probability(
-            lambda t: float(model.score(t).sum()), trajectories, reference)
-    return out
+    out = verdicts(judges, model, trajectories, reference)
+    return {"against": paths.shown(against),
+            **({"reward_model": paths.shown(reward_model)} if reward_model is not None else {}),
+            **out}
