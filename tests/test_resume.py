@@ -1,14 +1,17 @@
-"""Honest resume: resuming a run folder after any settings change equals a fresh run with those
-settings; a damaged output is redone; a copied run folder resumes without redoing anything."""
+"""Honest resume: a settings change into a run folder is refused, and with ``overwrite`` equals a
+fresh run with those settings; a damaged output is redone; a copied run folder resumes without redoing anything."""
 
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 
 import pytest
 
+from enquery.checkpoints.folder import CheckpointError
+from enquery.hashing import tree_hash
 from enquery.jobs.resume import Stage, StageRunner
 from enquery.pipeline.config import resolve
 from enquery.pipeline.run import run_pipeline
@@ -55,7 +58,11 @@ def test_resume_after_a_settings_change_equals_a_fresh_run(
     resumed = tmp_path / "resumed"
     shutil.copytree(base, resumed)
     cfg = resolve("tiny", overrides={field: value})
-    result = run_pipeline(resumed, cfg, progress=False)
+    before = tree_hash(resumed)
+    with pytest.raises(CheckpointError, match=f"other settings .*{re.escape(field)}"):
+        run_pipeline(resumed, cfg, progress=False)  # a changed command replaces nothing...
+    assert tree_hash(resumed) == before
+    result = run_pipeline(resumed, cfg, progress=False, overwrite=True)  # ...unless asked to
     assert result["ran"][0] == first  # everything above the changed stage is kept
     assert "report" in result["ran"]
     fresh = tmp_path / "fresh"

@@ -17,6 +17,7 @@ import numpy as np
 
 from enquery.active.selection import SELECTIONS, acquisition, preference_probabilities, top_k
 from enquery.errors import InvalidInputError
+from enquery.limits import check_limits
 from enquery.queries.dataset import slice_trajectory
 from enquery.queries.types import QueryPair
 from enquery.reward.model import RewardModel
@@ -39,6 +40,7 @@ class ActiveConfig:
     reward: RewardTrainConfig = field(default_factory=RewardTrainConfig)  # the nets' recipe
 
     def __post_init__(self) -> None:
+        check_limits(self)
         if self.select not in SELECTIONS:
             raise InvalidInputError(f"select must be one of {list(SELECTIONS)}, got {self.select!r}")
         if self.queries < 1 or not 1 <= self.rounds <= self.queries or self.seed < 0:

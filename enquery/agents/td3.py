@@ -13,6 +13,7 @@ from stable_baselines3.common.noise import NormalActionNoise
 
 from enquery.agents.networks import TwoStreamExtractor
 from enquery.errors import InvalidInputError
+from enquery.limits import check_limits
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,13 @@ class TD3Config:
     # saturates the tanh in an action corner within a few hundred updates, where its gradient
     # vanishes. A small actor rate (1e-5) learns a trivial scene in 600 steps (tested).
     actor_learning_rate: float | None = None
+
+    def __post_init__(self) -> None:
+        check_limits(self)
+        sizes = (self.buffer_size, self.batch_size, self.policy_delay, self.train_freq,
+                 self.stream_width, self.stream_layers, *self.net_arch)
+        if min(sizes) < 1 or self.learning_starts < 0:
+            raise InvalidInputError(f"TD3 sizes and widths must be >= 1: {self}")
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)

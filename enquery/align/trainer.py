@@ -26,6 +26,7 @@ from enquery.align.relabel import RelabelledBuffer
 from enquery.envs.batch import LIDAR_BACKENDS, NavBatch
 from enquery.errors import InvalidInputError
 from enquery.evaluate.runner import evaluate_policy, evaluate_stacked
+from enquery.limits import check_limits
 
 EPOCH_RULES = ("success", "reward")
 
@@ -93,6 +94,7 @@ class AlignConfig:
     optimizer: str = "fused-adam"
 
     def __post_init__(self) -> None:
+        check_limits(self)
         if not 0.0 <= self.lam <= 1.0:
             raise InvalidInputError(f"lambda must lie in [0, 1], got {self.lam}")
         if self.epochs < 1 or self.updates_per_epoch < 1 or self.val_episodes < 1:

@@ -17,7 +17,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from enquery.errors import InvalidInputError
-from enquery.fileio import unwritable
+from enquery.fileio import atomic_write, unwritable
 
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
@@ -59,6 +59,42 @@ def folder_kind(folder: Path) -> str | None:
     return "training-state" if (folder / STATE_FILE).is_file() else None
 
 
+WRITTEN_FILE = ".enquery-files.json"  # every file atomic_folder placed: what --overwrite may replace
+_STANDARD_FILES = frozenset({CONFIG_FILE, WEIGHTS_FILE, CARD_FILE, WRITTEN_FILE})
+
+
+def _files(folder: Path) -> set[str]:
+    return {p.relative_to(folder).as_posix() for p in folder.rglob("*")
+            if p.is_file() or p.is_symlink()}
+
+
+def foreign_files(folder: Path, also_ours: set[str] | frozenset[str] = frozenset()) -> list[str]:
+    """Files in an artefact folder that enquery did not write there (a user's notes, a figure
+    dropped in), which ``--overwrite`` must not delete. What enquery wrote is listed in
+    ``.enquery-files.json``; for folders written before that list existed, the standard files
+    and ``also_ours`` (what the new artefact writes) count as enquery's."""
+    folder = Path(folder)
+    try:
+        listed = json.loads((folder / WRITTEN_FILE).read_text())
+        ours = set(listed) if isinstance(listed, list) else set()
+    except (OSError, ValueError):
+        ours = set()
+    ours |= _STANDARD_FILES | set(also_ours)
+    members = {n.split("/", 1)[0] for n in ours if "/" in n}  # an ensemble's member folders
+    found = _files(folder) if folder.is_dir() else set()
+    return sorted(n for n in found if n not in ours and n.split("/", 1)[0] not in members
+                  and not n.startswith("."))
+
+
+def _refuse_user_files(folder: Path, also_ours: set[str] | frozenset[str] = frozenset()) -> None:
+    extra = foreign_files(folder, also_ours)
+    if extra:
+        shown = ", ".join(extra[:3]) + (f" and {len(extra) - 3} more" if len(extra) > 3 else "")
+        raise CheckpointError(f"{folder}: also holds {shown}, which enquery did not write; "
+                              "--overwrite replaces only enquery's files: move them or choose "
+                              "another folder")
+
+
 def _is_empty_dir(folder: Path) -> bool:
     return folder.is_dir() and not any(folder.iterdir())
 
@@ -85,16 +121,52 @@ def _refuse_foreign(folder: Path, kind: str, what_for: str) -> bool:
 def check_target(target: Path, kind: str, overwrite: bool = False) -> None:
     """Refuse to write an artefact of ``kind`` to ``target`` unless that replaces nothing but an
     artefact of the same kind, and only with ``overwrite``. Call before the work starts."""
-    if _refuse_foreign(Path(target), kind, f"a {kind!r}") and not overwrite:
-        raise CheckpointError(f"{target}: already holds a {kind!r}; pass --overwrite to replace it")
+    if _refuse_foreign(Path(target), kind, f"a {kind!r}"):
+        if not overwrite:
+            raise CheckpointError(f"{target}: already holds a {kind!r}; pass --overwrite to "
+                                  "replace it")
+        _refuse_user_files(Path(target))
 
 
-def claim_run_folder(folder: Path, kind: str) -> Path:
-    """Create (or reopen) a run folder of ``kind``: a folder holding anything else is refused."""
+def _changes(old: Any, new: Any, prefix: str = "") -> list[str]:
+    """Dotted names of the settings that differ, with their old and new values."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        out: list[str] = []
+        for k in sorted(set(old) | set(new), key=str):
+            out += _changes(old.get(k), new.get(k), f"{prefix}{k}.")
+        return out
+    return [] if old == new else [f"{prefix.rstrip('.')} {old!r} -> {new!r}"]
+
+
+def claim_run_folder(folder: Path, kind: str, settings: dict[str, Any] | None = None,
+                     overwrite: bool = False) -> Path:
+    """Create (or reopen) a run folder of ``kind``: a folder holding anything else is refused.
+
+    ``settings`` (JSON-able) are recorded in the run marker. Reopening a run folder with other
+    settings is refused unless ``overwrite`` (then the run's results are replaced stage by
+    stage): running the same command again resumes, a changed command never silently
+    replaces what a finished run wrote."""
     folder = Path(folder)
-    if not _refuse_foreign(folder, kind, f"a {kind!r} run folder"):
-        folder.mkdir(parents=True, exist_ok=True)
-        (folder / RUN_MARKER).write_text(json.dumps({"kind": kind}) + "\n")
+    record: dict[str, Any] = {"kind": kind}
+    if _refuse_foreign(folder, kind, f"a {kind!r} run folder"):
+        try:
+            record = json.loads((folder / RUN_MARKER).read_text())
+        except (OSError, ValueError):
+            record = {"kind": kind}
+        old = record.get("settings")
+        if settings is not None and old is not None and not overwrite:
+            changed = _changes(old, json.loads(json.dumps(settings, default=str)))
+            if changed:
+                more = f" and {len(changed) - 3} more" if len(changed) > 3 else ""
+                raise CheckpointError(
+                    f"{folder}: holds a {kind!r} run with other settings ({'; '.join(changed[:3])}"
+                    f"{more}); pass --overwrite to rerun it with these (its results are "
+                    "replaced), or choose another folder")
+    folder.mkdir(parents=True, exist_ok=True)
+    if settings is not None:
+        record["settings"] = json.loads(json.dumps(settings, default=str))
+    if settings is not None or not (folder / RUN_MARKER).exists():
+        atomic_write(folder / RUN_MARKER, json.dumps(record, indent=1, sort_keys=True) + "\n")
     return folder
 
 
@@ -105,7 +177,8 @@ def atomic_folder(target: Path, kind: str | None = None) -> Iterator[Path]:
     A crash or Ctrl-C inside the block leaves ``target`` as it was (the old checkpoint, or
     nothing) and removes the temporary folder. An existing ``target`` is replaced only when it
     is empty or an artefact of ``kind`` (whatever ``kind`` the new folder declares, when None):
-    a user's folder is never deleted.
+    a user's folder is never deleted, nor a folder of the same kind holding a user's file
+    (``foreign_files``). The files placed are listed in ``.enquery-files.json``.
     """
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -117,6 +190,8 @@ def atomic_folder(target: Path, kind: str | None = None) -> Iterator[Path]:
             if not target.is_dir() or folder_kind(target) != expected:
                 raise CheckpointError(f"{target}: holds files enquery did not write (or another "
                                       f"kind of artefact than {expected!r}); not replaced")
+            _refuse_user_files(target, _files(tmp))
+        (tmp / WRITTEN_FILE).write_text(json.dumps(sorted(_files(tmp) | {WRITTEN_FILE})) + "\n")
         tmp.chmod(0o755)  # mkdtemp makes it private; a published checkpoint is readable
         _fsync_tree(tmp)
         if target.exists():

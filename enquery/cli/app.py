@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
+import errno
+import functools
+import inspect
 import os
 import shlex
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -17,15 +21,97 @@ DEBUG_ENV = "ENQUERY_DEBUG"
 MAX_EPISODES = 100_000  # = enquery.envs.scene.MAX_SCENES, stated here for the help text
 
 
+# What the machine says no to (a full disk, a read-only or forbidden place, a port in use):
+# the user's to fix, not a bug in enquery.
+_ENVIRONMENT_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM,
+                       errno.EADDRINUSE, errno.EFBIG, errno.EMFILE, errno.ENAMETOOLONG}
+
+
 def _user_message(exc: BaseException) -> str | None:
     """The one-line message of an error the user caused, or None for a bug."""
     from enquery.errors import EnqueryError
 
     if isinstance(exc, EnqueryError):
         return str(exc)
-    if isinstance(exc, OSError) and exc.filename is not None:  # the file system said no
-        return f"{exc.filename}: {exc.strerror or exc}"
+    if isinstance(exc, OSError) and (exc.filename is not None or exc.errno in _ENVIRONMENT_ERRNOS):
+        where = exc.filename if exc.filename is not None else "writing"
+        return f"{where}: {exc.strerror or exc}"
+    if isinstance(exc, MemoryError):
+        return "out of memory (a size too large for this machine?)"
     return None
+
+
+def _created_top(path: Path) -> Path | None:
+    """The highest folder (or the file) a command would create to make ``path``: None when
+    ``path`` exists already."""
+    path = Path(path).absolute()
+    if path.exists() or path.is_symlink():
+        return None
+    top = path
+    while not top.parent.exists() and top.parent != top:
+        top = top.parent
+    return top
+
+
+def _guarded(command: Callable[..., Any]) -> Callable[..., Any]:
+    """Run ``command`` so that a refused or failed write leaves nothing behind: the paths it was
+    given that did not exist before (its outputs) are removed again when it ends in a user
+    error or a file-system error; a write error without a file name is reported naming them.
+    An interrupted command (Ctrl-C, a kill) keeps what it finished, for a resume."""
+    signature = inspect.signature(command)
+
+    @functools.wraps(command)
+    def run(*args: Any, **kwargs: Any) -> Any:
+        bound = signature.bind_partial(*args, **kwargs).arguments
+        given = [Path(v) for v in bound.values() if isinstance(v, Path)]
+        new = [(p, top) for p in given if (top := _created_top(p)) is not None]
+        try:
+            return command(*args, **kwargs)
+        except (TyperException, typer.Exit, typer.Abort, SystemExit, KeyboardInterrupt):
+            if not isinstance(sys.exc_info()[1], TyperException):
+                raise
+            _remove(new)
+            raise
+        except Exception as exc:
+            if _user_message(exc) is None:
+                raise
+            _remove(new)
+            if isinstance(exc, OSError) and exc.filename is None and new:
+                from enquery.errors import EnqueryError
+
+                where = ", ".join(str(p) for p, _ in new)
+                raise EnqueryError(f"{where}: {exc.strerror or exc}; nothing was left "
+                                   "there") from exc
+            raise
+
+    return run
+
+
+def _remove(created: list[tuple[Path, Path]]) -> None:
+    import shutil
+
+    for _, top in created:
+        try:
+            if top.is_dir() and not top.is_symlink():
+                shutil.rmtree(top, ignore_errors=True)
+            elif top.exists() or top.is_symlink():
+                top.unlink()
+        except OSError:
+            pass  # it could not be made either
+
+
+class GuardedTyper(typer.Typer):
+    """A Typer whose commands run inside :func:`_guarded`."""
+
+    def command(  # type: ignore[override]
+            self, *args: Any, **kwargs: Any) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+        register = super().command(*args, **kwargs)
+
+        def decorator(function: Callable[..., Any]) -> Callable[..., Any]:
+            register(_guarded(function))
+            return function
+
+        return decorator
 
 
 class _ErrorBoundary(TyperGroup):
@@ -62,7 +148,7 @@ def _debug(ctx: Any) -> bool:
     return bool((root.obj or {}).get("debug")) or os.environ.get(DEBUG_ENV, "") not in ("", "0")
 
 
-app = typer.Typer(cls=_ErrorBoundary, add_completion=False, no_args_is_help=True,
+app = GuardedTyper(cls=_ErrorBoundary, add_completion=False, no_args_is_help=True,
                   help="EnQuery: ensemble queries for preference alignment of navigation policies.")
 
 
@@ -112,13 +198,15 @@ def number_list(text: str, option: str, kind: type = float, low: float = 0.0) ->
     return values
 
 
-def check_json_out(path: Path | None) -> None:
-    """Refuse a ``--json`` file that cannot be written, before the work."""
+def check_json_out(path: Path | None, kind: str, overwrite: bool = False,
+                   inputs: tuple[Path | None, ...] = ()) -> None:
+    """Refuse a ``--json`` file enquery may not write (``enquery.fileio.check_output_file``),
+    before the work."""
     from enquery.fileio import check_output_file
 
     if path is not None:
         try:
-            check_output_file(path)
+            check_output_file(path, kind, overwrite, tuple(p for p in inputs if p is not None))
         except ValueError as exc:
             raise typer.BadParameter(str(exc), param_hint="--json") from None
 
@@ -127,3 +215,4 @@ def check_json_out(path: Path | None) -> None:
 OVERRIDABLE: dict[str, Any] = {"allow_extra_args": True, "ignore_unknown_options": True}
 
 OVERWRITE_HELP = "Replace an existing artefact of the same kind at --out (never anything else)."
+OVERWRITE_FILE_HELP = "Replace an existing output of the same kind that enquery wrote there."

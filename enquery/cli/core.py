@@ -8,7 +8,7 @@ from pathlib import Path
 import typer
 
 from enquery.active.rounds import ActiveConfig
-from enquery.cli.app import MAX_EPISODES, app, default
+from enquery.cli.app import MAX_EPISODES, GuardedTyper, app, default
 from enquery.cli.app import command_line as _command_line
 from enquery.jobs.active_queries import ActiveQueryConfig
 from enquery.jobs.queries import EnsembleQueryConfig, LabelConfig, SegmentQueryConfig
@@ -44,7 +44,7 @@ def demo(
     typer.echo(f"wrote {figure} and {out / 'metrics.json'}")
 
 
-datasets_app = typer.Typer(no_args_is_help=True, help="Inspect versioned datasets.")
+datasets_app = GuardedTyper(no_args_is_help=True, help="Inspect versioned datasets.")
 app.add_typer(datasets_app, name="datasets")
 
 
@@ -89,7 +89,7 @@ def datasets_verify(path: Path = typer.Argument(...)) -> None:
     typer.echo(f"{path}: {len(version_names(path))} version(s) verified")
 
 
-query_app = typer.Typer(no_args_is_help=True, help="Generate query datasets.")
+query_app = GuardedTyper(no_args_is_help=True, help="Generate query datasets.")
 app.add_typer(query_app, name="query")
 
 

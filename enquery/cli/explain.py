@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from enquery.cli.app import MAX_EPISODES, app, default
+from enquery.cli.app import MAX_EPISODES, OVERWRITE_FILE_HELP, app, default
 from enquery.jobs.evaluate import EvaluateConfig
 from enquery.jobs.streamplot import StreamPlotConfig
 
@@ -41,10 +41,12 @@ def streamplot(
     lidar: str = typer.Option(default(StreamPlotConfig, "lidar"),
                               help="'planar' (fast, numpy) or 'pybullet'."),
     out: Path = typer.Option(Path("streamplot.png")),
+    overwrite: bool = typer.Option(False, help=OVERWRITE_FILE_HELP),
 ) -> None:
     """Paper figure c1: settled driving directions over a traversal heat map, per policy."""
     from enquery import paths
     from enquery.agents.policy_io import load_policy
+    from enquery.fileio import check_output_file
     from enquery.jobs.streamplot import run_streamplot
 
     specs = policy or [f"RAW={paths.RAW_POLICY}"]
@@ -53,8 +55,10 @@ def streamplot(
         name, _, folder = item.rpartition("=")
         folders[name or Path(folder).name] = Path(folder)
     cfg = StreamPlotConfig(resolution=resolution, size=size, lidar=lidar)
+    inputs = (*folders.values(), *([Path(scene)] if Path(scene).is_file() else []))
+    check_output_file(out, "stream-plot", overwrite, inputs)
     room = _scene(scene, load_policy(next(iter(folders.values()))).env_config)
-    result = run_streamplot(folders, room, cfg, out)  # type: ignore[arg-type]
+    result = run_streamplot(folders, room, cfg, out, overwrite=overwrite)  # type: ignore[arg-type]
     typer.echo(f"wrote {out} ({result.panels} panels, {result.wall_s:.1f} s)")
 
 
@@ -69,11 +73,12 @@ def record(
     reward_model: Path = typer.Option(None, "--reward-model", help="Also log R_hat per step."),
     streamplot: bool = typer.Option(False, help="Also log the stream plot (policies)."),
     spawn: bool = typer.Option(False, help="Open the rerun viewer on the file."),
+    overwrite: bool = typer.Option(False, help=OVERWRITE_FILE_HELP),
 ) -> None:
     """Write a rerun recording of rollouts, query pairs or a stream plot (view: rerun FILE)."""
     from enquery.jobs.record import run_record
 
     result = run_record(source, out, episodes=episodes, seed=seed, reward_model=reward_model,
-                        streamplot=streamplot, spawn=spawn)
+                        streamplot=streamplot, spawn=spawn, overwrite=overwrite)
     typer.echo(f"wrote {result['out']} ({result['kind']}, {len(result['entities'])} entities); "
                f"open it with: rerun {result['out']}")

@@ -29,6 +29,8 @@ def pipeline(
     literal: bool = typer.Option(False, help="The paper's literal reward-model and alignment "
                                  "recipe (lambda 0.06, (s, a) inputs, 10 epochs, best-SR epoch)."),
     show_config: bool = typer.Option(False, help="Print the resolved config and exit."),
+    overwrite: bool = typer.Option(False, help="Rerun a run folder that holds a run with other "
+                                   "settings (its results are replaced)."),
 ) -> None:
     """The main job: queries, labels, reward models, alignment, evaluation, report.
 
@@ -43,7 +45,8 @@ def pipeline(
     if show_config:
         typer.echo(to_json(cfg), nl=False)
         return
-    result = run_pipeline(out, cfg, preferences=preferences, from_scratch=from_scratch)
+    result = run_pipeline(out, cfg, preferences=preferences, from_scratch=from_scratch,
+                          overwrite=overwrite)
     typer.echo(f"\npipeline finished in {result['wall_s']:.0f} s "
                f"(ran {len(result['ran'])} stages, skipped {len(result['skipped'])})")
     for name in ("report.md", "config.json", "evaluation.json", "streamplots.png",

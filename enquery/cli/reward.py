@@ -7,7 +7,15 @@ from pathlib import Path
 
 import typer
 
-from enquery.cli.app import OVERRIDABLE, OVERWRITE_HELP, app, check_json_out, default, number_list
+from enquery.cli.app import (
+    OVERRIDABLE,
+    OVERWRITE_FILE_HELP,
+    OVERWRITE_HELP,
+    app,
+    check_json_out,
+    default,
+    number_list,
+)
 from enquery.cli.app import command_line as _command_line
 from enquery.reward.train import RewardTrainConfig
 
@@ -51,15 +59,16 @@ def score(
     trajectories: str = typer.Argument(..., help="Trajectory pool (DATASET or DATASET@v0001) or "
                                        "a single .parquet file of frames."),
     json_out: Path | None = typer.Option(None, "--json", help="Write per-step rewards here."),
+    overwrite: bool = typer.Option(False, help=OVERWRITE_FILE_HELP),
 ) -> None:
     """Per-step rewards and per-episode returns of a trajectory pool under a reward model."""
+    from enquery.datasets.versions import parse_ref
     from enquery.fileio import atomic_write
     from enquery.jobs.reward import run_score
 
-    check_json_out(json_out)
-
+    check_json_out(json_out, "scores", overwrite, (reward_model, parse_ref(trajectories)[0]))
     report = run_score(reward_model, trajectories)
-    text = json.dumps(report)
+    text = json.dumps({"kind": "scores", **report})
     if json_out is not None:
         atomic_write(json_out, text + "\n")
     returns = [e["return"] for e in report["episodes"]]

@@ -10,7 +10,15 @@ import typer
 from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.ensemble.selection import SelectionConfig
 from enquery.agents.ensemble.train import EnsembleConfig
-from enquery.cli.app import MAX_EPISODES, OVERWRITE_HELP, app, check_json_out, default, number_list
+from enquery.cli.app import (
+    MAX_EPISODES,
+    OVERWRITE_FILE_HELP,
+    OVERWRITE_HELP,
+    app,
+    check_json_out,
+    default,
+    number_list,
+)
 from enquery.cli.app import command_line as _command_line
 from enquery.jobs.evaluate import EvaluateConfig
 from enquery.jobs.train_raw import TrainRawConfig
@@ -118,6 +126,7 @@ def evaluate(
     lidar: str = typer.Option(default(EvaluateConfig, "lidar"),
                               help="Lidar backend: pybullet (the reference) or planar (faster)."),
     json_out: Path | None = typer.Option(None, "--json", help="Write the metrics here."),
+    overwrite: bool = typer.Option(False, help=OVERWRITE_FILE_HELP),
     card: bool = typer.Option(False, help="Also write the results into the pi_raw model card."),
     teacher: list[str] = typer.Option([], help="Judge against --against: this teacher's win "
                                       "rate on the same scenes (repeatable)."),
@@ -133,7 +142,7 @@ def evaluate(
     from enquery.fileio import atomic_write
     from enquery.jobs.evaluate import evaluate_checkpoint
 
-    check_json_out(json_out)
+    check_json_out(json_out, "evaluation", overwrite, (policy, reward_model, against))
 
     report = evaluate_checkpoint(policy, EvaluateConfig(seed=seed, episodes=episodes, lidar=lidar),
                                  tuple(teacher), reward_model, against)
@@ -142,7 +151,7 @@ def evaluate(
         from enquery.jobs.train_raw import rewrite_raw_card
 
         rewrite_raw_card(policy, load_policy(policy), report)
-    text = json.dumps(report, indent=2)
+    text = json.dumps({"kind": "evaluation", **report}, indent=2)
     if json_out is not None:
         atomic_write(json_out, text + "\n")
     typer.echo(text)

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from enquery.errors import InvalidInputError
+from enquery.limits import check_limits
 
 
 @dataclass(frozen=True)
@@ -62,6 +63,7 @@ class SceneSamplingConfig:
     clearance: float = 0.3
 
     def __post_init__(self) -> None:
+        check_limits(self)
         if not 0 < self.min_goal_distance <= self.max_goal_distance:
             raise InvalidInputError("need 0 < min_goal_distance <= max_goal_distance")
         if self.num_obstacles < 0:
@@ -101,6 +103,7 @@ class EnvConfig:
     scenes: SceneSamplingConfig = field(default_factory=SceneSamplingConfig)
 
     def __post_init__(self) -> None:
+        check_limits(self)
         positive = ("dt", "max_linear_velocity", "max_angular_velocity", "robot_radius",
                     "human_radius", "goal_tolerance", "lidar_range", "distance_scale")
         for name in positive:

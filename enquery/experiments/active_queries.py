@@ -29,6 +29,7 @@ from enquery.active.selection import SELECTIONS
 from enquery.align.trainer import AlignConfig
 from enquery.configuration import from_dict
 from enquery.errors import InvalidInputError
+from enquery.limits import check_limits
 from enquery.reward.train import RewardTrainConfig
 
 _W: dict[str, Any] = {}
@@ -63,6 +64,7 @@ class ActiveExperimentConfig:
     eval_episodes: int = 100
 
     def __post_init__(self) -> None:
+        check_limits(self)
         bad = [s for s in self.selections if s not in SELECTIONS]
         if bad or not self.selections:
             raise InvalidInputError(f"selections must be some of {list(SELECTIONS)}: {bad}")

@@ -22,6 +22,7 @@ from enquery import paths
 from enquery.align.trainer import AlignConfig
 from enquery.configuration import from_dict
 from enquery.errors import InvalidInputError
+from enquery.limits import check_limits
 from enquery.reward.train import RewardTrainConfig
 
 METHODS = {"EnQ": "enq_labels_oracle", "BL": "bl_labels_oracle"}
@@ -46,6 +47,7 @@ class TableConfig:
     controls: tuple[int, ...] = (15,)
 
     def __post_init__(self) -> None:
+        check_limits(self)
         if self.controls and min(self.controls) < 1:
             raise InvalidInputError(f"controls must be N_Q values >= 1: {self.controls}")
         if (not self.queries or min(self.queries) < 1 or self.repeats < 1

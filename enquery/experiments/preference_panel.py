@@ -22,6 +22,7 @@ import numpy as np
 from enquery.align.trainer import AlignConfig
 from enquery.configuration import from_dict
 from enquery.errors import InvalidInputError
+from enquery.limits import check_limits
 from enquery.reward.train import RewardTrainConfig
 
 PANEL = ("oracle", "shorter-path", "smoother-path", "pass-left", "pass-right", "personal-space",
@@ -47,6 +48,7 @@ class PanelConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
+        check_limits(self)
         from enquery.teachers.simulated import TEACHERS
 
         unknown = sorted(set(self.teachers) - set(TEACHERS))

@@ -29,6 +29,7 @@ from enquery.envs.scene import sample_scene
 from enquery.errors import InvalidInputError
 from enquery.hashing import tree_hash
 from enquery.jobs.queries import LabelConfig
+from enquery.limits import check_limits
 from enquery.queries.dataset import (
     LABEL_KIND,
     QUERY_KIND,
@@ -58,6 +59,7 @@ class ActiveQueryConfig:
     active: ActiveConfig = field(default_factory=ActiveConfig)
 
     def __post_init__(self) -> None:
+        check_limits(self)
         if self.method not in METHODS:
             raise InvalidInputError(f"method must be one of {list(METHODS)}, got {self.method!r}")
         if min(self.scenes, self.candidate_pairs, self.segment_length) < 1:

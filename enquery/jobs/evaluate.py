@@ -14,6 +14,7 @@ from enquery.envs.batch import LIDAR_BACKENDS, NavBatch
 from enquery.errors import InvalidInputError
 from enquery.evaluate.runner import evaluate_policy
 from enquery.jobs.train_ensemble import evaluate_members, members_diversity
+from enquery.limits import check_limits
 
 
 @dataclass(frozen=True)
@@ -25,6 +26,7 @@ class EvaluateConfig:
     lidar: str = "pybullet"
 
     def __post_init__(self) -> None:
+        check_limits(self)
         if self.episodes < 1 or self.seed < 0:
             raise InvalidInputError(f"episodes must be >= 1 and seed >= 0: {self}")
         if self.lidar not in LIDAR_BACKENDS:

@@ -12,9 +12,11 @@ from enquery.agents.ensemble.io import load_ensemble
 from enquery.agents.policy_io import load_policy
 from enquery.datasets.pool import POOL_KIND, write_pool
 from enquery.datasets.versions import Version, check_dataset_target
+from enquery.envs.config import EnvConfig
 from enquery.envs.scene import sample_scene
 from enquery.errors import InvalidInputError
 from enquery.hashing import tree_hash
+from enquery.limits import check_limits
 from enquery.queries.dataset import (
     LABEL_KIND,
     QUERY_KIND,
@@ -43,6 +45,7 @@ class EnsembleQueryConfig:
     max_scenes_per_query: int = 20  # give up when the members rarely give two usable runs
 
     def __post_init__(self) -> None:
+        check_limits(self)
         if self.queries < 1 or self.seed < 0 or self.max_scenes_per_query < 1:
             raise InvalidInputError(f"queries must be >= 1, max_scenes_per_query >= 1 and "
                                     f"seed >= 0: {self}")
@@ -58,14 +61,25 @@ class SegmentQueryConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
+        check_limits(self)
         if min(self.queries, self.segment_length, self.episodes) < 1 or self.seed < 0:
             raise InvalidInputError(f"queries, segment length and episodes must be >= 1, seed >= 0: {self}")
+        longest = EnvConfig().max_steps
+        if self.segment_length > longest:
+            raise InvalidInputError(f"segment_length = {self.segment_length}: no episode is longer "
+                                    f"than max_steps = {longest} steps")
 
 
 @dataclass(frozen=True)
 class LabelConfig:
     teacher: str = "oracle"  # see enquery.teachers.simulated.TEACHERS, or "human"
     seed: int = 0  # of stochastic teachers
+
+    def __post_init__(self) -> None:
+        if self.teacher != "human":
+            make_teacher(self.teacher)  # an unknown name is refused here, before any work
+        if self.seed < 0:
+            raise InvalidInputError(f"seed must be >= 0, got {self.seed}")
 
 
 def make_ensemble_queries(ensemble_dir: Path, cfg: EnsembleQueryConfig, out: Path, pool_dir: Path,

@@ -26,7 +26,7 @@ def _kind(source: Path, version: str | None) -> str:
 
 def run_record(source: str, out: Path, episodes: int = 10, seed: int = 2026,
                reward_model: Path | None = None, streamplot: bool = False,
-               spawn: bool = False) -> dict[str, Any]:
+               spawn: bool = False, overwrite: bool = False) -> dict[str, Any]:
     """Write ``out`` (.rrd) from SOURCE = policy / ensemble folder or DATASET[@vNNNN]."""
     from enquery.datasets.pool import POOL_KIND, read_pool
     from enquery.queries.dataset import LABEL_KIND, QUERY_KIND, read_labels, read_queries
@@ -38,8 +38,8 @@ def run_record(source: str, out: Path, episodes: int = 10, seed: int = 2026,
         send_layout,
     )
 
-    check_output_file(out)
     path, version = parse_ref(source)
+    check_output_file(out, "recording", overwrite, (path, *([reward_model] if reward_model else [])))
     kind = _kind(path, version or None)
     score = None
     if reward_model is not None:

@@ -12,6 +12,7 @@ from enquery.envs.scene import Scene, evaluation_scenes
 from enquery.errors import InvalidInputError
 from enquery.explain.flow_field import GridSpec, flow_field
 from enquery.fileio import check_output_file
+from enquery.limits import check_limits
 
 
 @dataclass(frozen=True)
@@ -22,6 +23,7 @@ class StreamPlotConfig:
     lidar: str = "planar"  # "planar" (exact 2D, numpy) or "pybullet"
 
     def __post_init__(self) -> None:
+        check_limits(self)
         if not (0.05 <= self.resolution <= self.size <= 100.0) or self.max_steps < 1:
             raise InvalidInputError(f"0.05 <= resolution <= size <= 100 m and max_steps >= 1 "
                                     f"needed: {self}")
@@ -42,12 +44,15 @@ class StreamPlotResult:
 
 
 def run_streamplot(policies: dict[str, Path], scene: Scene | None, cfg: StreamPlotConfig,
-                   out: Path, scene_seed: int = 2026) -> StreamPlotResult:
+                   out: Path, scene_seed: int = 2026, overwrite: bool = False,
+                   owned: bool = False) -> StreamPlotResult:
     """One panel per ``policies`` entry (name -> folder) on ``scene`` (default: the first
-    evaluation scene of ``scene_seed``)."""
+    evaluation scene of ``scene_seed``). ``owned``: ``out`` lies in the caller's own run
+    folder (the pipeline's), so the output-file rule is the run folder's."""
     from enquery.viz.stream_plot import plot_stream_plots
 
-    check_output_file(out)
+    if not owned:
+        check_output_file(out, "stream-plot", overwrite, tuple(policies.values()))
     loaded = {name: load_policy(folder) for name, folder in policies.items()}
     config: EnvConfig = next(iter(loaded.values())).env_config
     room = scene if scene is not None else evaluation_scenes(scene_seed, 1, config)[0]

@@ -36,6 +36,7 @@ from enquery.envs.config import EnvConfig
 from enquery.errors import InvalidInputError
 from enquery.evaluate.runner import evaluate_policy
 from enquery.fileio import atomic_write
+from enquery.limits import check_limits
 from enquery.viz.learning_curve import plot_learning_curve
 
 CURVE_COLUMNS = ["steps", "wall_s", "success_rate", "collision_rate", "timeout_rate",
@@ -53,6 +54,12 @@ class TrainRawConfig:
     eval_episodes: int = 50
     eval_seed: int = 1_000  # validation scenes for model selection; reports use another seed
     threads: int = 1
+
+    def __post_init__(self) -> None:
+        check_limits(self)
+        if min(self.steps, self.eval_every, self.eval_episodes, self.threads) < 1 or self.seed < 0:
+            raise InvalidInputError(f"steps, eval_every, eval_episodes, threads >= 1 and seed >= "
+                                    f"0 needed: {self}")
 
 
 def raw_policy_card(run: dict[str, Any], env_cfg: EnvConfig, td3_cfg: TD3Config,

@@ -20,6 +20,7 @@ from enquery.jobs.evaluate import EvaluateConfig
 from enquery.jobs.queries import EnsembleQueryConfig, LabelConfig, SegmentQueryConfig
 from enquery.jobs.streamplot import StreamPlotConfig
 from enquery.jobs.train_raw import TrainRawConfig
+from enquery.limits import check_limits
 from enquery.reward.train import RewardTrainConfig
 
 
@@ -45,6 +46,7 @@ class ActiveSection:
     scenes: int = 100
 
     def __post_init__(self) -> None:
+        check_limits(self)
         ActiveConfig(select=self.select, rounds=self.rounds, queries=max(self.rounds, 1),
                      reward_ensemble=self.reward_ensemble)  # validates the fields
         if self.scenes < 1:
@@ -76,6 +78,7 @@ class PipelineConfig:
     ensemble: EnsembleConfig = field(default_factory=EnsembleConfig)
 
     def __post_init__(self) -> None:
+        check_limits(self)
         if self.record_episodes < 1:
             raise InvalidInputError(f"record_episodes must be >= 1, got {self.record_episodes}")
         if not 1 <= self.runs <= 64:

@@ -32,23 +32,26 @@ class Interrupted(KeyboardInterrupt):
     """Raised by ``stop_after`` (tests of kill-and-resume)."""
 
 
-def _claim(run_dir: Path) -> None:
+def _claim(run_dir: Path, settings: dict[str, Any], overwrite: bool) -> None:
     # Run folders written before the marker existed hold pipeline.json.
     if (run_dir / "pipeline.json").is_file() and not (run_dir / RUN_MARKER).exists():
         (run_dir / RUN_MARKER).write_text(json.dumps({"kind": PIPELINE_KIND}) + "\n")
-    claim_run_folder(run_dir, PIPELINE_KIND)
+    claim_run_folder(run_dir, PIPELINE_KIND, settings, overwrite)
 
 
 def run_pipeline(run_dir: Path, cfg: PipelineConfig, preferences: str | None = None,
                  from_scratch: bool = False, stop_after: str | None = None,
-                 progress: bool = True) -> dict[str, Any]:
+                 progress: bool = True, overwrite: bool = False) -> dict[str, Any]:
+    """Run (or resume) the pipeline in ``run_dir``. The same command resumes; other settings
+    in a folder that holds a run are refused unless ``overwrite``."""
     run_dir = Path(run_dir)
     if preferences:  # a bad label dataset is refused before the run folder is made
         from enquery.datasets.versions import parse_ref
         from enquery.queries.dataset import read_labels
 
         read_labels(*parse_ref(preferences))
-    _claim(run_dir)
+    _claim(run_dir, {"config": json.loads(to_json(cfg)), "preferences": preferences,
+                     "from_scratch": from_scratch}, overwrite)
     atomic_write(run_dir / "config.json", to_json(cfg))
     atomic_write(run_dir / "pipeline.json", json.dumps(
         {"preset": cfg.name, "preferences": preferences, "from_scratch": from_scratch},

@@ -221,7 +221,8 @@ def streamplots(run_dir: Path, raw_dir: Path, names: list[str], cfg: PipelineCon
     from enquery.jobs.streamplot import run_streamplot
 
     result = run_streamplot(_policies(run_dir, raw_dir, names), None, cfg.streamplot,
-                            run_dir / "streamplots.png", scene_seed=cfg.evaluation.seed)
+                            run_dir / "streamplots.png", scene_seed=cfg.evaluation.seed,
+                            owned=True)
     return {"wall_s": result.wall_s, "cells": result.cells}
 
 

@@ -32,6 +32,7 @@ from enquery.checkpoints.folder import (
     write_checkpoint,
 )
 from enquery.errors import InvalidInputError
+from enquery.limits import check_limits
 from enquery.reward.features import FEATURE_NAMES, FeatureScales, nav_features
 from enquery.rollouts.trajectory import Trajectory
 
@@ -67,6 +68,7 @@ class RewardNetConfig:
     max_angular_velocity: float = math.pi
 
     def __post_init__(self) -> None:
+        check_limits(self)
         if self.inputs not in INPUTS:
             raise InvalidInputError(f"reward-model inputs must be one of {INPUTS}, got {self.inputs!r}")
 

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from enquery.errors import InvalidInputError
+from enquery.limits import check_limits
 from enquery.reward.bradley_terry import bradley_terry_loss, preference_accuracy, segment_returns
 from enquery.reward.linear import L2_GRID, fit_weights, select_and_test
 from enquery.reward.model import INPUTS, RewardModel, RewardNet, RewardNetConfig
@@ -47,6 +48,7 @@ class RewardTrainConfig:
     permutations: int = 200
 
     def __post_init__(self) -> None:
+        check_limits(self)
         if self.epochs < 1 or self.batch_pairs < 1 or self.ensemble < 1 or self.steps < 0:
             raise InvalidInputError(f"epochs, batch_pairs and ensemble must be >= 1, steps >= 0: {self}")
         if not 0.0 <= self.val_fraction < 1.0 or self.learning_rate <= 0 or self.weight_decay < 0:

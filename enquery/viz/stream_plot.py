@@ -14,7 +14,7 @@ from enquery.envs.config import EnvConfig
 from enquery.envs.scene import Scene
 from enquery.errors import InvalidInputError
 from enquery.explain.flow_field import FlowField
-from enquery.fileio import atomic_path
+from enquery.fileio import atomic_path, png_software
 from enquery.viz.trajectory_plot import draw_scene
 
 
@@ -52,6 +52,6 @@ def plot_stream_plots(fields: Mapping[str, FlowField], scene: Scene, config: Env
         image = draw_flow_field(ax, field, scene, config, norm, title=name)
     fig.colorbar(image, ax=axes[0].tolist(), shrink=0.85, label="rollouts through cell")  # type: ignore[arg-type]
     with atomic_path(Path(out)) as tmp:
-        fig.savefig(tmp, dpi=110, bbox_inches="tight")
+        fig.savefig(tmp, dpi=110, bbox_inches="tight", metadata=png_software("stream-plot"))
     plt.close(fig)
     return Path(out)

@@ -21,6 +21,7 @@ from enquery.envs.batch import NavBatch
 from enquery.envs.config import EnvConfig
 from enquery.errors import InvalidInputError
 from enquery.evaluate.runner import evaluate_policy
+from enquery.limits import check_limits
 
 
 @dataclass(frozen=True)
@@ -30,6 +31,7 @@ class SelectionConfig:
     seed: int = 1_000  # validation scenes, as for pi_raw's model selection
 
     def __post_init__(self) -> None:
+        check_limits(self)
         if self.every < 0 or self.episodes < 1:
             raise InvalidInputError(f"invalid selection config {self}")
 

@@ -23,6 +23,7 @@ from enquery.agents.policy_io import LoadedPolicy
 from enquery.agents.threads import torch_threads
 from enquery.envs.social_nav import SocialNavEnv
 from enquery.errors import InvalidInputError
+from enquery.limits import check_limits
 
 
 @dataclass(frozen=True)
@@ -35,6 +36,7 @@ class EnsembleConfig:
     optimizer: str = "adam"  # "fused-adam": one fused Adam kernel per network
 
     def __post_init__(self) -> None:
+        check_limits(self)
         if self.precision not in PRECISIONS or self.optimizer not in OPTIMIZERS:
             raise InvalidInputError(f"precision must be one of {PRECISIONS}, optimizer one of "
                                     f"{OPTIMIZERS}: {self}")
