@@ -9,7 +9,7 @@ from pathlib import Path
 import enquery
 
 LAYERS = [
-    {"__init__", "__version__", "errors", "hashing", "configuration", "fileio", "paths"},
+    {"__init__", "__version__", "errors", "limits", "hashing", "configuration", "fileio", "paths"},
     {"envs"}, {"rollouts"}, {"evaluate"}, {"checkpoints"}, {"datasets"}, {"agents"},
     {"queries"}, {"teachers"}, {"reward"}, {"active"}, {"align"}, {"explain"}, {"viz"}, {"jobs"},
     {"experiments"}, {"pipeline"}, {"cli"}, {"bench"},

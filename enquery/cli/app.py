@@ -35,10 +35,15 @@ def _user_message(exc: BaseException) -> str | None:
         return str(exc)
     if isinstance(exc, OSError) and (exc.filename is not None or exc.errno in _ENVIRONMENT_ERRNOS):
         where = exc.filename if exc.filename is not None else "writing"
-        return f"{where}: {exc.strerror or exc}"
+        return f"{where}: {_strerror(exc)}"
     if isinstance(exc, MemoryError):
         return "out of memory (a size too large for this machine?)"
     return None
+
+
+def _strerror(exc: OSError) -> str:
+    # pyarrow's OSErrors carry the errno but wrap its text ("Error writing bytes ... [errno 28]")
+    return os.strerror(exc.errno) if exc.errno else str(exc.strerror or exc)
 
 
 def _created_top(path: Path) -> Path | None:
@@ -53,35 +58,54 @@ def _created_top(path: Path) -> Path | None:
     return top
 
 
+_OUTPUT_PARAMS = ("out", "json_out", "pool", "labels", "journal")
+# Companions a command writes beside --out when their own option is not given.
+_COMPANIONS = {"pool": "-pool", "labels": "-labels", "journal": ".journal.jsonl"}
+
+
+def _outputs(bound: dict[str, Any]) -> list[Path]:
+    """The paths a command may write: its output options (and their default companions)."""
+    outs = [Path(bound[n]) for n in _OUTPUT_PARAMS if isinstance(bound.get(n), Path)]
+    out = bound.get("out")
+    if isinstance(out, Path):
+        outs += [out.with_name(out.name + suffix) for name, suffix in _COMPANIONS.items()
+                 if name in bound and bound[name] is None]
+    return outs
+
+
 def _guarded(command: Callable[..., Any]) -> Callable[..., Any]:
     """Run ``command`` so that a refused or failed write leaves nothing behind: the paths it was
     given that did not exist before (its outputs) are removed again when it ends in a user
-    error or a file-system error; a write error without a file name is reported naming them.
-    An interrupted command (Ctrl-C, a kill) keeps what it finished, for a resume."""
+    error or a file-system error; a write error without a file name is reported naming its
+    outputs. An interrupted command (Ctrl-C, a kill) keeps what it finished, for a resume."""
     signature = inspect.signature(command)
 
     @functools.wraps(command)
     def run(*args: Any, **kwargs: Any) -> Any:
-        bound = signature.bind_partial(*args, **kwargs).arguments
-        given = [Path(v) for v in bound.values() if isinstance(v, Path)]
-        new = [(p, top) for p in given if (top := _created_top(p)) is not None]
+        bound = signature.bind(*args, **kwargs)
+        bound.apply_defaults()
+        given = [Path(v) for v in bound.arguments.values() if isinstance(v, Path)]
+        outputs = _outputs(bound.arguments)
+        new = [(p, top) for p in dict.fromkeys(given + outputs)
+               if (top := _created_top(p)) is not None]
         try:
             return command(*args, **kwargs)
-        except (TyperException, typer.Exit, typer.Abort, SystemExit, KeyboardInterrupt):
-            if not isinstance(sys.exc_info()[1], TyperException):
-                raise
+        except TyperException:
             _remove(new)
+            raise
+        except (typer.Exit, typer.Abort, SystemExit, KeyboardInterrupt):
             raise
         except Exception as exc:
             if _user_message(exc) is None:
                 raise
             _remove(new)
-            if isinstance(exc, OSError) and exc.filename is None and new:
+            if isinstance(exc, OSError) and exc.filename is None and outputs:
                 from enquery.errors import EnqueryError
 
-                where = ", ".join(str(p) for p, _ in new)
-                raise EnqueryError(f"{where}: {exc.strerror or exc}; nothing was left "
-                                   "there") from exc
+                where = ", ".join(str(p) for p in outputs if p.exists() or
+                                  any(p == q for q, _ in new)) or str(outputs[0])
+                left = "nothing was left there" if new else "what was there is kept"
+                raise EnqueryError(f"{where}: {_strerror(exc)}; {left}") from exc
             raise
 
     return run

@@ -51,11 +51,11 @@ app.add_typer(datasets_app, name="datasets")
 @datasets_app.command("list")
 def datasets_list(path: Path = typer.Argument(..., help="Dataset folder.")) -> None:
     """The versions of a dataset, oldest first (* marks the one LATEST names)."""
-    from enquery.datasets.versions import LATEST, open_version, version_names
+    from enquery.datasets.versions import latest_name, open_version, version_names
 
     names = version_names(path)
     open_version(path, verify=False)  # a clear error for a folder that is not a dataset
-    latest = (path / LATEST).read_text().strip() if (path / LATEST).is_file() else names[-1]
+    latest = latest_name(path)
     for name in names:
         v = open_version(path, name, verify=False)
         mark = "*" if name == latest else " "

@@ -55,9 +55,9 @@ def streamplot(
         name, _, folder = item.rpartition("=")
         folders[name or Path(folder).name] = Path(folder)
     cfg = StreamPlotConfig(resolution=resolution, size=size, lidar=lidar)
+    room = _scene(scene, load_policy(next(iter(folders.values()))).env_config)
     inputs = (*folders.values(), *([Path(scene)] if Path(scene).is_file() else []))
     check_output_file(out, "stream-plot", overwrite, inputs)
-    room = _scene(scene, load_policy(next(iter(folders.values()))).env_config)
     result = run_streamplot(folders, room, cfg, out, overwrite=overwrite)  # type: ignore[arg-type]
     typer.echo(f"wrote {out} ({result.panels} panels, {result.wall_s:.1f} s)")
 

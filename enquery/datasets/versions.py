@@ -69,9 +69,27 @@ def parse_ref(spec: str | Path) -> tuple[Path, str | None]:
 def _files(folder: Path) -> dict[str, dict[str, Any]]:
     out = {}
     for p in sorted(folder.rglob("*")):
-        if p.is_file() and p.name != MANIFEST:
+        if p.is_file() and not p.is_symlink() and p.name != MANIFEST:
             out[p.relative_to(folder).as_posix()] = {"sha256": file_sha256(p), "bytes": p.stat().st_size}
     return out
+
+
+def _link_problems(root: Path, name: str) -> list[str]:
+    """Links in a version: the version folder, or any file or folder in it, that is a symbolic
+    link, or resolves outside the version. Readers and ``verify`` refuse them alike (a file
+    linked to /etc/passwd with a rehashed manifest is not the dataset's data)."""
+    folder = Path(root) / VERSIONS / name
+    if (Path(root) / VERSIONS).is_symlink() or folder.is_symlink():
+        return [f"{folder}: is a symbolic link; a dataset version must be a real folder"]
+    inside = folder.resolve()
+    problems = []
+    for p in sorted(folder.rglob("*")):
+        if p.is_symlink():
+            problems.append(f"{p}: is a symbolic link; a dataset version holds only its own "
+                            "files")
+        elif not p.resolve().is_relative_to(inside):
+            problems.append(f"{p}: resolves outside its version folder")
+    return problems
 
 
 def content_hash(files: dict[str, dict[str, Any]]) -> str:
@@ -132,21 +150,41 @@ def _manifest_problem(manifest: dict[str, Any]) -> str | None:
     return None
 
 
+_LATEST_MAX_BYTES = 64
+
+
 def _latest_name(root: Path, names: list[str]) -> str:
-    """The version ``LATEST`` names (the newest one when there is no ``LATEST``)."""
+    """The version ``LATEST`` names (the newest one when there is no ``LATEST``). ``LATEST``
+    must be a small regular file (not a link: a link to /dev/zero or a secret is not read)."""
     latest = root / LATEST
-    if not latest.exists():
+    if not latest.exists() and not latest.is_symlink():
         return names[-1]
+    if latest.is_symlink() or not latest.is_file():
+        raise DatasetError(f"{latest}: not a regular file (a link or a device); it must hold a "
+                           f"version name; pin a version with {root}@{names[-1]}")
+    if latest.stat().st_size > _LATEST_MAX_BYTES:
+        raise DatasetError(f"{latest}: {latest.stat().st_size} bytes, not a version name "
+                           f"(at most {_LATEST_MAX_BYTES} bytes); pin a version with "
+                           f"{root}@{names[-1]}")
     try:
-        name = latest.read_text().strip()
+        name = latest.read_bytes()[:_LATEST_MAX_BYTES].decode("ascii").strip()
     except (OSError, UnicodeDecodeError) as exc:
-        raise DatasetError(f"{latest}: unreadable ({exc})") from exc
+        raise DatasetError(f"{latest}: unreadable or not text ({type(exc).__name__})") from exc
     if not _NAME.match(name):
-        raise DatasetError(f"{latest}: {name!r} is not a version name (expected e.g. v0001); "
+        shown = name if len(name) <= 20 else name[:20] + "..."
+        raise DatasetError(f"{latest}: {shown!r} is not a version name (expected e.g. v0001); "
                            f"pin a version with {root}@{names[-1]}")
     if name not in names:
         raise DatasetError(f"{latest}: names {name}, which is not among the versions {names}")
     return name
+
+
+def latest_name(root: Path) -> str:
+    """The version a reader of ``root`` without a pin opens (``LATEST`` checked as readers do)."""
+    names = version_names(root)
+    if not names:
+        raise DatasetError(f"{root}: holds no dataset versions")
+    return _latest_name(Path(root), names)
 
 
 # sha256 of files already checked in this process, by (path, size, mtime, inode): a version
@@ -175,6 +213,9 @@ def open_version(root: Path, version: str | None = None, verify: bool = True) ->
         version = _latest_name(root, names)
     if version not in names:
         raise DatasetError(f"{root}: no version {version!r}; versions are {names}")
+    links = _link_problems(root, version)
+    if links:
+        raise DatasetError(links[0])
     manifest = _read_manifest(root, version)
     for rel, entry in manifest["files"].items():
         path = root / VERSIONS / version / rel
@@ -194,7 +235,7 @@ def open_version(root: Path, version: str | None = None, verify: bool = True) ->
 
 def verify_version(version: Version) -> list[str]:
     """Every problem of a version: missing, extra or changed files, a wrong content hash."""
-    problems = []
+    problems = _link_problems(version.root, version.name)
     actual = _files(version.path)
     listed = version.manifest["files"]
     for rel in sorted(set(listed) - set(actual)):
@@ -224,10 +265,53 @@ def dataset_problems(root: Path) -> list[str]:
         problems.append(str(exc))
     for name in names:
         try:
-            problems += verify_version(Version(root, name, _read_manifest(root, name)))
+            version = Version(root, name, _read_manifest(root, name))
         except DatasetError as exc:
             problems.append(str(exc))
+            continue
+        problems += verify_version(version)
+        for key, value in version.manifest.items():
+            if is_reference(value):
+                try:
+                    open_reference(version, key)
+                except DatasetError as exc:
+                    problems.append(str(exc))
     return problems
+
+
+REFERENCE_KEYS = ("path", "version", "content_hash")
+
+
+def reference(target: Version, owner_root: Path) -> dict[str, str]:
+    """How a dataset names another one's version: path relative to itself, name, hash."""
+    return {"path": os.path.relpath(Path(target.root).resolve(), Path(owner_root).resolve()),
+            "version": target.name, "content_hash": target.content_hash}
+
+
+def is_reference(value: Any) -> bool:
+    return isinstance(value, dict) and set(REFERENCE_KEYS) <= set(value)
+
+
+def open_reference(owner: Version, key: str, what: str | None = None) -> Version:
+    """The version that ``owner``'s manifest names under ``key`` (a query dataset's pool, a
+    label dataset's queries), opened and hash-checked: the one code path of readers and of
+    ``datasets verify``."""
+    what = what or key
+    ref = owner.manifest.get(key)
+    if not (isinstance(ref, dict) and all(isinstance(ref.get(k), str) for k in REFERENCE_KEYS)):
+        raise DatasetError(f"{owner.path / MANIFEST}: no valid reference to its {what} "
+                           "(needs path, version and content_hash)")
+    path = (owner.root / ref["path"]).resolve()
+    try:
+        target = open_version(path, ref["version"])
+    except DatasetError as exc:
+        raise DatasetError(f"{owner.path / MANIFEST}: its {what} {ref['path']}@"
+                           f"{ref['version']} cannot be opened ({exc})") from exc
+    if target.content_hash != ref["content_hash"]:
+        raise DatasetError(f"{owner.path / MANIFEST}: references {what} "
+                           f"{ref['path']}@{ref['version']} with content hash "
+                           f"{ref['content_hash'][:12]}, found {target.content_hash[:12]}")
+    return target
 
 
 def remove_stale_staging(root: Path) -> list[Path]:

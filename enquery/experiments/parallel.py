@@ -18,6 +18,8 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from typing import Any
 
+from enquery.errors import InvalidInputError
+
 Task = tuple[Any, ...]
 
 
@@ -58,9 +60,13 @@ def _run_ray(fn: Callable[..., Any], tasks: dict[Hashable, Task],
     try:
         import ray
     except ImportError as exc:
-        raise RuntimeError("--ray needs the optional extra: pip install -e '.[ray]'") from exc
+        raise InvalidInputError("--ray needs the optional extra: pip install -e '.[ray]'") from exc
     if not ray.is_initialized():
-        ray.init(address=address, log_to_driver=False)
+        try:
+            ray.init(address=address, log_to_driver=False)
+        except Exception as exc:  # ray raises ConnectionError, AuthenticationError, RuntimeError...
+            raise InvalidInputError(f"--ray {address}: cannot join the Ray cluster there "
+                                    f"({type(exc).__name__}: {str(exc)[:200]})") from None
     remote = ray.remote(num_cpus=1)(_one_thread_call)
     refs = {remote.remote(fn, *args): key for key, args in tasks.items()}
     pending = list(refs)

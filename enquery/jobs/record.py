@@ -15,9 +15,12 @@ def _kind(source: Path, version: str | None) -> str:
     config = source / "config.json"
     if config.is_file():
         try:
-            return str(json.loads(config.read_text()).get("kind", ""))
-        except json.JSONDecodeError as exc:
-            raise DatasetError(f"{config}: not valid JSON ({exc})") from exc
+            found = json.loads(config.read_bytes())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise DatasetError(f"{config}: not valid JSON ({type(exc).__name__})") from exc
+        if not isinstance(found, dict):
+            raise DatasetError(f"{config}: expected a JSON object")
+        return str(found.get("kind", ""))
     if (source / "versions").is_dir():
         return str(open_version(source, version).manifest.get("kind", ""))
     raise DatasetError(f"{source}: neither a checkpoint folder (config.json) nor a versioned "
@@ -39,8 +42,8 @@ def run_record(source: str, out: Path, episodes: int = 10, seed: int = 2026,
     )
 
     path, version = parse_ref(source)
-    check_output_file(out, "recording", overwrite, (path, *([reward_model] if reward_model else [])))
     kind = _kind(path, version or None)
+    check_output_file(out, "recording", overwrite, (path, *([reward_model] if reward_model else [])))
     score = None
     if reward_model is not None:
         from enquery.reward.model import RewardModel

@@ -9,7 +9,6 @@ dataset), the pool version and its content hash. A label dataset version holds
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,7 +21,7 @@ from enquery.datasets.arrow import read_table
 from enquery.datasets.card import write_dataset_card
 from enquery.datasets.pool import EPISODES_FILE, read_pool
 from enquery.datasets.replay_buffer import DatasetError
-from enquery.datasets.versions import Version, open_version, write_version
+from enquery.datasets.versions import Version, open_reference, open_version, reference, write_version
 from enquery.queries.types import QueryPair, SegmentRef
 from enquery.rollouts.trajectory import Trajectory
 
@@ -51,16 +50,6 @@ def _unique(path: Path, ids: list[int]) -> None:
         raise DatasetError(f"{path}: query ids {dup[:5]} appear more than once")
 
 
-def _relative(target: Path, start: Path) -> str:
-    return os.path.relpath(Path(target).resolve(), Path(start).resolve())
-
-
-def _reference(version: Version, root: Path) -> dict[str, str]:
-    """How a dataset names another one's version: path relative to itself, name, content hash."""
-    return {"path": _relative(version.root, root), "version": version.name,
-            "content_hash": version.content_hash}
-
-
 def write_queries(root: Path, pool: Version, pairs: Sequence[QueryPair], method: str,
                   command: str = "", metadata: dict[str, Any] | None = None) -> Version:
     if not pairs:
@@ -84,7 +73,7 @@ def write_queries(root: Path, pool: Version, pairs: Sequence[QueryPair], method:
     def build(folder: Path) -> dict[str, Any]:
         pq.write_table(table, folder / "queries.parquet", compression="zstd")
         return {"method": method, "queries": len(pairs),
-                "pool": _reference(pool, root),
+                "pool": reference(pool, root),
                 **(metadata or {})}
 
     Path(root).mkdir(parents=True, exist_ok=True)
@@ -114,29 +103,11 @@ def slice_trajectory(t: Trajectory, start: int, stop: int) -> Trajectory:
         outcome=t.outcome if stop == len(t) else "unfinished", policy_id=t.policy_id)
 
 
-def _referenced(owner: Version, ref: Any, what: str) -> Version:
-    if not (isinstance(ref, dict) and all(isinstance(ref.get(k), str)
-                                          for k in ("path", "version", "content_hash"))):
-        raise DatasetError(f"{owner.path / 'manifest.json'}: no valid reference to its {what} "
-                           "(needs path, version and content_hash)")
-    path = (owner.root / ref["path"]).resolve()
-    try:
-        target = open_version(path, ref["version"])
-    except DatasetError as exc:
-        raise DatasetError(f"{owner.path / 'manifest.json'}: its {what} {ref['path']}@"
-                           f"{ref['version']} cannot be opened ({exc})") from exc
-    if target.content_hash != ref["content_hash"]:
-        raise DatasetError(f"{owner.path / 'manifest.json'}: references {what} "
-                           f"{ref['path']}@{ref['version']} with content hash "
-                           f"{ref['content_hash'][:12]}, found {target.content_hash[:12]}")
-    return target
-
-
 def read_queries(root: Path, version: str | None = None) -> QuerySet:
     v = open_version(root, version)
     if v.manifest.get("kind") != QUERY_KIND:
         raise DatasetError(f"{v.path / 'manifest.json'}: not a query dataset")
-    pool_version = _referenced(v, v.manifest.get("pool"), "pool")
+    pool_version = open_reference(v, "pool")
     pool, _ = read_pool(pool_version.root, pool_version.name)
     path = v.file("queries.parquet")
     table = _read_table(path, _Q_COLUMNS)
@@ -177,7 +148,7 @@ def write_labels(root: Path, queries: QuerySet, labels: dict[int, float], teache
     def build(folder: Path) -> dict[str, Any]:
         pq.write_table(table, folder / "labels.parquet", compression="zstd")
         return {"teacher": teacher, "labels": len(ids),
-                "queries": _reference(queries.version, root),
+                "queries": reference(queries.version, root),
                 **(metadata or {})}
 
     Path(root).mkdir(parents=True, exist_ok=True)
@@ -202,7 +173,7 @@ def read_labels(root: Path, version: str | None = None) -> PreferenceSet:
     v = open_version(root, version)
     if v.manifest.get("kind") != LABEL_KIND:
         raise DatasetError(f"{v.path / 'manifest.json'}: not a preference-label dataset")
-    qv = _referenced(v, v.manifest.get("queries"), "query dataset")
+    qv = open_reference(v, "queries", "query dataset")
     queries = read_queries(qv.root, qv.name)
     path = v.file("labels.parquet")
     table = _read_table(path, ("query_id", "preference"))

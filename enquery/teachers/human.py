@@ -10,9 +10,12 @@ stops the server) the answers become a preference-label dataset.
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import json
 import os
 import secrets
+import socket
 import sys
 import threading
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -29,6 +32,9 @@ _PAGE = Path(__file__).with_name("label_page.html")
 
 JOURNAL_FORMAT = 1
 MAX_BODY = 4096  # bytes; an answer is ~40
+READ_TIMEOUT_S = 10  # a client may pause this long between two reads...
+REQUEST_DEADLINE_S = 20  # ...and take this long for its whole request (headers and body)
+MAX_JSON_DEPTH = 2  # an answer is one flat object; deeper nesting is refused unparsed
 
 
 class Journal:
@@ -185,10 +191,13 @@ def parse_answer(body: bytes, known: set[int]) -> tuple[int, str, bool]:
     def no_constants(name: str) -> None:
         raise ValueError(f"{name} is not JSON")
 
+    if _nesting(body) > MAX_JSON_DEPTH:
+        raise InvalidInputError(f"the body nests deeper than {MAX_JSON_DEPTH} levels; an answer "
+                                "is one flat JSON object")
     try:
         data = json.loads(body.decode("utf-8"), parse_constant=no_constants)
-    except (UnicodeDecodeError, ValueError) as exc:
-        raise InvalidInputError(f"the body is not JSON ({exc})") from None
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise InvalidInputError(f"the body is not JSON ({type(exc).__name__})") from None
     if not isinstance(data, dict) or not {"query_id", "answer"} <= set(data) <= {
             "query_id", "answer", "replace"}:
         raise InvalidInputError('expected {"query_id": ..., "answer": ...}')
@@ -202,6 +211,28 @@ def parse_answer(body: bytes, known: set[int]) -> tuple[int, str, bool]:
     return query_id, answer, replace
 
 
+def _nesting(body: bytes) -> int:
+    """The deepest bracket nesting of a JSON text, strings skipped (no parsing, no recursion)."""
+    depth = deepest = 0
+    in_string = escaped = False
+    for byte in body:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif byte == 0x5C:  # backslash
+                escaped = True
+            elif byte == 0x22:  # quote
+                in_string = False
+        elif byte == 0x22:
+            in_string = True
+        elif byte in (0x5B, 0x7B):  # [ {
+            depth += 1
+            deepest = max(deepest, depth)
+        elif byte in (0x5D, 0x7D):
+            depth -= 1
+    return deepest
+
+
 def make_server(app: LabelApp, port: int = 0, token: str | None = None) -> ThreadingHTTPServer:
     """An HTTP server on 127.0.0.1 (loopback only); port 0 picks a free one.
 
@@ -213,8 +244,25 @@ def make_server(app: LabelApp, port: int = 0, token: str | None = None) -> Threa
     page = _PAGE.read_text().replace("__ENQUERY_TOKEN__", session).encode()
 
     class Handler(BaseHTTPRequestHandler):
-        timeout = 10  # seconds a client may take to send its request
+        timeout = READ_TIMEOUT_S
         server_version = "enquery-label"
+
+        def setup(self) -> None:
+            super().setup()
+            # A total deadline: a client that sends one header line every few seconds never
+            # trips the per-read timeout, so the connection is shut when the deadline passes.
+            self._deadline = threading.Timer(REQUEST_DEADLINE_S, self._expire)
+            self._deadline.daemon = True
+            self._deadline.start()
+
+        def _expire(self) -> None:
+            with contextlib.suppress(OSError):
+                self.connection.shutdown(socket.SHUT_RDWR)
+
+        def finish(self) -> None:
+            self._deadline.cancel()
+            with contextlib.suppress(OSError):
+                super().finish()
 
         def log_message(self, *args: Any) -> None:  # keep the terminal for the summary
             pass
@@ -274,8 +322,18 @@ def make_server(app: LabelApp, port: int = 0, token: str | None = None) -> Threa
                 self._json(413, {"error": f"the body may have at most {MAX_BODY} bytes"})
                 return
             try:
-                query_id, answer, replace = parse_answer(self.rfile.read(int(length)),
-                                                         app.known())
+                body = self.rfile.read(int(length))
+            except TimeoutError:
+                self._json(408, {"error": f"the body stopped before its Content-Length "
+                                          f"({length} bytes) within {READ_TIMEOUT_S} s"})
+                return
+            if len(body) < int(length):
+                with contextlib.suppress(OSError):
+                    self._json(400, {"error": f"the body has {len(body)} bytes, its "
+                                              f"Content-Length says {length}"})
+                return
+            try:
+                query_id, answer, replace = parse_answer(body, app.known())
                 app.record(query_id, answer, replace)
             except DuplicateAnswerError as exc:
                 self._json(409, {"error": str(exc)})
@@ -283,13 +341,19 @@ def make_server(app: LabelApp, port: int = 0, token: str | None = None) -> Threa
             except InvalidInputError as exc:
                 self._json(400, {"error": str(exc)})
                 return
-            except TimeoutError:
-                return  # the client stopped sending; nothing was recorded
             if replace:
                 sys.stderr.write(f"query {query_id}: answer replaced by {answer!r}\n")
             self._json(200, app.next_payload())
 
-    return _LabelServer(("127.0.0.1", port), Handler)
+    try:
+        return _LabelServer(("127.0.0.1", port), Handler)
+    except OSError as exc:
+        if exc.errno == errno.EADDRINUSE:
+            raise InvalidInputError(f"127.0.0.1:{port}: the port is in use (another labelling "
+                                    "page?); choose another with --port (0 = any free "
+                                    "port)") from None
+        raise InvalidInputError(f"127.0.0.1:{port}: cannot serve the labelling page there "
+                                f"({exc.strerror or exc})") from None
 
 
 class _LabelServer(ThreadingHTTPServer):
