@@ -1,14 +1,7 @@
-"""enquery: ensemble queries for preference alignment of robot navigation policies."""
+"""enquery: ensemble queries for preference alignment of robot navigation policies.
+
+``import enquery`` is instant: the simulator, torch and the command line load when used
+(``import enquery.envs`` registers the gymnasium id ``enquery/SocialNav-v0``).
+"""
 
 __version__ = "0.1.0"
-
-
-def _register() -> None:
-    # By entry-point string: gymnasium imports the simulator only when the env is made.
-    import gymnasium as gym
-
-    if "enquery/SocialNav-v0" not in gym.registry:
-        gym.register(id="enquery/SocialNav-v0", entry_point="enquery.envs.social_nav:SocialNavEnv")
-
-
-_register()

@@ -23,7 +23,7 @@ from typer.testing import CliRunner
 
 from enquery import paths
 from enquery.cli import app
-from enquery.cli.app import MAX_EPISODES
+from enquery.cli.common import MAX_EPISODES
 from enquery.datasets.pool import write_pool
 from enquery.datasets.versions import MANIFEST, content_hash, open_version
 from enquery.envs import evaluation_scenes

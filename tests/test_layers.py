@@ -48,7 +48,21 @@ def test_no_import_runs_back_up_the_layers() -> None:
     assert violations == []
 
 
-def test_import_enquery_registers_the_env() -> None:
+def test_import_enquery_envs_registers_the_env() -> None:
     import gymnasium as gym
 
+    import enquery.envs  # noqa: F401
+
     assert "enquery/SocialNav-v0" in gym.registry
+
+
+def test_import_enquery_is_light() -> None:
+    """``import enquery`` loads no simulator, torch or gymnasium (a fast CLI start and an
+    interruptible one: Ctrl-C is handled from the first instant)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, enquery, enquery.cli; "
+            "print(sorted(m for m in ('torch', 'pybullet', 'gymnasium', 'typer') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout

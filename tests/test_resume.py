@@ -1,5 +1,6 @@
 """Honest resume: a settings change into a run folder is refused, and with ``overwrite`` equals a
-fresh run with those settings; a damaged output is redone; a copied run folder resumes without redoing anything."""
+fresh run with those settings; a damaged output is redone; a copied run folder resumes without
+redoing anything."""
 
 from __future__ import annotations
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import typer
 
 from enquery.align.trainer import AlignConfig
-from enquery.cli.app import MAX_EPISODES, OVERRIDABLE, OVERWRITE_HELP, app, command_line, default
+from enquery.cli.common import MAX_EPISODES, OVERRIDABLE, OVERWRITE_HELP, app, command_line, default
 from enquery.experiments.alignment_table import TableConfig
 from enquery.jobs.evaluate import EvaluateConfig
 

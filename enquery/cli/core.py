@@ -8,8 +8,8 @@ from pathlib import Path
 import typer
 
 from enquery.active.rounds import ActiveConfig
-from enquery.cli.app import MAX_EPISODES, GuardedTyper, app, default
-from enquery.cli.app import command_line as _command_line
+from enquery.cli.common import MAX_EPISODES, GuardedTyper, app, default
+from enquery.cli.common import command_line as _command_line
 from enquery.jobs.active_queries import ActiveQueryConfig
 from enquery.jobs.queries import EnsembleQueryConfig, LabelConfig, SegmentQueryConfig
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from enquery.cli.app import MAX_EPISODES, OVERWRITE_FILE_HELP, app, default
+from enquery.cli.common import MAX_EPISODES, OVERWRITE_FILE_HELP, app, default
 from enquery.jobs.evaluate import EvaluateConfig
 from enquery.jobs.streamplot import StreamPlotConfig
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from enquery.cli.app import OVERRIDABLE, app
+from enquery.cli.common import OVERRIDABLE, app
 from enquery.configuration import config_fields
 from enquery.pipeline.config import PipelineConfig
 

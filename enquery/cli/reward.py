@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from enquery.cli.app import (
+from enquery.cli.common import (
     OVERRIDABLE,
     OVERWRITE_FILE_HELP,
     OVERWRITE_HELP,
@@ -16,7 +16,7 @@ from enquery.cli.app import (
     default,
     number_list,
 )
-from enquery.cli.app import command_line as _command_line
+from enquery.cli.common import command_line as _command_line
 from enquery.reward.train import RewardTrainConfig
 
 

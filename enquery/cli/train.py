@@ -10,7 +10,7 @@ import typer
 from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.ensemble.selection import SelectionConfig
 from enquery.agents.ensemble.train import EnsembleConfig
-from enquery.cli.app import (
+from enquery.cli.common import (
     MAX_EPISODES,
     OVERWRITE_FILE_HELP,
     OVERWRITE_HELP,
@@ -19,7 +19,7 @@ from enquery.cli.app import (
     default,
     number_list,
 )
-from enquery.cli.app import command_line as _command_line
+from enquery.cli.common import command_line as _command_line
 from enquery.jobs.evaluate import EvaluateConfig
 from enquery.jobs.train_raw import TrainRawConfig
 

@@ -38,6 +38,9 @@ MANIFEST = "manifest.json"
 LATEST = "LATEST"
 VERSIONS = "versions"
 _NAME = re.compile(r"^v(\d{4,})$")
+# Every version this process committed: a failed command removes the folders it created only
+# when no other writer's version is inside (the CLI's clean-up, enquery.cli.common._remove).
+WRITTEN: set[Path] = set()
 
 
 @dataclass(frozen=True)
@@ -72,6 +75,13 @@ def _files(folder: Path) -> dict[str, dict[str, Any]]:
         if p.is_file() and not p.is_symlink() and p.name != MANIFEST:
             out[p.relative_to(folder).as_posix()] = {"sha256": file_sha256(p), "bytes": p.stat().st_size}
     return out
+
+
+def foreign_versions(folder: Path) -> list[Path]:
+    """Dataset versions anywhere under ``folder`` that this process did not write."""
+    found = [p for p in Path(folder).rglob("v[0-9][0-9][0-9][0-9]*")
+             if p.parent.name == VERSIONS and p.is_dir() and _NAME.match(p.name)]
+    return [p for p in found if p.resolve() not in WRITTEN]
 
 
 def _link_problems(root: Path, name: str) -> list[str]:
@@ -349,6 +359,8 @@ def check_dataset_target(root: Path, kind: str) -> None:
     if not root.is_dir():
         raise DatasetError(f"{root}: exists and is not a folder; choose another output folder")
     names = version_names(root)
+    if not names and _only_beginnings(root):
+        return  # another writer is making its first version right now
     if not names:
         raise DatasetError(f"{root}: holds files that are not a versioned dataset; enquery "
                            "writes datasets only to a new or empty folder or a dataset of the "
@@ -357,6 +369,28 @@ def check_dataset_target(root: Path, kind: str) -> None:
     if found != kind:
         raise DatasetError(f"{root}: a {found!r} dataset; refusing to add a {kind!r} version to "
                            "it; choose another output folder")
+
+
+def _only_beginnings(root: Path) -> bool:
+    """``root`` holds nothing but an empty ``versions/`` (or its staging folders and lock):
+    the start of a dataset whose first version is being written."""
+    entries = list(root.iterdir())
+    return all(p.name == VERSIONS and p.is_dir() and not p.is_symlink() and
+               all(q.name.startswith(".") for q in p.iterdir()) for p in entries)
+
+
+@contextlib.contextmanager
+def _commit_lock(root: Path) -> Iterator[None]:
+    """One writer at a time numbers and renames its version and moves ``LATEST``: writers
+    started at the same instant get v0001, v0002, ... instead of racing for one name."""
+    import fcntl
+
+    with (root / VERSIONS / ".lock").open("a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 @contextlib.contextmanager
@@ -378,30 +412,41 @@ def write_version(root: Path, build: Callable[[Path], dict[str, Any] | None], ki
     """
     root = Path(root)
     check_dataset_target(root, kind)
-    names = version_names(root)
-    if parent == "latest":
-        parent = names[-1] if names else None
     with _staging(root) as tmp:
         extra = build(tmp) or {}
         files = _files(tmp)
         if not files:
             raise DatasetError(f"{root}: refusing to write an empty version")
-        number = int(names[-1][1:]) + 1 if names else 1
-        name = f"v{number:04d}"
-        manifest = {
-            "version": name, "parent": parent, "kind": kind, "command": command,
-            "enquery_version": __version__,
-            "created": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-            "files": files, "content_hash": content_hash(files), **extra,
-        }
-        (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
-        for p in tmp.rglob("*"):
-            if p.is_file():
-                with p.open("rb") as f:
-                    os.fsync(f.fileno())
-        tmp.chmod(0o755)
-        final = root / VERSIONS / name
-        tmp.rename(final)  # fails if another writer took the name: never overwrites
-        _fsync_dir(root / VERSIONS)
-    atomic_write(root / LATEST, name + "\n")
+        with _commit_lock(root):
+            check_dataset_target(root, kind)  # another writer may have made it another kind
+            names = version_names(root)
+            number = int(names[-1][1:]) + 1 if names else 1
+            name = f"v{number:04d}"
+            manifest = _commit(root, tmp, name, names[-1] if names and parent == "latest"
+                               else (None if parent == "latest" else parent),
+                               kind, command, files, extra)
     return Version(root, name, manifest)
+
+
+def _commit(root: Path, tmp: Path, name: str, parent: str | None, kind: str, command: str,
+            files: dict[str, dict[str, Any]], extra: dict[str, Any]) -> dict[str, Any]:
+    """Write the manifest into the staged version, fsync it, rename it to ``name`` and point
+    ``LATEST`` at it (under the commit lock)."""
+    manifest = {
+        "version": name, "parent": parent, "kind": kind, "command": command,
+        "enquery_version": __version__,
+        "created": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        "files": files, "content_hash": content_hash(files), **extra,
+    }
+    (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    for p in tmp.rglob("*"):
+        if p.is_file():
+            with p.open("rb") as f:
+                os.fsync(f.fileno())
+    tmp.chmod(0o755)
+    final = root / VERSIONS / name
+    tmp.rename(final)  # fails if another writer took the name: never overwrites
+    WRITTEN.add(final.resolve())
+    _fsync_dir(root / VERSIONS)
+    atomic_write(root / LATEST, name + "\n")
+    return manifest

@@ -1,4 +1,5 @@
-"""The ``enquery`` Typer app; command modules register on it."""
+"""The ``enquery`` Typer app and what its commands share: the error boundary, the guard that
+leaves nothing behind, option helpers. Command modules register on ``app``."""
 
 from __future__ import annotations
 
@@ -114,7 +115,11 @@ def _guarded(command: Callable[..., Any]) -> Callable[..., Any]:
 def _remove(created: list[tuple[Path, Path]]) -> None:
     import shutil
 
+    from enquery.datasets.versions import foreign_versions
+
     for _, top in created:
+        if top.is_dir() and foreign_versions(top):
+            continue  # a concurrent writer's finished version is inside: keep it all
         try:
             if top.is_dir() and not top.is_symlink():
                 shutil.rmtree(top, ignore_errors=True)
@@ -186,10 +191,6 @@ def _root(ctx: typer.Context,
 def command_line() -> str:
     """The command as typed, for cards."""
     return "enquery " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-
-
-def main() -> None:
-    app()
 
 
 def default(cls: type, name: str) -> Any:
