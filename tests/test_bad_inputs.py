@@ -88,10 +88,45 @@ def w(tmp_path_factory) -> dict[str, Path]:
     (root / "binary" / "config.json").write_bytes(bytes(range(256)))
     (root / "binary" / "model.safetensors").write_bytes(b"\x00" * 64)
     (root / "file").write_bytes(b"\x89PNG not what it claims \xff\xfe")
+    # a user's own files, beside and inside artefacts (issue 27: none may be written over)
+    (root / "thesis.tex").write_text("\\documentclass{article}\n")
+    (root / "photo.png").write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(64))
+    shutil.copytree(paths.RAW_POLICY, root / "policy")
+    shutil.copytree(paths.CARDS / "reward_enq_oracle", root / "rm")
+    (root / "rm" / "notes.txt").write_text("my notes on this model\n")
+    big = root / "big-net"
+    shutil.copytree(paths.RAW_POLICY, big)
+    config = json.loads((big / "config.json").read_text())
+    config["td3"]["net_arch"] = [1_000_000_000, 300]
+    (big / "config.json").write_text(json.dumps(config))
+    runner.invoke(app, ["score", str(paths.CARDS / "reward_enq_oracle"), str(root / "good" / "pool"),
+                        "--json", str(root / "scores.json")])
+    assert json.loads((root / "scores.json").read_text())["kind"] == "scores"
+    v = labels_copy("latest-zero")
+    (root / "latest-zero" / "labels" / "LATEST").unlink()
+    (root / "latest-zero" / "labels" / "LATEST").symlink_to("/dev/zero")
+    v = labels_copy("latest-secret")
+    (root / "secret.txt").write_text("password=hunter2\n")
+    (root / "latest-secret" / "labels" / "LATEST").unlink()
+    (root / "latest-secret" / "labels" / "LATEST").symlink_to(root / "secret.txt")
+    v = labels_copy("latest-huge")
+    (root / "latest-huge" / "labels" / "LATEST").write_text("v" * 5_000_000)
+    v = labels_copy("linked-data")
+    (v / "labels.parquet").unlink()
+    (v / "labels.parquet").symlink_to(root / "secret.txt")
+    _rehash(v)
+    v = labels_copy("escaping-ref")
+    manifest = json.loads((v / MANIFEST).read_text())
+    manifest["queries"]["path"] = "../../../../../../etc"
+    (v / MANIFEST).write_text(json.dumps(manifest))
     return {"root": root, "missing": root / "missing", "user": root / "user",
             "binary": root / "binary", "file": root / "file", "good": root / "good",
+            "thesis": root / "thesis.tex", "photo": root / "photo.png",
+            "policy": root / "policy", "rm": root / "rm", "big_net": big,
+            "scores": root / "scores.json",
             **{n.replace("-", "_"): root / n / "labels" for n in (
-                "flipped", "no-files", "no-preference", "odd-preference", "bad-latest")}}
+                "flipped", "no-files", "no-preference", "odd-preference", "bad-latest",
+                "latest-zero", "latest-secret", "latest-huge", "linked-data", "escaping-ref")}}
 
 
 RAW, REWARD, ENSEMBLE = "@raw", "@reward", "@ensemble"
@@ -180,6 +215,34 @@ CASES = [
     ("train-reward --preferences {good}/labels --out {file}/rm", "{file} is a file"),
     ("query segments --episodes 2 --out {file}/q", "{file} is a file"),
     ("query active --out {file}/q", "{file} is a file"),
+    # issue 27: file outputs never replace a user's file, an input, or without --overwrite
+    ("evaluate {policy} --episodes 1 --json {policy}/config.json", "an input of this command"),
+    ("score @reward {good}/pool --json {thesis}", "a file enquery did not write"),
+    ("score @reward {good}/pool --json {scores}", "pass --overwrite"),
+    ("score @reward {good}/pool --json {good}/pool/README.md", "an input of this command"),
+    ("record @raw --episodes 1 --out {thesis}", "a file enquery did not write"),
+    ("streamplot --resolution 2 --out {photo}", "a file enquery did not write"),
+    ("streamplot --resolution 2 --out {scores}", "a 'scores' output"),
+    ("train-reward --preferences {good}/labels --out {rm} --overwrite", "notes.txt, which "
+     "enquery did not write"),
+    # work sizes bounded, every setting checked before any work
+    ("pipeline --preset tiny --align.epochs 1000000000000 --show-config", "align.epochs"),
+    ("pipeline --preset tiny --align.epochs 1000000000000 --out {out}", "ENQUERY_LIMIT_EPOCHS"),
+    ("query ensemble --queries 100000000 --out {out}", "above the bound"),
+    ("train-reward --preferences {good}/labels --ensemble 1000000 --out {out}", "ensemble"),
+    ("active-queries --counts 1000000 --out {out}", "above the bound"),
+    ("train-raw --threads 100000 --out {out}", "threads = 100000"),
+    ("pipeline --preset tiny --labels.teacher nobody --out {out}", "unknown teacher 'nobody'"),
+    ("pipeline --preset tiny --bl.segment_length 100000 --out {out}", "bl.segment_length"),
+    ("evaluate {big_net} --episodes 1", "{big_net}/config.json: invalid env or td3 section"),
+    ("record {binary} --out {out}.rrd", "{binary}/config.json: not valid JSON"),
+    ("alignment-table --out {out} --ray 127.0.0.1:1 --repeats 1", "--ray"),
+    # LATEST a small regular file; no links in a version; references checked like readers do
+    ("train-reward --preferences {latest_zero} --out {out}", "LATEST: not a regular file"),
+    ("datasets list {latest_secret}", "LATEST: not a regular file"),
+    ("train-reward --preferences {latest_huge} --out {out}", "LATEST: 5000000 bytes"),
+    ("train-reward --preferences {linked_data} --out {out}", "is a symbolic link"),
+    ("train-reward --preferences {escaping_ref} --out {out}", "cannot be opened"),
 ]
 
 
@@ -200,12 +263,29 @@ def _flat(text: str) -> str:
 @pytest.mark.parametrize("line,expected", CASES, ids=[c[0].split(" --out")[0][:60] for c in CASES])
 def test_bad_input_is_refused_clearly(w, tmp_path, line, expected):
     out = tmp_path / "out"
+    before = _hashes(w["root"])
     result = runner.invoke(app, _args(line, w, out))
     text = _flat(result.output)
     assert result.exit_code == 2, text
     assert _flat(expected.format(out=out, **w)) in text, text
     assert "Traceback" not in result.output and "internal error" not in text
+    assert "hunter2" not in text  # a linked secret is never echoed
     assert not any(p.name.startswith("out") for p in tmp_path.iterdir()), "something was written"
+    assert _hashes(w["root"]) == before, "a file of the user's changed"
+
+
+def _hashes(root: Path) -> dict[str, str]:
+    """Every file (and link) under ``root`` with the hash of its bytes (links: their target)."""
+    import hashlib
+
+    out = {}
+    for p in sorted(root.rglob("*")):
+        rel = p.relative_to(root).as_posix()
+        if p.is_symlink():
+            out[rel] = f"-> {p.readlink()}"
+        elif p.is_file():
+            out[rel] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return out
 
 
 def test_inputs_are_left_as_they_were(w):
@@ -223,6 +303,13 @@ def test_verify_names_every_problem(w):
         assert result.exit_code == 1 and problem in _flat(result.output), result.output
     result = runner.invoke(app, ["datasets", "verify", str(w["user"])])
     assert result.exit_code == 1 and "holds no dataset versions" in result.output
+    # what readers refuse, verify refuses too (one code path): links, escaping references
+    for name, problem in (("linked_data", "is a symbolic link"), ("escaping_ref", "cannot be "
+                          "opened"), ("latest_zero", "not a regular file"),
+                          ("latest_huge", "5000000 bytes")):
+        result = runner.invoke(app, ["datasets", "verify", str(w[name])])
+        assert result.exit_code == 1 and problem in _flat(result.output), result.output
+        assert "hunter2" not in result.output and len(result.output) < 2000
 
 
 def test_verify_removes_what_a_killed_write_left(w, tmp_path):
@@ -284,3 +371,107 @@ def test_a_single_label_trains_with_standard_json(w, tmp_path):
     assert report["test_accuracy"] is None and report["test_pairs"] == 0
     config = (tmp_path / "rm" / "config.json").read_text()
     assert "NaN" not in config and json.loads(config)["meta"]["test_accuracy"] is None
+
+
+def test_overwrite_replaces_only_enquerys_own_output(w, tmp_path):
+    """The valid side of the output rule: a new path is written; the same path again needs
+    --overwrite, and then only because enquery wrote it."""
+    out = tmp_path / "s.json"
+    args = ["score", str(paths.CARDS / "reward_enq_oracle"), str(w["good"] / "pool"), "--json",
+            str(out)]
+    assert runner.invoke(app, args).exit_code == 0
+    again = runner.invoke(app, args)
+    assert again.exit_code == 2 and "pass --overwrite" in _flat(again.output)
+    assert runner.invoke(app, [*args, "--overwrite"]).exit_code == 0
+    assert json.loads(out.read_text())["kind"] == "scores"
+
+
+def test_a_changed_setting_into_a_run_folder_is_refused(tmp_path):
+    from enquery.checkpoints.folder import CheckpointError, claim_run_folder
+
+    run = tmp_path / "run"
+    claim_run_folder(run, "pipeline-run", {"align": {"lam": 0.25}})
+    claim_run_folder(run, "pipeline-run", {"align": {"lam": 0.25}})  # the same: resumes
+    with pytest.raises(CheckpointError, match=r"align.lam 0.25 -> 0.5.*--overwrite"):
+        claim_run_folder(run, "pipeline-run", {"align": {"lam": 0.5}})
+    claim_run_folder(run, "pipeline-run", {"align": {"lam": 0.5}}, overwrite=True)
+
+
+def test_limits_can_be_raised_on_purpose(monkeypatch):
+    from enquery.align.trainer import AlignConfig
+    from enquery.errors import InvalidInputError
+
+    with pytest.raises(InvalidInputError, match="ENQUERY_LIMIT_EPOCHS"):
+        AlignConfig(epochs=5_000)
+    monkeypatch.setenv("ENQUERY_LIMIT_EPOCHS", "10000")
+    assert AlignConfig(epochs=5_000).epochs == 5_000
+    monkeypatch.delenv("ENQUERY_LIMIT_EPOCHS")
+    monkeypatch.setenv("ENQUERY_NO_LIMITS", "1")
+    assert AlignConfig(epochs=5_000).epochs == 5_000
+
+
+def test_a_busy_labelling_port_leaves_no_journal(w, tmp_path):
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        result = runner.invoke(app, ["label", "--queries", str(w["good"] / "q"), "--teacher",
+                                     "human", "--port", str(port), "--out", str(tmp_path / "l")])
+    assert result.exit_code == 2 and f"127.0.0.1:{port}: the port is in use" in _flat(result.output)
+    assert list(tmp_path.iterdir()) == []  # neither the dataset nor its journal
+
+
+def _full_disk(tmp_path: Path):
+    """A 256 KB tmpfs when this runs as root and may mount one, else None."""
+    import os
+    import subprocess
+
+    mount = tmp_path / "small"
+    mount.mkdir()
+    if os.geteuid() != 0 or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs",
+                                            str(mount)], capture_output=True).returncode:
+        return None
+    return mount
+
+
+@pytest.mark.parametrize("case", ["label", "score", "train-reward", "query-segments"])
+def test_a_full_disk_is_one_clear_error_and_leaves_nothing(w, tmp_path, monkeypatch, case):
+    """ENOSPC (a real full tmpfs where the test may mount one, else a simulated one) is one
+    ``error:`` line naming the output, exit code 2, and nothing is left there."""
+    import errno
+    import subprocess
+
+    disk = _full_disk(tmp_path)
+    if disk is not None:
+        (disk / "filler").write_bytes(bytes(250_000))
+        where = disk
+    else:  # simulated: the disk fills up when enquery flushes what it wrote (fsync)
+        import os
+
+        def full(fd):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+        monkeypatch.setattr(os, "fsync", full)
+        where = tmp_path / "disk"
+        where.mkdir()
+    try:
+        shutil.copytree(w["rm"], where / "rm-copy", ignore=shutil.ignore_patterns("notes.txt"))
+    except OSError:
+        pass
+    outputs = {"label": ["label", "--queries", str(w["good"] / "q"), "--out", str(where / "o")],
+               "score": ["score", str(paths.CARDS / "reward_enq_oracle"), str(w["good"] / "pool"),
+                         "--json", str(where / "o.json")],
+               "train-reward": ["train-reward", "--preferences", str(w["good"] / "labels"),
+                                "--out", str(where / "o"), "--steps", "5"],
+               "query-segments": ["query", "segments", "--episodes", "2", "--queries", "2",
+                                  "--out", str(where / "o")]}
+    before = sorted(p.name for p in where.iterdir())
+    result = runner.invoke(app, outputs[case])
+    text = _flat(result.output)
+    assert result.exit_code == 2 and "No space left on device" in text, text
+    assert str(where / "o") in text and "internal error" not in text
+    assert sorted(p.name for p in where.iterdir()) == before  # nothing left behind
+    if disk is not None:
+        subprocess.run(["umount", str(disk)], check=False)

@@ -83,3 +83,29 @@ def test_killed_label_keeps_every_version(data, tmp_path):
 
     assert _kill_at_points(command, check) >= KILL_POINTS // 2
     assert dataset_problems(data / "labels") == []  # the inputs were only read
+
+
+@pytest.mark.parametrize("delay", [0.1, 0.6, 2.0])
+def test_ctrl_c_at_start_is_one_line_and_exit_130(delay):
+    """SIGINT while the command is still importing torch and pybullet (the first seconds):
+    one line, exit code 130, no traceback."""
+    proc = subprocess.Popen(_enquery("evaluate", "--episodes", "2"), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    time.sleep(delay)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "interrupted" in err.strip().splitlines()[-1]
+
+
+def test_writers_started_together_get_a_version_each(data, tmp_path):
+    """Eight ``label`` runs into one new dataset at the same instant: every one succeeds with
+    its own version, LATEST names the newest, and the dataset verifies."""
+    out = tmp_path / "labels"
+    procs = [subprocess.Popen(_enquery("label", "--queries", str(data / "q"), "--out", str(out),
+                                       "--seed", str(i)), stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for i in range(8)]
+    results = [(p.wait(timeout=300), p.stderr.read() if p.stderr else "") for p in procs]
+    assert all(rc == 0 for rc, _ in results), results
+    assert version_names(out) == [f"v{i:04d}" for i in range(1, 9)]
+    assert (out / "LATEST").read_text().strip() == "v0008" and dataset_problems(out) == []

@@ -138,3 +138,84 @@ def test_journal_of_other_queries_is_refused(queries, tmp_path):
     Journal(path, "q", queries.version.content_hash).record(queries.pairs[0].query_id, "A")
     with pytest.raises(ValueError, match=r"holds answers to q .*pass another --journal"):
         Journal(path, "other@v0002", "f" * 64)
+
+
+def test_deeply_nested_json_gets_a_reply(server):
+    """2,000 nested lists in 4 KB: refused unparsed (no RecursionError in the handler)."""
+    port, token, journal = server
+    status, text = _post(port, token, b"[" * 2000 + b"]" * 2000)
+    assert status == 400 and "nests deeper" in json.loads(text)["error"]
+    assert journal.answers == {}
+
+
+def _raw_connection(port):
+    import socket
+
+    conn = socket.create_connection(("127.0.0.1", port), timeout=30)
+    return conn
+
+
+def test_a_body_shorter_than_its_length_gets_a_reply(queries, tmp_path, monkeypatch):
+    import enquery.teachers.human as human
+
+    monkeypatch.setattr(human, "READ_TIMEOUT_S", 1)
+    journal = Journal(tmp_path / "j.jsonl", "q@v0001", queries.version.content_hash)
+    srv = make_server(LabelApp(queries, journal), 0)
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    port = srv.server_address[1]
+    try:
+        token = re.search(r'const TOKEN = "([^"]+)"', _request(port, "GET", "/")[1]).group(1)
+        conn = _raw_connection(port)
+        conn.sendall(f"POST /api/answer HTTP/1.0\r\nHost: 127.0.0.1:{port}\r\n"
+                     f"Content-Type: application/json\r\nX-Enquery-Token: {token}\r\n"
+                     "Content-Length: 100\r\n\r\n{\"query_id\"".encode())
+        reply = conn.recv(4096).decode()  # the client waits; the server answers in ~1 s
+        conn.close()
+        assert reply.startswith("HTTP/1.0 408") and "Content-Length" in reply
+        assert journal.answers == {}
+    finally:
+        srv.shutdown()
+        srv.server_close()
+
+
+def test_a_slow_client_is_cut_off_at_the_deadline(queries, tmp_path, monkeypatch):
+    """One header line every 0.4 s never trips the per-read timeout; the total deadline does."""
+    import time
+
+    import enquery.teachers.human as human
+
+    monkeypatch.setattr(human, "REQUEST_DEADLINE_S", 1.0)
+    journal = Journal(tmp_path / "j.jsonl", "q@v0001", queries.version.content_hash)
+    srv = make_server(LabelApp(queries, journal), 0)
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    port = srv.server_address[1]
+    try:
+        conn = _raw_connection(port)
+        conn.sendall(b"GET / HTTP/1.0\r\n")
+        t0, closed = time.monotonic(), False
+        while time.monotonic() - t0 < 6:
+            try:
+                conn.sendall(b"X-Slow: 1\r\n")
+            except OSError:
+                closed = True
+                break
+            time.sleep(0.4)
+        conn.close()
+        assert closed and time.monotonic() - t0 < 4
+    finally:
+        srv.shutdown()
+        srv.server_close()
+
+
+def test_a_busy_port_is_one_clear_error(queries, tmp_path):
+    import socket
+
+    from enquery.errors import InvalidInputError
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        journal = Journal(tmp_path / "j.jsonl", "q@v0001", queries.version.content_hash)
+        with pytest.raises(InvalidInputError, match=f"127.0.0.1:{port}: the port is in use"):
+            make_server(LabelApp(queries, journal), port)
