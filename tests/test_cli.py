@@ -65,3 +65,32 @@ def test_query_active_end_to_end_from_the_shipped_defaults(tmp_path):
     assert labels.queries.version.manifest["select"] == "disagreement" and len(labels.preferences) >= 2
     again = runner.invoke(app, args)  # everything done: nothing new is written
     assert again.exit_code == 0 and len(version_names(tmp_path / "q")) == 2
+
+
+def test_fast_top_level_help_lists_the_real_commands():
+    """``enquery --help`` answers from a static listing (no torch import); it must name every
+    command with its real short help."""
+    import click
+    import typer.main
+
+    from enquery.cli import COMMANDS, load_app, top_level_help
+
+    group = typer.main.get_command(load_app())
+    ctx = click.Context(group)
+    real = tuple((n, group.get_command(ctx, n).get_short_help_str(limit=80))
+                 for n in group.list_commands(ctx))
+    assert COMMANDS == real
+    assert all(name in top_level_help() for name, _ in real)
+
+
+def test_version_and_help_answer_without_loading_torch():
+    import subprocess
+    import sys
+
+    from enquery import __version__
+
+    code = ("import sys; sys.argv = ['enquery', '--version']; from enquery.cli import main; "
+            "main(); print(sorted(m for m in ('torch', 'pybullet') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split("\n")[:2] == [f"enquery {__version__}", "[]"]
+    assert CliRunner().invoke(app, ["--version"]).output.strip() == f"enquery {__version__}"

@@ -34,7 +34,71 @@ def load_app() -> Any:
     return app
 
 
+# The top-level listing, so that ``enquery``, ``enquery --help`` and ``enquery --version``
+# answer without importing torch (tests/test_cli.py checks it against the real commands).
+SUMMARY = "EnQuery: ensemble queries for preference alignment of navigation policies."
+COMMANDS: tuple[tuple[str, str], ...] = (
+    ("align", "Relabel the buffer with r* = lambda R_hat + (1 - lambda) r and align by batch..."),
+    ("alignment-table", "Paper Table II: each method at each N_Q aligned `repeats` times, and "
+     "RAW..."),
+    ("preference-panel", "EnQ and BL aligned to every teacher of a panel and to random labels "
+     "(the..."),
+    ("demo", "Roll out pi_raw (or --policy) on seeded scenes and write a trajectory plot."),
+    ("label", "Label every query of a dataset with a simulated teacher, or a person in the..."),
+    ("streamplot", "Paper figure c1: settled driving directions over a traversal heat map, "
+     "per..."),
+    ("record", "Write a rerun recording of rollouts, query pairs or a stream plot (view:..."),
+    ("pipeline", "The main job: queries, labels, reward models, alignment, evaluation, report."),
+    ("train-reward", "Train the Bradley-Terry reward model R_hat(s, a) on a preference "
+     "dataset."),
+    ("score", "Per-step rewards and per-episode returns of a trajectory pool under a "
+     "reward..."),
+    ("query-efficiency", "Paper figure b2: reward-model accuracy vs N_Q for EnQ and BL, native "
+     "and..."),
+    ("active-queries", "Active vs uniform queries (EnQ and BL): accuracy vs N_Q, optional "
+     "aligned..."),
+    ("train-raw", "Train the raw TD3 policy pi_raw (resumable, with a learning curve and a "
+     "model..."),
+    ("train-ensemble", "Train an EnQuery ensemble with GMDR from pi_raw's weights and replay "
+     "buffer."),
+    ("ensemble-grid", "Paper figure a1: diversity and success rate over kappa x T (parallel "
+     "over..."),
+    ("evaluate", "Evaluate a deterministic policy (or every member of an ensemble, with its..."),
+    ("datasets", "Inspect versioned datasets."),
+    ("query", "Generate query datasets."),
+)
+
+
+def top_level_help() -> str:
+    width = max(len(name) for name, _ in COMMANDS) + 2
+    lines = ["Usage: enquery [OPTIONS] COMMAND [ARGS]...", "", f"  {SUMMARY}", "",
+             "Options:", "  --debug    Show tracebacks of errors.",
+             "  --version  Show the version and exit.", "  --help     Show this message and exit.",
+             "", "Commands:"]
+    lines += [f"  {name:<{width}}{text}" for name, text in COMMANDS]
+    lines += ["", "enquery COMMAND --help shows a command's options."]
+    return "\n".join(lines)
+
+
+def _fast_path(args: list[str]) -> bool:
+    """Answer the top-level help and the version without loading any command."""
+    if args in ([], ["--help"], ["-h"]):
+        print(top_level_help())
+        return True
+    if args == ["--version"]:
+        from enquery import __version__
+
+        print(f"enquery {__version__}")
+        return True
+    return False
+
+
 def main() -> None:
+    try:
+        if _fast_path(sys.argv[1:]):
+            return
+    except BrokenPipeError:  # `enquery --help | head`
+        os._exit(0)
     if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:  # started with Ctrl-C ignored (nohup &)
         load_app()()
         return
@@ -58,4 +122,4 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["COMMAND_MODULES", "load_app", "main"]
+__all__ = ["COMMANDS", "COMMAND_MODULES", "load_app", "main", "top_level_help"]

@@ -181,9 +181,19 @@ app = GuardedTyper(cls=_ErrorBoundary, add_completion=False, no_args_is_help=Tru
                   help="EnQuery: ensemble queries for preference alignment of navigation policies.")
 
 
+def _show_version(value: bool) -> None:
+    if value:
+        from enquery import __version__
+
+        typer.echo(f"enquery {__version__}")
+        raise typer.Exit()
+
+
 @app.callback()
 def _root(ctx: typer.Context,
-          debug: bool = typer.Option(False, "--debug", help="Show tracebacks of errors.")) -> None:
+          debug: bool = typer.Option(False, "--debug", help="Show tracebacks of errors."),
+          version: bool = typer.Option(False, "--version", is_eager=True, callback=_show_version,
+                                       help="Show the version and exit.")) -> None:
     """EnQuery: ensemble queries for preference alignment of navigation policies."""
     ctx.obj = {"debug": debug}
 

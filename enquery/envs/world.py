@@ -14,12 +14,33 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
+import sys
+from types import ModuleType
 
 import numpy as np
-import pybullet
 
 from enquery.envs.config import EnvConfig
 from enquery.envs.scene import Obstacle, Scene
+
+
+def _quiet_import_pybullet() -> ModuleType:
+    """pybullet writes its build banner to stderr when imported (on every command); the
+    banner alone is silenced, by pointing file descriptor 2 at /dev/null for the import."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 2)
+        os.close(devnull)
+        import pybullet as module
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+    return module
+
+
+pybullet = _quiet_import_pybullet()
 
 # pybullet silently drops rays past 16383 in one rayTestBatch call; stay well below.
 _RAY_CHUNK = 8192
