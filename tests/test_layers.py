@@ -12,7 +12,7 @@ LAYERS = [
     {"__init__", "__version__", "errors", "limits", "hashing", "configuration", "fileio", "paths"},
     {"envs"}, {"rollouts"}, {"evaluate"}, {"checkpoints"}, {"datasets"}, {"agents"},
     {"queries"}, {"teachers"}, {"reward"}, {"active"}, {"align"}, {"explain"}, {"viz"}, {"jobs"},
-    {"experiments"}, {"pipeline"}, {"cli"}, {"bench"},
+    {"hub"}, {"experiments"}, {"pipeline"}, {"cli"}, {"bench"},
 ]
 RANK = {name: i for i, layer in enumerate(LAYERS) for name in layer}
 ROOT = Path(enquery.__file__).parent
@@ -43,6 +43,8 @@ def test_no_import_runs_back_up_the_layers() -> None:
         rel = file.relative_to(ROOT)
         own = rel.parts[0].removesuffix(".py")
         for target in _imported(ast.parse(file.read_text())):
+            if rel == Path("__init__.py") and target == "hub":
+                continue  # the package's front door re-exports the Python API lazily
             if RANK[target] > RANK[own]:
                 violations.append(f"{rel} imports enquery.{target}")
     assert violations == []

@@ -161,6 +161,7 @@ class RewardModel:
 
     @property
     def obs_dim(self) -> int:
+        """The observation size it scores (34 for the paper's env)."""
         return self.nets[0].config.obs_dim
 
     def __call__(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
@@ -173,14 +174,32 @@ class RewardModel:
         obs = np.asarray(obs, dtype=np.float32)
         if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
             raise InvalidInputError(f"observations of shape {obs.shape}; this reward model expects "
-                             f"(N, {self.obs_dim})")
+                             f"(N, {self.obs_dim}) or ({self.obs_dim},)")
         return obs
 
     def rewards(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """R_hat(s, a) per step: ``obs`` (N, obs_dim) and ``actions`` (N, 2) give (N,); one
+        step, ``obs`` (obs_dim,) and ``actions`` (2,), gives a float array of shape ()."""
+        obs, actions = np.asarray(obs), np.asarray(actions, dtype=np.float32)
+        single = obs.ndim == 1
+        if single:
+            obs, actions = obs[None, :], actions.reshape(1, -1)
         obs = self._check(obs)
+        if actions.shape != (len(obs), 2):
+            raise InvalidInputError(f"actions of shape {actions.shape}; expected ({len(obs)}, 2)")
         with torch.no_grad():
-            out = self(torch.tensor(obs), torch.tensor(np.asarray(actions), dtype=torch.float32))
-        return out.numpy().astype(np.float64)
+            out = self(torch.tensor(obs), torch.tensor(actions))
+        values = out.numpy().astype(np.float64)
+        return values[0] if single else values
+
+    def trajectory_return(self, trajectory: Trajectory) -> float:
+        """The sum of R_hat over a trajectory's steps: what the Bradley-Terry model compares."""
+        return float(self.score(trajectory).sum())
+
+    def preference_probability(self, a: Trajectory, b: Trajectory) -> float:
+        """P[a preferred to b] = sigmoid(R_hat(a) - R_hat(b)) (Bradley-Terry, sums over steps)."""
+        diff = self.trajectory_return(a) - self.trajectory_return(b)
+        return float(1.0 / (1.0 + np.exp(-np.clip(diff, -500.0, 500.0))))
 
     def uncertainty(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """Per-step standard deviation of the members' normalised rewards (0 for one net)."""
@@ -195,6 +214,17 @@ class RewardModel:
         """Per-step rewards of a trajectory: R_hat(s_t, a_t) for t < T."""
         return self.rewards(trajectory.observations[:-1], trajectory.actions)
 
+    @classmethod
+    def from_name(cls, spec: str | Path) -> RewardModel:
+        """A shipped reward model by name (``"reward_enq_oracle"``, looked up in the cards of
+        the enquery home) or any checkpoint folder."""
+        from enquery import paths
+
+        path = Path(spec)
+        if not path.exists() and len(path.parts) == 1:
+            path = paths.CARDS / str(spec)
+        return cls.load(path)
+
     def content_hash(self) -> str:
         """SHA-256 of what scores: every member's weights and the normalisation."""
         h = hashlib.sha256(json.dumps([self.mean, self.std]).encode())
@@ -205,6 +235,8 @@ class RewardModel:
         return h.hexdigest()
 
     def save(self, path: Path, card: str) -> Path:
+        """Write config.json + model.safetensors + the model card ``card`` (markdown) to
+        ``path``, atomically (see :func:`enquery.checkpoints.folder.write_checkpoint`)."""
         cfg = self.nets[0].config
         config = {"kind": REWARD_KIND, "enquery_version": __version__,
                   "net": {**asdict(cfg), "net_arch": list(cfg.net_arch)},
@@ -216,6 +248,7 @@ class RewardModel:
 
     @classmethod
     def load(cls, path: Path) -> RewardModel:
+        """Read a reward-model checkpoint folder (JSON and safetensors only: no code runs)."""
         path = Path(path)
         config = read_config(path, kind=REWARD_KIND)
         try:

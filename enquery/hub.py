@@ -1,0 +1,174 @@
+"""The Python API for the four things users do with enquery's artefacts.
+
+- :func:`load_preferences`: a published preference dataset as (A, B, label) pairs, a torch
+  ``Dataset``;
+- :func:`load_reward_model`: a saved R_hat, to score trajectories and pairs;
+- :func:`record_episode`: a gymnasium episode of ``enquery/SocialNav-v0`` as a
+  :class:`~enquery.rollouts.trajectory.Trajectory`, to score or compare;
+- :func:`train_reward_model`: R_hat from a pinned snapshot of labels.
+
+Datasets and models are named as on the command line: a shipped name (``"enq_labels_oracle"``,
+``"reward_enq_oracle"``, found in the enquery home, see :mod:`enquery.paths`), a path, and for
+datasets an optional ``@vNNNN`` pin.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from torch.utils.data import Dataset
+
+from enquery import paths
+from enquery.datasets.versions import parse_ref
+from enquery.errors import InvalidInputError
+from enquery.queries.dataset import PreferenceSet, read_labels
+from enquery.reward.model import RewardModel
+from enquery.rollouts.trajectory import Trajectory
+
+__all__ = ["PreferencePair", "Preferences", "load_preferences", "load_reward_model",
+           "record_episode", "resolve_dataset", "train_reward_model"]
+
+
+def resolve_dataset(spec: str | Path) -> tuple[Path, str | None]:
+    """``"name"``, ``"name@v0001"``, ``"path"`` or ``"path@v0001"`` -> (folder, version or
+    None for the latest). A bare name that is not a folder here is a shipped dataset."""
+    path, version = parse_ref(spec)
+    if not path.exists() and len(path.parts) == 1:
+        path = paths.DATASETS / path
+    return path, version
+
+
+@dataclass(frozen=True)
+class PreferencePair:
+    """One labelled query: ``label`` 1.0 = ``a`` preferred, 0.0 = ``b``, 0.5 = equal.
+    Unpacks as ``a, b, label = pair``."""
+
+    a: Trajectory
+    b: Trajectory
+    label: float
+    query_id: int
+
+    def __iter__(self) -> Iterator[Any]:
+        return iter((self.a, self.b, self.label))
+
+
+class Preferences(Dataset[PreferencePair]):
+    """The labelled pairs of one version of a preference dataset, in query order.
+
+    A torch ``Dataset`` (pass ``collate_fn=Preferences.collate`` to a ``DataLoader`` to keep
+    the trajectories as they are); ``version`` and ``content_hash`` say which snapshot it is.
+    """
+
+    def __init__(self, labels: PreferenceSet) -> None:
+        by_id = {p.query_id: p for p in labels.queries.pairs}
+        self.pairs = [PreferencePair(labels.queries.segment(by_id[q].a),
+                                     labels.queries.segment(by_id[q].b), label, q)
+                      for q, label in sorted(labels.preferences.items())]
+        self.root = labels.version.root
+        self.version = labels.version.name
+        self.content_hash = labels.version.content_hash
+        self.teacher = str(labels.version.manifest.get("teacher", ""))
+
+    def __len__(self) -> int:
+        return len(self.pairs)
+
+    def __getitem__(self, index: int) -> PreferencePair:
+        return self.pairs[index]
+
+    def __iter__(self) -> Iterator[PreferencePair]:
+        return iter(self.pairs)
+
+    @staticmethod
+    def collate(batch: list[PreferencePair]) -> list[PreferencePair]:
+        """A ``DataLoader`` ``collate_fn`` that keeps a batch as a list of pairs."""
+        return batch
+
+    def labels(self) -> np.ndarray:
+        """The labels as a float array, in pair order."""
+        return np.array([p.label for p in self.pairs])
+
+    def to_imitation(self) -> tuple[list[tuple[Any, Any]], np.ndarray]:
+        """``(pairs, preferences)`` in the format of the ``imitation`` library's preference
+        comparisons (pairs of ``TrajectoryWithRew``, preferences as P[first preferred]).
+        Needs ``pip install imitation``."""
+        try:
+            from imitation.data.types import TrajectoryWithRew
+        except ImportError as exc:
+            raise InvalidInputError("to_imitation needs the imitation library: "
+                                    "pip install imitation") from exc
+
+        def convert(t: Trajectory) -> Any:
+            return TrajectoryWithRew(obs=np.asarray(t.observations), acts=np.asarray(t.actions),
+                                     infos=None, terminal=t.outcome != "unfinished",
+                                     rews=np.asarray(t.rewards, dtype=np.float32))
+
+        return [(convert(p.a), convert(p.b)) for p in self.pairs], self.labels()
+
+
+def load_preferences(spec: str | Path) -> Preferences:
+    """The labelled pairs of a preference dataset: ``load_preferences("enq_labels_oracle@v0001")``
+    (a shipped name, a path, either with an optional ``@vNNNN``). Every file is hash-checked
+    against its manifest before it is read."""
+    return Preferences(read_labels(*resolve_dataset(spec)))
+
+
+def load_reward_model(spec: str | Path) -> RewardModel:
+    """A saved reward model by shipped name (``"reward_enq_oracle"``) or folder."""
+    return RewardModel.from_name(spec)
+
+
+Policy = Callable[[np.ndarray], np.ndarray]
+"""Observation (obs_dim,) -> normalised action (2,) in [-1, 1]."""
+
+
+def record_episode(env: Any, policy: Policy, seed: int | None = None,
+                   options: dict[str, Any] | None = None, policy_id: str = "") -> Trajectory:
+    """Run one episode of a gymnasium ``enquery/SocialNav-v0`` env (wrappers allowed) with
+    ``policy`` and return it as a :class:`Trajectory` (what reward models score, pools store
+    and teachers compare). ``seed`` and ``options`` go to ``env.reset``."""
+    obs, info = env.reset(seed=seed, options=options)
+    scene = getattr(env.unwrapped, "scene", None) or info.get("scene")
+    if scene is None:
+        raise InvalidInputError("record_episode needs an enquery/SocialNav-v0 env (its reset "
+                                "info names the scene)")
+    observations, actions, rewards, loops = [np.asarray(obs)], [], [], []
+    poses = [info["pose"]]
+    human, goal = [info["human_distance"]], [info["goal_distance"]]
+    outcome = "unfinished"
+    while True:
+        action = np.clip(np.asarray(policy(obs), dtype=np.float32), -1.0, 1.0)
+        obs, reward, terminated, truncated, info = env.step(action)
+        observations.append(np.asarray(obs))
+        actions.append(action)
+        rewards.append(reward)
+        loops.append(bool(info.get("loop", False)))
+        poses.append(info["pose"])
+        human.append(info["human_distance"])
+        goal.append(info["goal_distance"])
+        if terminated or truncated:
+            outcome = ("success" if info.get("success") else "collision" if info.get("collision")
+                       else "timeout" if info.get("timeout") or truncated else "unfinished")
+            break
+    return Trajectory(scene=scene, observations=np.stack(observations),
+                      actions=np.stack(actions), rewards=np.asarray(rewards),
+                      poses=np.asarray(poses), human_distance=np.asarray(human),
+                      goal_distance=np.asarray(goal), loops=np.asarray(loops),
+                      outcome=outcome, policy_id=policy_id)
+
+
+def train_reward_model(preferences: str | Path, out: str | Path, overwrite: bool = False,
+                       **settings: Any) -> RewardModel:
+    """Train R_hat on a label dataset (``"enq_labels_oracle@v0001"``, a path, ...) with the
+    default recipe (or ``settings``: fields of :class:`~enquery.reward.train.RewardTrainConfig`),
+    save it with its card at ``out`` and return it."""
+    from enquery.jobs.reward import run_train_reward
+    from enquery.reward.train import RewardTrainConfig
+
+    path, version = resolve_dataset(preferences)
+    spec = f"{path}@{version}" if version else str(path)
+    run_train_reward(spec, Path(out), RewardTrainConfig(**settings), overwrite=overwrite)
+    return RewardModel.load(Path(out))
