@@ -456,10 +456,6 @@ def test_a_full_disk_is_one_clear_error_and_leaves_nothing(w, tmp_path, monkeypa
         monkeypatch.setattr(os, "fsync", full)
         where = tmp_path / "disk"
         where.mkdir()
-    try:
-        shutil.copytree(w["rm"], where / "rm-copy", ignore=shutil.ignore_patterns("notes.txt"))
-    except OSError:
-        pass
     outputs = {"label": ["label", "--queries", str(w["good"] / "q"), "--out", str(where / "o")],
                "score": ["score", str(paths.CARDS / "reward_enq_oracle"), str(w["good"] / "pool"),
                          "--json", str(where / "o.json")],

@@ -79,7 +79,7 @@ def test_fast_top_level_help_lists_the_real_commands():
     ctx = click.Context(group)
     real = tuple((n, group.get_command(ctx, n).get_short_help_str(limit=80))
                  for n in group.list_commands(ctx))
-    assert COMMANDS == real
+    assert real == COMMANDS
     assert all(name in top_level_help() for name, _ in real)
 
 
