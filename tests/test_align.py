@@ -165,6 +165,18 @@ def test_align_command_writes_a_card_naming_its_inputs(tmp_path: Path) -> None:
     assert "datasets/pi_raw_replay_buffer@v0001" in card and "reward_enq_oracle" in card
     assert "0.25 * (R_hat - c), c the 0.9-quantile" in card and "TD3+BC updates (alpha 20)" in card
     assert "Chosen epoch" in card and "highest mean learned return" in card
+    assert card.count("## Evaluation") == 1 and "## Usage" in card
+    from huggingface_hub import ModelCard
+
+    data = ModelCard.load(out / "README.md").data  # lineage a hub reader sees
+    shipped = json.loads((paths.CARDS / "reward_enq_oracle" / "config.json").read_text())
+    trained_on = shipped["meta"]["trained_on"]
+    assert data.base_model == "cards/pi_raw" and data.library_name == "enquery"
+    assert data.datasets == ["datasets/pi_raw_replay_buffer@v0001",
+                             f"{trained_on['dataset']}@{trained_on['version']}"]
+    lineage = data.to_dict()["enquery"]
+    assert lineage["reward_model"].endswith("reward_enq_oracle")
+    assert lineage["preferences_content_hash"] == trained_on["content_hash"]
     policy = load_policy(out)
     assert policy.meta["best_epoch"] in (0, 1, 2) and len(policy.meta["history"]) == 2
     assert json.loads((out / "evaluation.json").read_text())["episodes"] == 2

@@ -47,7 +47,7 @@ def test_round_trip_gives_identical_actions(policy_dir):
 
 def test_card_has_front_matter(policy_dir):
     text = (policy_dir / "README.md").read_text()
-    assert text.startswith("---\nlibrary_name: \"stable-baselines3\"")
+    assert text.startswith("---\nlibrary_name: \"enquery\"")
     assert "model-index:" in text and "success_rate" in text
 
 
@@ -129,6 +129,6 @@ def test_card_front_matter_is_valid_yaml(policy_dir):
 
     front = (policy_dir / "README.md").read_text().split("---\n")[1]
     meta = yaml.safe_load(front)
-    assert meta["library_name"] == "stable-baselines3"
+    assert meta["library_name"] == "enquery"
     metrics = meta["model-index"][0]["results"][0]["metrics"]
     assert metrics == [{"type": "success_rate", "name": "success_rate", "value": 0.5}]

@@ -51,17 +51,28 @@ class ModelCard:
     command: str = ""
     hyperparameters: dict[str, Any] = field(default_factory=dict)
     sections: dict[str, str] = field(default_factory=dict)  # heading -> markdown body
-    library: str = "stable-baselines3"
+    # enquery's folders (config.json + safetensors) are read by enquery, not by SB3's loader
+    library: str = "enquery"
+    base_model: str | None = None  # the checkpoint this one was made from (lineage)
+    lineage: dict[str, Any] = field(default_factory=dict)  # front matter ``enquery:``
+    usage: str = ""  # a code block showing how to load and use it
 
 
 def render_card(card: ModelCard) -> str:
+    """The card's markdown: Hugging Face front matter (``huggingface_hub.ModelCard`` reads it:
+    ``base_model``, ``datasets`` with their versions, model-index metrics, and enquery's
+    lineage) and the sections."""
     front: dict[str, Any] = {
         "library_name": card.library,
         "license": "mit",
         "tags": ["enquery", "robot-navigation", "rlhf", *card.tags],
     }
+    if card.base_model:
+        front["base_model"] = card.base_model
     if card.datasets:
         front["datasets"] = card.datasets
+    if card.lineage:
+        front["enquery"] = card.lineage
     if card.metrics:
         front["model-index"] = [{
             "name": card.title,
@@ -79,10 +90,15 @@ def render_card(card: ModelCard) -> str:
         lines += ["## Hyperparameters", "", "| name | value |", "| --- | --- |"]
         lines += [f"| {k} | `{v}` |" for k, v in card.hyperparameters.items()]
         lines.append("")
+    sections = dict(card.sections)
+    if card.usage:
+        lines += ["## Usage", "", card.usage.strip(), ""]
     if card.metrics:
         lines += ["## Evaluation", "", "| metric | value |", "| --- | --- |"]
         lines += [f"| {k} | {v:.4g} |" for k, v in card.metrics.items()]
         lines.append("")
-    for heading, body in card.sections.items():
+        if "Evaluation" in sections:  # one Evaluation section: the table, then the prose
+            lines += [sections.pop("Evaluation").strip(), ""]
+    for heading, body in sections.items():
         lines += [f"## {heading}", "", body.strip(), ""]
     return "\n".join(lines)

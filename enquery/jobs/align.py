@@ -67,12 +67,27 @@ def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, comman
             f"{evaluation['collision_rate']:.2f}, TR {evaluation['timeout_rate']:.2f}, mean "
             f"min d_h {evaluation['min_human_distance']:.2f} m, path "
             f"{evaluation['path_length']:.2f} m.")
+    trained_on = (meta.get("reward_model_meta") or {}).get("trained_on") or {}
+    preferences = (f"{trained_on['dataset']}@{trained_on['version']}"
+                   if {"dataset", "version"} <= set(trained_on) else None)
+    lineage = {"base_model": meta["raw_policy"], "raw_policy_sha256": meta.get("raw_policy_sha256"),
+               "reward_model": meta["reward_model"],
+               "reward_model_sha256": meta.get("reward_model_sha256"),
+               "preferences": preferences,
+               "preferences_content_hash": trained_on.get("content_hash"),
+               "replay_buffer": meta["buffer"], "buffer_sha256": meta.get("buffer_sha256")}
     return render_card(ModelCard(
         title="EnQuery preference-aligned TD3 policy",
         summary=("pi_raw aligned to a learned Bradley-Terry reward by replay-buffer relabelling "
                  "(de Heuvel et al., RO-MAN 2024, section Policy Alignment)."),
-        tags=["td3", "aligned", "preference-alignment"], datasets=[meta["buffer"]], metrics=metrics,
+        tags=["td3", "aligned", "preference-alignment"], base_model=meta["raw_policy"],
+        datasets=[meta["buffer"], *([preferences] if preferences else [])], metrics=metrics,
         command=command, hyperparameters={**cfg, "wall_s": round(meta["wall_s"], 1)},
+        lineage={k: v for k, v in lineage.items() if v is not None},
+        usage=("```python\nfrom enquery.agents.policy_io import load_policy\n\n"
+               "policy = load_policy(\"THIS_FOLDER\")   # policy.act(obs_batch) -> actions\n```\n\n"
+               "```bash\nenquery evaluate THIS_FOLDER --teacher oracle   # SR, min d_h, win "
+               "rate against pi_raw\n```"),
         sections=sections))
 
 

@@ -130,7 +130,10 @@ def run_train_reward(preferences: str, out: Path, cfg: RewardTrainConfig | None 
         title="EnQuery reward model R_hat(s, a)", library="enquery",
         summary=summary,
         tags=["reward-model", "bradley-terry"],
-        datasets=[f"{paths.shown(path)}@{prefs.version.name}"],
+        datasets=[f"{paths.shown(path)}@{prefs.version.name}"], lineage={"trained_on": source},
+        usage=("```python\nimport enquery\n\nrm = enquery.load_reward_model(\"THIS_FOLDER\")\n"
+               "rm.score(trajectory)               # R_hat per step\n"
+               "rm.preference_probability(a, b)   # Bradley-Terry P[a preferred]\n```"),
         metrics={} if accuracy is None else {"test_accuracy": accuracy},
         metrics_dataset=(paths.shown(Path(test_preferences)) if test_preferences
                          else f"held-out {100 * test_fraction:.0f} %"),
