@@ -13,7 +13,7 @@ from typing import Any
 __version__ = "0.1.0"
 
 _API = ("PreferencePair", "Preferences", "load_preferences", "load_reward_model",
-        "record_episode", "resolve_dataset", "train_reward_model")
+        "load_trajectories", "record_episode", "resolve_dataset", "train_reward_model")
 
 
 def __getattr__(name: str) -> Any:

@@ -30,7 +30,7 @@ from enquery.reward.model import RewardModel
 from enquery.rollouts.trajectory import Trajectory
 
 __all__ = ["PreferencePair", "Preferences", "load_preferences", "load_reward_model",
-           "record_episode", "resolve_dataset", "train_reward_model"]
+           "load_trajectories", "record_episode", "resolve_dataset", "train_reward_model"]
 
 
 def resolve_dataset(spec: str | Path) -> tuple[Path, str | None]:
@@ -114,6 +114,14 @@ def load_preferences(spec: str | Path) -> Preferences:
     (a shipped name, a path, either with an optional ``@vNNNN``). Every file is hash-checked
     against its manifest before it is read."""
     return Preferences(read_labels(*resolve_dataset(spec)))
+
+
+def load_trajectories(spec: str | Path) -> list[Trajectory]:
+    """The trajectories of a pool dataset (``"enq_pool@v0001"``, or what ``enquery evaluate
+    --save-rollouts DIR`` wrote), hash-checked."""
+    from enquery.datasets.pool import read_pool
+
+    return read_pool(*resolve_dataset(spec))[0]
 
 
 def load_reward_model(spec: str | Path) -> RewardModel:

@@ -94,3 +94,20 @@ def test_version_and_help_answer_without_loading_torch():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split("\n")[:2] == [f"enquery {__version__}", "[]"]
     assert CliRunner().invoke(app, ["--version"]).output.strip() == f"enquery {__version__}"
+
+
+def test_saved_rollouts_are_scored_and_loaded(tmp_path):
+    import enquery
+
+    rollouts = tmp_path / "rollouts"
+    result = CliRunner().invoke(app, ["evaluate", str(paths.RAW_POLICY), "--episodes", "2",
+                                      "--save-rollouts", str(rollouts)])
+    assert result.exit_code == 0, result.output
+    scored = CliRunner().invoke(app, ["score", str(paths.CARDS / "reward_enq_oracle"),
+                                      str(rollouts), "--json", str(tmp_path / "s.json")])
+    assert scored.exit_code == 0 and "2 episodes" in scored.output, scored.output
+    episodes = json.loads((tmp_path / "s.json").read_text())["episodes"]
+    trajectories = enquery.load_trajectories(f"{rollouts}@v0001")
+    model = enquery.load_reward_model("reward_enq_oracle")
+    assert [round(model.trajectory_return(t), 3) for t in trajectories] == pytest.approx(
+        [e["return"] for e in episodes], abs=1e-2)

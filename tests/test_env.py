@@ -169,3 +169,19 @@ def test_planar_batch_over_many_rooms_agrees_with_pybullet():
     reference.close()
     d = np.abs(got - expected)
     assert np.median(d) < 1e-5 and (d > 0.01).mean() < 0.005
+
+
+def test_rgb_array_render_draws_the_scene_and_the_path():
+    from enquery.envs.render import HUMAN, PATH, ROBOT
+
+    env = gym.make("enquery/SocialNav-v0", render_mode="rgb_array")
+    gym_check_env(env.unwrapped, skip_render_check=False)
+    env.reset(seed=3)
+    for _ in range(10):
+        env.step(np.array([1.0, 0.2], dtype=np.float32))
+    image = env.render()
+    assert image.shape == (400, 400, 3) and image.dtype == np.uint8
+    colours = {tuple(c) for c in image.reshape(-1, 3)}
+    assert {HUMAN, PATH, ROBOT} <= colours
+    with pytest.raises(ValueError, match="render_mode"):
+        SocialNavEnv(render_mode="human")

@@ -59,7 +59,7 @@ def _created_top(path: Path) -> Path | None:
     return top
 
 
-_OUTPUT_PARAMS = ("out", "json_out", "pool", "labels", "journal")
+_OUTPUT_PARAMS = ("out", "json_out", "pool", "labels", "journal", "save_rollouts")
 # Companions a command writes beside --out when their own option is not given.
 _COMPANIONS = {"pool": "-pool", "labels": "-labels", "journal": ".journal.jsonl"}
 

@@ -134,6 +134,9 @@ def evaluate(
                                              "it] under this reward model."),
     against: Path | None = typer.Option(None, help="The policy to judge against (default: the "
                                         "shipped pi_raw)."),
+    save_rollouts: Path | None = typer.Option(None, help="Save the rollouts as a trajectory pool "
+                                              "dataset here (a new version; `enquery score` "
+                                              "reads it)."),
 ) -> None:
     """Evaluate a deterministic policy (or every member of an ensemble, with its action
     diversity) on the scenes of --seed; with --teacher or --reward-model, also its win rate
@@ -145,7 +148,8 @@ def evaluate(
     check_json_out(json_out, "evaluation", overwrite, (policy, reward_model, against))
 
     report = evaluate_checkpoint(policy, EvaluateConfig(seed=seed, episodes=episodes, lidar=lidar),
-                                 tuple(teacher), reward_model, against)
+                                 tuple(teacher), reward_model, against, save_rollouts,
+                                 _command_line())
     if card and not is_ensemble(policy):
         from enquery.agents.policy_io import load_policy
         from enquery.jobs.train_raw import rewrite_raw_card

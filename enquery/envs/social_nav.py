@@ -59,14 +59,22 @@ class SocialNavEnv(gym.Env[np.ndarray, np.ndarray]):
     Terminated on success or collision; truncated after 500 steps (100 s) with the timeout
     penalty.
 
+    ## Rendering
+    ``render_mode="rgb_array"``: ``render()`` returns a top-down RGB image (400 x 400) of the
+    cubes, the human with a 1 m ring, the goal, the path so far and the robot with its heading.
+
     ## Info
     ``goal_distance``, ``human_distance`` (m), ``collision``, ``success``, ``loop``, ``timeout``,
     ``steps``, ``pose`` (x, y, heading) and, after reset, ``scene``.
     """
 
-    metadata = {"render_modes": []}  # noqa: RUF012  (gymnasium declares it per instance)
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 5}  # noqa: RUF012  (per instance)
 
-    def __init__(self, config: EnvConfig | None = None) -> None:
+    def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None) -> None:
+        if render_mode not in (None, "rgb_array"):
+            raise InvalidInputError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.render_mode = render_mode
+        self._path: list[tuple[float, float]] = []
         self.config = config or EnvConfig()
         cfg = self.config
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
@@ -92,6 +100,7 @@ class SocialNavEnv(gym.Env[np.ndarray, np.ndarray]):
         self.scene = scene
         obs = self._batch.reset([scene])
         b = self._batch
+        self._path = [(float(b.x[0]), float(b.y[0]))]
         info = {
             "goal_distance": float(b.goal_distance()[0]),
             "human_distance": float(b.human_distance()[0]),
@@ -112,7 +121,22 @@ class SocialNavEnv(gym.Env[np.ndarray, np.ndarray]):
         b = self._batch
         row: dict[str, Any] = dict(info.row(0))
         row["pose"] = (float(b.x[0]), float(b.y[0]), float(b.heading[0]))
+        self._path.append(row["pose"][:2])
         return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), row
+
+    def render(self) -> np.ndarray | None:
+        """With ``render_mode="rgb_array"``: a top-down RGB image (400, 400, 3) of the scene,
+        the path so far and the robot (:func:`enquery.envs.render.render_scene`)."""
+        if self.render_mode is None:
+            return None
+        if self.scene is None:
+            raise RuntimeError("call reset() before render()")
+        from enquery.envs.render import render_scene
+
+        b = self._batch
+        return render_scene(self.scene, self.config,
+                            (float(b.x[0]), float(b.y[0]), float(b.heading[0])),
+                            np.asarray(self._path))
 
     def snapshot(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
         """The episode in progress: (scene and RNG state as JSON, the robot's arrays); with

@@ -45,11 +45,22 @@ def _ensemble_buffer(config: dict[str, Any]) -> Path:
 
 def evaluate_checkpoint(policy: Path, cfg: EvaluateConfig, teachers: tuple[str, ...] = (),
                         reward_model: Path | None = None,
-                        against: Path | None = None) -> dict[str, Any]:
+                        against: Path | None = None, save_rollouts: Path | None = None,
+                        command: str = "") -> dict[str, Any]:
     """Metrics of a policy folder, or per member and mean (and diversity) of an ensemble. With
     ``teachers`` or ``reward_model``, a policy is also judged against ``against`` (pi_raw by
     default) on the same scenes: each teacher's win rate, and P[policy > against] under the
-    reward model (:mod:`enquery.evaluate.preference`)."""
+    reward model (:mod:`enquery.evaluate.preference`). ``save_rollouts``: the policy's
+    trajectories as a new version of a trajectory pool there (what ``enquery score``,
+    ``record`` and ``load_pool`` read)."""
+    if save_rollouts is not None:
+        from enquery.datasets.pool import POOL_KIND
+        from enquery.datasets.versions import check_dataset_target
+
+        if is_ensemble(policy):
+            raise InvalidInputError(f"{policy}: --save-rollouts saves one policy's rollouts; "
+                                    "evaluate an ensemble's members one by one")
+        check_dataset_target(save_rollouts, POOL_KIND)
     if is_ensemble(policy):
         members, config = load_ensemble(policy)
         results, mean = evaluate_members(members, cfg.seed, cfg.episodes, cfg.lidar)
@@ -70,8 +81,16 @@ def evaluate_checkpoint(policy: Path, cfg: EvaluateConfig, teachers: tuple[str, 
                                against or paths.RAW_POLICY)
     finally:
         nav.close()
+    saved: dict[str, Any] = {}
+    if save_rollouts is not None:
+        from enquery.datasets.pool import write_pool
+
+        v = write_pool(save_rollouts, trajectories, command, metadata={
+            "env": loaded.env_config.to_dict(), "policy": paths.shown(policy),
+            "scenes": {"seed": cfg.seed, "episodes": cfg.episodes, "lidar": cfg.lidar}})
+        saved = {"rollouts": f"{v.root}@{v.name}"}
     return {**result.to_dict(), "seed": cfg.seed, "lidar": cfg.lidar,
-            "policy": paths.shown(policy), **verdict}
+            "policy": paths.shown(policy), **verdict, **saved}
 
 
 def _verdict(trajectories: list[Any], cfg: EvaluateConfig, nav: NavBatch,
