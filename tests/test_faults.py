@@ -103,7 +103,8 @@ def test_writers_started_together_get_a_version_each(data, tmp_path):
     its own version, LATEST names the newest, and the dataset verifies."""
     out = tmp_path / "labels"
     procs = [subprocess.Popen(_enquery("label", "--queries", str(data / "q"), "--out", str(out),
-                                       "--seed", str(i)), stdout=subprocess.PIPE,
+                                       "--teacher", "random", "--seed", str(i)),
+                              stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True) for i in range(8)]
     results = [(p.wait(timeout=300), p.stderr.read() if p.stderr else "") for p in procs]
     assert all(rc == 0 for rc, _ in results), results

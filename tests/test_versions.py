@@ -98,3 +98,19 @@ def test_datasets_cli(tmp_path):
     (tmp_path / "versions" / "v0001" / "meta.json").write_text('{"n": 2}')
     bad = runner.invoke(app, ["datasets", "verify", str(tmp_path)])
     assert bad.exit_code == 1 and "meta.json: content differs" in bad.output
+
+
+def test_an_identical_rerun_adds_no_version(tmp_path):
+    from enquery.datasets.versions import version_names, write_version
+
+    def build(folder):
+        (folder / "data.txt").write_text("same\n")
+
+    first = write_version(tmp_path / "d", build, kind="toy")
+    again = write_version(tmp_path / "d", build, kind="toy")
+    assert again.name == first.name == "v0001" and version_names(tmp_path / "d") == ["v0001"]
+
+    def other(folder):
+        (folder / "data.txt").write_text("changed\n")
+
+    assert write_version(tmp_path / "d", other, kind="toy").name == "v0002"

@@ -408,7 +408,9 @@ def write_version(root: Path, build: Callable[[Path], dict[str, Any] | None], ki
                   command: str = "", parent: str | None = "latest") -> Version:
     """Make a new version: ``build(folder)`` writes the files; its return joins the manifest.
 
-    ``parent="latest"`` records the current latest version (if any) as the parent.
+    ``parent="latest"`` records the current latest version (if any) as the parent. When the
+    files equal the newest version's (same content hash), no version is added: that one is
+    returned (and named by ``LATEST``), so an identical rerun changes nothing.
     """
     root = Path(root)
     check_dataset_target(root, kind)
@@ -420,6 +422,11 @@ def write_version(root: Path, build: Callable[[Path], dict[str, Any] | None], ki
         with _commit_lock(root):
             check_dataset_target(root, kind)  # another writer may have made it another kind
             names = version_names(root)
+            if names:  # an identical rerun adds no version: the newest one is the same data
+                newest = _read_manifest(root, names[-1])
+                if newest.get("content_hash") == content_hash(files) and newest.get("kind") == kind:
+                    atomic_write(root / LATEST, names[-1] + "\n")
+                    return Version(root, names[-1], newest)
             number = int(names[-1][1:]) + 1 if names else 1
             name = f"v{number:04d}"
             manifest = _commit(root, tmp, name, names[-1] if names and parent == "latest"
