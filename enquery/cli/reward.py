@@ -40,6 +40,8 @@ def train_reward_command(
     inputs: str = typer.Option(default(RewardTrainConfig, "inputs"),
                                help="state-action | state | polar | human"),
     overwrite: bool = typer.Option(False, help=OVERWRITE_HELP),
+    diagnostics: bool = typer.Option(True, help="Diagnose what the model learnt on replay-"
+                                     "buffer states (about 40 % of the time)."),
 ) -> None:
     """Train the Bradley-Terry reward model R_hat(s, a) on a preference dataset."""
     from enquery.jobs.reward import run_train_reward
@@ -49,7 +51,9 @@ def train_reward_command(
                             steps=steps, weight_decay=weight_decay,
                             val_fraction=val_fraction, inputs=inputs)
     report = run_train_reward(preferences, out, cfg, test_preferences,
-                              command=_command_line(), overwrite=overwrite)
+                              command=_command_line(), overwrite=overwrite,
+                              diagnostics=diagnostics,
+                              progress=lambda line: typer.echo(line, err=True))
     typer.echo(json.dumps(report.to_dict(), indent=2))
 
 

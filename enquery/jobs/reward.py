@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -71,10 +72,13 @@ def diagnostic_states(buffer: str | Path | None, obs_dim: int, seed: int,
 def run_train_reward(preferences: str, out: Path, cfg: RewardTrainConfig | None = None,
                      test_preferences: str | None = None, test_fraction: float = 0.2,
                      command: str = "", overwrite: bool = False,
-                     diagnostic_buffer: str | Path | None = None) -> RewardResult:
+                     diagnostic_buffer: str | Path | None = None, diagnostics: bool = True,
+                     progress: Callable[[str], None] | None = None) -> RewardResult:
     """Train R_hat on a label dataset (DATASET[@vNNNN]) and save it with its card; test on
     ``test_preferences`` or on a held-out ``test_fraction`` of the labels, and diagnose what it
-    learnt on replay-buffer states (:mod:`enquery.reward.diagnostics`)."""
+    learnt on replay-buffer states (:mod:`enquery.reward.diagnostics`; ``diagnostics=False``
+    skips that, about 40 % of the time). ``progress`` gets a line per step."""
+    say = progress or (lambda _: None)
     cfg = cfg or RewardTrainConfig()
     check_target(out, REWARD_KIND, overwrite)
     seed = cfg.seed
@@ -91,15 +95,22 @@ def run_train_reward(preferences: str, out: Path, cfg: RewardTrainConfig | None 
         train, test = split(pairs, test_fraction, np.random.default_rng([seed, 0x7E]))
     source = {"dataset": paths.shown(path), "version": prefs.version.name,
               "content_hash": prefs.version.content_hash}
+    say(f"training on {len(train)} labelled pairs ({cfg.inputs} inputs, {cfg.ensemble} "
+        f"model(s))")
     model, history = train_reward_model(train, cfg, meta={"trained_on": source})
     result = evaluate(model, test) if test else {"loss": float("nan"), "accuracy": float("nan")}
     accuracy = None if math.isnan(result["accuracy"]) else result["accuracy"]
     segments = [t for a, b, _ in train for t in (a, b)]
-    obs, act, d_h, state_source = diagnostic_states(diagnostic_buffer, model.obs_dim, seed,
-                                                    [t for a, b, _ in test or train for t in (a, b)])
-    diagnostics = diagnose(model, obs, act, d_h, state_source, segments)
+    found: dict[str, Any] = {}
+    diagnosis = "Skipped (`--no-diagnostics`)."
+    if diagnostics:
+        say("diagnosing what it learnt on replay-buffer states")
+        obs, act, d_h, state_source = diagnostic_states(
+            diagnostic_buffer, model.obs_dim, seed, [t for a, b, _ in test or train for t in (a, b)])
+        report = diagnose(model, obs, act, d_h, state_source, segments)
+        found, diagnosis = report.to_dict(), report.markdown()
     model.meta.update(test_accuracy=accuracy, test_pairs=len(test),
-                      diagnostics=diagnostics.to_dict())
+                      diagnostics=found or None)
     evidence = model.meta.get("evidence")
     sections: dict[str, str] = {}
     if cfg.inputs == "features":
@@ -144,12 +155,12 @@ def run_train_reward(preferences: str, out: Path, cfg: RewardTrainConfig | None 
             **sections,
             "Diagnostics": ("What the model learnt, on states it was not trained on (see "
                             "`enquery.reward.diagnostics`): a large speed effect with a small "
-                            "d_h correlation is the speed shortcut.\n\n" + diagnostics.markdown()),
+                            "d_h correlation is the speed shortcut.\n\n" + diagnosis),
             "Training history": "```json\n" + json.dumps(history, indent=1) + "\n```"},
     ))
     model.save(out, card)
     return RewardResult(accuracy, len(test), model.meta["best_epoch"], source,
-                        diagnostics.to_dict())
+                        found)
 
 
 def _score_frames_file(model: RewardModel, path: Path) -> dict[str, Any]:
