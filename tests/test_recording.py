@@ -51,6 +51,8 @@ def test_rollout_recording_holds_entities_and_time_points(
         assert rows[f"/{path}/scene/human"] == 1
     assert rows["/query_7/a/robot"] == len(trajectories[0]) + 1
     assert rows["/query_7/b/robot"] == len(trajectories[1]) + 1
+    assert rows[f"/{paths[0]}/heading"] == len(trajectories[0]) + 1  # heading arrows
+    assert rows["/query_7/a/frame"] == rows["/query_7/b/frame"] == 1  # each side framed, named
 
 
 def test_stream_plot_recording(config: EnvConfig, wall_scene: Scene, tmp_path: Path) -> None:
@@ -91,3 +93,25 @@ def test_record_command_on_a_published_dataset(tmp_path: Path) -> None:
     assert sum(1 for e in rows if e.endswith("/a/robot")) == 2
     bad = CliRunner().invoke(app, ["record", str(tmp_path), "--out", str(tmp_path / "x.rrd")])
     assert bad.exit_code == 2 and "neither a checkpoint folder" in bad.output
+
+
+def test_a_label_recording_marks_the_preferred_side(tmp_path: Path) -> None:
+    """One view per pair, and the preferred side's frame says so (checked in rerun's own
+    dump of the recording)."""
+    from typer.testing import CliRunner
+
+    from enquery import paths
+    from enquery.cli import app
+    from enquery.queries.dataset import read_labels
+
+    out = tmp_path / "labels.rrd"
+    result = CliRunner().invoke(app, ["record", str(paths.DATASETS / "enq_labels_oracle"),
+                                      "--out", str(out), "--episodes", "3"])
+    assert result.exit_code == 0, result.output
+    labels = read_labels(paths.DATASETS / "enq_labels_oracle")
+    first = sorted(labels.preferences)[:3]
+    dump = rrd("print", "-vvvv", str(out))  # the most verbose level prints whole labels
+    prefs = [labels.preferences[q] for q in first]
+    assert dump.count("A: preferred by oracle") == prefs.count(1.0)
+    assert dump.count("B: preferred by oracle") == prefs.count(0.0)
+    assert dump.count(": equal by oracle") == 2 * prefs.count(0.5)

@@ -79,6 +79,7 @@ def record(
     from enquery.jobs.record import run_record
 
     result = run_record(source, out, episodes=episodes, seed=seed, reward_model=reward_model,
-                        streamplot=streamplot, spawn=spawn, overwrite=overwrite)
+                        streamplot=streamplot, spawn=spawn, overwrite=overwrite,
+                        progress=lambda line: typer.echo(line, err=True))
     typer.echo(f"wrote {result['out']} ({result['kind']}, {len(result['entities'])} entities); "
                f"open it with: rerun {result['out']}")

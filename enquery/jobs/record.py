@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +30,8 @@ def _kind(source: Path, version: str | None) -> str:
 
 def run_record(source: str, out: Path, episodes: int = 10, seed: int = 2026,
                reward_model: Path | None = None, streamplot: bool = False,
-               spawn: bool = False, overwrite: bool = False) -> dict[str, Any]:
+               spawn: bool = False, overwrite: bool = False,
+               progress: Callable[[str], None] = lambda _: None) -> dict[str, Any]:
     """Write ``out`` (.rrd) from SOURCE = policy / ensemble folder or DATASET[@vNNNN]."""
     from enquery.datasets.pool import POOL_KIND, read_pool
     from enquery.queries.dataset import LABEL_KIND, QUERY_KIND, read_labels, read_queries
@@ -51,22 +53,27 @@ def run_record(source: str, out: Path, episodes: int = 10, seed: int = 2026,
         score = RewardModel.load(reward_model).score
     logged: list[str] = []
     with recording(out, name=f"enquery:{path.name}", spawn=spawn) as rec:
-        send_layout(rec)
         if kind in ("td3-policy", "td3-ensemble"):
             from enquery.agents.ensemble.io import load_ensemble
             from enquery.agents.policy_io import load_policy
             from enquery.envs.scene import evaluation_scenes
             from enquery.rollouts.rollout import rollout
+            from enquery.viz.recording import log_policies_by_scene
 
             members = (load_ensemble(path)[0] if kind == "td3-ensemble" else [load_policy(path)])
             config = members[0].env_config
             scenes = evaluation_scenes(seed, episodes, config)
-            for m, member in enumerate(members):
-                root = f"member_{m}" if len(members) > 1 else "episodes"
-                logged += log_rollouts(rec, rollout(member.act, scenes, config), config, score, root)
+            if len(members) > 1:  # members side by side on each scene, one colour each
+                logged += log_policies_by_scene(
+                    rec, {f"member_{m}": rollout(member.act, scenes, config)
+                          for m, member in enumerate(members)}, config)
+            else:
+                logged += log_rollouts(rec, rollout(members[0].act, scenes, config), config,
+                                       score)
             if streamplot:
                 from enquery.explain.flow_field import flow_field
 
+                progress("computing the stream plot's flow field (one rollout per grid cell)")
                 field = flow_field(members[0].act, scenes[0], config)
                 log_flow_field(rec, "streamplot", field, scenes[0], config)
                 logged.append("streamplot")
@@ -75,15 +82,22 @@ def run_record(source: str, out: Path, episodes: int = 10, seed: int = 2026,
             config = _pool_config(pool, pool_version.manifest)
             logged += log_rollouts(rec, pool[:episodes], config, score)
         elif kind in (QUERY_KIND, LABEL_KIND):
-            queries = (read_labels(path, version or None).queries if kind == LABEL_KIND
-                       else read_queries(path, version or None))
+            labels = read_labels(path, version or None) if kind == LABEL_KIND else None
+            queries = labels.queries if labels is not None else read_queries(path, version or None)
+            preferences = labels.preferences if labels is not None else {}
+            teacher = str(labels.version.manifest.get("teacher", "")) if labels else ""
             config = _pool_config(queries.pool, queries.pool_version.manifest)
-            for pair in queries.pairs[:episodes]:
-                log_query_pair(rec, pair.query_id, queries.segment(pair.a),
-                               queries.segment(pair.b), config, score)
-                logged.append(f"query_{pair.query_id}")
+            pairs = ([p for p in queries.pairs if p.query_id in preferences] if labels
+                     else list(queries.pairs))
+            for pair in pairs[:episodes]:
+                logged.append(log_query_pair(
+                    rec, pair.query_id, queries.segment(pair.a), queries.segment(pair.b), config,
+                    score, preference=preferences.get(pair.query_id), teacher=teacher))
         else:
             raise DatasetError(f"{path}: cannot record a {kind!r}")
+        send_layout(rec, [e for e in logged if e != "streamplot"] +
+                    (["streamplot"] if "streamplot" in logged else []),
+                    time_series=kind != "td3-ensemble")
     return {"out": str(out), "kind": kind, "entities": logged}
 
 

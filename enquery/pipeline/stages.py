@@ -230,14 +230,15 @@ def recording(run_dir: Path, raw_dir: Path, names: list[str], cfg: PipelineConfi
     from enquery.agents.policy_io import load_policy
     from enquery.envs.scene import evaluation_scenes
     from enquery.rollouts.rollout import rollout
-    from enquery.viz.recording import log_rollouts, recording
+    from enquery.viz.recording import log_policies_by_scene, recording, send_layout
 
     policies = {n: load_policy(p) for n, p in _policies(run_dir, raw_dir, names).items()}
     config = policies["RAW"].env_config
     scenes = evaluation_scenes(cfg.evaluation.seed, cfg.record_episodes, config)
     with recording(run_dir / "recording.rrd", name="enquery pipeline") as rec:
-        for name, p in policies.items():
-            log_rollouts(rec, rollout(p.act, scenes, config), config, root=name)
+        roots = log_policies_by_scene(
+            rec, {name: rollout(p.act, scenes, config) for name, p in policies.items()}, config)
+        send_layout(rec, roots)  # one view per scene, RAW / EnQ / BL in their own colours
     return {"file": "recording.rrd"}
 
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -54,15 +55,30 @@ def recording(out: Path, name: str = "enquery", spawn: bool = False) -> Iterator
         subprocess.Popen(["rerun", str(out)])
 
 
-def send_layout(rec: object, time_series: bool = True) -> None:
-    """A default viewer layout: the 2D scene big, the per-step scalars below it."""
+# Distinct, bright colours (the viewer's background is near-black): one per policy or side.
+PALETTE = ((80, 160, 255), (255, 150, 40), (90, 220, 120), (230, 90, 200), (250, 230, 80),
+           (120, 230, 230))
+PREFERRED = (255, 215, 0)
+
+
+def send_layout(rec: object, roots: Sequence[str] = (), time_series: bool = True,
+                max_views: int = 24) -> None:
+    """One 2D view per entry of ``roots`` (an episode, a query pair, a scene), in a grid,
+    above two plots: the env's reward and R_hat, each on its own axis (the +20 goal reward
+    would flatten R_hat)."""
     import rerun as rr
     import rerun.blueprint as rrb
 
     assert isinstance(rec, rr.RecordingStream)
-    views: list[rrb.View] = [rrb.Spatial2DView(origin="/", name="scene")]
+    shown = list(roots)[:max_views] or ["/"]
+    spatial = [rrb.Spatial2DView(origin=f"/{r.strip('/')}", name=r.strip("/") or "scene")
+               for r in shown]
+    views: list[rrb.Container | rrb.View] = [rrb.Grid(*spatial) if len(spatial) > 1
+                                            else spatial[0]]
     if time_series:
-        views.append(rrb.TimeSeriesView(origin="/", name="reward and R_hat per step"))
+        views.append(rrb.Horizontal(
+            rrb.TimeSeriesView(origin="/", contents="/**/reward", name="reward per step"),
+            rrb.TimeSeriesView(origin="/", contents="/**/reward_model", name="R_hat per step")))
     rec.send_blueprint(rrb.Blueprint(rrb.Vertical(*views, row_shares=[3, 1][: len(views)]),
                                      collapse_panels=True))
 
@@ -76,67 +92,115 @@ def log_scene(rec: object, root: str, scene: Scene, config: EnvConfig,
     strips = [np.vstack([c, c[:1]]) + shift
               for c in (cube_corners(o.x, o.y, o.size, o.yaw) for o in scene.obstacles)]
     if strips:
-        rec.log(f"{root}/scene/obstacles", rr.LineStrips2D(strips, colors=[90, 90, 90]), static=True)
+        rec.log(f"{root}/scene/obstacles", rr.LineStrips2D(strips, colors=[170, 170, 170],
+                                                           radii=0.02), static=True)
     rec.log(f"{root}/scene/human", rr.Points2D([np.asarray(scene.human) + shift],
-                                               radii=config.human_radius, colors=[220, 40, 40]),
-            static=True)
+                                               radii=config.human_radius, colors=[230, 60, 60],
+                                               labels=["human"]), static=True)
     rec.log(f"{root}/scene/goal", rr.Points2D([np.asarray(scene.goal) + shift],
-                                              radii=config.goal_tolerance, colors=[40, 90, 220]),
-            static=True)
+                                              radii=config.goal_tolerance, colors=[60, 200, 90],
+                                              labels=["goal"]), static=True)
+
+
+def _set_time(rec: Any, step: int, config: EnvConfig) -> None:
+    rec.set_time("step", sequence=step)
+    rec.set_time("time", duration=step * config.dt)  # seconds of simulated time
 
 
 def log_trajectory(rec: object, root: str, trajectory: Trajectory, config: EnvConfig,
-                   score: ScoreFn | None = None, offset: tuple[float, float] = (0.0, 0.0)) -> None:
-    """One episode under ``root``: scene, path, and per step robot, lidar rays and scalars."""
+                   score: ScoreFn | None = None, offset: tuple[float, float] = (0.0, 0.0),
+                   colour: tuple[int, int, int] = PALETTE[0], label: str = "") -> None:
+    """One episode under ``root``: scene, path (in ``colour``), and per step the robot with
+    its heading, the lidar rays and the scalars, on a ``step`` and a seconds ``time`` line."""
     import rerun as rr
 
     assert isinstance(rec, rr.RecordingStream)
     shift = np.asarray(offset)
     log_scene(rec, root, trajectory.scene, config, offset)
     xy = trajectory.poses[:, :2] + shift
-    rec.log(f"{root}/path", rr.LineStrips2D([xy], colors=[30, 30, 30]), static=True)
+    rec.log(f"{root}/path", rr.LineStrips2D([xy], colors=[colour], radii=0.04,
+                                            labels=[label] if label else None), static=True)
     pooled = config.lidar_raw_rays // config.lidar_rays
     # One ray per pooled sector, drawn at the sector's middle angle with the sector's minimum.
     angles = ray_offsets(config).reshape(config.lidar_rays, pooled).mean(axis=1)
     lidar = trajectory.observations[:, config.polar_dim:] * config.lidar_range
     for t in range(len(trajectory) + 1):
-        rec.set_time("step", sequence=t)
+        _set_time(rec, t, config)
         x, y = xy[t]
         heading = trajectory.poses[t, 2]
         rec.log(f"{root}/robot", rr.Points2D([[x, y]], radii=config.robot_radius,
-                                             colors=[20, 160, 80]))
+                                             colors=[colour]))
+        rec.log(f"{root}/heading", rr.Arrows2D(
+            origins=[[x, y]], vectors=[[0.5 * np.cos(heading), 0.5 * np.sin(heading)]],
+            colors=[255, 255, 255], radii=0.03))
         ends = np.stack([x + lidar[t] * np.cos(heading + angles),
                          y + lidar[t] * np.sin(heading + angles)], axis=1)
         rays = np.stack([np.tile([x, y], (len(ends), 1)), ends], axis=1)
-        rec.log(f"{root}/lidar", rr.LineStrips2D(rays, colors=[250, 180, 0], radii=0.01))
+        rec.log(f"{root}/lidar", rr.LineStrips2D(rays, colors=[250, 180, 0, 90], radii=0.008))
     steps = np.arange(1, len(trajectory) + 1)
     if len(trajectory):
-        rec.send_columns(f"{root}/reward", indexes=[rr.TimeColumn("step", sequence=steps)],
+        index = [rr.TimeColumn("step", sequence=steps),
+                 rr.TimeColumn("time", duration=steps * config.dt)]
+        rec.send_columns(f"{root}/reward", indexes=index,
                          columns=rr.Scalars.columns(scalars=trajectory.rewards))
         if score is not None:
-            rec.send_columns(f"{root}/reward_model",
-                             indexes=[rr.TimeColumn("step", sequence=steps)],
+            rec.send_columns(f"{root}/reward_model", indexes=index,
                              columns=rr.Scalars.columns(scalars=score(trajectory)))
 
 
 def log_rollouts(rec: object, trajectories: Sequence[Trajectory], config: EnvConfig,
-                 score: ScoreFn | None = None, root: str = "episodes") -> list[str]:
+                 score: ScoreFn | None = None, root: str = "episodes",
+                 colour: tuple[int, int, int] = PALETTE[0]) -> list[str]:
+    """Each trajectory under ``root/NNNN``; returns those roots (one view each)."""
     paths = []
     for i, t in enumerate(trajectories):
         path = f"{root}/{i:04d}"
-        log_trajectory(rec, path, t, config, score)
+        log_trajectory(rec, path, t, config, score, colour=colour, label=t.policy_id)
         paths.append(path)
     return paths
 
 
+def log_policies_by_scene(rec: object, rollouts: dict[str, Sequence[Trajectory]],
+                          config: EnvConfig) -> list[str]:
+    """Several policies on the same scenes: scene i under ``scene_NNNN`` with one path per
+    policy (``scene_NNNN/POLICY``), each policy in its own colour; returns the scene roots."""
+    roots: list[str] = []
+    for k, (name, trajectories) in enumerate(rollouts.items()):
+        for i, t in enumerate(trajectories):
+            root = f"scene_{i:04d}"
+            log_trajectory(rec, f"{root}/{name}", t, config,
+                           colour=PALETTE[k % len(PALETTE)], label=name)
+            if root not in roots:
+                roots.append(root)
+    return roots
+
+
 def log_query_pair(rec: object, query_id: int, a: Trajectory, b: Trajectory, config: EnvConfig,
-                   score: ScoreFn | None = None, gap: float = 2.0) -> None:
-    """Both sides of a query in one view: side b shifted right of side a's scene."""
+                   score: ScoreFn | None = None, gap: float = 2.0,
+                   preference: float | None = None, teacher: str = "") -> str:
+    """Both sides of a query in one view, side b shifted right of side a's scene, in two
+    colours, each framed and named; with ``preference`` (1 = a, 0 = b, 0.5 = equal) the
+    preferred side's frame is gold and says so. Returns the pair's root."""
+    import rerun as rr
+
+    assert isinstance(rec, rr.RecordingStream)
+    root = f"query_{query_id}"
     xs = np.concatenate([a.poses[:, 0], [a.scene.goal[0], a.scene.human[0]]])
     xb = np.concatenate([b.poses[:, 0], [b.scene.goal[0], b.scene.human[0]]])
     shift = float(xs.max() - xb.min() + gap)
-    log_trajectory(rec, f"query_{query_id}/a", a, config, score)
-    log_trajectory(rec, f"query_{query_id}/b", b, config, score, offset=(shift, 0.0))
+    by = f" by {teacher}" if teacher else ""
+    for side, t, offset, colour, wins in (("a", a, 0.0, PALETTE[0], preference == 1.0),
+                                           ("b", b, shift, PALETTE[1], preference == 0.0)):
+        log_trajectory(rec, f"{root}/{side}", t, config, score, offset=(offset, 0.0),
+                       colour=colour, label=side.upper())
+        pts = np.vstack([t.poses[:, :2], [t.scene.goal, t.scene.human]]) + np.array([offset, 0.0])
+        low, high = pts.min(axis=0) - 0.8, pts.max(axis=0) + 0.8
+        text = (f"{side.upper()}: preferred{by}" if wins else
+                f"{side.upper()}: equal{by}" if preference == 0.5 else side.upper())
+        rec.log(f"{root}/{side}/frame", rr.Boxes2D(
+            mins=[low], sizes=[high - low], labels=[text], radii=0.05 if wins else 0.02,
+            colors=[PREFERRED if wins else colour]), static=True)
+    return root
 
 
 def log_flow_field(rec: object, root: str, field: FlowField, scene: Scene, config: EnvConfig) -> None:
