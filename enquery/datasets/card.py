@@ -24,15 +24,50 @@ DESCRIPTION = {
 }
 
 
+COLUMNS = {
+    "trajectory-pool": (
+        ("observation.state", "float32[34]", "the policy's observation: goal distance / 10 m, goal "
+         "bearing / pi, human distance / 10 m, human bearing / pi, 30 lidar bins / 6 m "
+         "(names in meta/info.json)"),
+        ("observation.pose", "float32[3]", "robot x, y [m] and heading [rad], world frame"),
+        ("observation.human_distance", "float32", "centre distance to the human [m]"),
+        ("observation.goal_distance", "float32", "distance to the goal [m]"),
+        ("action", "float32[2]", "normalised (v, omega) in [-1, 1]: v = 0.25 (a0 + 1) m/s, "
+         "omega = pi a1 rad/s"),
+        ("next.reward", "float32", "the paper's sparse reward of the step"),
+        ("next.done", "bool", "the episode ended with this step (success, collision, timeout)"),
+        ("next.loop", "bool", "the step closed a loop (-2 penalty)"),
+        ("timestamp", "float32", "seconds since the episode's start (5 fps)"),
+        ("frame_index / episode_index / index / task_index", "int64", "LeRobot's indices"),
+    ),
+    "query-pairs": (
+        ("query_id", "int64", "the query's id (labels refer to it)"),
+        ("a_episode, a_start, a_stop", "int64", "segment A: frames [start, stop) of an episode of "
+         "the pool version named in the manifest"),
+        ("b_episode, b_start, b_stop", "int64", "segment B, the same way"),
+    ),
+    "preference-labels": (
+        ("query_id", "int64", "the query of the query dataset version named in the manifest"),
+        ("preference", "float64", "1 = A preferred, 0 = B preferred, 0.5 = equal"),
+        ("teacher", "string", "who labelled it (a simulated teacher's name, or human)"),
+    ),
+}
+
+
 def write_dataset_card(root: Path, title: str = "") -> Path:
     root = Path(root)
     latest = open_version(root)
     kind = latest.manifest["kind"]
     main = MAIN_FILE.get(kind, "")
-    front = ["---", "license: mit", "tags:", "  - enquery", "  - robot-navigation",
-             f"  - {kind}", "configs:", "  - config_name: default",
+    tags = ["enquery", "robot-navigation", kind, *(["LeRobot"] if kind == "trajectory-pool"
+                                                   else ["preference-learning"])]
+    front = ["---", "license: mit", "task_categories:", "  - robotics",
+             "  - reinforcement-learning", "tags:", *(f"  - {t}" for t in tags),
+             "configs:", "  - config_name: default",
              f"    data_files: versions/{latest.name}/{main}", "---", ""]
-    lines = [f"# {title or root.name}", "", DESCRIPTION.get(kind, ""), "",
+    columns = ["", "## Columns", "", "| column | type | meaning |", "| --- | --- | --- |",
+               *(f"| `{c}` | {t} | {d} |" for c, t, d in COLUMNS.get(kind, ()))]
+    lines = [f"# {title or root.name}", "", DESCRIPTION.get(kind, ""), *columns, "",
              f"Latest version: `{latest.name}` (content hash `{latest.content_hash[:16]}`).", "",
              "| version | created | content hash | parent | command |",
              "| --- | --- | --- | --- | --- |"]

@@ -37,16 +37,27 @@ EPISODES_FILE = "meta/episodes/chunk-000/file-000.parquet"
 QUANTILES = {"q01": 0.01, "q10": 0.10, "q50": 0.50, "q90": 0.90, "q99": 0.99}
 
 
+POLAR_NAMES = ("goal_distance/10m", "goal_bearing/pi", "human_distance/10m", "human_bearing/pi")
+
+
+def state_names(obs_dim: int) -> list[str]:
+    """What each dimension of ``observation.state`` is, with its normalisation (see
+    :class:`enquery.envs.social_nav.SocialNavEnv`): the polar stream, then the lidar bins."""
+    return [*POLAR_NAMES, *(f"lidar_{i:02d}/6m" for i in range(obs_dim - len(POLAR_NAMES)))]
+
+
 def _features(obs_dim: int) -> dict[str, dict[str, Any]]:
     def f(dtype: str, *shape: int) -> dict[str, Any]:
         return {"dtype": dtype, "shape": list(shape), "names": None}
 
     return {
-        "observation.state": f("float32", obs_dim),
+        "observation.state": {"dtype": "float32", "shape": [obs_dim],
+                              "names": state_names(obs_dim)},
         "observation.pose": {"dtype": "float32", "shape": [3], "names": ["x", "y", "heading"]},
         "observation.human_distance": f("float32", 1),
         "observation.goal_distance": f("float32", 1),
-        "action": {"dtype": "float32", "shape": [2], "names": ["v", "omega"]},
+        # normalised to [-1, 1]: v = 0.25 (a0 + 1) m/s, omega = pi a1 rad/s
+        "action": {"dtype": "float32", "shape": [2], "names": ["v_normalised", "omega_normalised"]},
         "next.reward": f("float32", 1),
         "next.done": f("bool", 1),
         "next.loop": f("bool", 1),
