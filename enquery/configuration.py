@@ -198,4 +198,5 @@ def parse_override_args(args: list[str]) -> dict[str, str]:
 
 
 def to_json(cfg: Any) -> str:
+    """A config dataclass as indented, key-sorted JSON."""
     return json.dumps(dataclasses.asdict(cfg), indent=2, sort_keys=True) + "\n"

@@ -15,6 +15,7 @@ _IGNORED = (".tmp", ".lock")
 
 
 def file_sha256(path: Path) -> str:
+    """SHA-256 of a file's bytes (hex)."""
     h = hashlib.sha256()
     with Path(path).open("rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):

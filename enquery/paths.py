@@ -21,6 +21,8 @@ class ArtefactsNotFoundError(FileNotFoundError, EnqueryError):
 
 
 def home() -> Path:
+    """The folder holding the shipped ``cards/`` and ``datasets/``: ``$ENQUERY_HOME``, else the
+    source checkout."""
     env = os.environ.get("ENQUERY_HOME")
     if env:
         root = Path(env).expanduser()

@@ -45,6 +45,8 @@ def actor_fn(model: TD3) -> PolicyFn:
 
 @dataclass
 class LoadedPolicy:
+    """A policy checkpoint loaded: the SB3 model, its configs and metadata, and ``act``
+    (observations -> deterministic actions)."""
     model: TD3
     env_config: EnvConfig
     td3_config: TD3Config
@@ -57,6 +59,7 @@ class LoadedPolicy:
 
 def policy_config(env_config: EnvConfig, td3_config: TD3Config,
                   meta: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The ``config.json`` of a policy checkpoint."""
     return {
         "kind": POLICY_KIND,
         "enquery_version": __version__,

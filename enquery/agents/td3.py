@@ -51,12 +51,14 @@ class TD3Config:
             raise InvalidInputError(f"TD3 sizes and widths must be >= 1: {self}")
 
     def to_dict(self) -> dict[str, Any]:
+        """The hyperparameters as a JSON-able dict."""
         d = dataclasses.asdict(self)
         d["net_arch"] = list(self.net_arch)
         return d
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TD3Config:
+        """A config from ``to_dict``'s form."""
         data = dict(data)
         if "net_arch" in data:
             data["net_arch"] = tuple(data["net_arch"])
@@ -64,6 +66,7 @@ class TD3Config:
 
 
 def policy_kwargs(config: TD3Config, polar_dim: int = 4) -> dict[str, Any]:
+    """SB3 ``policy_kwargs`` for the paper's two-stream extractor and MLP sizes."""
     return {
         "features_extractor_class": TwoStreamExtractor,
         "features_extractor_kwargs": {"polar_dim": polar_dim, "width": config.stream_width,

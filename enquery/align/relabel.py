@@ -47,6 +47,7 @@ class LearnedReward:
     cost: float
 
     def per_step(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """The normalised learned reward of every buffer transition."""
         return (self.model.rewards(obs, actions) - self.mean) / self.std - self.cost
 
     def __call__(self, trajectory: Trajectory) -> float:
@@ -82,12 +83,15 @@ def resolve_buffer(spec: str | Path) -> tuple[Path, str]:
 
 
 def check_compatible(buffer_file: Path, obs_dim: int, model: RewardModel, model_dir: Path) -> None:
+    """Refuse a reward model whose observation size differs from the buffer's, naming both files."""
     if model.obs_dim != obs_dim:
         raise InvalidInputError(f"{model_dir / 'config.json'}: the reward model expects observations of "
                          f"size {model.obs_dim}, the buffer {buffer_file} holds size {obs_dim}")
 
 
 def load_buffer(spec: str | Path) -> tuple[dict[str, np.ndarray], Path, str]:
+    """A replay buffer (a parquet file or a buffer dataset, optionally @vNNNN) as arrays,
+    hash-checked, with its file and a label for cards."""
     file, label = resolve_buffer(spec)
     arrays, _ = read_replay_buffer(file)
     return arrays, file, label
@@ -114,6 +118,7 @@ class RelabelledBuffer:
         self.scorers = scorers or []  # run k's learned term, for the epoch rule
 
     def sample(self, rng: np.random.Generator, batch_size: int) -> Batch:
+        """A batch of transitions with each run's relabelled reward r*."""
         idx = torch.from_numpy(rng.integers(0, self.size, size=(self.runs, batch_size)))
         rows = torch.arange(self.runs)[:, None]
         return Batch(observations=self.obs[idx], actions=self.actions[idx],

@@ -58,6 +58,8 @@ def choose_epoch(history: list[dict[str, float]], rule: str, raw_success: float 
 class AlignConfig:
     # Defaults: chosen on validation scenes (cards/experiments/alignment_sweep); the paper's
     # literal recipe is ``AlignConfig().literal()`` (lambda 0.06, plain TD3, best-SR epoch).
+    """How pi_raw is aligned: lambda, the learned reward's normalisation and step cost, the TD3+BC
+    updates and epochs, the epoch rule and its safety margin, the evidence gate, precision."""
     lam: float = 0.25  # lambda, the reward weighting factor (the paper's: 0.06)
     normalisation: str = "buffer"  # of R_hat before mixing: "buffer" or "preferences"
     epochs: int = 3
@@ -114,6 +116,7 @@ class AlignConfig:
             raise InvalidInputError(f"step_cost_quantile must lie in [0, 1]: {self.step_cost_quantile}")
 
     def to_dict(self) -> dict[str, Any]:
+        """The config as a JSON-able dict (what aligned cards record)."""
         return asdict(self)
 
     def literal(self) -> AlignConfig:
@@ -126,6 +129,8 @@ class AlignConfig:
 
 @dataclass(frozen=True)
 class AlignedRun:
+    """One alignment run's outcome: the chosen weights and epoch, the validation history, and why
+    RAW shipped (if it did)."""
     state: StateDict  # SB3 policy state dict of the chosen epoch (RAW's with best_epoch 0)
     best_epoch: int  # RAW_EPOCH: RAW's weights were shipped (see ``shipped_raw``)
     history: list[dict[str, float]]  # per epoch: validation SR, CR, TR, min d_h, learned return

@@ -70,6 +70,7 @@ COMMANDS: tuple[tuple[str, str], ...] = (
 
 
 def top_level_help() -> str:
+    """The text of ``enquery --help`` (from the static listing)."""
     width = max(len(name) for name, _ in COMMANDS) + 2
     lines = ["Usage: enquery [OPTIONS] COMMAND [ARGS]...", "", f"  {SUMMARY}", "",
              "Options:", "  --debug    Show tracebacks of errors.",
@@ -94,6 +95,8 @@ def _fast_path(args: list[str]) -> bool:
 
 
 def main() -> None:
+    """The ``enquery`` entry point: the fast answers, else the Ctrl-C handler, the commands and the
+    app."""
     try:
         if _fast_path(sys.argv[1:]):
             return

@@ -134,6 +134,7 @@ class GuardedTyper(typer.Typer):
 
     def command(  # type: ignore[override]
             self, *args: Any, **kwargs: Any) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+        """Register a command, run inside :func:`_guarded`."""
         register = super().command(*args, **kwargs)
 
         def decorator(function: Callable[..., Any]) -> Callable[..., Any]:

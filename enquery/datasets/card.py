@@ -55,6 +55,8 @@ COLUMNS = {
 
 
 def write_dataset_card(root: Path, title: str = "") -> Path:
+    """(Re)write the dataset's README.md card: Hugging Face front matter, columns, versions, the
+    latest manifest."""
     root = Path(root)
     latest = open_version(root)
     kind = latest.manifest["kind"]

@@ -45,19 +45,23 @@ WRITTEN: set[Path] = set()
 
 @dataclass(frozen=True)
 class Version:
+    """One immutable version of a dataset: its folder, name and manifest."""
     root: Path  # the dataset folder
     name: str  # e.g. "v0003"
     manifest: dict[str, Any]
 
     @property
     def path(self) -> Path:
+        """The version's folder, ``ROOT/versions/vNNNN``."""
         return self.root / VERSIONS / self.name
 
     @property
     def content_hash(self) -> str:
+        """SHA-256 over the version's file names and contents (not its time or command)."""
         return str(self.manifest["content_hash"])
 
     def file(self, relative: str) -> Path:
+        """A file of the version by its path relative to the version folder."""
         return self.path / relative
 
 
@@ -103,6 +107,7 @@ def _link_problems(root: Path, name: str) -> list[str]:
 
 
 def content_hash(files: dict[str, dict[str, Any]]) -> str:
+    """The content hash of a manifest's file table (names and SHA-256s, sorted)."""
     h = hashlib.sha256()
     for rel in sorted(files):
         h.update(f"{rel}\0{files[rel]['sha256']}\n".encode())
@@ -118,6 +123,7 @@ def _fsync_dir(path: Path) -> None:
 
 
 def version_names(root: Path) -> list[str]:
+    """The version folders of a dataset, oldest first (empty when there are none)."""
     folder = Path(root) / VERSIONS
     if not folder.is_dir():
         return []
@@ -299,6 +305,7 @@ def reference(target: Version, owner_root: Path) -> dict[str, str]:
 
 
 def is_reference(value: Any) -> bool:
+    """Whether a manifest value names another dataset's version (path, version, content hash)."""
     return isinstance(value, dict) and set(REFERENCE_KEYS) <= set(value)
 
 

@@ -33,6 +33,7 @@ class StepInfo:
     steps: np.ndarray
 
     def row(self, i: int) -> dict[str, float | bool | int]:
+        """The info dict of robot ``i`` (what ``SocialNavEnv.step`` returns)."""
         return {
             "goal_distance": float(self.goal_distance[i]),
             "human_distance": float(self.human_distance[i]),
@@ -119,9 +120,11 @@ class NavBatch:
 
     # -- sensing ----------------------------------------------------------------------------
     def goal_distance(self) -> np.ndarray:
+        """Each robot's distance to its goal [m]."""
         return np.hypot(self.goal[:, 0] - self.x, self.goal[:, 1] - self.y)
 
     def human_distance(self) -> np.ndarray:
+        """Each robot's centre distance to its scene's human [m]."""
         return np.hypot(self.human[:, 0] - self.x, self.human[:, 1] - self.y)
 
     def lidar(self, rows: np.ndarray) -> np.ndarray:
@@ -159,6 +162,7 @@ class NavBatch:
         self.obs[rows] = obs.astype(np.float32)
 
     def collided(self) -> np.ndarray:
+        """Which robots touch a cube or the human now."""
         cfg = self.config
         touch_human = self.human_distance() <= cfg.robot_radius + cfg.human_radius
         box = self._boxes
@@ -226,4 +230,5 @@ class NavBatch:
         return self.obs.copy(), reward, terminated, timeout, info
 
     def close(self) -> None:
+        """Disconnect the pybullet clients."""
         self.worlds.close()

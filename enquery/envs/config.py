@@ -126,13 +126,16 @@ class EnvConfig:
 
     @property
     def obs_dim(self) -> int:
+        """Observation size: 4 polar entries and ``lidar_rays`` lidar bins."""
         return self.polar_dim + self.lidar_rays
 
     def to_dict(self) -> dict[str, Any]:
+        """The config as a JSON-able dict (what checkpoints and pools record)."""
         return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> EnvConfig:
+        """A config from ``to_dict``'s form (unknown keys are an error)."""
         data = dict(data)
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = set(data) - known

@@ -41,6 +41,7 @@ class Obstacle:
 
     @property
     def half_size(self) -> float:
+        """Half the cube's edge length [m]."""
         return self.size / 2.0
 
 
@@ -67,9 +68,11 @@ class Scene:
             raise TypeError("Scene.obstacles must hold Obstacle values")
 
     def with_start(self, x: float, y: float, heading: float) -> Scene:
+        """The same scene with another start pose (x, y, heading)."""
         return Scene((x, y, heading), self.goal, self.human, self.obstacles)
 
     def to_dict(self) -> dict[str, Any]:
+        """The scene as JSON-able dict (``Scene.from_dict`` reads it back)."""
         return {
             "start": list(self.start),
             "goal": list(self.goal),
@@ -79,6 +82,7 @@ class Scene:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Scene:
+        """A scene from ``to_dict``'s form (validated)."""
         try:
             obstacles = tuple(Obstacle(*map(float, o)) for o in data.get("obstacles", []))
             return cls(tuple(data["start"]), tuple(data["goal"]), tuple(data["human"]), obstacles)
@@ -86,10 +90,12 @@ class Scene:
             raise InvalidInputError(f"not a scene: {data!r} ({exc})") from exc
 
     def to_json(self) -> str:
+        """The scene as a JSON string."""
         return json.dumps(self.to_dict(), sort_keys=True)
 
     @classmethod
     def from_json(cls, text: str) -> Scene:
+        """A scene from ``to_json``'s string (validated)."""
         return cls.from_dict(json.loads(text))
 
 
@@ -118,6 +124,8 @@ def scene_problems(scene: Scene, config: EnvConfig) -> list[str]:
 
 
 def validate_scene(scene: Scene, config: EnvConfig) -> Scene:
+    """``scene`` if the env can play it under ``config`` (nothing overlaps the start, the goal
+    or the human; the start outside the goal tolerance), else an error naming every problem."""
     problems = scene_problems(scene, config)
     if problems:
         raise InvalidInputError("invalid scene: " + "; ".join(problems) + f" ({scene.to_json()})")

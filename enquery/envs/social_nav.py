@@ -89,6 +89,8 @@ class SocialNavEnv(gym.Env[np.ndarray, np.ndarray]):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode on ``options["scene"]`` or on a new scene from the seeded generator;
+        returns the observation and the info (with the scene)."""
         super().reset(seed=seed)
         scene = (options or {}).get("scene")
         if scene is None:
@@ -110,6 +112,8 @@ class SocialNavEnv(gym.Env[np.ndarray, np.ndarray]):
         return obs[0], info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Apply a normalised (v, omega) action for 0.2 s; returns observation, reward, terminated,
+        truncated, info."""
         if self.scene is None:
             raise RuntimeError("call reset() before step()")
         action = np.asarray(action, dtype=float)
@@ -147,10 +151,12 @@ class SocialNavEnv(gym.Env[np.ndarray, np.ndarray]):
         return record, self._batch.snapshot()
 
     def restore(self, record: dict[str, Any], arrays: dict[str, np.ndarray]) -> None:
+        """Continue the episode a ``snapshot`` saved (scene, RNG state and the robot's arrays)."""
         scene = Scene.from_dict(record["scene"])
         self._batch.restore([scene], arrays)
         self.scene = scene
         self.np_random.bit_generator.state = record["rng"]
 
     def close(self) -> None:
+        """Disconnect the pybullet clients."""
         self._batch.close()

@@ -27,10 +27,12 @@ class EvaluationResult:
     mean_return: float
 
     def to_dict(self) -> dict[str, Any]:
+        """The metrics as a JSON-able dict."""
         return dataclasses.asdict(self)
 
 
 def summarize(trajectories: Sequence[Trajectory]) -> EvaluationResult:
+    """SR, CR, TR, mean min d_h and path length over ``trajectories``."""
     if not trajectories:
         raise InvalidInputError("cannot summarise an empty list of trajectories")
     outcomes = np.array([t.outcome for t in trajectories])

@@ -23,6 +23,8 @@ ReturnFn = Callable[[Trajectory], float]
 
 @dataclass(frozen=True)
 class WinRate:
+    """A teacher's verdict on candidate against reference trajectories: the win rate over the
+    scenes both finish."""
     rate: float | None  # None when no scene counts
     wins: int
     equal: int
@@ -31,6 +33,7 @@ class WinRate:
     scenes: int  # scenes both policies finished
 
     def to_dict(self) -> dict[str, float | int | None]:
+        """The verdict as a JSON-able dict."""
         return asdict(self)
 
 

@@ -45,6 +45,7 @@ class GridSpec:
 
 @dataclass(frozen=True)
 class Grid:
+    """The stream plot's grid of cells over a scene."""
     x0: float
     y0: float
     resolution: float
@@ -59,6 +60,7 @@ class Grid:
 
     @property
     def extent(self) -> tuple[float, float, float, float]:
+        """(xmin, xmax, ymin, ymax) of the grid [m]."""
         return (self.x0, self.x0 + self.nx * self.resolution,
                 self.y0, self.y0 + self.ny * self.resolution)
 
@@ -72,6 +74,8 @@ class Grid:
 
 @dataclass(frozen=True)
 class FlowField:
+    """A stream plot's data: per cell the settled direction and speed, and how often rollouts
+    passed through it."""
     grid: Grid
     traversable: np.ndarray  # (ny, nx) bool
     direction: np.ndarray  # (ny, nx) settled heading [rad]; NaN where none
@@ -81,6 +85,7 @@ class FlowField:
 
 
 def make_grid(scene: Scene, spec: GridSpec) -> Grid:
+    """The grid of a ``GridSpec`` centred on ``scene``."""
     pts = np.array([scene.start[:2], scene.goal, scene.human]
                    + [(o.x, o.y) for o in scene.obstacles], dtype=float)
     centre = (pts.min(axis=0) + pts.max(axis=0)) / 2 if spec.centre is None else np.array(spec.centre)
@@ -154,6 +159,9 @@ def traversal_counts(trajectories: list[Trajectory], grid: Grid) -> np.ndarray:
 
 def flow_field(policy: PolicyFn, scene: Scene, config: EnvConfig,
                spec: GridSpec | None = None) -> FlowField:
+    """The flow field of ``policy`` on ``scene``, one batch of rollouts from every free cell:
+    per cell the settled driving direction and commanded speed, and how many rollouts passed
+    through it (the heat map)."""
     spec = spec or GridSpec()
     grid = make_grid(scene, spec)
     scenes, mask = cell_scenes(scene, grid, config)

@@ -27,6 +27,7 @@ from enquery.rollouts.trajectory import Trajectory
 
 
 def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, command: str) -> str:
+    """The aligned policy's model card: lineage, the alignment, its epoch table and evaluation."""
     cfg = meta["align"]
     history = "\n".join(f"| {h['epoch']} | {h['success_rate']:.2f} | {h['collision_rate']:.2f} | "
                         f"{h['timeout_rate']:.2f} | {h['min_human_distance']:.2f} | "
@@ -104,6 +105,7 @@ def _verdict_text(evaluation: dict[str, Any]) -> str:
 
 def save_aligned(raw: LoadedPolicy, run: AlignedRun, out: Path, meta: dict[str, Any],
                  evaluation: dict[str, Any] | None, command: str) -> Path:
+    """Save one alignment run's chosen weights as a policy checkpoint with its card and evaluation."""
     raw.model.policy.load_state_dict(run.state)
     meta = {**meta, "best_epoch": run.best_epoch, "history": run.history,
             "evaluation": evaluation}
@@ -157,6 +159,7 @@ class AlignResult:
     predicted_win: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
+        """The result as a JSON-able dict."""
         return asdict(self)
 
 
@@ -242,6 +245,8 @@ def warn(message: str) -> None:
 def run_align(policy_dir: Path, buffer: str, reward_model_dir: Path, out: Path, cfg: AlignConfig,
               eval_seed: int = 2026, eval_episodes: int = 100, command: str = "",
               progress: bool = True, overwrite: bool = False) -> AlignResult:
+    """Align pi_raw with one reward model and save the aligned policy with its card (``enquery
+    align``)."""
     check_target(out, POLICY_KIND, overwrite)
     model = RewardModel.load(reward_model_dir)
     return align_with_models(policy_dir, buffer, [("aligned", model, paths.shown(reward_model_dir))],

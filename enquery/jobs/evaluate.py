@@ -19,6 +19,7 @@ from enquery.limits import check_limits
 
 @dataclass(frozen=True)
 class EvaluateConfig:
+    """The scenes a policy is evaluated on: seed, count, lidar backend."""
     seed: int = 2026  # the reported scenes; model selection uses other seeds
     episodes: int = 100
     # "pybullet" (the reference sensor) or "planar" (exact 2D casting in numpy, ~10x faster;

@@ -72,6 +72,8 @@ class SegmentQueryConfig:
 
 @dataclass(frozen=True)
 class LabelConfig:
+    """Who labels the queries (a simulated teacher's name or "human") and the seed of stochastic
+    teachers."""
     teacher: str = "oracle"  # see enquery.teachers.simulated.TEACHERS, or "human"
     seed: int = 0  # of stochastic teachers
 
@@ -155,6 +157,8 @@ def make_segment_queries(policy_dir: Path, cfg: SegmentQueryConfig, out: Path, p
 
 
 def label_queries(queries_dir: Path, cfg: LabelConfig, out: Path, command: str = "") -> Version:
+    """Label every query of a dataset with a simulated teacher, as a new version of the label
+    dataset at ``out``."""
     teacher_name, seed = cfg.teacher, cfg.seed
     check_dataset_target(out, LABEL_KIND)
     queries = read_queries(queries_dir)

@@ -33,6 +33,8 @@ DIAGNOSTIC_STATES = 20_000
 
 @dataclass(frozen=True)
 class RewardResult:
+    """What train-reward measured: test accuracy, pairs, best epoch, the label snapshot,
+    diagnostics."""
     test_accuracy: float | None  # None: no strict (0 or 1) test label to score
     test_pairs: int
     best_epoch: int | list[int]
@@ -40,6 +42,7 @@ class RewardResult:
     diagnostics: dict[str, Any]
 
     def to_dict(self) -> dict[str, Any]:
+        """The result as a JSON-able dict."""
         return asdict(self)
 
 

@@ -17,6 +17,7 @@ from enquery.limits import check_limits
 
 @dataclass(frozen=True)
 class StreamPlotConfig:
+    """The stream plot's grid: cell size, extent, rollout steps per cell, lidar backend."""
     resolution: float = 0.25  # grid cell edge [m]
     size: float = 12.0  # grid edge [m], centred on the scene
     max_steps: int = 500  # rollout steps per cell for the traversal heat map
@@ -31,12 +32,14 @@ class StreamPlotConfig:
             raise InvalidInputError(f"lidar must be 'planar' or 'pybullet', got {self.lidar!r}")
 
     def grid(self) -> GridSpec:
+        """The grid as the flow field takes it."""
         return GridSpec(resolution=self.resolution, size=self.size, max_steps=self.max_steps,
                         lidar=self.lidar)
 
 
 @dataclass(frozen=True)
 class StreamPlotResult:
+    """What a stream plot job wrote and how long it took."""
     out: Path
     panels: int
     cells: int

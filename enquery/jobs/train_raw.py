@@ -48,6 +48,7 @@ RAW_RUN_KIND = "train-raw-run"
 
 @dataclass(frozen=True)
 class TrainRawConfig:
+    """How pi_raw is trained: steps, seed, periodic validation, threads."""
     steps: int = 80_000  # the shipped pi_raw's budget
     seed: int = 0
     eval_every: int = 5_000

@@ -55,6 +55,8 @@ class ActiveSection:
 
 @dataclass(frozen=True)
 class PipelineConfig:
+    """The main job's config: one section per stage (each its job's config), runs per method,
+    optional Table II and active sections."""
     name: str = "quick"
     seed: int = 0  # every stage's seed (set by ``resolve``; a stage's own seed may override)
     enq: EnsembleQueryConfig = field(default_factory=lambda: EnsembleQueryConfig(queries=15))
@@ -85,6 +87,7 @@ class PipelineConfig:
             raise InvalidInputError(f"runs must lie in [1, 64], got {self.runs}")
 
     def to_dict(self) -> dict[str, Any]:
+        """The config as a JSON-able dict."""
         return asdict(self)
 
 
@@ -130,4 +133,5 @@ def resolve(name: str, seed: int = 0, overrides: Mapping[str, str] | None = None
 
 
 def preset(name: str, seed: int = 0) -> PipelineConfig:
+    """A named preset (``tiny``, ``quick``, ``paper``) with the seed applied."""
     return resolve(name, seed)

@@ -52,6 +52,8 @@ def _unique(path: Path, ids: list[int]) -> None:
 
 def write_queries(root: Path, pool: Version, pairs: Sequence[QueryPair], method: str,
                   command: str = "", metadata: dict[str, Any] | None = None) -> Version:
+    """Write query ``pairs`` over ``pool`` as a new version of the query dataset at ``root``
+    (``method``: "enq" or "bl"); every segment is checked against the pool's episode lengths."""
     if not pairs:
         raise DatasetError(f"{root}: no query pairs to write")
     lengths = pq.read_table(pool.file(EPISODES_FILE), columns=["length"]).column("length")
@@ -84,12 +86,15 @@ def write_queries(root: Path, pool: Version, pairs: Sequence[QueryPair], method:
 
 @dataclass(frozen=True)
 class QuerySet:
+    """One version of a query dataset, with the pool version its segments refer to."""
     version: Version
     pairs: list[QueryPair]
     pool: list[Trajectory]
     pool_version: Version
 
     def segment(self, ref: SegmentRef) -> Trajectory:
+        """The trajectory segment a :class:`SegmentRef` names (frames [start, stop) of a pool
+        episode)."""
         return slice_trajectory(self.pool[ref.episode], ref.start, ref.stop)
 
 
@@ -104,6 +109,8 @@ def slice_trajectory(t: Trajectory, start: int, stop: int) -> Trajectory:
 
 
 def read_queries(root: Path, version: str | None = None) -> QuerySet:
+    """One version of a query dataset (the latest unless ``version`` pins one), hash-checked, with
+    its pool."""
     v = open_version(root, version)
     if v.manifest.get("kind") != QUERY_KIND:
         raise DatasetError(f"{v.path / 'manifest.json'}: not a query dataset")
@@ -130,6 +137,8 @@ def read_queries(root: Path, version: str | None = None) -> QuerySet:
 
 def write_labels(root: Path, queries: QuerySet, labels: dict[int, float], teacher: str,
                  command: str = "", metadata: dict[str, Any] | None = None) -> Version:
+    """Write ``labels`` (query id -> 1 / 0 / 0.5) for ``queries`` as a new version of the label
+    dataset at ``root``."""
     if not labels:
         raise DatasetError(f"{root}: no labels to write")
     known = {p.query_id for p in queries.pairs}
@@ -159,17 +168,22 @@ def write_labels(root: Path, queries: QuerySet, labels: dict[int, float], teache
 
 @dataclass(frozen=True)
 class PreferenceSet:
+    """One version of a preference-label dataset with the query set it labels
+    (``enquery.load_preferences`` wraps it)."""
     version: Version
     queries: QuerySet
     preferences: dict[int, float]
 
     def pairs(self) -> list[tuple[Trajectory, Trajectory, float]]:
+        """(segment A, segment B, label) per labelled query, in query-id order."""
         by_id = {p.query_id: p for p in self.queries.pairs}
         return [(self.queries.segment(by_id[q].a), self.queries.segment(by_id[q].b), pref)
                 for q, pref in sorted(self.preferences.items())]
 
 
 def read_labels(root: Path, version: str | None = None) -> PreferenceSet:
+    """One version of a label dataset (the latest unless ``version`` pins one), hash-checked, with
+    its queries and their pool."""
     v = open_version(root, version)
     if v.manifest.get("kind") != LABEL_KIND:
         raise DatasetError(f"{v.path / 'manifest.json'}: not a preference-label dataset")

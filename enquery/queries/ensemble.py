@@ -15,6 +15,7 @@ from enquery.rollouts.trajectory import Trajectory
 
 
 def usable(trajectory: Trajectory) -> bool:
+    """Whether a trajectory may be a query side: it did not collide and never closed a loop."""
     return trajectory.outcome != "collision" and not trajectory.self_intersects
 
 

@@ -21,11 +21,13 @@ class SegmentRef:
 
     @property
     def length(self) -> int:
+        """Number of steps of the segment."""
         return self.stop - self.start
 
 
 @dataclass(frozen=True)
 class QueryPair:
+    """A query: two segment references (A, B) and its id."""
     query_id: int
     a: SegmentRef
     b: SegmentRef

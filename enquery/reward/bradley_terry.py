@@ -18,6 +18,7 @@ def segment_returns(step_rewards: torch.Tensor, segment_ids: torch.Tensor,
 
 
 def preference_logits(returns_a: torch.Tensor, returns_b: torch.Tensor) -> torch.Tensor:
+    """R_hat(A) - R_hat(B) per pair: the Bradley-Terry logit of P[A preferred]."""
     return returns_a - returns_b
 
 

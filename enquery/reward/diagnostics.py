@@ -27,6 +27,8 @@ from enquery.rollouts.trajectory import Trajectory
 
 @dataclass(frozen=True)
 class RewardDiagnostics:
+    """What a reward model learnt, measured on states it was not trained on (speed and turn
+    effects, rank correlation with d_h)."""
     states: int
     state_source: str
     speed_effect: float
@@ -35,9 +37,11 @@ class RewardDiagnostics:
     length_bias: float | None
 
     def to_dict(self) -> dict[str, Any]:
+        """The diagnostics as a JSON-able dict."""
         return asdict(self)
 
     def markdown(self) -> str:
+        """The diagnostics as a markdown table for a card."""
         rows = [("states (not trained on)", f"{self.states} of {self.state_source}"),
                 ("R_hat change v = 0 -> v max [std]", f"{self.speed_effect:+.2f}"),
                 ("R_hat change omega -max -> +max, absolute [std]", f"{self.turn_effect:.2f}"),

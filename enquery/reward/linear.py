@@ -39,6 +39,7 @@ class Evidence:
     permutations: int
 
     def to_dict(self) -> dict[str, float | int | None]:
+        """The evidence as a JSON-able dict."""
         return asdict(self)
 
 
@@ -97,6 +98,7 @@ def fold_ids(n: int, rng: np.random.Generator, max_folds: int = 20) -> np.ndarra
 
 
 def scale_of(D: np.ndarray) -> float:
+    """The RMS of a design matrix's entries (1 when they are all zero): one scale for all."""
     rms = float(np.sqrt(np.mean(D ** 2))) if D.size else 0.0
     return rms if rms > 1e-12 else 1.0
 

@@ -49,6 +49,7 @@ INPUTS = ("features", "state-action", "state", "polar", "human")
 
 @dataclass(frozen=True)
 class RewardNetConfig:
+    """Architecture of one reward net: the inputs it sees and its layer sizes."""
     obs_dim: int = 34
     polar_dim: int = 4  # observation layout: d_g, goal bearing, d_h, human bearing, lidar ...
     action_dim: int = 2
@@ -73,6 +74,7 @@ class RewardNetConfig:
             raise InvalidInputError(f"reward-model inputs must be one of {INPUTS}, got {self.inputs!r}")
 
     def feature_scales(self) -> FeatureScales:
+        """Per-feature scales of the ``features`` inputs (the linear head's units)."""
         return FeatureScales(self.distance_scale, self.lidar_range, self.max_linear_velocity,
                              self.max_angular_velocity, self.polar_dim)
 

@@ -30,6 +30,8 @@ LabelledPair = tuple[Trajectory, Trajectory, float]
 class RewardTrainConfig:
     # Defaults: chosen on held-out pairs (see cards/experiments/reward_recipes); the paper's
     # literal recipe is ``RewardTrainConfig().literal()``.
+    """How a reward model is trained: the inputs, the recipe's optimiser settings, the ensemble
+    size and the evidence test."""
     epochs: int = 10  # with steps = 0
     learning_rate: float = 3e-4
     batch_pairs: int = 16  # pairs per step (all of them when fewer)
@@ -90,6 +92,8 @@ class EncodedPairs:
 
 
 def encode(pairs: Sequence[LabelledPair]) -> EncodedPairs:
+    """Pairs as the tensors the Bradley-Terry loss reads: each side's steps concatenated, with
+    the pair index of every step, and the labels."""
     if not pairs:
         raise InvalidInputError("no labelled pairs: a reward model needs at least one preference")
 
@@ -109,6 +113,7 @@ RewardFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 
 
 def returns(net: RewardFn, data: EncodedPairs) -> tuple[torch.Tensor, torch.Tensor]:
+    """Summed R_hat per pair for side A and side B of the encoded pairs."""
     n = len(data)
     ra = segment_returns(net(data.obs_a, data.act_a), data.seg_a, n)
     rb = segment_returns(net(data.obs_b, data.act_b), data.seg_b, n)
@@ -116,6 +121,8 @@ def returns(net: RewardFn, data: EncodedPairs) -> tuple[torch.Tensor, torch.Tens
 
 
 def evaluate(net: RewardFn, pairs: Sequence[LabelledPair]) -> dict[str, float]:
+    """Bradley-Terry loss and accuracy of ``model`` on labelled ``pairs`` (equal labels count
+    half)."""
     data = encode(pairs)
     with torch.no_grad():
         ra, rb = returns(net, data)
@@ -125,6 +132,7 @@ def evaluate(net: RewardFn, pairs: Sequence[LabelledPair]) -> dict[str, float]:
 
 def split(pairs: Sequence[LabelledPair], fraction: float,
           rng: np.random.Generator) -> tuple[list[LabelledPair], list[LabelledPair]]:
+    """A seeded train/test split of labelled pairs (``fraction`` held out)."""
     order = rng.permutation(len(pairs))
     n_val = round(fraction * len(pairs)) if len(pairs) > 1 else 0
     n_val = min(max(n_val, 1 if len(pairs) > 1 else 0), len(pairs) - 1)

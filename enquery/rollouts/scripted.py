@@ -12,6 +12,8 @@ from enquery.envs.config import EnvConfig
 
 
 class GoToGoalController:
+    """A scripted driver towards the goal (tests, demos, pools made without a policy)."""
+
     def __init__(self, config: EnvConfig | None = None, gain: float = 2.0,
                  avoid_distance: float = 1.0) -> None:
         self.config = config or EnvConfig()

@@ -63,10 +63,12 @@ class Trajectory:
 
     @property
     def min_human_distance(self) -> float:
+        """The closest the robot came to the human (centre distance, m)."""
         return float(self.human_distance.min())
 
     @property
     def path_length(self) -> float:
+        """Length of the driven path [m]."""
         return float(np.linalg.norm(np.diff(self.poses[:, :2], axis=0), axis=1).sum())
 
     @property
@@ -76,4 +78,5 @@ class Trajectory:
 
     @property
     def self_intersects(self) -> bool:
+        """Whether any step closed a loop."""
         return bool(self.loops.any())

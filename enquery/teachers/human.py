@@ -116,6 +116,7 @@ class Journal:
             self.answers[query_id] = answer
 
     def preferences(self) -> dict[int, float]:
+        """The answers as preferences (A -> 1, B -> 0, equal -> 0.5; skipped queries left out)."""
         out = {}
         for q, a in self.answers.items():
             value = ANSWERS[a]
@@ -149,23 +150,28 @@ class LabelApp:
 
     def switch(self, queries: QuerySet, journal: Journal, round_info: tuple[int, int],
                waiting: str | None = None) -> None:
+        """Serve another round's queries with its journal (active queries)."""
         with self._lock:
             self.queries, self.journal, self.round, self.waiting = (queries, journal,
                                                                      round_info, waiting)
 
     def known(self) -> set[int]:
+        """The query ids the page may answer."""
         with self._lock:
             return {p.query_id for p in self.queries.pairs}
 
     def record(self, query_id: int, answer: str, replace: bool = False) -> None:
+        """Journal an answer (a second answer to a query needs ``replace``)."""
         with self._lock:
             self.journal.record(query_id, answer, replace)
 
     def unanswered(self) -> int:
+        """Whether some query of the current round has no answer yet."""
         with self._lock:
             return sum(p.query_id not in self.journal.answers for p in self.queries.pairs)
 
     def next_payload(self) -> dict[str, Any]:
+        """What the page shows next: the next unanswered pair, or done / waiting."""
         with self._lock:
             pairs = self.queries.pairs
             total = len(pairs)
@@ -386,6 +392,7 @@ class RoundServer:
         self.server: ThreadingHTTPServer | None = None
 
     def start(self, app: LabelApp) -> None:
+        """Serve ``app`` in a background thread and report the page's address."""
         self.app = app
         self.server = make_server(app, self.port)
         threading.Thread(target=self.server.serve_forever, daemon=True).start()
@@ -415,6 +422,7 @@ class RoundServer:
         return journal.preferences()
 
     def close(self) -> None:
+        """Stop serving and free the port."""
         if self.server is not None:
             self.server.shutdown()
             self.server.server_close()

@@ -83,6 +83,8 @@ class RandomTeacher:
 
 @dataclass(frozen=True)
 class ScriptedTeacher:
+    """A teacher that prefers the segment scoring higher under a scripted utility (ties within a
+    margin are equal)."""
     statistic: str
     equal_margin: float = 1e-6
 
@@ -109,6 +111,8 @@ class BPrefTeacher:
     equal_threshold: float = 0.0
 
     def utility(self, t: Trajectory) -> float:
+        """The segment's discounted sum of human distances after each step (gamma weights the
+        last steps most): what B-Pref's teachers compare."""
         u = t.human_distance[1:]  # distance after each step
         weights = self.gamma ** np.arange(len(u) - 1, -1, -1)
         return float((weights * u).sum())
@@ -149,6 +153,8 @@ TEACHERS: dict[str, Callable[[], Callable[[Trajectory, Trajectory, np.random.Gen
 
 
 def make_teacher(name: str) -> Callable[[Trajectory, Trajectory, np.random.Generator], Preference]:
+    """A simulated teacher by name (see ``TEACHERS``); an unknown name is refused with the known
+    ones."""
     if name not in TEACHERS:
         raise InvalidInputError(f"unknown teacher {name!r}; known: {sorted(TEACHERS)} (and 'human')")
     return TEACHERS[name]()

@@ -12,6 +12,7 @@ from enquery.fileio import atomic_path
 
 
 def plot_learning_curve(csv_path: Path, out: Path, title: str = "") -> Path:
+    """The training run's validation SR and return over steps, written to ``out`` (PNG)."""
     with Path(csv_path).open() as f:
         rows = list(csv.DictReader(f))
     if not rows:

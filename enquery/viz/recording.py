@@ -35,6 +35,8 @@ ScoreFn = Callable[[Trajectory], np.ndarray]
 
 @contextlib.contextmanager
 def recording(out: Path, name: str = "enquery", spawn: bool = False) -> Iterator[object]:
+    """A rerun recording stream writing to a temporary file beside ``out``, renamed into place when
+    the block ends normally (optionally opened in the viewer)."""
     import rerun as rr
 
     out = Path(out)
@@ -85,6 +87,7 @@ def send_layout(rec: object, roots: Sequence[str] = (), time_series: bool = True
 
 def log_scene(rec: object, root: str, scene: Scene, config: EnvConfig,
               offset: tuple[float, float] = (0.0, 0.0)) -> None:
+    """The scene's cubes, human and goal under ``ROOT/scene`` (static)."""
     import rerun as rr
 
     assert isinstance(rec, rr.RecordingStream)
@@ -204,6 +207,8 @@ def log_query_pair(rec: object, query_id: int, a: Trajectory, b: Trajectory, con
 
 
 def log_flow_field(rec: object, root: str, field: FlowField, scene: Scene, config: EnvConfig) -> None:
+    """A stream plot under ``root``: the traversal heat map as coloured cells and the settled
+    directions as arrows."""
     import matplotlib
     import rerun as rr
 

@@ -20,6 +20,7 @@ from enquery.viz.trajectory_plot import draw_scene
 
 def draw_flow_field(ax: Axes, field: FlowField, scene: Scene, config: EnvConfig,
                     norm: Normalize, title: str = "") -> object:
+    """One stream plot panel: heat map, flow arrows and the scene."""
     g = field.grid
     heat = np.ma.masked_where(field.counts == 0, field.counts)
     image = ax.imshow(heat, origin="lower", extent=g.extent, cmap="magma_r", norm=norm,

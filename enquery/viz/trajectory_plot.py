@@ -20,6 +20,7 @@ OUTCOME_MARKERS = {"success": "*", "collision": "x", "timeout": "s", "unfinished
 
 
 def cube_corners(x: float, y: float, size: float, yaw: float) -> np.ndarray:
+    """The four corners (4, 2) of a rotated square."""
     h = size / 2
     local = np.array([[-h, -h], [h, -h], [h, h], [-h, h]])
     rot = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
@@ -46,6 +47,7 @@ def draw_scene(ax: Axes, scene: Scene, config: EnvConfig, show_start: bool = Tru
 
 
 def scene_extent(scene: Scene, trajectories: Sequence[Trajectory], margin: float = 1.5) -> tuple:
+    """Axis limits that show the scene and the paths with a margin."""
     pts = [scene.start[:2], scene.goal, scene.human] + [(o.x, o.y) for o in scene.obstacles]
     xy = np.array(pts, dtype=float)
     for t in trajectories:
@@ -115,4 +117,5 @@ def plot_grid(trajectories: Sequence[Trajectory], config: EnvConfig | None = Non
 
 
 def save_grid(axes: np.ndarray, path: Path) -> Path:
+    """Save a figure atomically (PNG by the suffix) and close it."""
     return save_figure(axes.flat[0], path)

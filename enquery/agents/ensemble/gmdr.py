@@ -17,6 +17,7 @@ from enquery.errors import InvalidInputError
 
 @dataclass(frozen=True)
 class GMDRConfig:
+    """The goal-modulated diversity regularizer: its weight kappa and the goal-distance modulation."""
     kappa: float = 0.0625
     m_dist: float = 1.0 / 8.0
     b_dist: float = 1.0 / 4.0
@@ -29,6 +30,7 @@ class GMDRConfig:
 
     @property
     def kappa_tilde(self) -> float:
+        """kappa divided by the squared action dimension (the per-entry weight)."""
         return self.kappa / self.action_dim**2
 
 

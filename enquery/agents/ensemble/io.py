@@ -31,6 +31,8 @@ ENSEMBLE_KIND = "td3-ensemble"
 def save_ensemble(ens: EnsembleTD3, raw: LoadedPolicy, target: Path, settings: dict[str, Any],
                   card: str, member_card: str,
                   extra_files: dict[str, bytes] | None = None) -> Path:
+    """Write an ensemble folder: one policy checkpoint per member and the ensemble's config and
+    card."""
     members = [f"member_{i}" for i in range(ens.members)]
     config = {
         "format_version": FORMAT_VERSION, "kind": ENSEMBLE_KIND, "enquery_version": __version__,
@@ -50,6 +52,7 @@ def save_ensemble(ens: EnsembleTD3, raw: LoadedPolicy, target: Path, settings: d
 
 
 def is_ensemble(folder: Path) -> bool:
+    """Whether ``folder`` holds an ensemble (its config.json says so)."""
     path = Path(folder) / CONFIG_FILE
     try:
         return json.loads(path.read_text()).get("kind") == ENSEMBLE_KIND

@@ -26,6 +26,8 @@ from enquery.limits import check_limits
 
 @dataclass(frozen=True)
 class SelectionConfig:
+    """Per-member model selection: how often and on how many validation scenes the members are
+    evaluated."""
     every: int = 2_500  # env steps between validations (0 = off: keep the final members)
     episodes: int = 50
     seed: int = 1_000  # validation scenes, as for pi_raw's model selection

@@ -28,6 +28,8 @@ from enquery.limits import check_limits
 
 @dataclass(frozen=True)
 class EnsembleConfig:
+    """How the EnQuery ensemble is trained from pi_raw: members, steps, GMDR, selection, threads
+    and seed."""
     members: int = 4  # N_E
     steps: int = 25_000  # T, environment steps per member
     seed: int = 0
