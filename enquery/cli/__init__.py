@@ -45,6 +45,8 @@ COMMANDS: tuple[tuple[str, str], ...] = (
      "(the..."),
     ("demo", "Roll out pi_raw (or --policy) on seeded scenes and write a trajectory plot."),
     ("label", "Label every query of a dataset with a simulated teacher, or a person in the..."),
+    ("artefacts", "Copy the shipped cards and datasets beside an installed package (then "
+     "set..."),
     ("streamplot", "Paper figure c1: settled driving directions over a traversal heat map, "
      "per..."),
     ("record", "Write a rerun recording of rollouts, query pairs or a stream plot (view:..."),

@@ -204,3 +204,18 @@ def label(
         return
     v = label_queries(queries, LabelConfig(teacher, seed), out, _command_line())
     typer.echo(f"labels {v.root}@{v.name} ({v.manifest['labels']} by {teacher})")
+
+
+@app.command()
+def artefacts(
+    to: Path = typer.Option(..., "--to", help="New folder for cards/ and datasets/."),
+    source: Path = typer.Option(None, "--from", help="An enquery checkout or its source "
+                                "distribution (.tar.gz); default: the current enquery home."),
+) -> None:
+    """Copy the shipped cards and datasets beside an installed package (then set ENQUERY_HOME)."""
+    from enquery import paths
+    from enquery.jobs.artefacts import fetch_artefacts
+
+    verified = fetch_artefacts(source or paths.home(), to)
+    typer.echo(f"{to}: cards/ and datasets/ ({len(verified)} datasets verified); use them with\n"
+               f"  export ENQUERY_HOME={to.resolve()}")
