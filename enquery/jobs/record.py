@@ -95,9 +95,13 @@ def run_record(source: str, out: Path, episodes: int = 10, seed: int = 2026,
                     score, preference=preferences.get(pair.query_id), teacher=teacher))
         else:
             raise DatasetError(f"{path}: cannot record a {kind!r}")
-        send_layout(rec, [e for e in logged if e != "streamplot"] +
-                    (["streamplot"] if "streamplot" in logged else []),
-                    time_series=kind != "td3-ensemble")
+        views = [e for e in logged if e != "streamplot"]
+        series = ([f"{r}/{side}" for r in views for side in ("a", "b")]
+                  if kind in (QUERY_KIND, LABEL_KIND) else
+                  [f"{r}/member_{m}" for r in views for m in range(10)]
+                  if kind == "td3-ensemble" else views)
+        send_layout(rec, views + (["streamplot"] if "streamplot" in logged else []),
+                    series=series)
     return {"out": str(out), "kind": kind, "entities": logged}
 
 

@@ -238,7 +238,8 @@ def recording(run_dir: Path, raw_dir: Path, names: list[str], cfg: PipelineConfi
     with recording(run_dir / "recording.rrd", name="enquery pipeline") as rec:
         roots = log_policies_by_scene(
             rec, {name: rollout(p.act, scenes, config) for name, p in policies.items()}, config)
-        send_layout(rec, roots)  # one view per scene, RAW / EnQ / BL in their own colours
+        send_layout(rec, roots, series=[f"{r}/{n}" for r in roots for n in policies])
+        # one view per scene, RAW / EnQ / BL in their own colours
     return {"file": "recording.rrd"}
 
 

@@ -64,10 +64,10 @@ PREFERRED = (255, 215, 0)
 
 
 def send_layout(rec: object, roots: Sequence[str] = (), time_series: bool = True,
-                max_views: int = 24) -> None:
+                max_views: int = 24, series: Sequence[str] | None = None) -> None:
     """One 2D view per entry of ``roots`` (an episode, a query pair, a scene), in a grid,
-    above two plots: the env's reward and R_hat, each on its own axis (the +20 goal reward
-    would flatten R_hat)."""
+    above two plots: the env's reward and R_hat of every trajectory root in ``series``
+    (default ``roots``), each on its own axis (the +20 goal reward would flatten R_hat)."""
     import rerun as rr
     import rerun.blueprint as rrb
 
@@ -78,9 +78,12 @@ def send_layout(rec: object, roots: Sequence[str] = (), time_series: bool = True
     views: list[rrb.Container | rrb.View] = [rrb.Grid(*spatial) if len(spatial) > 1
                                             else spatial[0]]
     if time_series:
+        lines = [s.strip("/") for s in (roots if series is None else series)]
         views.append(rrb.Horizontal(
-            rrb.TimeSeriesView(origin="/", contents="/**/reward", name="reward per step"),
-            rrb.TimeSeriesView(origin="/", contents="/**/reward_model", name="R_hat per step")))
+            rrb.TimeSeriesView(origin="/", contents=[f"+ /{s}/reward" for s in lines],
+                               name="reward per step"),
+            rrb.TimeSeriesView(origin="/", contents=[f"+ /{s}/reward_model" for s in lines],
+                               name="R_hat per step")))
     rec.send_blueprint(rrb.Blueprint(rrb.Vertical(*views, row_shares=[3, 1][: len(views)]),
                                      collapse_panels=True))
 
@@ -139,7 +142,7 @@ def log_trajectory(rec: object, root: str, trajectory: Trajectory, config: EnvCo
         ends = np.stack([x + lidar[t] * np.cos(heading + angles),
                          y + lidar[t] * np.sin(heading + angles)], axis=1)
         rays = np.stack([np.tile([x, y], (len(ends), 1)), ends], axis=1)
-        rec.log(f"{root}/lidar", rr.LineStrips2D(rays, colors=[250, 180, 0, 90], radii=0.008))
+        rec.log(f"{root}/lidar", rr.LineStrips2D(rays, colors=[250, 180, 0, 50], radii=0.004))
     steps = np.arange(1, len(trajectory) + 1)
     if len(trajectory):
         index = [rr.TimeColumn("step", sequence=steps),
