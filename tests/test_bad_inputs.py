@@ -10,6 +10,7 @@ output that cannot be written, a truncated training state.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import re
 import shutil
@@ -437,7 +438,7 @@ def _full_disk(tmp_path: Path):
 
 
 @pytest.mark.parametrize("case", ["label", "score", "train-reward", "query-segments"])
-def test_a_full_disk_is_one_clear_error_and_leaves_nothing(w, tmp_path, monkeypatch, case):
+def test_a_full_disk_is_one_clear_error_and_leaves_nothing(w, tmp_path, monkeypatch, request, case):
     """ENOSPC (a real full tmpfs where the test may mount one, else a simulated one) is one
     ``error:`` line naming the output, exit code 2, and nothing is left there."""
     import errno
@@ -445,7 +446,12 @@ def test_a_full_disk_is_one_clear_error_and_leaves_nothing(w, tmp_path, monkeypa
 
     disk = _full_disk(tmp_path)
     if disk is not None:
-        (disk / "filler").write_bytes(bytes(250_000))
+        request.addfinalizer(lambda: subprocess.run(["umount", str(disk)], check=False))
+        with (disk / "filler").open("wb", buffering=0) as filler:  # fill it to the last byte
+            for size in (65_536, 4_096, 512, 64, 8, 1):
+                with contextlib.suppress(OSError):
+                    while filler.write(bytes(size)):
+                        pass
         where = disk
     else:  # simulated: the disk fills up when enquery flushes what it wrote (fsync)
         import os
@@ -469,5 +475,3 @@ def test_a_full_disk_is_one_clear_error_and_leaves_nothing(w, tmp_path, monkeypa
     assert result.exit_code == 2 and "No space left on device" in text, text
     assert str(where / "o") in text and "internal error" not in text
     assert sorted(p.name for p in where.iterdir()) == before  # nothing left behind
-    if disk is not None:
-        subprocess.run(["umount", str(disk)], check=False)

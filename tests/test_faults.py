@@ -3,6 +3,7 @@ the target is either the old artefact or the complete new one, never a half-writ
 
 from __future__ import annotations
 
+import itertools
 import os
 import signal
 import subprocess
@@ -106,7 +107,13 @@ def test_writers_started_together_get_a_version_each(data, tmp_path):
                                        "--teacher", "random", "--seed", str(i)),
                               stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True) for i in range(8)]
-    results = [(p.wait(timeout=300), p.stderr.read() if p.stderr else "") for p in procs]
+    results = [(p.wait(timeout=300), p.stdout.read() if p.stdout else "") for p in procs]
     assert all(rc == 0 for rc, _ in results), results
-    assert version_names(out) == [f"v{i:04d}" for i in range(1, 9)]
-    assert (out / "LATEST").read_text().strip() == "v0008" and dataset_problems(out) == []
+    names = version_names(out)  # eight writers; one whose labels equal the newest adds none
+    assert names == [f"v{i:04d}" for i in range(1, len(names) + 1)] and len(names) >= 6
+    reported = {line.split("@")[1].split()[0] for _, text in results for line in text.splitlines()
+                if line.startswith("labels ")}
+    assert reported == set(names)  # every writer got a version, none was lost
+    contents = [tuple(sorted(read_labels(out, n).preferences.items())) for n in names]
+    assert all(a != b for a, b in itertools.pairwise(contents))  # a repeat of the newest adds none
+    assert (out / "LATEST").read_text().strip() == names[-1] and dataset_problems(out) == []
