@@ -475,3 +475,21 @@ def test_a_full_disk_is_one_clear_error_and_leaves_nothing(w, tmp_path, monkeypa
     assert result.exit_code == 2 and "No space left on device" in text, text
     assert str(where / "o") in text and "internal error" not in text
     assert sorted(p.name for p in where.iterdir()) == before  # nothing left behind
+
+
+def test_a_failed_label_run_keeps_a_persons_answers(w, tmp_path, monkeypatch):
+    """A journal with answers is a person's work: a failure after labelling never removes it."""
+    import enquery.jobs.queries as job
+
+    out = tmp_path / "l"
+    journal = out.with_name(out.name + ".journal.jsonl")
+
+    def answered_then_disk_full(*args, **kwargs):
+        journal.write_text('{"journal": 1}\n{"query_id": 0, "answer": "A"}\n')
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(job, "label_by_human", answered_then_disk_full)
+    result = runner.invoke(app, ["label", "--queries", str(w["good"] / "q"), "--teacher", "human",
+                                 "--out", str(out)])
+    assert result.exit_code == 2 and "No space left on device" in result.output
+    assert journal.read_text().count("\n") == 2  # kept, answers and all

@@ -120,6 +120,8 @@ def _remove(created: list[tuple[Path, Path]]) -> None:
     for _, top in created:
         if top.is_dir() and foreign_versions(top):
             continue  # a concurrent writer's finished version is inside: keep it all
+        if _holds_answers(top):
+            continue  # a person's labelling journal with answers in it is never removed
         try:
             if top.is_dir() and not top.is_symlink():
                 shutil.rmtree(top, ignore_errors=True)
@@ -127,6 +129,17 @@ def _remove(created: list[tuple[Path, Path]]) -> None:
                 top.unlink()
         except OSError:
             pass  # it could not be made either
+
+
+def _holds_answers(path: Path) -> bool:
+    """A labelling journal (``*.journal.jsonl``) with more than its header line."""
+    if not (path.name.endswith(".journal.jsonl") and path.is_file()):
+        return False
+    try:
+        with path.open("rb") as f:
+            return sum(1 for line in f if line.strip()) > 1
+    except OSError:
+        return True
 
 
 class GuardedTyper(typer.Typer):
