@@ -90,8 +90,10 @@ def test_killed_label_keeps_every_version(data, tmp_path):
 def test_ctrl_c_at_start_is_one_line_and_exit_130(delay):
     """SIGINT while the command is still importing torch and pybullet (the first seconds):
     one line, exit code 130, no traceback."""
-    proc = subprocess.Popen(_enquery("evaluate", "--episodes", "2"), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    from enquery import paths
+
+    proc = subprocess.Popen(_enquery("evaluate", str(paths.RAW_POLICY), "--episodes", "200"),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(delay)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
