@@ -92,8 +92,11 @@ def test_ctrl_c_at_start_is_one_line_and_exit_130(delay):
     one line, exit code 130, no traceback."""
     from enquery import paths
 
+    # As from a terminal: Ctrl-C at its default (pytest-xdist workers ignore SIGINT, and a
+    # child inherits that; enquery then keeps it ignored, as under nohup).
     proc = subprocess.Popen(_enquery("evaluate", str(paths.RAW_POLICY), "--episodes", "200"),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     time.sleep(delay)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
