@@ -493,3 +493,23 @@ def test_a_failed_label_run_keeps_a_persons_answers(w, tmp_path, monkeypatch):
                                  "--out", str(out)])
     assert result.exit_code == 2 and "No space left on device" in result.output
     assert journal.read_text().count("\n") == 2  # kept, answers and all
+
+
+def test_a_failed_command_leaves_a_concurrent_runs_folder(w, tmp_path, monkeypatch):
+    """The clean-up removes what the command made, and the folders on the way only while they
+    are empty: another run that appeared beside it meanwhile stays."""
+    import enquery.jobs.queries as job
+
+    runs = tmp_path / "runs"  # does not exist when the command starts
+
+    def refused_after_another_run_started(*args, **kwargs):
+        (runs / "other-run").mkdir(parents=True)
+        (runs / "other-run" / "result.json").write_text("{}\n")
+        (runs / "labels").mkdir()
+        raise job.InvalidInputError("refused late")
+
+    monkeypatch.setattr(job, "label_queries", refused_after_another_run_started)
+    result = runner.invoke(app, ["label", "--queries", str(w["good"] / "q"), "--out",
+                                 str(runs / "labels")])
+    assert result.exit_code == 2 and "refused late" in result.output
+    assert not (runs / "labels").exists() and (runs / "other-run" / "result.json").is_file()

@@ -113,20 +113,28 @@ def _guarded(command: Callable[..., Any]) -> Callable[..., Any]:
 
 
 def _remove(created: list[tuple[Path, Path]]) -> None:
+    """Remove each output the command created, then the folders made on the way to it while
+    they are empty: a folder another process filled meanwhile (a concurrent run beside it in
+    ``runs/``) stays."""
     import shutil
 
     from enquery.datasets.versions import foreign_versions
 
-    for _, top in created:
-        if top.is_dir() and foreign_versions(top):
+    for path, top in created:
+        path = path.absolute()
+        if path.is_dir() and foreign_versions(path):
             continue  # a concurrent writer's finished version is inside: keep it all
-        if _holds_answers(top):
+        if _holds_answers(path):
             continue  # a person's labelling journal with answers in it is never removed
         try:
-            if top.is_dir() and not top.is_symlink():
-                shutil.rmtree(top, ignore_errors=True)
-            elif top.exists() or top.is_symlink():
-                top.unlink()
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path, ignore_errors=True)
+            elif path.exists() or path.is_symlink():
+                path.unlink()
+            for folder in path.parents:
+                if not folder.is_relative_to(top) or any(folder.iterdir()):
+                    break
+                folder.rmdir()
         except OSError:
             pass  # it could not be made either
 
