@@ -135,8 +135,7 @@ def check_output_file(path: Path, kind: str | None = None, overwrite: bool = Fal
     if path.is_dir():
         raise InvalidInputError(f"{path}: is a folder; name the file to write")
     for source in inputs:
-        if source is not None and (_inside(path, Path(source)) or
-                                   path.absolute() == Path(source).absolute()):
+        if source is not None and _inside(path, Path(source)):
             raise InvalidInputError(f"{path}: is (inside) {source}, an input of this command; "
                                     "enquery never writes over its inputs; choose another path")
     if kind is None or not path.exists():

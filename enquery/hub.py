@@ -64,10 +64,7 @@ class Preferences(Dataset[PreferencePair]):
     """
 
     def __init__(self, labels: PreferenceSet) -> None:
-        by_id = {p.query_id: p for p in labels.queries.pairs}
-        self.pairs = [PreferencePair(labels.queries.segment(by_id[q].a),
-                                     labels.queries.segment(by_id[q].b), label, q)
-                      for q, label in sorted(labels.preferences.items())]
+        self.pairs = [PreferencePair(a, b, label, q) for q, a, b, label in labels.labelled()]
         self.root = labels.version.root
         self.version = labels.version.name
         self.content_hash = labels.version.content_hash

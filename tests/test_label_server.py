@@ -1,6 +1,7 @@
 """The labelling server refuses everything but its own page's well-formed answers (real HTTP
 requests on the loopback), and its journal never loses an acknowledged answer."""
 
+import contextlib
 import http.client
 import json
 import re
@@ -27,18 +28,25 @@ def queries(tmp_path_factory):
     return read_queries(root / "q")
 
 
-@pytest.fixture
-def server(queries, tmp_path):
+@contextlib.contextmanager
+def _serving(queries, tmp_path):
+    """A labelling server on a free port: (port, the page's token, the journal)."""
     journal = Journal(tmp_path / "j.jsonl", "q@v0001", queries.version.content_hash)
     srv = make_server(LabelApp(queries, journal), 0)
-    thread = threading.Thread(target=srv.serve_forever, daemon=True)
-    thread.start()
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
     port = srv.server_address[1]
-    page = _request(port, "GET", "/")[1]
-    token = re.search(r'const TOKEN = "([^"]+)"', page).group(1)
-    yield port, token, journal
-    srv.shutdown()
-    srv.server_close()
+    try:
+        page = _request(port, "GET", "/")[1]
+        yield port, re.search(r'const TOKEN = "([^"]+)"', page).group(1), journal
+    finally:
+        srv.shutdown()
+        srv.server_close()
+
+
+@pytest.fixture
+def server(queries, tmp_path):
+    with _serving(queries, tmp_path) as served:
+        yield served
 
 
 def _request(port, method, path, body=None, headers=None, host=None):
@@ -159,12 +167,7 @@ def test_a_body_shorter_than_its_length_gets_a_reply(queries, tmp_path, monkeypa
     import enquery.teachers.human as human
 
     monkeypatch.setattr(human, "READ_TIMEOUT_S", 1)
-    journal = Journal(tmp_path / "j.jsonl", "q@v0001", queries.version.content_hash)
-    srv = make_server(LabelApp(queries, journal), 0)
-    threading.Thread(target=srv.serve_forever, daemon=True).start()
-    port = srv.server_address[1]
-    try:
-        token = re.search(r'const TOKEN = "([^"]+)"', _request(port, "GET", "/")[1]).group(1)
+    with _serving(queries, tmp_path) as (port, token, journal):
         conn = _raw_connection(port)
         conn.sendall(f"POST /api/answer HTTP/1.0\r\nHost: 127.0.0.1:{port}\r\n"
                      f"Content-Type: application/json\r\nX-Enquery-Token: {token}\r\n"
@@ -173,9 +176,6 @@ def test_a_body_shorter_than_its_length_gets_a_reply(queries, tmp_path, monkeypa
         conn.close()
         assert reply.startswith("HTTP/1.0 408") and "Content-Length" in reply
         assert journal.answers == {}
-    finally:
-        srv.shutdown()
-        srv.server_close()
 
 
 def test_a_slow_client_is_cut_off_at_the_deadline(queries, tmp_path, monkeypatch):
@@ -185,11 +185,7 @@ def test_a_slow_client_is_cut_off_at_the_deadline(queries, tmp_path, monkeypatch
     import enquery.teachers.human as human
 
     monkeypatch.setattr(human, "REQUEST_DEADLINE_S", 1.0)
-    journal = Journal(tmp_path / "j.jsonl", "q@v0001", queries.version.content_hash)
-    srv = make_server(LabelApp(queries, journal), 0)
-    threading.Thread(target=srv.serve_forever, daemon=True).start()
-    port = srv.server_address[1]
-    try:
+    with _serving(queries, tmp_path) as (port, _, _):
         conn = _raw_connection(port)
         conn.sendall(b"GET / HTTP/1.0\r\n")
         t0, closed = time.monotonic(), False
@@ -202,9 +198,6 @@ def test_a_slow_client_is_cut_off_at_the_deadline(queries, tmp_path, monkeypatch
             time.sleep(0.4)
         conn.close()
         assert closed and time.monotonic() - t0 < 4
-    finally:
-        srv.shutdown()
-        srv.server_close()
 
 
 def test_a_busy_port_is_one_clear_error(queries, tmp_path):

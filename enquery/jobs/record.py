@@ -51,7 +51,8 @@ def run_record(source: str, out: Path, episodes: int = 10, seed: int = 2026,
         from enquery.reward.model import RewardModel
 
         score = RewardModel.load(reward_model).score
-    logged: list[str] = []
+    logged: list[str] = []  # the views: episodes, query pairs, scenes
+    series: list[str] = []  # the trajectory roots whose reward and R_hat are plotted
     with recording(out, name=f"enquery:{path.name}", spawn=spawn) as rec:
         if kind in ("td3-policy", "td3-ensemble"):
             from enquery.agents.ensemble.io import load_ensemble
@@ -64,12 +65,16 @@ def run_record(source: str, out: Path, episodes: int = 10, seed: int = 2026,
             config = members[0].env_config
             scenes = evaluation_scenes(seed, episodes, config)
             if len(members) > 1:  # members side by side on each scene, one colour each
-                logged += log_policies_by_scene(
-                    rec, {f"member_{m}": rollout(member.act, scenes, config)
-                          for m, member in enumerate(members)}, config)
+                names = [f"member_{m}" for m in range(len(members))]
+                roots = log_policies_by_scene(
+                    rec, {n: rollout(member.act, scenes, config)
+                          for n, member in zip(names, members, strict=True)}, config)
+                logged += roots
+                series += [f"{r}/{n}" for r in roots for n in names]
             else:
-                logged += log_rollouts(rec, rollout(members[0].act, scenes, config), config,
-                                       score)
+                roots = log_rollouts(rec, rollout(members[0].act, scenes, config), config, score)
+                logged += roots
+                series += roots
             if streamplot:
                 from enquery.explain.flow_field import flow_field
 
@@ -80,7 +85,9 @@ def run_record(source: str, out: Path, episodes: int = 10, seed: int = 2026,
         elif kind == POOL_KIND:
             pool, pool_version = read_pool(path, version or None)
             config = _pool_config(pool, pool_version.manifest)
-            logged += log_rollouts(rec, pool[:episodes], config, score)
+            roots = log_rollouts(rec, pool[:episodes], config, score)
+            logged += roots
+            series += roots
         elif kind in (QUERY_KIND, LABEL_KIND):
             labels = read_labels(path, version or None) if kind == LABEL_KIND else None
             queries = labels.queries if labels is not None else read_queries(path, version or None)
@@ -90,16 +97,14 @@ def run_record(source: str, out: Path, episodes: int = 10, seed: int = 2026,
             pairs = ([p for p in queries.pairs if p.query_id in preferences] if labels
                      else list(queries.pairs))
             for pair in pairs[:episodes]:
-                logged.append(log_query_pair(
+                root = log_query_pair(
                     rec, pair.query_id, queries.segment(pair.a), queries.segment(pair.b), config,
-                    score, preference=preferences.get(pair.query_id), teacher=teacher))
+                    score, preference=preferences.get(pair.query_id), teacher=teacher)
+                logged.append(root)
+                series += [f"{root}/a", f"{root}/b"]
         else:
             raise DatasetError(f"{path}: cannot record a {kind!r}")
         views = [e for e in logged if e != "streamplot"]
-        series = ([f"{r}/{side}" for r in views for side in ("a", "b")]
-                  if kind in (QUERY_KIND, LABEL_KIND) else
-                  [f"{r}/member_{m}" for r in views for m in range(10)]
-                  if kind == "td3-ensemble" else views)
         send_layout(rec, views + (["streamplot"] if "streamplot" in logged else []),
                     series=series)
     return {"out": str(out), "kind": kind, "entities": logged}

@@ -176,8 +176,12 @@ class PreferenceSet:
 
     def pairs(self) -> list[tuple[Trajectory, Trajectory, float]]:
         """(segment A, segment B, label) per labelled query, in query-id order."""
+        return [(a, b, label) for _, a, b, label in self.labelled()]
+
+    def labelled(self) -> list[tuple[int, Trajectory, Trajectory, float]]:
+        """(query id, segment A, segment B, label) per labelled query, in query-id order."""
         by_id = {p.query_id: p for p in self.queries.pairs}
-        return [(self.queries.segment(by_id[q].a), self.queries.segment(by_id[q].b), pref)
+        return [(q, self.queries.segment(by_id[q].a), self.queries.segment(by_id[q].b), pref)
                 for q, pref in sorted(self.preferences.items())]
 
 
