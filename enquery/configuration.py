@@ -10,9 +10,13 @@ run folder's resolved config).
 
 from __future__ import annotations
 
+import ast
 import dataclasses
+import functools
+import inspect
 import json
 import math
+import textwrap
 import types
 import typing
 from collections.abc import Iterable, Mapping
@@ -28,7 +32,9 @@ class ConfigError(InvalidInputError):
 
 
 def _hints(cls: type) -> dict[str, Any]:
-    return typing.get_type_hints(cls)
+    """The declared types of the dataclass ``cls``'s fields (class constants left out)."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    return {k: v for k, v in typing.get_type_hints(cls).items() if k in names}
 
 
 def _is_dataclass_type(tp: Any) -> bool:
@@ -195,6 +201,50 @@ def parse_override_args(args: list[str]) -> dict[str, str]:
         out[key.replace("-", "_")] = value
         i += 1
     return out
+
+
+@functools.cache
+def field_help(cls: type) -> dict[str, str]:
+    """Each field of the config class ``cls`` -> the comment that documents it in the source:
+    the comment lines right above the field and the comment at the end of its line (the help
+    text of its command-line option). Fields without a comment are absent."""
+    try:
+        source = textwrap.dedent(inspect.getsource(cls))
+    except (OSError, TypeError):
+        return {}
+    lines = source.splitlines()
+    tree = ast.parse(source)
+    out: dict[str, str] = {}
+    body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
+    for node in body:
+        if not (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)):
+            continue
+        above: list[str] = []
+        row = node.lineno - 2
+        while row >= 0 and lines[row].strip().startswith("#"):
+            text = lines[row].strip().lstrip("#").strip()
+            if not text.endswith(":"):  # "# Beyond the paper:" heads a group of fields
+                above.insert(0, text)
+            row -= 1
+        trailing = [_comment(lines[r]) for r in range(node.lineno - 1, node.end_lineno or 0)]
+        text = " ".join(part for part in (*above, *trailing) if part)
+        if text:
+            out[node.target.id] = text
+    return out
+
+
+def _comment(line: str) -> str:
+    """The ``# comment`` at the end of a source line ('' for none; '#' inside strings kept)."""
+    import io
+    import tokenize
+
+    try:
+        for token in tokenize.generate_tokens(io.StringIO(line.strip() + "\n").readline):
+            if token.type == tokenize.COMMENT:
+                return token.string.lstrip("#").strip()
+    except (tokenize.TokenError, IndentationError, SyntaxError):
+        pass
+    return ""
 
 
 def to_json(cfg: Any) -> str:

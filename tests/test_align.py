@@ -15,7 +15,7 @@ from enquery.agents.policy_io import load_policy
 from enquery.align.relabel import RelabelledBuffer, learned_rewards, load_buffer, mix_rewards
 from enquery.align.trainer import AlignConfig, align_policies
 from enquery.evaluate.runner import evaluate_policy
-from enquery.jobs.align import run_align
+from enquery.jobs.align import AlignJob, run_align
 from enquery.reward.model import RewardModel, RewardNet, RewardNetConfig
 
 
@@ -67,7 +67,7 @@ def test_reward_model_of_other_observation_size_fails_before_any_work(tmp_path: 
     model.save(tmp_path / "rm20", card="# test\n")
     with pytest.raises(ValueError, match=r"rm20/config\.json.*size 20.*size 34"):
         run_align(paths.RAW_POLICY, str(paths.DATASETS / "pi_raw_replay_buffer"), tmp_path / "rm20",
-                  tmp_path / "out", AlignConfig(epochs=1, updates_per_epoch=1, val_episodes=1))
+                  tmp_path / "out", AlignJob(AlignConfig(epochs=1, updates_per_epoch=1, val_episodes=1)))
     assert not (tmp_path / "out").exists()
 
 
@@ -159,7 +159,7 @@ def test_align_command_writes_a_card_naming_its_inputs(tmp_path: Path) -> None:
     out = tmp_path / "aligned"
     result = CliRunner().invoke(app, [
         "align", "--reward-model", str(paths.CARDS / "reward_enq_oracle"), "--out", str(out),
-        "--epochs", "2", "--updates-per-epoch", "5", "--val-episodes", "2", "--eval-episodes", "2"])
+        "--align.epochs", "2", "--align.updates-per-epoch", "5", "--align.val-episodes", "2", "--evaluation.episodes", "2"])
     assert result.exit_code == 0, result.output
     card = (out / "README.md").read_text()
     assert "datasets/pi_raw_replay_buffer@v0001" in card and "reward_enq_oracle" in card
@@ -182,8 +182,8 @@ def test_align_command_writes_a_card_naming_its_inputs(tmp_path: Path) -> None:
     assert json.loads((out / "evaluation.json").read_text())["episodes"] == 2
     literal = CliRunner().invoke(app, [
         "align", "--reward-model", str(paths.CARDS / "reward_enq_oracle"), "--out",
-        str(tmp_path / "literal"), "--epochs", "1", "--updates-per-epoch", "5",
-        "--val-episodes", "2", "--eval-episodes", "2", "--literal"])
+        str(tmp_path / "literal"), "--align.epochs", "1", "--align.updates-per-epoch", "5",
+        "--align.val-episodes", "2", "--evaluation.episodes", "2", "--recipe", "paper"])
     assert literal.exit_code == 0, literal.output
     card = (tmp_path / "literal" / "README.md").read_text()
     assert "0.06 * R_hat(s, a)" in card and "best success rate" in card and "TD3+BC" not in card

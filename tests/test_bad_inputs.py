@@ -24,7 +24,6 @@ from typer.testing import CliRunner
 
 from enquery import paths
 from enquery.cli import app
-from enquery.cli.common import MAX_EPISODES
 from enquery.datasets.pool import write_pool
 from enquery.datasets.versions import MANIFEST, content_hash, open_version
 from enquery.envs import evaluation_scenes
@@ -157,7 +156,7 @@ CASES = [
     ("pipeline --preset tiny --preferences {missing} --out {out}", "{missing}"),
     ("query-efficiency --enq {missing} --out {out}", "{missing}: does not exist"),
     ("query active --source {missing} --out {out}", "{missing}: not a checkpoint folder"),
-    ("query active --method bl --source {missing} --out {out}", "{missing}: not a checkpoint folder"),
+    ("query active --queries.method bl --source {missing} --out {out}", "{missing}: not a checkpoint folder"),
     # a file or folder of the wrong kind
     ("evaluate {user}", "{user}/config.json: missing"),
     ("datasets list {user}", "{user}: is not a versioned dataset"),
@@ -165,7 +164,7 @@ CASES = [
     ("train-reward --preferences {good}/q --out {out}", "not a preference-label dataset"),
     ("score @reward {file}", "{file}"),
     ("record {user} --out {out}.rrd", "{user}"),
-    ("label --queries {good}/q --teacher nobody --out {out}", "unknown teacher 'nobody'"),
+    ("label --queries {good}/q --labels.teacher nobody --out {out}", "unknown teacher 'nobody'"),
     ("align --reward-model @raw --out {out}", "expected 'reward-model'"),
     ("streamplot --scene {file} --out {out}.png", "{file}: not a valid scene"),
     # a binary config
@@ -185,57 +184,57 @@ CASES = [
     ("record {flipped} --out {out}.rrd", "content differs"),
     ("datasets show {no_files}", "no 'files' table"),
     # arguments out of range
-    ("evaluate @raw --seed -1", "--seed"),
-    ("evaluate @raw --episodes 999999999999999999999", "--episodes"),
+    ("evaluate @raw --evaluation.seed -1", "evaluation.seed"),
+    ("evaluate @raw --evaluation.episodes 999999999999999999999", "evaluation.episodes"),
     ("streamplot --scene 2026:-1 --out {out}.png", "--scene '2026:-1'"),
-    ("streamplot --size inf --out {out}.png", "size <= 100"),
-    ("align --reward-model @reward --lambda 2 --out {out}", "'--lambda'"),
-    ("train-ensemble --members 1 --out {out}", "'--members'"),
-    ("train-ensemble --kappa nan --out {out}", "'--kappa'"),
-    ("ensemble-grid --kappas -1 --out {out}", "--kappas"),
-    ("ensemble-grid --steps 0 --out {out}", "--steps"),
-    ("ensemble-grid --kappas abc --out {out}", "'abc' is not a float"),
-    ("query-efficiency --counts 0 --out {out}", "--counts"),
+    ("streamplot --streamplot.size inf --out {out}.png", "streamplot.size"),
+    ("align --reward-model @reward --align.lam 2 --out {out}", "align.lam"),
+    ("train-ensemble --ensemble.members 1 --out {out}", "ensemble.members"),
+    ("train-ensemble --gmdr.kappa nan --out {out}", "gmdr.kappa"),
+    ("ensemble-grid --kappas -1 --out {out}", "kappas must be finite numbers >= 0"),
+    ("ensemble-grid --steps 0 --out {out}", "steps and val_episodes must be >= 1"),
+    ("ensemble-grid --kappas abc --out {out}", "kappas: 'abc' is not a number"),
+    ("query-efficiency --counts 0 --out {out}", "counts and repeats must be >= 1"),
     ("pipeline --preset nosuch --out {out}", "unknown preset 'nosuch'"),
     ("pipeline --preset tiny --align.lam abc --out {out}", "align.lam"),
     ("pipeline --preset tiny --align.nofield 1 --out {out}", "align.nofield"),
     ("alignment-table --out {out} --queries 999", "the table asks for N_Q = 999"),
     ("alignment-table --out {out} --repeats 0", "repeats"),
-    ("query active --select margin --out {out}", "select must be one of"),
-    ("query active --queries 2 --rounds 5 --out {out}", "rounds <= queries"),
-    ("query active --teacher nobody --out {out}", "unknown teacher 'nobody'"),
-    ("query active --method nope --out {out}", "method must be one of"),
+    ("query active --queries.active.select margin --out {out}", "select must be one of"),
+    ("query active --queries.active.queries 2 --queries.active.rounds 5 --out {out}", "rounds <= queries"),
+    ("query active --labels.teacher nobody --out {out}", "unknown teacher 'nobody'"),
+    ("query active --queries.method nope --out {out}", "method must be one of"),
     ("active-queries --out {out} --selections foo", "selections must be some of"),
     ("active-queries --out {out} --counts 6,3", "counts must increase"),
     ("active-queries --out {out} --align_cells enq-nope", "align cell 'enq-nope'"),
     # outputs that cannot be written
-    ("train-raw --out {file}/run --steps 64", "{file} is a file"),
-    ("evaluate @raw --episodes 1 --json {file}/m.json", "--json"),
-    ("record @raw --episodes 1 --out {file}/x.rrd", "{file} is a file"),
+    ("train-raw --out {file}/run --raw.steps 64", "{file} is a file"),
+    ("evaluate @raw --evaluation.episodes 1 --json {file}/m.json", "--json"),
+    ("record @raw --record.episodes 1 --out {file}/x.rrd", "{file} is a file"),
     ("streamplot --out {file}/x.png", "{file} is a file"),
     ("train-reward --preferences {good}/labels --out {file}/rm", "{file} is a file"),
-    ("query segments --episodes 2 --out {file}/q", "{file} is a file"),
+    ("query segments --bl.episodes 2 --out {file}/q", "{file} is a file"),
     ("query active --out {file}/q", "{file} is a file"),
     # issue 27: file outputs never replace a user's file, an input, or without --overwrite
-    ("evaluate {policy} --episodes 1 --json {policy}/config.json", "an input of this command"),
+    ("evaluate {policy} --evaluation.episodes 1 --json {policy}/config.json", "an input of this command"),
     ("score @reward {good}/pool --json {thesis}", "a file enquery did not write"),
     ("score @reward {good}/pool --json {scores}", "pass --overwrite"),
     ("score @reward {good}/pool --json {good}/pool/README.md", "an input of this command"),
-    ("record @raw --episodes 1 --out {thesis}", "a file enquery did not write"),
-    ("streamplot --resolution 2 --out {photo}", "a file enquery did not write"),
-    ("streamplot --resolution 2 --out {scores}", "a 'scores' output"),
+    ("record @raw --record.episodes 1 --out {thesis}", "a file enquery did not write"),
+    ("streamplot --streamplot.resolution 2 --out {photo}", "a file enquery did not write"),
+    ("streamplot --streamplot.resolution 2 --out {scores}", "a 'scores' output"),
     ("train-reward --preferences {good}/labels --out {rm} --overwrite", "notes.txt, which "
      "enquery did not write"),
     # work sizes bounded, every setting checked before any work
     ("pipeline --preset tiny --align.epochs 1000000000000 --show-config", "align.epochs"),
     ("pipeline --preset tiny --align.epochs 1000000000000 --out {out}", "ENQUERY_LIMIT_EPOCHS"),
-    ("query ensemble --queries 100000000 --out {out}", "above the bound"),
-    ("train-reward --preferences {good}/labels --ensemble 1000000 --out {out}", "ensemble"),
+    ("query ensemble --enq.queries 100000000 --out {out}", "above the bound"),
+    ("train-reward --preferences {good}/labels --reward.ensemble 1000000 --out {out}", "ensemble"),
     ("active-queries --counts 1000000 --out {out}", "above the bound"),
-    ("train-raw --threads 100000 --out {out}", "threads = 100000"),
+    ("train-raw --raw.threads 100000 --out {out}", "threads = 100000"),
     ("pipeline --preset tiny --labels.teacher nobody --out {out}", "unknown teacher 'nobody'"),
     ("pipeline --preset tiny --bl.segment_length 100000 --out {out}", "bl.segment_length"),
-    ("evaluate {big_net} --episodes 1", "{big_net}/config.json: invalid env or td3 section"),
+    ("evaluate {big_net} --evaluation.episodes 1", "{big_net}/config.json: invalid env or td3 section"),
     ("record {binary} --out {out}.rrd", "{binary}/config.json: not valid JSON"),
     ("alignment-table --out {out} --ray 127.0.0.1:1 --repeats 1", "--ray"),
     # LATEST a small regular file; no links in a version; references checked like readers do
@@ -329,17 +328,17 @@ def test_internal_errors_say_they_are_bugs(monkeypatch):
         raise KeyError("oops")
 
     monkeypatch.setattr(job, "evaluate_checkpoint", broken)
-    result = runner.invoke(app, ["evaluate", str(paths.RAW_POLICY), "--episodes", "1"])
+    result = runner.invoke(app, ["evaluate", str(paths.RAW_POLICY), "--evaluation.episodes", "1"])
     assert result.exit_code == 1 and "internal error (a bug in enquery" in result.output
     assert "Traceback" not in result.output
-    debug = runner.invoke(app, ["--debug", "evaluate", str(paths.RAW_POLICY), "--episodes", "1"])
+    debug = runner.invoke(app, ["--debug", "evaluate", str(paths.RAW_POLICY), "--evaluation.episodes", "1"])
     assert isinstance(debug.exception, KeyError)  # --debug lets the traceback through
 
 
 def test_truncated_training_state_is_refused(tmp_path):
     out = tmp_path / "run"
-    args = ["train-raw", "--out", str(out), "--steps", "64", "--eval-every", "64",
-            "--eval-episodes", "1"]
+    args = ["train-raw", "--out", str(out), "--raw.steps", "64", "--raw.eval-every", "64",
+            "--raw.eval-episodes", "1"]
     assert runner.invoke(app, args).exit_code == 0
     buffer = out / "state" / "buffer.npz"
     buffer.write_bytes(buffer.read_bytes()[:1000])
@@ -349,7 +348,9 @@ def test_truncated_training_state_is_refused(tmp_path):
 
 
 def test_episode_bound_matches_the_scene_bound():
-    assert MAX_EPISODES == MAX_SCENES
+    from enquery.limits import LIMITS
+
+    assert LIMITS["episodes"] == LIMITS["val_episodes"] == LIMITS["scenes"] == MAX_SCENES
 
 
 def test_reward_model_with_nan_normalisation_is_refused(w, tmp_path):
@@ -366,7 +367,7 @@ def test_a_single_label_trains_with_standard_json(w, tmp_path):
     one = tmp_path / "one"
     write_labels(one, read_queries(w["good"] / "q"), {0: 1.0}, teacher="oracle")
     result = runner.invoke(app, ["train-reward", "--preferences", str(one), "--out",
-                                 str(tmp_path / "rm"), "--steps", "5"])
+                                 str(tmp_path / "rm"), "--reward.steps", "5"])
     assert result.exit_code == 0, result.output
     report = json.loads(result.output[result.output.index("{"):])  # standard JSON: no NaN
     assert report["test_accuracy"] is None and report["test_pairs"] == 0
@@ -418,7 +419,7 @@ def test_a_busy_labelling_port_leaves_no_journal(w, tmp_path):
         taken.bind(("127.0.0.1", 0))
         taken.listen()
         port = taken.getsockname()[1]
-        result = runner.invoke(app, ["label", "--queries", str(w["good"] / "q"), "--teacher",
+        result = runner.invoke(app, ["label", "--queries", str(w["good"] / "q"), "--labels.teacher",
                                      "human", "--port", str(port), "--out", str(tmp_path / "l")])
     assert result.exit_code == 2 and f"127.0.0.1:{port}: the port is in use" in _flat(result.output)
     assert list(tmp_path.iterdir()) == []  # neither the dataset nor its journal
@@ -466,8 +467,8 @@ def test_a_full_disk_is_one_clear_error_and_leaves_nothing(w, tmp_path, monkeypa
                "score": ["score", str(paths.CARDS / "reward_enq_oracle"), str(w["good"] / "pool"),
                          "--json", str(where / "o.json")],
                "train-reward": ["train-reward", "--preferences", str(w["good"] / "labels"),
-                                "--out", str(where / "o"), "--steps", "5"],
-               "query-segments": ["query", "segments", "--episodes", "2", "--queries", "2",
+                                "--out", str(where / "o"), "--reward.steps", "5"],
+               "query-segments": ["query", "segments", "--bl.episodes", "2", "--bl.queries", "2",
                                   "--out", str(where / "o")]}
     before = sorted(p.name for p in where.iterdir())
     result = runner.invoke(app, outputs[case])
@@ -489,7 +490,7 @@ def test_a_failed_label_run_keeps_a_persons_answers(w, tmp_path, monkeypatch):
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(job, "label_by_human", answered_then_disk_full)
-    result = runner.invoke(app, ["label", "--queries", str(w["good"] / "q"), "--teacher", "human",
+    result = runner.invoke(app, ["label", "--queries", str(w["good"] / "q"), "--labels.teacher", "human",
                                  "--out", str(out)])
     assert result.exit_code == 2 and "No space left on device" in result.output
     assert journal.read_text().count("\n") == 2  # kept, answers and all

@@ -11,11 +11,11 @@ runner = CliRunner()
 
 @pytest.mark.skipif(not paths.RAW_POLICY.is_dir(), reason="no shipped pi_raw")
 def test_demo_and_evaluate(tmp_path):
-    result = runner.invoke(app, ["demo", "--out", str(tmp_path / "demo"), "--scenes", "2"])
+    result = runner.invoke(app, ["demo", "--out", str(tmp_path / "demo"), "--demo.scenes", "2"])
     assert result.exit_code == 0, result.output
     assert (tmp_path / "demo" / "trajectories.png").stat().st_size > 10_000
     out = tmp_path / "eval.json"
-    result = runner.invoke(app, ["evaluate", str(paths.RAW_POLICY), "--episodes", "3",
+    result = runner.invoke(app, ["evaluate", str(paths.RAW_POLICY), "--evaluation.episodes", "3",
                                  "--json", str(out)])
     assert result.exit_code == 0, result.output
     report = json.loads(out.read_text())
@@ -29,8 +29,8 @@ def test_demo_and_evaluate(tmp_path):
 def test_evaluate_with_the_planar_lidar_agrees_with_pybullet():
     reports = {}
     for lidar in ("pybullet", "planar"):
-        result = runner.invoke(app, ["evaluate", str(paths.RAW_POLICY), "--episodes", "8",
-                                     "--seed", "1001", "--lidar", lidar])
+        result = runner.invoke(app, ["evaluate", str(paths.RAW_POLICY), "--evaluation.episodes", "8",
+                                     "--evaluation.seed", "1001", "--evaluation.lidar", lidar])
         assert result.exit_code == 0, result.output
         reports[lidar] = json.loads(result.output[result.output.index("{"):])
         assert reports[lidar]["lidar"] == lidar
@@ -40,7 +40,7 @@ def test_evaluate_with_the_planar_lidar_agrees_with_pybullet():
     assert min(r["success_rate"] for r in reports.values()) >= 0.75, reports
     assert abs(reports["planar"]["min_human_distance"]
                - reports["pybullet"]["min_human_distance"]) < 0.2, reports
-    result = runner.invoke(app, ["evaluate", str(paths.RAW_POLICY), "--lidar", "sonar"])
+    result = runner.invoke(app, ["evaluate", str(paths.RAW_POLICY), "--evaluation.lidar", "sonar"])
     assert result.exit_code != 0 and "lidar must be one of" in result.output
 
 
@@ -55,8 +55,8 @@ def test_query_active_end_to_end_from_the_shipped_defaults(tmp_path):
     from enquery.datasets.versions import version_names
     from enquery.queries.dataset import read_labels
 
-    args = ["query", "active", "--out", str(tmp_path / "q"), "--queries", "3", "--rounds", "2",
-            "--scenes", "4", "--reward-ensemble", "2"]
+    args = ["query", "active", "--out", str(tmp_path / "q"), "--queries.active.queries", "3", "--queries.active.rounds", "2",
+            "--queries.scenes", "4", "--queries.active.reward-ensemble", "2"]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     assert "round 2/2: 3 queries asked" in result.output
@@ -100,7 +100,7 @@ def test_saved_rollouts_are_scored_and_loaded(tmp_path):
     import enquery
 
     rollouts = tmp_path / "rollouts"
-    result = CliRunner().invoke(app, ["evaluate", str(paths.RAW_POLICY), "--episodes", "2",
+    result = CliRunner().invoke(app, ["evaluate", str(paths.RAW_POLICY), "--evaluation.episodes", "2",
                                       "--save-rollouts", str(rollouts)])
     assert result.exit_code == 0, result.output
     scored = CliRunner().invoke(app, ["score", str(paths.CARDS / "reward_enq_oracle"),

@@ -4,14 +4,14 @@ from pathlib import Path
 import pytest
 
 from enquery import paths
-from enquery.experiments.ensemble_grid import run_grid
+from enquery.experiments.ensemble_grid import GridConfig, run_grid
 
 
 @pytest.mark.slow
 @pytest.mark.skipif(not paths.RAW_POLICY.is_dir(), reason="no shipped pi_raw")
 def test_tiny_ensemble_grid_writes_figures(tmp_path):
-    result = run_grid(paths.RAW_POLICY, paths.RAW_REPLAY_BUFFER, tmp_path, kappas=[0.0, 0.1],
-                      steps=[32, 64], eval_episodes=2, workers=2)
+    result = run_grid(paths.RAW_POLICY, paths.RAW_REPLAY_BUFFER, tmp_path,
+                      GridConfig(kappas=(0.0, 0.1), steps=(32, 64), val_episodes=2), workers=2)
     assert {(r["kappa"], r["steps"]) for r in result["rows"]} == {
         (0.0, 32), (0.0, 64), (0.1, 32), (0.1, 64)}
     assert json.loads((tmp_path / "grid.json").read_text())["rows"] == result["rows"]

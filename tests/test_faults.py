@@ -64,7 +64,7 @@ def _kill_at_points(command: list[str], check) -> int:
 def test_killed_train_reward_keeps_a_loadable_model(data, tmp_path):
     out = tmp_path / "rm"
     command = _enquery("train-reward", "--preferences", str(data / "labels"), "--out", str(out),
-                       "--steps", "200", "--overwrite")
+                       "--reward.steps", "200", "--overwrite")
 
     def check() -> None:
         model = RewardModel.load(out)  # the old model or the new one, complete
@@ -94,7 +94,7 @@ def test_ctrl_c_at_start_is_one_line_and_exit_130(delay):
 
     # As from a terminal: Ctrl-C at its default (pytest-xdist workers ignore SIGINT, and a
     # child inherits that; enquery then keeps it ignored, as under nohup).
-    proc = subprocess.Popen(_enquery("evaluate", str(paths.RAW_POLICY), "--episodes", "200"),
+    proc = subprocess.Popen(_enquery("evaluate", str(paths.RAW_POLICY), "--evaluation.episodes", "200"),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     time.sleep(delay)
@@ -109,7 +109,7 @@ def test_writers_started_together_get_a_version_each(data, tmp_path):
     its own version, LATEST names the newest, and the dataset verifies."""
     out = tmp_path / "labels"
     procs = [subprocess.Popen(_enquery("label", "--queries", str(data / "q"), "--out", str(out),
-                                       "--teacher", "random", "--seed", str(i)),
+                                       "--labels.teacher", "random", "--labels.seed", str(i)),
                               stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True) for i in range(8)]
     results = [(p.wait(timeout=300), p.stdout.read() if p.stdout else "") for p in procs]

@@ -38,7 +38,7 @@ def _free_port() -> int:
 
 def _start(queries, out, port):
     proc = subprocess.Popen(
-        [sys.executable, "-m", "enquery.cli", "label", "--teacher", "human", "--queries",
+        [sys.executable, "-m", "enquery.cli", "label", "--labels.teacher", "human", "--queries",
          str(queries), "--out", str(out), "--port", str(port)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 60

@@ -9,7 +9,8 @@ from pathlib import Path
 import enquery
 
 LAYERS = [
-    {"__init__", "__version__", "errors", "limits", "hashing", "configuration", "fileio", "paths"},
+    {"__init__", "__version__", "errors", "limits", "hashing", "configuration", "recipes", "fileio",
+     "paths"},
     {"envs"}, {"rollouts"}, {"evaluate"}, {"checkpoints"}, {"datasets"}, {"agents"},
     {"queries"}, {"teachers"}, {"reward"}, {"active"}, {"align"}, {"explain"}, {"viz"}, {"jobs"},
     {"hub"}, {"experiments"}, {"pipeline"}, {"cli"}, {"bench"},

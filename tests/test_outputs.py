@@ -17,16 +17,16 @@ LABELS = f"{paths.DATASETS / 'enq_labels_oracle'}@v0001"
 
 # Each writing command with the smallest arguments that would run it; OUT is the folder.
 COMMANDS = {
-    "demo": ["demo", "--scenes", "1", "--out", "OUT"],
-    "query ensemble": ["query", "ensemble", "--queries", "1", "--out", "OUT"],
-    "query segments": ["query", "segments", "--queries", "1", "--episodes", "1", "--out", "OUT"],
+    "demo": ["demo", "--demo.scenes", "1", "--out", "OUT"],
+    "query ensemble": ["query", "ensemble", "--enq.queries", "1", "--out", "OUT"],
+    "query segments": ["query", "segments", "--bl.queries", "1", "--bl.episodes", "1", "--out", "OUT"],
     "label": ["label", "--queries", str(paths.DATASETS / "enq_queries"), "--out", "OUT"],
     "train-reward": ["train-reward", "--preferences", LABELS, "--out", "OUT"],
     "align": ["align", "--reward-model", str(paths.CARDS / "reward_enq_oracle"), "--out", "OUT",
-              "--epochs", "1", "--updates-per-epoch", "1", "--val-episodes", "1",
-              "--eval-episodes", "1"],
-    "train-raw": ["train-raw", "--steps", "1", "--out", "OUT"],
-    "train-ensemble": ["train-ensemble", "--steps", "1", "--out", "OUT"],
+              "--align.epochs", "1", "--align.updates-per-epoch", "1", "--align.val-episodes", "1",
+              "--evaluation.episodes", "1"],
+    "train-raw": ["train-raw", "--raw.steps", "1", "--out", "OUT"],
+    "train-ensemble": ["train-ensemble", "--ensemble.steps", "1", "--out", "OUT"],
     "ensemble-grid": ["ensemble-grid", "--kappas", "0", "--steps", "1", "--out", "OUT"],
     "query-efficiency": ["query-efficiency", "--counts", "3", "--repeats", "1", "--out", "OUT"],
     "alignment-table": ["alignment-table", "--repeats", "1", "--queries", "3", "--out", "OUT"],
@@ -58,19 +58,19 @@ def test_every_writing_command_refuses_a_foreign_folder(name: str, tmp_path: Pat
 
 def test_replacing_an_artefact_of_the_same_kind_needs_overwrite(tmp_path: Path) -> None:
     out = tmp_path / "rm"
-    args = ["train-reward", "--preferences", LABELS, "--out", str(out), "--steps", "5"]
+    args = ["train-reward", "--preferences", LABELS, "--out", str(out), "--reward.steps", "5"]
     assert runner.invoke(app, args).exit_code == 0
     weights = (out / "model.safetensors").read_bytes()
-    refused = runner.invoke(app, [*args, "--seed", "1"])
+    refused = runner.invoke(app, [*args, "--reward.seed", "1"])
     assert refused.exit_code == 2 and "--overwrite" in refused.output
     assert (out / "model.safetensors").read_bytes() == weights
-    assert runner.invoke(app, [*args, "--seed", "1", "--overwrite"]).exit_code == 0
+    assert runner.invoke(app, [*args, "--reward.seed", "1", "--overwrite"]).exit_code == 0
     assert (out / "model.safetensors").read_bytes() != weights
 
 
 def test_labels_are_not_added_to_a_dataset_of_another_kind(tmp_path: Path) -> None:
     queries = tmp_path / "q"
-    assert runner.invoke(app, ["query", "segments", "--queries", "2", "--episodes", "2",
+    assert runner.invoke(app, ["query", "segments", "--bl.queries", "2", "--bl.episodes", "2",
                                "--out", str(queries)]).exit_code == 0
     result = runner.invoke(app, ["label", "--queries", str(queries), "--out", str(queries)])
     assert result.exit_code == 2 and "'query-pairs' dataset" in result.output

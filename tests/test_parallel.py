@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from enquery import paths
-from enquery.experiments.ensemble_grid import run_grid
+from enquery.experiments.ensemble_grid import GridConfig, run_grid
 from enquery.experiments.parallel import run_tasks
 
 
@@ -61,10 +61,9 @@ def ray_cluster() -> Iterator[str]:
 
 @pytest.mark.slow
 def test_ray_grid_equals_local_pool(ray_cluster: str, tmp_path: Path) -> None:
-    args = dict(kappas=[0.0, 0.1], steps=[16], eval_episodes=2)
-    local = run_grid(paths.RAW_POLICY, paths.RAW_REPLAY_BUFFER, tmp_path / "local", workers=2,
-                     **args)  # type: ignore[arg-type]
-    remote = run_grid(paths.RAW_POLICY, paths.RAW_REPLAY_BUFFER, tmp_path / "ray",
-                      ray_address=ray_cluster, **args)  # type: ignore[arg-type]
+    cfg = GridConfig(kappas=(0.0, 0.1), steps=(16,), val_episodes=2)
+    local = run_grid(paths.RAW_POLICY, paths.RAW_REPLAY_BUFFER, tmp_path / "local", cfg, workers=2)
+    remote = run_grid(paths.RAW_POLICY, paths.RAW_REPLAY_BUFFER, tmp_path / "ray", cfg,
+                      ray_address=ray_cluster)
     assert remote["rows"] == local["rows"]
     assert len(remote["rows"]) == 2

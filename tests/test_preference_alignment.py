@@ -95,12 +95,14 @@ def test_win_rate_on_hand_made_pairs(enq_segments) -> None:
 
 def _tiny_align(tmp_path: Path, model: RewardModel, cfg_changes: dict) -> tuple[object, Path]:
     from enquery.align.trainer import AlignConfig
+    from enquery.evaluate.config import EvaluateConfig
     from enquery.jobs.align import align_with_models
 
     cfg = AlignConfig(epochs=1, updates_per_epoch=5, val_episodes=3, **cfg_changes)
     out = tmp_path / "aligned"
     result = align_with_models(paths.RAW_POLICY, paths.RAW_BUFFER_DATASET,
-                               [("EnQ", model, "test")], [out], cfg, eval_episodes=3,
+                               [("EnQ", model, "test")], [out], cfg,
+                               EvaluateConfig(episodes=3),
                                progress=False, judges={"oracle": make_teacher("oracle")})[0]
     return result, out
 
@@ -155,13 +157,13 @@ def test_evaluate_command_judges_against_raw(tmp_path: Path) -> None:
 
     out = tmp_path / "eval.json"
     result = CliRunner().invoke(app, [
-        "evaluate", str(paths.RAW_POLICY), "--episodes", "3", "--lidar", "planar",
+        "evaluate", str(paths.RAW_POLICY), "--evaluation.episodes", "3", "--evaluation.lidar", "planar",
         "--teacher", "oracle", "--reward-model", str(paths.CARDS / "reward_enq_oracle"),
         "--json", str(out)])
     assert result.exit_code == 0, result.output
     report = json.loads(out.read_text())
     # pi_raw against itself: every finished scene is equal, P = 1/2.
     assert report["win_rates"]["oracle"]["rate"] == 0.5 and report["predicted_win"] == 0.5
-    bad = CliRunner().invoke(app, ["evaluate", str(paths.RAW_POLICY), "--episodes", "2",
+    bad = CliRunner().invoke(app, ["evaluate", str(paths.RAW_POLICY), "--evaluation.episodes", "2",
                                    "--teacher", "nobody"])
     assert bad.exit_code == 2 and "unknown teacher 'nobody'" in bad.output

@@ -87,7 +87,7 @@ def test_record_command_on_a_published_dataset(tmp_path: Path) -> None:
 
     out = tmp_path / "labels.rrd"
     result = CliRunner().invoke(app, ["record", str(paths.DATASETS / "enq_labels_oracle"),
-                                      "--out", str(out), "--episodes", "2"])
+                                      "--out", str(out), "--record.episodes", "2"])
     assert result.exit_code == 0, result.output
     rows = rows_per_entity(out)
     assert sum(1 for e in rows if e.endswith("/a/robot")) == 2
@@ -106,7 +106,7 @@ def test_a_label_recording_marks_the_preferred_side(tmp_path: Path) -> None:
 
     out = tmp_path / "labels.rrd"
     result = CliRunner().invoke(app, ["record", str(paths.DATASETS / "enq_labels_oracle"),
-                                      "--out", str(out), "--episodes", "3"])
+                                      "--out", str(out), "--record.episodes", "3"])
     assert result.exit_code == 0, result.output
     labels = read_labels(paths.DATASETS / "enq_labels_oracle")
     first = sorted(labels.preferences)[:3]

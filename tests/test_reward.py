@@ -7,6 +7,7 @@ import torch
 from enquery.checkpoints import CheckpointError
 from enquery.envs import evaluation_scenes
 from enquery.queries.segments import segment_queries
+from enquery.recipes import with_recipe
 from enquery.reward.bradley_terry import bradley_terry_loss, preference_accuracy, segment_returns
 from enquery.reward.model import RewardModel
 from enquery.reward.train import RewardTrainConfig, evaluate, train_reward_model
@@ -51,7 +52,7 @@ def _oracle_pairs(seed, count):
 def trained():
     train = _oracle_pairs(1, 120)
     # The paper's epoch budget (at a higher learning rate): the epoch bookkeeping is tested here.
-    cfg = RewardTrainConfig(epochs=10, learning_rate=1e-3).literal()
+    cfg = with_recipe(RewardTrainConfig(epochs=10, learning_rate=1e-3), "paper")
     model, history = train_reward_model(train, RewardTrainConfig(
         **{**cfg.__dict__, "learning_rate": 1e-3}))
     return model, history

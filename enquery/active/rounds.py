@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -20,6 +20,7 @@ from enquery.errors import InvalidInputError
 from enquery.limits import check_limits
 from enquery.queries.dataset import slice_trajectory
 from enquery.queries.types import QueryPair
+from enquery.recipes import section
 from enquery.reward.model import RewardModel
 from enquery.reward.train import LabelledPair, RewardTrainConfig, train_reward_model
 from enquery.rollouts.trajectory import Trajectory
@@ -37,7 +38,7 @@ class ActiveConfig:
     rounds: int = 5  # equal batches (the first drawn uniformly: no model yet)
     reward_ensemble: int = 3  # nets of the selection model (different initialisations)
     seed: int = 0
-    reward: RewardTrainConfig = field(default_factory=RewardTrainConfig)  # the nets' recipe
+    reward: RewardTrainConfig = section(RewardTrainConfig)  # the nets' recipe
 
     def __post_init__(self) -> None:
         check_limits(self)

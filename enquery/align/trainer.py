@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import time
 from contextlib import closing
-from dataclasses import asdict, dataclass, replace
-from typing import Any
+from dataclasses import asdict, dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -57,7 +57,8 @@ def choose_epoch(history: list[dict[str, float]], rule: str, raw_success: float 
 @dataclass(frozen=True)
 class AlignConfig:
     # Defaults: chosen on validation scenes (cards/experiments/alignment_sweep); the paper's
-    # literal recipe is ``AlignConfig().literal()`` (lambda 0.06, plain TD3, best-SR epoch).
+    # literal recipe is ``with_recipe(AlignConfig(), "paper")`` (lambda 0.06, plain TD3, no step
+    # cost, best-SR epoch, fp32 with SB3's Adam, no evidence gate).
     """How pi_raw is aligned: lambda, the learned reward's normalisation and step cost, the TD3+BC
     updates and epochs, the epoch rule and its safety margin, the evidence gate, precision."""
     lam: float = 0.25  # lambda, the reward weighting factor (the paper's: 0.06)
@@ -119,12 +120,9 @@ class AlignConfig:
         """The config as a JSON-able dict (what aligned cards record)."""
         return asdict(self)
 
-    def literal(self) -> AlignConfig:
-        """The paper's literal recipe at this config's scale: lambda 0.06, plain TD3 updates, no
-        step cost, the epoch of best validation SR, fp32 with SB3's Adam."""
-        return replace(self, lam=0.06, step_cost_quantile=None, bc_alpha=0.0,
-                       epoch_rule="success", precision="fp32", optimizer="adam",
-                       evidence_gate=None)
+    RECIPES: ClassVar[dict[str, dict[str, Any]]] = {"paper": {
+        "lam": 0.06, "step_cost_quantile": None, "bc_alpha": 0.0, "epoch_rule": "success",
+        "precision": "fp32", "optimizer": "adam", "evidence_gate": None}}
 
 
 @dataclass(frozen=True)

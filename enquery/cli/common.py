@@ -3,7 +3,6 @@ leaves nothing behind, option helpers. Command modules register on ``app``."""
 
 from __future__ import annotations
 
-import dataclasses
 import errno
 import functools
 import inspect
@@ -19,7 +18,6 @@ from typer.core import TyperGroup
 from typer.exceptions import TyperException
 
 DEBUG_ENV = "ENQUERY_DEBUG"
-MAX_EPISODES = 100_000  # = enquery.envs.scene.MAX_SCENES, stated here for the help text
 
 
 # What the machine says no to (a full disk, a read-only or forbidden place, a port in use):
@@ -165,10 +163,22 @@ class GuardedTyper(typer.Typer):
         return decorator
 
 
+def _kebab(arg: str) -> str:
+    if not arg.startswith("--") or "_" not in arg.partition("=")[0]:
+        return arg
+    name, eq, value = arg.partition("=")
+    return name.replace("_", "-") + eq + value
+
+
 class _ErrorBoundary(TyperGroup):
     """Every command runs inside this: a user error (a bad file, argument or artefact) ends in
     one ``error: ...`` line and exit code 2, Ctrl-C in exit code 130, anything else is reported
     as a bug (exit 1). ``enquery --debug`` (or ``ENQUERY_DEBUG=1``) shows the traceback."""
+
+    def parse_args(self, ctx: Any, args: list[str]) -> list[str]:
+        # One spelling in the help (--align.updates-per-epoch); the snake-case form a config
+        # file or an older card uses (--align.updates_per_epoch) means the same option.
+        return super().parse_args(ctx, [_kebab(a) for a in args])
 
     def invoke(self, ctx: Any) -> Any:
         try:
@@ -225,36 +235,6 @@ def command_line() -> str:
     return "enquery " + " ".join(shlex.quote(a) for a in sys.argv[1:])
 
 
-def default(cls: type, name: str) -> Any:
-    """The default of a config dataclass's field: the CLI's only source of defaults."""
-    for f in dataclasses.fields(cls):
-        if f.name == name:
-            if f.default is not dataclasses.MISSING:
-                return f.default
-            if f.default_factory is not dataclasses.MISSING:
-                return f.default_factory()
-    raise AttributeError(f"{cls.__name__} has no field {name!r} with a default")
-
-
-def number_list(text: str, option: str, kind: type = float, low: float = 0.0) -> list[Any]:
-    """``"0,0.05,0.1"`` -> numbers of ``kind``, each finite and >= ``low``, or an error naming
-    the option (before any work starts)."""
-    import math
-
-    values = []
-    for part in text.split(","):
-        try:
-            value = kind(part.strip())
-        except ValueError:
-            raise typer.BadParameter(f"{part.strip()!r} is not a {kind.__name__}",
-                                     param_hint=option) from None
-        if not math.isfinite(value) or value < low:
-            raise typer.BadParameter(f"{value} is out of range (finite, >= {low})",
-                                     param_hint=option)
-        values.append(value)
-    return values
-
-
 def check_json_out(path: Path | None, kind: str, overwrite: bool = False,
                    inputs: tuple[Path | None, ...] = ()) -> None:
     """Refuse a ``--json`` file enquery may not write (``enquery.fileio.check_output_file``),
@@ -267,9 +247,6 @@ def check_json_out(path: Path | None, kind: str, overwrite: bool = False,
         except ValueError as exc:
             raise typer.BadParameter(str(exc), param_hint="--json") from None
 
-
-# Commands that take ``--section.field VALUE`` config overrides after their own options.
-OVERRIDABLE: dict[str, Any] = {"allow_extra_args": True, "ignore_unknown_options": True}
 
 OVERWRITE_HELP = "Replace an existing artefact of the same kind at --out (never anything else)."
 OVERWRITE_FILE_HELP = "Replace an existing output of the same kind that enquery wrote there."

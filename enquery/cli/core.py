@@ -7,41 +7,28 @@ from pathlib import Path
 
 import typer
 
-from enquery.active.rounds import ActiveConfig
-from enquery.cli.common import MAX_EPISODES, GuardedTyper, app, default
+from enquery.cli.common import GuardedTyper, app
 from enquery.cli.common import command_line as _command_line
-from enquery.jobs.active_queries import ActiveQueryConfig
-from enquery.jobs.queries import EnsembleQueryConfig, LabelConfig, SegmentQueryConfig
+from enquery.cli.options import ConfigArgs, config_command
+from enquery.jobs.active_queries import ActiveQueryJob
+from enquery.jobs.demo import DemoJob
+from enquery.jobs.queries import EnsembleQueryJob, LabelJob, SegmentQueryJob
 
 
-@app.command()
+@config_command(app, "demo", DemoJob())
 def demo(
     out: Path = typer.Option(Path("runs/demo"), help="Folder for the plot and the metrics."),
-    seed: int = typer.Option(0, help="Seed of the demo scenes."),
-    scenes: int = typer.Option(4, min=1, help="Number of scenes to roll out."),
     policy: Path | None = typer.Option(None, help="Policy checkpoint (default: shipped pi_raw)."),
+    *, config: ConfigArgs,
 ) -> None:
     """Roll out pi_raw (or --policy) on seeded scenes and write a trajectory plot."""
     from enquery import paths
-    from enquery.agents.policy_io import load_policy
-    from enquery.checkpoints.folder import claim_run_folder
-    from enquery.envs import evaluation_scenes
-    from enquery.evaluate import summarize
-    from enquery.rollouts import rollout
-    from enquery.viz.trajectory_plot import plot_grid, save_grid
+    from enquery.jobs.demo import run_demo
 
-    loaded = load_policy(policy or paths.RAW_POLICY)
-    config = loaded.env_config
-    scene_list = evaluation_scenes(seed, scenes, config)
-    trajectories = rollout(loaded.act, scene_list, config, policy_id="pi_raw")
-    result = summarize(trajectories)
-    claim_run_folder(out, "demo")
-    figure = save_grid(plot_grid(trajectories, config, title="pi_raw on seeded scenes"),
-                       out / "trajectories.png")
-    (out / "metrics.json").write_text(json.dumps(result.to_dict(), indent=2) + "\n")
-    typer.echo(f"SR {result.success_rate:.2f}  CR {result.collision_rate:.2f}  "
-               f"TR {result.timeout_rate:.2f}  min d_h {result.min_human_distance:.2f} m")
-    typer.echo(f"wrote {figure} and {out / 'metrics.json'}")
+    r = run_demo(policy or paths.RAW_POLICY, out, config.build(DemoJob()).demo)
+    typer.echo(f"SR {r['success_rate']:.2f}  CR {r['collision_rate']:.2f}  "
+               f"TR {r['timeout_rate']:.2f}  min d_h {r['min_human_distance']:.2f} m")
+    typer.echo(f"wrote {out / 'trajectories.png'} and {out / 'metrics.json'}")
 
 
 datasets_app = GuardedTyper(no_args_is_help=True, help="Inspect versioned datasets.")
@@ -93,85 +80,67 @@ query_app = GuardedTyper(no_args_is_help=True, help="Generate query datasets.")
 app.add_typer(query_app, name="query")
 
 
-@query_app.command("ensemble")
+@config_command(query_app, "ensemble", EnsembleQueryJob())
 def query_ensemble(
     ensemble: Path = typer.Option(None, help="Ensemble folder (default: the shipped one)."),
-    queries: int = typer.Option(default(EnsembleQueryConfig, "queries"), min=1),
-    seed: int = typer.Option(default(EnsembleQueryConfig, "seed"), min=0),
     out: Path = typer.Option(..., help="Query dataset folder."),
     pool: Path | None = typer.Option(None, help="Trajectory pool folder (default: OUT-pool)."),
+    *, config: ConfigArgs,
 ) -> None:
     """EnQ queries: all members from the same start, usable trajectories paired at random."""
     from enquery import paths
     from enquery.jobs.queries import make_ensemble_queries
 
-    pv, qv = make_ensemble_queries(ensemble or paths.ENSEMBLE, EnsembleQueryConfig(queries, seed),
+    pv, qv = make_ensemble_queries(ensemble or paths.ENSEMBLE, config.build(EnsembleQueryJob()).enq,
                                    out, pool or out.with_name(out.name + "-pool"), _command_line())
     typer.echo(f"pool {pv.root}@{pv.name} ({pv.manifest['episodes']} episodes); "
                f"queries {qv.root}@{qv.name} ({qv.manifest['queries']})")
 
 
-@query_app.command("segments")
+@config_command(query_app, "segments", SegmentQueryJob())
 def query_segments(
     policy: Path = typer.Option(None, help="pi_raw checkpoint (default: the shipped one)."),
-    queries: int = typer.Option(default(SegmentQueryConfig, "queries"), min=1),
-    segment_length: int = typer.Option(default(SegmentQueryConfig, "segment_length"), min=1),
-    episodes: int = typer.Option(default(SegmentQueryConfig, "episodes"), min=1, max=MAX_EPISODES,
-                                 help="pi_raw trajectories in the pool."),
-    seed: int = typer.Option(default(SegmentQueryConfig, "seed"), min=0),
     out: Path = typer.Option(..., help="Query dataset folder."),
     pool: Path | None = typer.Option(None, help="Trajectory pool folder (default: OUT-pool)."),
+    *, config: ConfigArgs,
 ) -> None:
     """BL queries (Christiano et al. 2017): uniform k-step segment pairs of a pi_raw pool."""
     from enquery import paths
     from enquery.jobs.queries import make_segment_queries
 
-    cfg = SegmentQueryConfig(queries, segment_length, episodes, seed)
-    pv, qv = make_segment_queries(policy or paths.RAW_POLICY, cfg, out,
-                                  pool or out.with_name(out.name + "-pool"), _command_line())
+    pv, qv = make_segment_queries(policy or paths.RAW_POLICY, config.build(SegmentQueryJob()).bl,
+                                  out, pool or out.with_name(out.name + "-pool"), _command_line())
     typer.echo(f"pool {pv.root}@{pv.name} ({pv.manifest['episodes']} episodes); "
                f"queries {qv.root}@{qv.name} ({qv.manifest['queries']})")
 
 
-@query_app.command("active")
+PORT_HELP = "With --labels.teacher human: port on 127.0.0.1 (0 = any)."
+
+
+@config_command(query_app, "active", ActiveQueryJob())
 def query_active(
-    method: str = typer.Option("enq", help="enq (ensemble pairs of one scene) or bl (segments)."),
-    select: str = typer.Option(default(ActiveConfig, "select"),
-                               help="uniform, disagreement or entropy."),
-    queries: int = typer.Option(default(ActiveConfig, "queries"), min=1, help="N_Q in all."),
-    rounds: int = typer.Option(default(ActiveConfig, "rounds"), min=1),
-    reward_ensemble: int = typer.Option(default(ActiveConfig, "reward_ensemble"), min=1,
-                                        help="Nets of the selection model."),
-    scenes: int = typer.Option(default(ActiveQueryConfig, "scenes"), min=1, max=MAX_EPISODES,
-                               help="EnQ: candidate scenes; BL: pi_raw episodes."),
-    candidate_pairs: int = typer.Option(default(ActiveQueryConfig, "candidate_pairs"), min=1,
-                                        help="BL: segment pairs to choose from."),
-    teacher: str = typer.Option(default(LabelConfig, "teacher"),
-                                help="A simulated teacher, or 'human' (one labelling page "
-                                "serves every round)."),
-    port: int = typer.Option(8765, help="With --teacher human: port on 127.0.0.1 (0 = any)."),
-    seed: int = typer.Option(default(ActiveConfig, "seed"), min=0),
+    port: int = typer.Option(8765, help=PORT_HELP),
     source: Path | None = typer.Option(None, help="Ensemble (EnQ) or pi_raw (BL) folder "
                                        "(default: the shipped one)."),
     out: Path = typer.Option(..., help="Query dataset folder (one version per round)."),
     pool: Path | None = typer.Option(None, help="Candidate pool folder (default: OUT-pool)."),
     labels: Path | None = typer.Option(None, help="Label dataset folder, one version per round "
                                        "(default: OUT-labels)."),
+    *, config: ConfigArgs,
 ) -> None:
     """Active queries: label a round, retrain a reward ensemble, ask where it is least sure.
 
-    Resumable: run it again with the same options and it continues after the last round.
+    Resumable: run it again with the same options and it continues after the last round. With
+    --labels.teacher human, one labelling page serves every round.
     """
     from enquery import paths
     from enquery.jobs.active_queries import make_active_queries
 
-    cfg = ActiveQueryConfig(method=method, scenes=scenes, candidate_pairs=candidate_pairs,
-                            active=ActiveConfig(select=select, queries=queries, rounds=rounds,
-                                                reward_ensemble=reward_ensemble, seed=seed))
-    src = source or (paths.ENSEMBLE if method == "enq" else paths.RAW_POLICY)
+    job = config.build(ActiveQueryJob())
+    src = source or (paths.ENSEMBLE if job.queries.method == "enq" else paths.RAW_POLICY)
     pv, qv, lv = make_active_queries(
-        src, cfg, out, pool or out.with_name(out.name + "-pool"),
-        labels or out.with_name(out.name + "-labels"), LabelConfig(teacher, seed),
+        src, job.queries, out, pool or out.with_name(out.name + "-pool"),
+        labels or out.with_name(out.name + "-labels"), job.labels,
         _command_line(), progress=typer.echo, port=port,
         on_ready=lambda url: typer.echo(f"labelling page: {url} (Ctrl-C stops; run the same "
                                         "command again to continue)"))
@@ -179,22 +148,21 @@ def query_active(
                f"round {qv.manifest['round']}); labels {lv.root}@{lv.name} ({lv.manifest['labels']})")
 
 
-@app.command()
+@config_command(app, "label", LabelJob())
 def label(
     queries: Path = typer.Option(..., help="Query dataset folder."),
-    teacher: str = typer.Option(default(LabelConfig, "teacher"),
-                                help="oracle, shorter-path, smoother-path, pass-left, pass-right,"
-                                "  bpref-oracle/-stoc/-mistake/-myopic/-skip/-equal"),
-    seed: int = typer.Option(default(LabelConfig, "seed"), min=0),
     out: Path = typer.Option(..., help="Label dataset folder."),
-    port: int = typer.Option(8765, help="With --teacher human: port on 127.0.0.1 (0 = any)."),
-    journal: Path | None = typer.Option(None, help="With --teacher human: the answer journal "
-                                        "(default OUT.journal.jsonl); a restart resumes it."),
+    port: int = typer.Option(8765, help=PORT_HELP),
+    journal: Path | None = typer.Option(None, help="With --labels.teacher human: the answer "
+                                        "journal (default OUT.journal.jsonl); a restart resumes "
+                                        "it."),
+    *, config: ConfigArgs,
 ) -> None:
     """Label every query of a dataset with a simulated teacher, or a person in the browser."""
     from enquery.jobs.queries import label_by_human, label_queries
 
-    if teacher == "human":
+    cfg = config.build(LabelJob()).labels
+    if cfg.teacher == "human":
         def ready(url: str) -> None:
             typer.echo(f"open {url} in a browser; Ctrl-C stops (answers are kept)", err=True)
 
@@ -202,8 +170,8 @@ def label(
         typer.echo(f"labels {human.root}@{human.name} ({human.manifest['labels']} by a person)"
                    if human else "no answers yet; nothing written")
         return
-    v = label_queries(queries, LabelConfig(teacher, seed), out, _command_line())
-    typer.echo(f"labels {v.root}@{v.name} ({v.manifest['labels']} by {teacher})")
+    v = label_queries(queries, cfg, out, _command_line())
+    typer.echo(f"labels {v.root}@{v.name} ({v.manifest['labels']} by {cfg.teacher})")
 
 
 @app.command()

@@ -6,9 +6,10 @@ from pathlib import Path
 
 import typer
 
-from enquery.cli.common import MAX_EPISODES, OVERWRITE_FILE_HELP, app, default
-from enquery.jobs.evaluate import EvaluateConfig
-from enquery.jobs.streamplot import StreamPlotConfig
+from enquery.cli.common import OVERWRITE_FILE_HELP, app
+from enquery.cli.options import ConfigArgs, config_command
+from enquery.jobs.record import RecordJob
+from enquery.jobs.streamplot import StreamPlotJob
 
 
 def _scene(spec: str, config: object) -> object:
@@ -30,18 +31,14 @@ def _scene(spec: str, config: object) -> object:
     return evaluation_scenes(int(seed), int(index or 0) + 1, config)[int(index or 0)]
 
 
-@app.command()
+@config_command(app, "streamplot", StreamPlotJob())
 def streamplot(
     policy: list[str] = typer.Argument(None, help="Policy folders, optionally NAME=FOLDER "
                                                   "(default: the shipped pi_raw)."),
     scene: str = typer.Option("2026:0", help="Scene JSON file or SEED:INDEX of evaluation scenes."),
-    resolution: float = typer.Option(default(StreamPlotConfig, "resolution"), min=0.05),
-    size: float = typer.Option(default(StreamPlotConfig, "size"), min=1.0,
-                               help="Grid edge in metres, centred on the scene."),
-    lidar: str = typer.Option(default(StreamPlotConfig, "lidar"),
-                              help="'planar' (fast, numpy) or 'pybullet'."),
     out: Path = typer.Option(Path("streamplot.png")),
     overwrite: bool = typer.Option(False, help=OVERWRITE_FILE_HELP),
+    *, config: ConfigArgs,
 ) -> None:
     """Paper figure c1: settled driving directions over a traversal heat map, per policy."""
     from enquery import paths
@@ -54,7 +51,7 @@ def streamplot(
     for item in specs:
         name, _, folder = item.rpartition("=")
         folders[name or Path(folder).name] = Path(folder)
-    cfg = StreamPlotConfig(resolution=resolution, size=size, lidar=lidar)
+    cfg = config.build(StreamPlotJob()).streamplot
     room = _scene(scene, load_policy(next(iter(folders.values()))).env_config)
     inputs = (*folders.values(), *([Path(scene)] if Path(scene).is_file() else []))
     check_output_file(out, "stream-plot", overwrite, inputs)
@@ -62,24 +59,23 @@ def streamplot(
     typer.echo(f"wrote {out} ({result.panels} panels, {result.wall_s:.1f} s)")
 
 
-@app.command()
+@config_command(app, "record", RecordJob())
 def record(
-    source: str = typer.Argument(..., help="Policy or ensemble folder, or DATASET[@vNNNN] "
+    source: str = typer.Argument(..., help="Policy or ensemble folder, or DATASET\\[@vNNNN] "
                                            "(trajectory pool, query pairs or labels)."),
     out: Path = typer.Option(Path("recording.rrd"), help="The .rrd file to write."),
-    episodes: int = typer.Option(10, min=1, max=MAX_EPISODES, help="Episodes (or query pairs) to record."),
-    seed: int = typer.Option(default(EvaluateConfig, "seed"), min=0,
-                             help="Evaluation scenes for policy rollouts."),
     reward_model: Path = typer.Option(None, "--reward-model", help="Also log R_hat per step."),
-    streamplot: bool = typer.Option(False, help="Also log the stream plot (policies)."),
     spawn: bool = typer.Option(False, help="Open the rerun viewer on the file."),
     overwrite: bool = typer.Option(False, help=OVERWRITE_FILE_HELP),
+    *, config: ConfigArgs,
 ) -> None:
     """Write a rerun recording of rollouts, query pairs or a stream plot (view: rerun FILE)."""
     from enquery.jobs.record import run_record
 
-    result = run_record(source, out, episodes=episodes, seed=seed, reward_model=reward_model,
-                        streamplot=streamplot, spawn=spawn, overwrite=overwrite,
+    cfg = config.build(RecordJob()).record
+    result = run_record(source, out, episodes=cfg.episodes, seed=cfg.seed,
+                        reward_model=reward_model, streamplot=cfg.streamplot, spawn=spawn,
+                        overwrite=overwrite,
                         progress=lambda line: typer.echo(line, err=True))
     typer.echo(f"wrote {result['out']} ({result['kind']}, {len(result['entities'])} entities); "
                f"open it with: rerun {result['out']}")

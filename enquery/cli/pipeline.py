@@ -1,4 +1,4 @@
-"""The main job's command: a preset, a seed, and any config field as ``--section.field VALUE``."""
+"""The main job's command: a preset, and any field of its config as ``--section.field VALUE``."""
 
 from __future__ import annotations
 
@@ -6,42 +6,38 @@ from pathlib import Path
 
 import typer
 
-from enquery.cli.common import OVERRIDABLE, app
-from enquery.configuration import config_fields
+from enquery.cli.common import app
+from enquery.cli.options import ConfigArgs, config_command
 from enquery.pipeline.config import PipelineConfig
 
-_FIELDS = "\n\n".join(f"--{name} ({kind}, quick: {value!r})"
-                      for name, kind, value in config_fields(PipelineConfig())
-                      if name not in ("name", "seed"))
 
-
-@app.command(context_settings=OVERRIDABLE,
-             epilog="Overridable config fields (any of them, after the options above):\n\n"
-                    + _FIELDS)
+@config_command(app, "pipeline", PipelineConfig(), skip=("name",))
 def pipeline(
-    ctx: typer.Context,
     out: Path = typer.Option(Path("runs/quick"), help="Run folder (resumable)."),
-    preset: str = typer.Option("quick", help="tiny | quick | paper"),
-    seed: int = typer.Option(0, min=0, help="Every stage's seed (before overrides)."),
+    preset: str = typer.Option("quick", help="tiny | quick | paper (a scale: overrides of the "
+                               "quick job, whose values the settings below show)"),
     preferences: str = typer.Option(None, help="Start from a published preference dataset "
                                                "DATASET@VERSION instead of generating queries."),
     from_scratch: bool = typer.Option(False, help="Train pi_raw and the ensemble first."),
-    literal: bool = typer.Option(False, help="The paper's literal reward-model and alignment "
-                                 "recipe (lambda 0.06, (s, a) inputs, 10 epochs, best-SR epoch)."),
     show_config: bool = typer.Option(False, help="Print the resolved config and exit."),
     overwrite: bool = typer.Option(False, help="Rerun a run folder that holds a run with other "
                                    "settings (its results are replaced)."),
+    *, config: ConfigArgs,
 ) -> None:
     """The main job: queries, labels, reward models, alignment, evaluation, report.
 
-    Any config field can be set after the options, e.g. --align.lam 0.1 --enq.queries 30
-    --labels.teacher shorter-path; the resolved config is stored in OUT/config.json.
+    --seed sets every stage's seed (before the other settings); the resolved config is stored
+    in OUT/config.json.
     """
-    from enquery.configuration import parse_override_args, to_json
+    from enquery.configuration import ConfigError, to_json
     from enquery.pipeline.config import resolve
     from enquery.pipeline.run import run_pipeline
 
-    cfg = resolve(preset, seed, parse_override_args(list(ctx.args)), literal=literal)
+    overrides = dict(config.overrides)
+    seed_text = overrides.pop("seed", "0")
+    if not seed_text.isdigit():
+        raise ConfigError(f"seed: {seed_text!r} is not an integer >= 0")
+    cfg = resolve(preset, int(seed_text), overrides, recipe=config.recipe)
     if show_config:
         typer.echo(to_json(cfg), nl=False)
         return

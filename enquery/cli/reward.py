@@ -7,50 +7,29 @@ from pathlib import Path
 
 import typer
 
-from enquery.cli.common import (
-    OVERRIDABLE,
-    OVERWRITE_FILE_HELP,
-    OVERWRITE_HELP,
-    app,
-    check_json_out,
-    default,
-    number_list,
-)
+from enquery.cli.common import OVERWRITE_FILE_HELP, OVERWRITE_HELP, app, check_json_out
 from enquery.cli.common import command_line as _command_line
-from enquery.reward.train import RewardTrainConfig
+from enquery.cli.options import ConfigArgs, config_command
+from enquery.experiments.active_queries import ActiveExperimentConfig
+from enquery.experiments.query_efficiency import EfficiencyConfig
+from enquery.jobs.reward import RewardJob
 
 
-@app.command("train-reward")
+@config_command(app, "train-reward", RewardJob())
 def train_reward_command(
     preferences: str = typer.Option(..., help="Label dataset, optionally pinned: DATASET@v0001."),
     out: Path = typer.Option(..., help="Reward-model checkpoint folder."),
-    seed: int = typer.Option(default(RewardTrainConfig, "seed"), min=0),
     test_preferences: str | None = typer.Option(None, help="Test on this label dataset instead "
                                                 "of a held-out 20 %."),
-    ensemble: int = typer.Option(default(RewardTrainConfig, "ensemble"), min=1,
-                                 help="Reward nets in an ensemble (1 = off)."),
-    epochs: int = typer.Option(default(RewardTrainConfig, "epochs"), min=1),
-    learning_rate: float = typer.Option(default(RewardTrainConfig, "learning_rate"), min=0.0),
-    batch_pairs: int = typer.Option(default(RewardTrainConfig, "batch_pairs"), min=1),
-    steps: int = typer.Option(default(RewardTrainConfig, "steps"), min=0,
-                              help="Optimisation steps instead of epochs (0 = epochs)."),
-    weight_decay: float = typer.Option(default(RewardTrainConfig, "weight_decay"), min=0.0),
-    val_fraction: float = typer.Option(default(RewardTrainConfig, "val_fraction"), min=0.0,
-                                       max=0.9, help="Held out for the best epoch/step choice."),
-    inputs: str = typer.Option(default(RewardTrainConfig, "inputs"),
-                               help="state-action | state | polar | human"),
     overwrite: bool = typer.Option(False, help=OVERWRITE_HELP),
     diagnostics: bool = typer.Option(True, help="Diagnose what the model learnt on replay-"
                                      "buffer states (about 40 % of the time)."),
+    *, config: ConfigArgs,
 ) -> None:
     """Train the Bradley-Terry reward model R_hat(s, a) on a preference dataset."""
     from enquery.jobs.reward import run_train_reward
 
-    cfg = RewardTrainConfig(epochs=epochs, learning_rate=learning_rate,
-                            batch_pairs=batch_pairs, seed=seed, ensemble=ensemble,
-                            steps=steps, weight_decay=weight_decay,
-                            val_fraction=val_fraction, inputs=inputs)
-    report = run_train_reward(preferences, out, cfg, test_preferences,
+    report = run_train_reward(preferences, out, config.build(RewardJob()).reward, test_preferences,
                               command=_command_line(), overwrite=overwrite,
                               diagnostics=diagnostics,
                               progress=lambda line: typer.echo(line, err=True))
@@ -79,62 +58,45 @@ def score(
     typer.echo(f"{len(returns)} episodes, mean return {sum(returns) / len(returns):.3f}")
 
 
-@app.command("query-efficiency",
-             context_settings=OVERRIDABLE)
+@config_command(app, "query-efficiency", EfficiencyConfig())
 def query_efficiency_command(
-    ctx: typer.Context,
     out: Path = typer.Option(..., help="Folder for query_efficiency.json and the plot."),
     enq: Path = typer.Option(None, help="EnQ label dataset (default: the published one)."),
     bl: Path = typer.Option(None, help="BL label dataset (default: the published one)."),
-    counts: str = typer.Option("3,6,9,12,15,18,24,30,45,60", help="N_Q values."),
-    repeats: int = typer.Option(10, min=1),
-    seed: int = typer.Option(0, min=0),
     workers: int = typer.Option(0, help="Processes (0 = one per core)."),
-    literal: bool = typer.Option(False, help="The paper's literal reward-model recipe."),
+    *, config: ConfigArgs,
 ) -> None:
-    """Paper figure b2: reward-model accuracy vs N_Q for EnQ and BL, native and cross-tested.
-
-    Reward-model fields can be set after the options, e.g. --reward.inputs state.
-    """
+    """Paper figure b2: reward-model accuracy vs N_Q for EnQ and BL, native and cross-tested."""
     from enquery import paths
-    from enquery.configuration import apply_overrides, parse_override_args
     from enquery.experiments.query_efficiency import run_query_efficiency
 
-    overrides = parse_override_args(list(ctx.args))
-    bad = sorted(k for k in overrides if not k.startswith("reward."))
-    if bad:
-        raise typer.BadParameter(f"--{bad[0]}: only --reward.FIELD overrides are accepted here")
-    reward = RewardTrainConfig()
-    reward = apply_overrides(reward.literal() if literal else reward,
-                             {k.removeprefix("reward."): v for k, v in overrides.items()})
+    cfg = config.build(EfficiencyConfig())
     labels = {"enq": str(enq or paths.DATASETS / "enq_labels_oracle"),
               "bl": str(bl or paths.DATASETS / "bl_labels_oracle")}
-    result = run_query_efficiency(labels, out, number_list(counts, "--counts", int, 1), repeats,
-                                  seed, workers or None, reward=reward)
+    result = run_query_efficiency(labels, out, list(cfg.counts), cfg.repeats, cfg.seed,
+                                  workers or None, reward=cfg.reward)
     for row in result["summary"]:
         typer.echo(f"{row['method']:>3} on {row['test']:>3}  N_Q {row['n_queries']:>3}: "
                    f"{row['mean']:.3f} +/- {row['std']:.3f}  (Spearman d_h "
                    f"{row['spearman_human_distance']:+.2f})")
 
 
-@app.command("active-queries", context_settings=OVERRIDABLE)
+@config_command(app, "active-queries", ActiveExperimentConfig())
 def active_queries_command(
-    ctx: typer.Context,
     out: Path = typer.Option(..., help="Folder for active_queries.json, the plot and cells."),
     workers: int = typer.Option(0, help="Processes (0 = one per core)."),
     show_config: bool = typer.Option(False, help="Print the resolved config and exit."),
+    *, config: ConfigArgs,
 ) -> None:
     """Active vs uniform queries (EnQ and BL): accuracy vs N_Q, optional aligned cells (resumable).
 
-    Any ActiveExperimentConfig field can be set after the options, e.g. --methods enq
-    --selections uniform,disagreement --counts 3,6,15 --repeats 10
-    --align_cells enq-disagreement,bl-uniform (aligns those cells at N_Q = align_queries).
+    --align-cells enq-disagreement,bl-uniform aligns those cells at N_Q = --align-queries.
     """
     from enquery import paths
-    from enquery.configuration import apply_overrides, parse_override_args, to_json
-    from enquery.experiments.active_queries import ActiveExperimentConfig, run_active_experiment
+    from enquery.configuration import to_json
+    from enquery.experiments.active_queries import run_active_experiment
 
-    cfg = apply_overrides(ActiveExperimentConfig(), parse_override_args(list(ctx.args)))
+    cfg = config.build(ActiveExperimentConfig())
     if show_config:
         typer.echo(to_json(cfg), nl=False)
         return

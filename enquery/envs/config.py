@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from enquery.errors import InvalidInputError
 from enquery.limits import check_limits
+from enquery.recipes import section
 
 
 @dataclass(frozen=True)
@@ -99,8 +100,8 @@ class EnvConfig:
     # positive tolerance also flags turning on the spot, whose zero-length segments never cross.
     loop_min_age: int = 4
     loop_tolerance: float = 0.01
-    rewards: RewardConfig = field(default_factory=RewardConfig)
-    scenes: SceneSamplingConfig = field(default_factory=SceneSamplingConfig)
+    rewards: RewardConfig = section(RewardConfig)
+    scenes: SceneSamplingConfig = section(SceneSamplingConfig)
 
     def __post_init__(self) -> None:
         check_limits(self)

@@ -15,11 +15,17 @@ from enquery.rollouts.trajectory import Trajectory
 
 
 def evaluate_policy(policy: PolicyFn, config: EnvConfig, seed: int, episodes: int = 100,
-                    batch: NavBatch | None = None,
-                    policy_id: str = "") -> tuple[EvaluationResult, list[Trajectory]]:
-    """All ``episodes`` scenes of ``seed`` in one batch; the same scenes for every policy."""
+                    batch: NavBatch | None = None, policy_id: str = "",
+                    lidar: str = "pybullet") -> tuple[EvaluationResult, list[Trajectory]]:
+    """All ``episodes`` scenes of ``seed`` in one batch; the same scenes for every policy.
+    Without ``batch``, one with the ``lidar`` backend is made (and closed) for the call."""
     scenes = evaluation_scenes(seed, episodes, config)
-    trajectories = rollout(policy, scenes, config, batch=batch, policy_id=policy_id)
+    nav = batch or NavBatch(config, lidar=lidar)
+    try:
+        trajectories = rollout(policy, scenes, config, batch=nav, policy_id=policy_id)
+    finally:
+        if batch is None:
+            nav.close()
     return summarize(trajectories), trajectories
 
 

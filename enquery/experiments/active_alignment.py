@@ -24,6 +24,7 @@ def _task(name: str, method: str, repeats: list[int], chosen: list[list[int]],
     from enquery import paths
     from enquery.active.rounds import RoundState, labelled_pairs
     from enquery.configuration import from_dict
+    from enquery.evaluate.config import EvaluateConfig
     from enquery.experiments.active_queries import ActiveExperimentConfig
     from enquery.jobs.align import align_with_models
     from enquery.queries.dataset import read_queries
@@ -38,7 +39,7 @@ def _task(name: str, method: str, repeats: list[int], chosen: list[list[int]],
         models.append((f"{name}_r{r}", model, f"{len(c)} {name} queries, repeat {r}"))
     results = align_with_models(paths.RAW_POLICY, str(paths.RAW_BUFFER_DATASET), models,
                                 [Path(out) / "policies" / m[0] for m in models], cfg.align,
-                                cfg.eval_seed, cfg.eval_episodes,
+                                EvaluateConfig(cfg.eval_seed, cfg.eval_episodes),
                                 command="enquery active-queries (see the card)", progress=False)
     return {"name": name, "runs": [
         {"repeat": r, "best_epoch": res.best_epoch, "evaluation": res.evaluation,

@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 import os
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -30,6 +30,7 @@ from enquery.align.trainer import AlignConfig
 from enquery.configuration import from_dict
 from enquery.errors import InvalidInputError
 from enquery.limits import check_limits
+from enquery.recipes import section
 from enquery.reward.train import RewardTrainConfig
 
 _W: dict[str, Any] = {}
@@ -55,11 +56,10 @@ class ActiveExperimentConfig:
     bl_pairs: int = 2_000
     segment_length: int = 20
     seed: int = 0
-    reward: RewardTrainConfig = field(default_factory=RewardTrainConfig)
+    reward: RewardTrainConfig = section(RewardTrainConfig)
     align_cells: tuple[str, ...] = ()  # e.g. ("enq-disagreement", "bl-uniform")
     align_queries: int = 15
-    align: AlignConfig = field(default_factory=lambda: AlignConfig(
-        epochs=4, updates_per_epoch=2_500, val_episodes=100))  # Table II's settings
+    align: AlignConfig = section(AlignConfig, epochs=4, updates_per_epoch=2_500)  # Table II's
     eval_seed: int = 2026
     eval_episodes: int = 100
 

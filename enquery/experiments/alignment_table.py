@@ -12,7 +12,7 @@ change of any input reruns exactly the cells it touches.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +23,7 @@ from enquery.align.trainer import AlignConfig
 from enquery.configuration import from_dict
 from enquery.errors import InvalidInputError
 from enquery.limits import check_limits
+from enquery.recipes import section
 from enquery.reward.train import RewardTrainConfig
 
 METHODS = {"EnQ": "enq_labels_oracle", "BL": "bl_labels_oracle"}
@@ -36,9 +37,8 @@ class TableConfig:
     runs_per_task: int = 5
     # A quarter of the paper's 10k updates per epoch (compute); 100 validation scenes as in the
     # sweep that chose these settings (at 50 the SR floor's standard error is ~4 points).
-    align: AlignConfig = field(default_factory=lambda: AlignConfig(
-        epochs=4, updates_per_epoch=2_500, val_episodes=100))
-    reward: RewardTrainConfig = field(default_factory=RewardTrainConfig)  # seed set per repeat
+    align: AlignConfig = section(AlignConfig, epochs=4, updates_per_epoch=2_500)
+    reward: RewardTrainConfig = section(RewardTrainConfig)  # seed set per repeat
     eval_seed: int = 2026
     eval_episodes: int = 100
     seed: int = 0
@@ -81,6 +81,7 @@ def _task(method: str, n_queries: int, repeats: list[int], labels: str, raw_dir:
           buffer: str, cfg_dict: dict[str, Any], out: str, control: bool = False) -> dict[str, Any]:
     """One process: train ``len(repeats)`` reward models, align that many runs together."""
     from enquery.datasets.versions import parse_ref
+    from enquery.evaluate.config import EvaluateConfig
     from enquery.jobs.align import align_with_models
     from enquery.queries.dataset import read_labels
     from enquery.reward.train import train_reward_model
@@ -102,7 +103,7 @@ def _task(method: str, n_queries: int, repeats: list[int], labels: str, raw_dir:
 
     results = align_with_models(Path(raw_dir), buffer, models,
                                 [Path(out) / "policies" / m[0] for m in models], cfg.align,
-                                cfg.eval_seed, cfg.eval_episodes,
+                                EvaluateConfig(cfg.eval_seed, cfg.eval_episodes),
                                 command="enquery alignment-table (see the table card)",
                                 progress=False, judges={"oracle": make_teacher("oracle")})
     rows = [{"repeat": r, "best_epoch": res.best_epoch, "history": res.history,

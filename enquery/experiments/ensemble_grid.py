@@ -8,6 +8,8 @@ same seed), so the grid costs one run per kappa. Runs go in parallel over a proc
 from __future__ import annotations
 
 import json
+import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -20,10 +22,13 @@ from enquery.agents.ensemble.train import EnsembleConfig, action_diversity, trai
 from enquery.agents.policy_io import load_policy
 from enquery.checkpoints.folder import claim_run_folder
 from enquery.datasets.replay_buffer import read_replay_buffer
+from enquery.errors import InvalidInputError
+from enquery.evaluate.config import EvaluateConfig
 from enquery.evaluate.runner import evaluate_policy
 from enquery.experiments.parallel import run_tasks
 from enquery.jobs.resume import Stage, StageRunner
 from enquery.jobs.train_ensemble import diversity_states
+from enquery.limits import check_limits
 
 
 def _grid_cell(raw_dir: str, buffer_path: str, kappa: float, steps: list[int], seed: int,
@@ -51,13 +56,35 @@ def _grid_cell(raw_dir: str, buffer_path: str, kappa: float, steps: list[int], s
     return rows
 
 
-def run_grid(raw_dir: Path, buffer_path: Path, out: Path, kappas: list[float], steps: list[int],
-             seed: int = 0, eval_seed: int = 1000, eval_episodes: int = 50,
+@dataclass(frozen=True)
+class GridConfig:
+    """Paper figure a1's grid: every kappa x T, each cell an ensemble trained from pi_raw."""
+    kappas: tuple[float, ...] = (0.0, 0.03, 0.05, 0.0625, 0.07, 0.1)  # GMDR weights
+    steps: tuple[int, ...] = (5_000, 10_000, 25_000)  # T: environment steps per member
+    seed: int = 0
+    # Validation scenes: the grid chooses kappa and T, so it must not see the reported ones.
+    val_seed: int = 1_000
+    val_episodes: int = 50
+
+    def __post_init__(self) -> None:
+        check_limits(self)
+        if not self.kappas or min(self.kappas) < 0 or not all(map(math.isfinite, self.kappas)):
+            raise InvalidInputError(f"kappas must be finite numbers >= 0: {self.kappas}")
+        if not self.steps or min(self.steps) < 1 or self.val_episodes < 1 or self.seed < 0:
+            raise InvalidInputError(f"steps and val_episodes must be >= 1, seed >= 0: {self}")
+        if self.val_seed == EvaluateConfig().seed:
+            raise InvalidInputError(f"val_seed {self.val_seed} is the reported scenes' seed")
+
+
+def run_grid(raw_dir: Path, buffer_path: Path, out: Path, cfg: GridConfig | None = None,
              workers: int | None = None, ray_address: str | None = None) -> dict[str, Any]:
-    """One resumable cell per kappa (key: settings and the content of pi_raw and its buffer).
-    ``eval_seed`` defaults to validation scenes: the grid chooses kappa and T, so it must not
-    see the reported scenes (seed 2026)."""
+    """One resumable cell per kappa (key: settings and the content of pi_raw and its buffer),
+    each member evaluated on the validation scenes of ``cfg.val_seed``."""
     from tqdm import tqdm
+
+    cfg = cfg or GridConfig()
+    kappas, steps, seed = list(cfg.kappas), list(cfg.steps), cfg.seed
+    eval_seed, eval_episodes = cfg.val_seed, cfg.val_episodes
 
     out = claim_run_folder(Path(out), "ensemble-grid")
     runner = StageRunner(out, markers="cells")
@@ -81,8 +108,8 @@ def run_grid(raw_dir: Path, buffer_path: Path, out: Path, kappas: list[float], s
         record = runner.done(*stages[k])
         assert record is not None
         rows.extend(record["rows"])
-    result = {"kappas": kappas, "steps": sorted(steps), "seed": seed, "eval_seed": eval_seed,
-              "eval_episodes": eval_episodes, "rows": rows}
+    result = {"kappas": kappas, "steps": sorted(steps), "seed": seed, "val_seed": eval_seed,
+              "val_episodes": eval_episodes, "rows": rows}
     (out / "grid.json").write_text(json.dumps(result, indent=2) + "\n")
     plot_grid(result, out)
     return result

@@ -13,7 +13,7 @@ Cells are recorded as resumable stages like Table II's.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +23,7 @@ from enquery.align.trainer import AlignConfig
 from enquery.configuration import from_dict
 from enquery.errors import InvalidInputError
 from enquery.limits import check_limits
+from enquery.recipes import section
 from enquery.reward.train import RewardTrainConfig
 
 PANEL = ("oracle", "shorter-path", "smoother-path", "pass-left", "pass-right", "personal-space",
@@ -40,9 +41,8 @@ class PanelConfig:
     queries: int = 15
     repeats: int = 10
     runs_per_task: int = 10
-    align: AlignConfig = field(default_factory=lambda: AlignConfig(
-        epochs=3, updates_per_epoch=1_000, val_episodes=100))
-    reward: RewardTrainConfig = field(default_factory=RewardTrainConfig)  # seed set per repeat
+    align: AlignConfig = section(AlignConfig, epochs=3, updates_per_epoch=1_000)
+    reward: RewardTrainConfig = section(RewardTrainConfig)  # seed set per repeat
     eval_seed: int = 2026
     eval_episodes: int = 100
     seed: int = 0
@@ -85,6 +85,7 @@ def label_pairs(queries_dir: Path, teacher: str, seed: int) -> list[Any]:
 
 def _task(teacher: str, method: str, repeats: list[int], queries_dir: str, raw_dir: str,
           buffer: str, cfg_dict: dict[str, Any], out: str) -> dict[str, Any]:
+    from enquery.evaluate.config import EvaluateConfig
     from enquery.jobs.align import align_with_models
     from enquery.reward.train import train_reward_model
     from enquery.teachers.simulated import make_teacher
@@ -104,7 +105,7 @@ def _task(teacher: str, method: str, repeats: list[int], queries_dir: str, raw_d
     judges = {t: make_teacher(t) for t in cfg.teachers}
     results = align_with_models(Path(raw_dir), buffer, models,
                                 [Path(out) / "policies" / m[0] for m in models], cfg.align,
-                                cfg.eval_seed, cfg.eval_episodes,
+                                EvaluateConfig(cfg.eval_seed, cfg.eval_episodes),
                                 command="enquery preference-panel (see the card)",
                                 progress=False, judges=judges)
     rows = [{"repeat": r, "best_epoch": res.best_epoch, "shipped_raw": res.shipped_raw,

@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import os
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -22,7 +22,9 @@ import numpy as np
 from enquery import paths
 from enquery.configuration import from_dict
 from enquery.errors import InvalidInputError
+from enquery.limits import check_limits
 from enquery.queries.dataset import read_labels
+from enquery.recipes import section
 from enquery.reward.train import LabelledPair, RewardTrainConfig, evaluate, train_reward_model
 
 _DATA: dict[str, tuple[list[LabelledPair], list[LabelledPair]]] = {}
@@ -70,9 +72,25 @@ def _cell(job: tuple[str, int, int, int]) -> dict[str, Any]:
     return row
 
 
+@dataclass(frozen=True)
+class EfficiencyConfig:
+    """Paper figure b2: reward models at each N_Q, ``repeats`` draws each, of one recipe."""
+    counts: tuple[int, ...] = (3, 6, 9, 12, 15, 18, 24, 30, 45, 60)  # N_Q values
+    repeats: int = 10
+    seed: int = 0
+    reward: RewardTrainConfig = section(RewardTrainConfig)
+
+    def __post_init__(self) -> None:
+        check_limits(self)
+        if not self.counts or min(self.counts) < 1 or self.repeats < 1 or self.seed < 0:
+            raise InvalidInputError(f"counts and repeats must be >= 1, seed >= 0: {self}")
+
+
 def run_query_efficiency(labels: dict[str, str], out: Path, counts: list[int], repeats: int = 10,
                          seed: int = 0, workers: int | None = None,
                          reward: RewardTrainConfig | None = None) -> dict[str, Any]:
+    """Each method's reward models at every N_Q of ``counts``, tested on its own held-out pairs
+    and on the other method's (resumable per cell)."""
     from tqdm import tqdm
 
     from enquery.checkpoints.folder import claim_run_folder

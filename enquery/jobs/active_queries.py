@@ -13,7 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +41,7 @@ from enquery.queries.dataset import (
 )
 from enquery.queries.segments import segment_queries
 from enquery.queries.types import QueryPair, SegmentRef
+from enquery.recipes import section
 from enquery.rollouts.rollout import rollout
 from enquery.rollouts.trajectory import Trajectory
 from enquery.teachers.simulated import make_teacher
@@ -56,7 +57,7 @@ class ActiveQueryConfig:
     scenes: int = 100  # EnQ: candidate scenes (every usable member pair); BL: pi_raw episodes
     candidate_pairs: int = 2_000  # BL: uniform segment pairs to choose from
     segment_length: int = 20  # BL: k
-    active: ActiveConfig = field(default_factory=ActiveConfig)
+    active: ActiveConfig = section(ActiveConfig)
 
     def __post_init__(self) -> None:
         check_limits(self)
@@ -64,6 +65,16 @@ class ActiveQueryConfig:
             raise InvalidInputError(f"method must be one of {list(METHODS)}, got {self.method!r}")
         if min(self.scenes, self.candidate_pairs, self.segment_length) < 1:
             raise InvalidInputError(f"scenes, candidate_pairs and segment_length must be >= 1: {self}")
+
+
+
+
+@dataclass(frozen=True)
+class ActiveQueryJob:
+    """The config of ``enquery query active``: the rounds and who labels them."""
+
+    queries: ActiveQueryConfig = section(ActiveQueryConfig)
+    labels: LabelConfig = section(LabelConfig)
 
 
 def candidates(source: Path, cfg: ActiveQueryConfig, seed: int

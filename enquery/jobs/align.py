@@ -19,9 +19,11 @@ from enquery.align.trainer import RAW_EPOCH, AlignConfig, AlignedRun, align_poli
 from enquery.checkpoints.card import ModelCard, render_card
 from enquery.checkpoints.folder import check_target
 from enquery.errors import InvalidInputError
+from enquery.evaluate.config import EvaluateConfig
 from enquery.evaluate.preference import Judge, predicted_win_probability, win_rate
 from enquery.evaluate.runner import evaluate_policy
 from enquery.hashing import file_sha256, tree_hash
+from enquery.recipes import section
 from enquery.reward.model import RewardModel
 from enquery.rollouts.trajectory import Trajectory
 
@@ -128,14 +130,15 @@ def verdicts(judges: Mapping[str, Judge], model: RewardModel | None,
 
 
 def evaluate_and_save(raw: LoadedPolicy, run: AlignedRun, out: Path, meta: dict[str, Any],
-                      eval_seed: int, eval_episodes: int, command: str,
+                      scenes: EvaluateConfig, command: str,
                       judge: Any = None) -> tuple[dict[str, Any], list[Trajectory]]:
-    """Evaluate the run's chosen epoch on the scenes of ``eval_seed`` and save it with its card;
+    """Evaluate the run's chosen epoch on the reported ``scenes`` and save it with its card;
     returns the evaluation and the trajectories (for per-episode figures). ``judge`` maps the
     trajectories to extra evaluation fields (win rates against RAW)."""
     raw.model.policy.load_state_dict(run.state)
-    result, trajectories = evaluate_policy(raw.act, raw.env_config, eval_seed, eval_episodes)
-    evaluation = {"seed": eval_seed, **result.to_dict(),
+    result, trajectories = evaluate_policy(raw.act, raw.env_config, scenes.seed, scenes.episodes,
+                                           lidar=scenes.lidar)
+    evaluation = {"seed": scenes.seed, **result.to_dict(),
                   **(judge(trajectories) if judge is not None else {})}
     save_aligned(raw, run, out, meta, evaluation, command)
     return evaluation, trajectories
@@ -165,16 +168,18 @@ class AlignResult:
 
 def align_with_models(policy_dir: Path, buffer: str | Path,
                       models: list[tuple[str, RewardModel, str]], outs: list[Path],
-                      cfg: AlignConfig, eval_seed: int = 2026, eval_episodes: int = 100,
+                      cfg: AlignConfig, scenes: EvaluateConfig | None = None,
                       command: str = "", progress: bool = True,
                       judges: Mapping[str, Judge] | None = None) -> list[AlignResult]:
     """The align job for K reward models at once: relabel pi_raw's buffer with each model
     (``models``: name, model, where it came from), align K stacked runs, evaluate each chosen
-    epoch on the scenes of ``eval_seed`` and save it to its folder in ``outs``. With
+    epoch on the reported ``scenes`` (default: ``EvaluateConfig()``, seed 2026) and save it to
+    its folder in ``outs``. With
     ``judges`` (name -> teacher), each run's win rate against RAW on those scenes under every
     judge, and under its own reward model, is part of its result and card."""
     # Everything that can be wrong with the inputs is checked before the first update.
-    if cfg.val_seed == eval_seed:
+    scenes = scenes or EvaluateConfig()
+    if cfg.val_seed == scenes.seed:
         raise InvalidInputError(f"validation seed {cfg.val_seed} equals the evaluation seed")
     if len(models) != len(outs):
         raise InvalidInputError(f"{len(models)} reward models for {len(outs)} output folders")
@@ -198,7 +203,8 @@ def align_with_models(policy_dir: Path, buffer: str | Path,
                                                                  zip(models, gated, strict=True)
                                                                  if g is None))
     raw_state = {k: t.clone() for k, t in raw.model.policy.state_dict().items()}
-    raw_trajectories = evaluate_policy(raw.act, raw.env_config, eval_seed, eval_episodes)[1]
+    raw_trajectories = evaluate_policy(raw.act, raw.env_config, scenes.seed, scenes.episodes,
+                                       lidar=scenes.lidar)[1]
     it = iter(aligned)
     runs = [next(it) if g is None else AlignedRun(raw_state, RAW_EPOCH, [], None, g) for g in gated]
     for (name, _, _), run in zip(models, runs, strict=True):
@@ -214,7 +220,7 @@ def align_with_models(policy_dir: Path, buffer: str | Path,
                 "precision_used": resolve_precision(cfg.precision), "wall_s": wall,
                 "shipped_raw": run.shipped_raw}
         evaluation, trajectories = evaluate_and_save(
-            raw, run, out, meta, eval_seed, eval_episodes, command,
+            raw, run, out, meta, scenes, command,
             lambda ts, model=model: verdicts(judges or {}, model, ts, raw_trajectories))
         results.append(AlignResult(
             name, run.best_epoch, run.history, evaluation,
@@ -242,12 +248,22 @@ def warn(message: str) -> None:
     sys.stderr.flush()
 
 
-def run_align(policy_dir: Path, buffer: str, reward_model_dir: Path, out: Path, cfg: AlignConfig,
-              eval_seed: int = 2026, eval_episodes: int = 100, command: str = "",
-              progress: bool = True, overwrite: bool = False) -> AlignResult:
+@dataclass(frozen=True)
+class AlignJob:
+    """The config of ``enquery align``: how pi_raw is aligned, and the reported scenes the
+    aligned policy is evaluated on."""
+
+    align: AlignConfig = section(AlignConfig)
+    evaluation: EvaluateConfig = section(EvaluateConfig)
+
+
+def run_align(policy_dir: Path, buffer: str, reward_model_dir: Path, out: Path,
+              job: AlignJob | None = None, command: str = "", progress: bool = True,
+              overwrite: bool = False) -> AlignResult:
     """Align pi_raw with one reward model and save the aligned policy with its card (``enquery
     align``)."""
+    job = job or AlignJob()
     check_target(out, POLICY_KIND, overwrite)
     model = RewardModel.load(reward_model_dir)
     return align_with_models(policy_dir, buffer, [("aligned", model, paths.shown(reward_model_dir))],
-                             [out], cfg, eval_seed, eval_episodes, command, progress)[0]
+                             [out], job.align, job.evaluation, command, progress)[0]

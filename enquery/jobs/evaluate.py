@@ -10,28 +10,21 @@ from typing import Any
 from enquery import paths
 from enquery.agents.ensemble.io import is_ensemble, load_ensemble
 from enquery.agents.policy_io import load_policy
-from enquery.envs.batch import LIDAR_BACKENDS, NavBatch
+from enquery.envs.batch import NavBatch
 from enquery.errors import InvalidInputError
+from enquery.evaluate.config import EvaluateConfig
 from enquery.evaluate.runner import evaluate_policy
 from enquery.jobs.train_ensemble import evaluate_members, members_diversity
-from enquery.limits import check_limits
+from enquery.recipes import section
+
+__all__ = ["EvaluateConfig", "EvaluateJob", "evaluate_checkpoint"]
 
 
 @dataclass(frozen=True)
-class EvaluateConfig:
-    """The scenes a policy is evaluated on: seed, count, lidar backend."""
-    seed: int = 2026  # the reported scenes; model selection uses other seeds
-    episodes: int = 100
-    # "pybullet" (the reference sensor) or "planar" (exact 2D casting in numpy, ~10x faster;
-    # agrees with pybullet except where a ray grazes a cube corner, see cards/benchmarks.md)
-    lidar: str = "pybullet"
+class EvaluateJob:
+    """The config of ``enquery evaluate``: the reported scenes."""
 
-    def __post_init__(self) -> None:
-        check_limits(self)
-        if self.episodes < 1 or self.seed < 0:
-            raise InvalidInputError(f"episodes must be >= 1 and seed >= 0: {self}")
-        if self.lidar not in LIDAR_BACKENDS:
-            raise InvalidInputError(f"lidar must be one of {LIDAR_BACKENDS}, got {self.lidar!r}")
+    evaluation: EvaluateConfig = section(EvaluateConfig)
 
 
 def _ensemble_buffer(config: dict[str, Any]) -> Path:

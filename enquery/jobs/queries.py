@@ -27,6 +27,7 @@ from enquery.queries.dataset import (
 from enquery.queries.ensemble import ensemble_queries
 from enquery.queries.segments import segment_queries
 from enquery.queries.types import QueryPair, SegmentRef
+from enquery.recipes import section
 from enquery.rollouts.rollout import rollout
 from enquery.rollouts.trajectory import Trajectory
 from enquery.teachers.simulated import make_teacher
@@ -82,6 +83,29 @@ class LabelConfig:
             make_teacher(self.teacher)  # an unknown name is refused here, before any work
         if self.seed < 0:
             raise InvalidInputError(f"seed must be >= 0, got {self.seed}")
+
+
+
+
+@dataclass(frozen=True)
+class EnsembleQueryJob:
+    """The config of ``enquery query ensemble``."""
+
+    enq: EnsembleQueryConfig = section(EnsembleQueryConfig)
+
+
+@dataclass(frozen=True)
+class SegmentQueryJob:
+    """The config of ``enquery query segments``."""
+
+    bl: SegmentQueryConfig = section(SegmentQueryConfig)
+
+
+@dataclass(frozen=True)
+class LabelJob:
+    """The config of ``enquery label``."""
+
+    labels: LabelConfig = section(LabelConfig)
 
 
 def make_ensemble_queries(ensemble_dir: Path, cfg: EnsembleQueryConfig, out: Path, pool_dir: Path,

@@ -19,6 +19,7 @@ from enquery.datasets.replay_buffer import DatasetError
 from enquery.datasets.versions import parse_ref
 from enquery.errors import InvalidInputError
 from enquery.queries.dataset import read_labels
+from enquery.recipes import section
 from enquery.reward.diagnostics import diagnose
 from enquery.reward.features import FEATURE_NAMES
 from enquery.reward.model import REWARD_KIND, RewardModel
@@ -70,6 +71,13 @@ def diagnostic_states(buffer: str | Path | None, obs_dim: int, seed: int,
     act = np.concatenate([t.actions for t in fallback])
     d_h = np.concatenate([t.human_distance[:-1] for t in fallback])
     return obs, act, d_h, "the test segments"
+
+
+@dataclass(frozen=True)
+class RewardJob:
+    """The config of ``enquery train-reward``."""
+
+    reward: RewardTrainConfig = section(RewardTrainConfig)
 
 
 def run_train_reward(preferences: str, out: Path, cfg: RewardTrainConfig | None = None,

@@ -13,6 +13,7 @@ from enquery.errors import InvalidInputError
 from enquery.explain.flow_field import GridSpec, flow_field
 from enquery.fileio import check_output_file
 from enquery.limits import check_limits
+from enquery.recipes import section
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,15 @@ class StreamPlotResult:
     panels: int
     cells: int
     wall_s: float
+
+
+
+
+@dataclass(frozen=True)
+class StreamPlotJob:
+    """The config of ``enquery streamplot``."""
+
+    streamplot: StreamPlotConfig = section(StreamPlotConfig)
 
 
 def run_streamplot(policies: dict[str, Path], scene: Scene | None, cfg: StreamPlotConfig,

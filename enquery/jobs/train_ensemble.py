@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -21,8 +22,10 @@ from enquery.datasets.replay_buffer import read_replay_buffer
 from enquery.envs.batch import NavBatch
 from enquery.envs.config import EnvConfig
 from enquery.errors import InvalidInputError
+from enquery.evaluate.config import EvaluateConfig
 from enquery.evaluate.metrics import EvaluationResult
 from enquery.evaluate.runner import evaluate_policy
+from enquery.recipes import section
 
 
 def diversity_states(buffer: dict[str, np.ndarray], count: int, seed: int) -> np.ndarray:
@@ -101,6 +104,17 @@ def _selection_text(selection: dict[str, Any] | None) -> str:
             f"steps; ties to the later one). Selected steps: {selection['best_step']}.\n\n"
             "| step | " + " | ".join(f"member {i}" for i in range(n)) + " |\n"
             "| --- |" + " --- |" * n + "\n" + rows)
+
+
+@dataclass(frozen=True)
+class TrainEnsembleJob:
+    """The config of ``enquery train-ensemble``: the ensemble's training, GMDR, per-member
+    selection on validation scenes, and the reported scenes of its card."""
+
+    ensemble: EnsembleConfig = section(EnsembleConfig)
+    gmdr: GMDRConfig = section(GMDRConfig)
+    selection: SelectionConfig = section(SelectionConfig)
+    evaluation: EvaluateConfig = section(EvaluateConfig)
 
 
 def run_train_ensemble(raw_dir: Path, buffer_path: Path, out: Path, cfg: EnsembleConfig,

@@ -18,7 +18,7 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 from stable_baselines3 import TD3
 from stable_baselines3.common.callbacks import BaseCallback
@@ -37,6 +37,7 @@ from enquery.errors import InvalidInputError
 from enquery.evaluate.runner import evaluate_policy
 from enquery.fileio import atomic_write
 from enquery.limits import check_limits
+from enquery.recipes import section
 from enquery.viz.learning_curve import plot_learning_curve
 
 CURVE_COLUMNS = ["steps", "wall_s", "success_rate", "collision_rate", "timeout_rate",
@@ -48,19 +49,42 @@ RAW_RUN_KIND = "train-raw-run"
 
 @dataclass(frozen=True)
 class TrainRawConfig:
-    """How pi_raw is trained: steps, seed, periodic validation, threads."""
+    """How pi_raw is trained: steps, seed, the training reward's shaping, periodic validation,
+    threads."""
     steps: int = 80_000  # the shipped pi_raw's budget
+    # Potential-based progress shaping of the training reward (RewardConfig.progress_shaping):
+    # 1 is the shipped pi_raw's setting; the paper trains on its sparse rewards only (0).
+    progress_shaping: float = 1.0
     seed: int = 0
     eval_every: int = 5_000
     eval_episodes: int = 50
     eval_seed: int = 1_000  # validation scenes for model selection; reports use another seed
     threads: int = 1
 
+    RECIPES: ClassVar[dict[str, dict[str, Any]]] = {"paper": {"progress_shaping": 0.0}}
+
     def __post_init__(self) -> None:
         check_limits(self)
+        if self.progress_shaping < 0:
+            raise InvalidInputError(f"progress_shaping must be >= 0, got {self.progress_shaping}")
         if min(self.steps, self.eval_every, self.eval_episodes, self.threads) < 1 or self.seed < 0:
             raise InvalidInputError(f"steps, eval_every, eval_episodes, threads >= 1 and seed >= "
                                     f"0 needed: {self}")
+
+
+def training_env(cfg: TrainRawConfig, base: EnvConfig | None = None) -> EnvConfig:
+    """The task pi_raw trains on: ``base`` (the paper's) with the config's progress shaping."""
+    base = base or EnvConfig()
+    return dataclasses.replace(base, rewards=dataclasses.replace(
+        base.rewards, progress_shaping=cfg.progress_shaping))
+
+
+@dataclass(frozen=True)
+class TrainRawJob:
+    """The config of ``enquery train-raw``: the training run and SB3 TD3's settings."""
+
+    raw: TrainRawConfig = section(TrainRawConfig)
+    td3: TD3Config = section(TD3Config)
 
 
 def raw_policy_card(run: dict[str, Any], env_cfg: EnvConfig, td3_cfg: TD3Config,
@@ -86,8 +110,8 @@ def raw_policy_card(run: dict[str, Any], env_cfg: EnvConfig, td3_cfg: TD3Config,
         sections["Evaluation protocol"] = (
             f"Deterministic policy on {evaluation['episodes']} scenes of evaluation seed "
             f"{evaluation['seed']} (not used in training or model selection):\n"
-            f"`enquery evaluate <this folder> --episodes {evaluation['episodes']} "
-            f"--seed {evaluation['seed']}`.")
+            f"`enquery evaluate <this folder> --evaluation.episodes {evaluation['episodes']} "
+            f"--evaluation.seed {evaluation['seed']}`.")
     card = ModelCard(
         title="pi_raw: TD3 social-navigation policy",
         summary=("The raw policy of EnQuery (de Heuvel et al., RO-MAN 2024): SB3 TD3 with the "
@@ -170,13 +194,21 @@ def _without_steps(settings: dict[str, Any]) -> dict[str, Any]:
     return {**settings, "train": {k: v for k, v in settings["train"].items() if k != "steps"}}
 
 
-def train_raw(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg: TD3Config,
-              resume: bool = False, command: str = "", overwrite: bool = False) -> Path:
+def train_raw(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig | None = None,
+              td3_cfg: TD3Config | None = None, resume: bool = False, command: str = "",
+              overwrite: bool = False) -> Path:
     """Train pi_raw into the run folder ``out``; with ``resume`` continue from ``out/state``.
+    ``env_cfg`` defaults to :func:`training_env` (the paper's task with ``cfg``'s shaping); one
+    given must carry that shaping.
 
     A folder holding anything but a train-raw run is refused; restarting an existing run from
     step 0 needs ``overwrite``."""
     out = Path(out)
+    env_cfg = env_cfg or training_env(cfg)
+    td3_cfg = td3_cfg or TD3Config()
+    if env_cfg.rewards.progress_shaping != cfg.progress_shaping:
+        raise InvalidInputError(f"the env's progress shaping {env_cfg.rewards.progress_shaping} "
+                                f"is not the training config's {cfg.progress_shaping}")
     started = (out / "settings.json").is_file() and folder_kind(out) == RAW_RUN_KIND
     claim_run_folder(out, RAW_RUN_KIND)
     if started and not resume and not overwrite:
@@ -195,7 +227,7 @@ def train_raw(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg: TD3Co
         run = load_training_state(model, state)["run"]
         if model.num_timesteps > cfg.steps:
             raise InvalidInputError(f"{out / 'state'}: the run is at {model.num_timesteps} steps, "
-                                    f"beyond --steps {cfg.steps}; resume with --steps >= "
+                                    f"beyond --raw.steps {cfg.steps}; resume with --raw.steps >= "
                                     f"{model.num_timesteps}")
         _drop_curve_rows_after(out / "learning_curve.csv", model.num_timesteps)
     else:

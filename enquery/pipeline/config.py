@@ -7,11 +7,13 @@ folder stores the result as ``config.json``.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field, fields, is_dataclass, replace
+from dataclasses import asdict, dataclass, fields, is_dataclass, replace
 from typing import Any
 
 from enquery.active.rounds import ActiveConfig
+from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.ensemble.train import EnsembleConfig
 from enquery.align.trainer import AlignConfig
 from enquery.configuration import apply_overrides
@@ -21,6 +23,7 @@ from enquery.jobs.queries import EnsembleQueryConfig, LabelConfig, SegmentQueryC
 from enquery.jobs.streamplot import StreamPlotConfig
 from enquery.jobs.train_raw import TrainRawConfig
 from enquery.limits import check_limits
+from enquery.recipes import section, with_recipe
 from enquery.reward.train import RewardTrainConfig
 
 
@@ -59,25 +62,25 @@ class PipelineConfig:
     optional Table II and active sections."""
     name: str = "quick"
     seed: int = 0  # every stage's seed (set by ``resolve``; a stage's own seed may override)
-    enq: EnsembleQueryConfig = field(default_factory=lambda: EnsembleQueryConfig(queries=15))
-    bl: SegmentQueryConfig = field(default_factory=lambda: SegmentQueryConfig(queries=15))
-    labels: LabelConfig = field(default_factory=LabelConfig)
-    reward: RewardTrainConfig = field(default_factory=RewardTrainConfig)
+    enq: EnsembleQueryConfig = section(EnsembleQueryConfig, queries=15)
+    bl: SegmentQueryConfig = section(SegmentQueryConfig, queries=15)
+    labels: LabelConfig = section(LabelConfig)
+    reward: RewardTrainConfig = section(RewardTrainConfig)
     # Three runs per method at 3 x 1,000 updates (the preference panel's budget) on two threads:
     # the main job stays within a few minutes on two cores.
-    align: AlignConfig = field(default_factory=lambda: AlignConfig(
-        epochs=3, updates_per_epoch=1_000, val_episodes=100, threads=2))
-    evaluation: EvaluateConfig = field(default_factory=EvaluateConfig)
-    streamplot: StreamPlotConfig = field(default_factory=StreamPlotConfig)
+    align: AlignConfig = section(AlignConfig, epochs=3, updates_per_epoch=1_000, threads=2)
+    evaluation: EvaluateConfig = section(EvaluateConfig)
+    streamplot: StreamPlotConfig = section(StreamPlotConfig)
     record_episodes: int = 4
     # Alignment runs per method (stacked, differing by their batches): the report gives their
     # mean and spread, and the run chosen on validation scenes ships.
     runs: int = 3
-    table: TableSection = field(default_factory=TableSection)
-    active: ActiveSection = field(default_factory=ActiveSection)
-    # With --from-scratch: pi_raw and the ensemble are trained first.
-    raw: TrainRawConfig = field(default_factory=TrainRawConfig)
-    ensemble: EnsembleConfig = field(default_factory=EnsembleConfig)
+    table: TableSection = section(TableSection)
+    active: ActiveSection = section(ActiveSection)
+    # With --from-scratch: pi_raw and the ensemble (with GMDR) are trained first.
+    raw: TrainRawConfig = section(TrainRawConfig)
+    ensemble: EnsembleConfig = section(EnsembleConfig)
+    gmdr: GMDRConfig = section(GMDRConfig)
 
     def __post_init__(self) -> None:
         check_limits(self)
@@ -91,19 +94,17 @@ class PipelineConfig:
         return asdict(self)
 
 
-PRESETS: dict[str, PipelineConfig] = {
-    "tiny": PipelineConfig(
-        name="tiny", enq=EnsembleQueryConfig(queries=4),
-        bl=SegmentQueryConfig(queries=4, episodes=8),
-        align=AlignConfig(epochs=1, updates_per_epoch=20, val_episodes=3),
-        evaluation=EvaluateConfig(episodes=6),
-        streamplot=StreamPlotConfig(resolution=1.0, size=4.0, max_steps=40),
-        record_episodes=1, runs=2, raw=TrainRawConfig(steps=200), ensemble=EnsembleConfig(steps=64)),
-    "quick": PipelineConfig(),
-    "paper": PipelineConfig(
-        name="paper", enq=EnsembleQueryConfig(queries=200), bl=SegmentQueryConfig(queries=200),
-        align=AlignConfig(epochs=3, updates_per_epoch=10_000, val_episodes=100),
-        table=TableSection(enabled=True)),
+# The presets are scales of the same recipe: overrides of ``PipelineConfig()`` (the quick
+# main job), nothing more. ``--recipe`` picks the recipe they apply to.
+PRESETS: dict[str, dict[str, Any]] = {
+    "tiny": {"enq.queries": 4, "bl.queries": 4, "bl.episodes": 8, "align.epochs": 1,
+             "align.updates_per_epoch": 20, "align.val_episodes": 3, "align.threads": 1,
+             "evaluation.episodes": 6, "streamplot.resolution": 1.0, "streamplot.size": 4.0,
+             "streamplot.max_steps": 40, "record_episodes": 1, "runs": 2, "raw.steps": 200,
+             "ensemble.steps": 64},
+    "quick": {},
+    "paper": {"enq.queries": 200, "bl.queries": 200, "align.updates_per_epoch": 10_000,
+              "align.threads": 1, "table.enabled": True},
 }
 
 
@@ -120,16 +121,21 @@ def _with_seed(section: Any, seed: int) -> Any:
     return replace(section, **changes)
 
 
-def resolve(name: str, seed: int = 0, overrides: Mapping[str, str] | None = None,
-            literal: bool = False) -> PipelineConfig:
-    """A preset with ``seed`` applied to every stage, the paper's literal reward and align
-    recipe when ``literal`` (at the preset's scale), then the dotted ``overrides``."""
+def preset_config(name: str, recipe: str = "default") -> PipelineConfig:
+    """The preset ``name`` (its overrides of the quick job) under ``recipe``."""
     if name not in PRESETS:
         raise InvalidInputError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
-    cfg = _with_seed(PRESETS[name], seed)
-    if literal:
-        cfg = replace(cfg, reward=cfg.reward.literal(), align=cfg.align.literal())
-    return apply_overrides(cfg, overrides or {})
+    values = {key: json.dumps(v) if isinstance(v, bool) else str(v)
+              for key, v in PRESETS[name].items()}
+    return apply_overrides(with_recipe(PipelineConfig(name=name), recipe), values)
+
+
+def resolve(name: str, seed: int = 0, overrides: Mapping[str, str] | None = None,
+            recipe: str = "default") -> PipelineConfig:
+    """The preset ``name`` under ``recipe`` (``"paper"``: the paper's literal reward and align
+    recipe at the preset's scale), ``seed`` applied to every stage, then the dotted
+    ``overrides``."""
+    return apply_overrides(_with_seed(preset_config(name, recipe), seed), overrides or {})
 
 
 def preset(name: str, seed: int = 0) -> PipelineConfig:

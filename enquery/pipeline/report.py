@@ -56,8 +56,8 @@ def _inputs_text(cfg: PipelineConfig, names: list[str], summaries: dict[str, Any
             f"{a.updates_per_epoch} "
             f"{update} updates, {rule} on {a.val_episodes} validation scenes of seed "
             f"{a.val_seed}. Reward models ({inputs}): {budget}, seed {r.seed}. Recipe: "
-            + ("the paper's literal one." if literal else "enquery's defaults (`--literal` runs "
-               "the paper's literal recipe)."))
+            + ("the paper's literal one." if literal else "enquery's defaults (`--recipe paper` "
+               "runs the paper's literal recipe)."))
 
 
 def write_report(run_dir: Path, cfg: PipelineConfig, names: list[str], summaries: dict[str, Any],

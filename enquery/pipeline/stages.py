@@ -34,20 +34,16 @@ def label_inputs(run_dir: Path, spec: str) -> Callable[[], tuple[Path, ...]]:
 
 
 def train_raw(out: Path, cfg: PipelineConfig) -> dict[str, Any]:
-    from enquery.agents.td3 import TD3Config
-    from enquery.envs.config import EnvConfig, RewardConfig
     from enquery.jobs.train_raw import train_raw as job
 
-    env = EnvConfig(rewards=RewardConfig(progress_shaping=1.0))
-    job(out, cfg.raw, env, TD3Config(), resume=True, command=f"{COMMAND} --from-scratch")
+    job(out, cfg.raw, resume=True, command=f"{COMMAND} --from-scratch")
     return {"policy": "models/pi_raw/policy"}
 
 
 def train_ensemble(raw_dir: Path, buffer: Path, out: Path, cfg: PipelineConfig) -> dict[str, Any]:
-    from enquery.agents.ensemble.gmdr import GMDRConfig
     from enquery.jobs.train_ensemble import run_train_ensemble
 
-    ev = run_train_ensemble(raw_dir, buffer, out, cfg.ensemble, GMDRConfig(),
+    ev = run_train_ensemble(raw_dir, buffer, out, cfg.ensemble, cfg.gmdr,
                             eval_seed=cfg.evaluation.seed, eval_episodes=cfg.evaluation.episodes,
                             command=f"{COMMAND} --from-scratch", overwrite=True)
     return {"diversity": ev["diversity"], **ev["mean"]}
@@ -134,8 +130,7 @@ def align(run_dir: Path, raw_dir: Path, buffer: Path, names: list[str],
     models = [(f"{n}_r{k}", RewardModel.load(run_dir / f"models/reward_{n}"), f"models/reward_{n}")
               for n in names for k in range(cfg.runs)]
     outs = [run_dir / "models/align_runs" / m[0] for m in models]
-    results = align_with_models(raw_dir, buffer, models, outs, cfg.align,
-                                cfg.evaluation.seed, cfg.evaluation.episodes,
+    results = align_with_models(raw_dir, buffer, models, outs, cfg.align, cfg.evaluation,
                                 command=f"{COMMAND} --preset {cfg.name}",
                                 judges=judges(cfg, preferences))
     summary: dict[str, Any] = {}

@@ -11,7 +11,7 @@ from __future__ import annotations
 import copy
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -29,7 +29,8 @@ LabelledPair = tuple[Trajectory, Trajectory, float]
 @dataclass(frozen=True)
 class RewardTrainConfig:
     # Defaults: chosen on held-out pairs (see cards/experiments/reward_recipes); the paper's
-    # literal recipe is ``RewardTrainConfig().literal()``.
+    # literal recipe is ``with_recipe(RewardTrainConfig(), "paper")``: (s, a) inputs, 10 epochs
+    # at learning rate 1e-4 over batches of 16 pairs, the best epoch on a 20 % validation split.
     """How a reward model is trained: the inputs, the recipe's optimiser settings, the ensemble
     size and the evidence test."""
     epochs: int = 10  # with steps = 0
@@ -68,11 +69,9 @@ class RewardTrainConfig:
         return replace(self, inputs="human", normalise_inputs=True, steps=50,
                        learning_rate=3e-4, weight_decay=1e-4)
 
-    def literal(self) -> RewardTrainConfig:
-        """The paper's literal recipe (seed and ensemble kept): (s, a) inputs, 10 epochs at
-        learning rate 1e-4 over batches of 16 pairs, the best epoch on a 20 % validation split."""
-        return replace(self, epochs=10, learning_rate=1e-4, batch_pairs=16, val_fraction=0.2,
-                       steps=0, weight_decay=0.0, inputs="state-action", normalise_inputs=False)
+    RECIPES: ClassVar[dict[str, dict[str, Any]]] = {"paper": {
+        "epochs": 10, "learning_rate": 1e-4, "batch_pairs": 16, "val_fraction": 0.2, "steps": 0,
+        "weight_decay": 0.0, "inputs": "state-action", "normalise_inputs": False}}
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""A real person labels queries in the browser: ``enquery label --teacher human``.
+"""A real person labels queries in the browser: ``enquery label --labels.teacher human``.
 
 A small HTTP server on the loopback interface serves one page that draws the two trajectories
 of a query side by side in their scene (with playback) and takes A / B / equal / skip from
