@@ -159,7 +159,8 @@ def test_align_command_writes_a_card_naming_its_inputs(tmp_path: Path) -> None:
     out = tmp_path / "aligned"
     result = CliRunner().invoke(app, [
         "align", "--reward-model", str(paths.CARDS / "reward_enq_oracle"), "--out", str(out),
-        "--align.epochs", "2", "--align.updates-per-epoch", "5", "--align.val-episodes", "2", "--evaluation.episodes", "2"])
+        "--align.epochs", "2", "--align.updates-per-epoch", "5", "--align.val-episodes", "2",
+        "--evaluation.episodes", "2"])
     assert result.exit_code == 0, result.output
     card = (out / "README.md").read_text()
     assert "datasets/pi_raw_replay_buffer@v0001" in card and "reward_enq_oracle" in card

@@ -55,8 +55,9 @@ def test_query_active_end_to_end_from_the_shipped_defaults(tmp_path):
     from enquery.datasets.versions import version_names
     from enquery.queries.dataset import read_labels
 
-    args = ["query", "active", "--out", str(tmp_path / "q"), "--queries.active.queries", "3", "--queries.active.rounds", "2",
-            "--queries.scenes", "4", "--queries.active.reward-ensemble", "2"]
+    args = ["query", "active", "--out", str(tmp_path / "q"), "--queries.active.queries", "3",
+            "--queries.active.rounds", "2", "--queries.scenes", "4",
+            "--queries.active.reward-ensemble", "2"]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     assert "round 2/2: 3 queries asked" in result.output

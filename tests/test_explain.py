@@ -139,7 +139,8 @@ def test_streamplot_command(tmp_path: Path) -> None:
 
     out = tmp_path / "sp.png"
     result = CliRunner().invoke(app, ["streamplot", f"RAW={paths.RAW_POLICY}", "--scene", "2026:0",
-                                      "--streamplot.resolution", "1.0", "--streamplot.size", "4", "--out", str(out)])
+                                      "--streamplot.resolution", "1.0", "--streamplot.size", "4",
+                                      "--out", str(out)])
     assert result.exit_code == 0, result.output
     assert out.stat().st_size > 10_000
     bad = CliRunner().invoke(app, ["streamplot", "--scene", "nonsense", "--out", str(out)])
