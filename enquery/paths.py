@@ -43,6 +43,8 @@ _NAMES = {
     "DATASETS": ("datasets",),
     "RAW_POLICY": ("cards", "pi_raw"),
     "RAW_BUFFER_DATASET": ("datasets", "pi_raw_replay_buffer"),
+    # The buffer's parquet file itself, for readers such as ``datasets.Dataset.from_parquet``;
+    # enquery reads the dataset (RAW_BUFFER_DATASET), whose manifest checks the file.
     "RAW_REPLAY_BUFFER": ("datasets", "pi_raw_replay_buffer", "versions", "v0001",
                           "replay_buffer.parquet"),
     "ENSEMBLE": ("cards", "enquery_ensemble"),

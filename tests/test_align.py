@@ -12,21 +12,22 @@ import torch
 
 from enquery import paths
 from enquery.agents.policy_io import load_policy
-from enquery.align.relabel import RelabelledBuffer, learned_rewards, load_buffer, mix_rewards
+from enquery.align.relabel import RelabelledBuffer, learned_rewards, mix_rewards
 from enquery.align.trainer import AlignConfig, align_policies
+from enquery.datasets.replay_buffer import Transitions, load_transitions
 from enquery.evaluate.runner import evaluate_policy
 from enquery.jobs.align import AlignJob, run_align
 from enquery.reward.model import RewardModel, RewardNet, RewardNetConfig
 
 
-def toy_buffer(n: int = 6, obs_dim: int = 34) -> dict[str, np.ndarray]:
+def toy_buffer(n: int = 6, obs_dim: int = 34) -> Transitions:
     rng = np.random.default_rng(0)
-    return {"observation": rng.normal(size=(n, obs_dim)).astype(np.float32),
-            "next_observation": rng.normal(size=(n, obs_dim)).astype(np.float32),
-            "action": rng.uniform(-1, 1, (n, 2)).astype(np.float32),
-            "reward": np.arange(n, dtype=np.float32),
-            "done": np.array([0, 0, 1, 0, 0, 1], dtype=bool)[:n],
-            "timeout": np.array([0, 0, 0, 0, 0, 1], dtype=bool)[:n]}
+    return Transitions(observation=rng.normal(size=(n, obs_dim)).astype(np.float32),
+                       next_observation=rng.normal(size=(n, obs_dim)).astype(np.float32),
+                       action=rng.uniform(-1, 1, (n, 2)).astype(np.float32),
+                       reward=np.arange(n, dtype=np.float32),
+                       done=np.array([0, 0, 1, 0, 0, 1], dtype=bool)[:n],
+                       timeout=np.array([0, 0, 0, 0, 0, 1], dtype=bool)[:n])
 
 
 def test_mix_rewards_is_the_papers_formula() -> None:
@@ -44,19 +45,19 @@ def test_relabelled_toy_buffer_samples_each_runs_rewards() -> None:
     arrays = toy_buffer()
     net = RewardNet(RewardNetConfig())
     model = RewardModel([net], [0.0], [1.0], {})
-    r_hat = learned_rewards(model, arrays["observation"], arrays["action"], "preferences")
+    r_hat = learned_rewards(model, arrays.observation, arrays.action, "preferences")
     with torch.no_grad():
-        direct = net(torch.from_numpy(arrays["observation"]), torch.from_numpy(arrays["action"]))
+        direct = net(torch.from_numpy(arrays.observation), torch.from_numpy(arrays.action))
     assert np.allclose(r_hat, direct.numpy(), atol=1e-6)
-    normed = learned_rewards(model, arrays["observation"], arrays["action"], "buffer")
+    normed = learned_rewards(model, arrays.observation, arrays.action, "buffer")
     assert abs(normed.mean()) < 1e-6 and abs(normed.std() - 1) < 1e-6
-    columns = np.stack([mix_rewards(arrays["reward"], normed, lam) for lam in (0.0, 0.5)])
+    columns = np.stack([mix_rewards(arrays.reward, normed, lam) for lam in (0.0, 0.5)])
     buffer = RelabelledBuffer(arrays, columns)
     batch = buffer.sample(np.random.default_rng(1), 32)
     assert batch.rewards.shape == (2, 32, 1)
     obs = batch.observations.numpy()
     for run in range(2):
-        idx = [int(np.flatnonzero((arrays["observation"] == o).all(1))[0]) for o in obs[run]]
+        idx = [int(np.flatnonzero((arrays.observation == o).all(1))[0]) for o in obs[run]]
         assert np.allclose(batch.rewards[run, :, 0].numpy(), columns[run][idx], atol=1e-5)
         # Time limits bootstrap: only terminal, non-timeout transitions are done.
         assert np.array_equal(batch.dones[run, :, 0].numpy(), [float(i == 2) for i in idx])
@@ -76,10 +77,10 @@ def test_lambda_zero_changes_nothing_material() -> None:
     """With lambda = 0 the relabelled buffer is pi_raw's own, and a few hundred TD3 updates on
     it keep the success rate (30 scenes; a broken update drives it far down)."""
     raw = load_policy(paths.RAW_POLICY)
-    arrays, _, _ = load_buffer(str(paths.DATASETS / "pi_raw_replay_buffer"))
+    arrays = load_transitions(paths.DATASETS / "pi_raw_replay_buffer")
     scenes = 30
     before, _ = evaluate_policy(raw.act, raw.env_config, 2026, scenes)
-    rewards = mix_rewards(arrays["reward"], np.zeros(len(arrays["reward"])), 0.0)
+    rewards = mix_rewards(arrays.reward, np.zeros(len(arrays)), 0.0)
     cfg = AlignConfig(lam=0.0, epochs=1, updates_per_epoch=300, val_episodes=5)
     runs, _ = align_policies(raw, RelabelledBuffer(arrays, rewards[None]), cfg, progress=False)
     raw.model.policy.load_state_dict(runs[0].state)
@@ -214,14 +215,13 @@ def test_epoch_rules_on_a_toy_history() -> None:
 def test_step_cost_makes_the_learned_term_a_cost_on_most_states() -> None:
     from enquery.align.relabel import learned_term
 
-    arrays, _, _ = load_buffer(str(paths.RAW_BUFFER_DATASET))
-    small = {k: v[:5000] for k, v in arrays.items()}
+    arrays = load_transitions(paths.RAW_BUFFER_DATASET)
+    obs, act = arrays.observation[:5000], arrays.action[:5000]
     model = RewardModel([RewardNet(RewardNetConfig(inputs="human"))], [0.0], [1.0], {})
-    term, scorer = learned_term(model, small, "buffer", step_cost_quantile=0.9)
+    term, scorer = learned_term(model, obs, act, "buffer", step_cost_quantile=0.9)
     assert abs(float((term < 0).mean()) - 0.9) < 0.01
-    assert np.allclose(scorer.per_step(small["observation"][:50], small["action"][:50]), term[:50],
-                       atol=1e-5)
-    plain, _ = learned_term(model, small, "buffer", None)
+    assert np.allclose(scorer.per_step(obs[:50], act[:50]), term[:50], atol=1e-5)
+    plain, _ = learned_term(model, obs, act, "buffer", None)
     assert abs(plain.mean()) < 1e-6 and abs(plain.std() - 1) < 1e-4
 
 
@@ -231,7 +231,7 @@ def test_improved_recipe_keeps_the_task_when_the_learned_reward_is_zero() -> Non
     the relabelled task reward is pi_raw's own (scaled), and the success rate stays (on
     average over three runs: one 300-update run's SR over 30 scenes varies by ~0.05)."""
     raw = load_policy(paths.RAW_POLICY)
-    arrays, _, _ = load_buffer(str(paths.RAW_BUFFER_DATASET))
+    arrays = load_transitions(paths.RAW_BUFFER_DATASET)
     zero = RewardModel([RewardNet(RewardNetConfig(inputs="human"))], [0.0], [1.0], {})
     for p in zero.nets[0].head[-1].parameters():
         torch.nn.init.zeros_(p)
@@ -239,7 +239,7 @@ def test_improved_recipe_keeps_the_task_when_the_learned_reward_is_zero() -> Non
 
     cfg = AlignConfig(lam=0.25, epochs=1, updates_per_epoch=300, val_episodes=10, bc_alpha=10.0)
     buffer = relabel(arrays, [zero] * 3, cfg.lam, cfg.normalisation, cfg.step_cost_quantile)
-    assert np.allclose(buffer.rewards[0].numpy(), 0.75 * arrays["reward"], atol=1e-5)
+    assert np.allclose(buffer.rewards[0].numpy(), 0.75 * arrays.reward, atol=1e-5)
     before, _ = evaluate_policy(raw.act, raw.env_config, 1001, 30)
     runs, _ = align_policies(raw, buffer, cfg, progress=False)
     after = []

@@ -489,9 +489,9 @@ def test_a_failed_label_run_keeps_a_persons_answers(w, tmp_path, monkeypatch):
         journal.write_text('{"journal": 1}\n{"query_id": 0, "answer": "A"}\n')
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(job, "label_by_human", answered_then_disk_full)
-    result = runner.invoke(app, ["label", "--queries", str(w["good"] / "q"), "--labels.teacher", "human",
-                                 "--out", str(out)])
+    monkeypatch.setattr(job, "label_queries", answered_then_disk_full)
+    result = runner.invoke(app, ["label", "--queries", str(w["good"] / "q"),
+                                 "--labels.teacher", "human", "--out", str(out)])
     assert result.exit_code == 2 and "No space left on device" in result.output
     assert journal.read_text().count("\n") == 2  # kept, answers and all
 

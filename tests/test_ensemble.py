@@ -177,14 +177,14 @@ def _tiny_raw_and_buffer(n):
     rng = np.random.default_rng(0)
     td3 = TD3Config(buffer_size=10, batch_size=32, train_freq=16)
     raw = LoadedPolicy(build_model(CFG, td3, seed=5), CFG, td3, {})
-    buffer = {
-        "observation": rng.uniform(0, 1, (n, CFG.obs_dim)).astype(np.float32),
-        "action": rng.uniform(-1, 1, (n, 2)).astype(np.float32),
-        "reward": rng.normal(size=n).astype(np.float32),
-        "next_observation": rng.uniform(0, 1, (n, CFG.obs_dim)).astype(np.float32),
-        "done": rng.random(n) < 0.05,
-        "timeout": np.zeros(n, dtype=bool),
-    }
+    from enquery.datasets.replay_buffer import Transitions
+
+    buffer = Transitions(
+        observation=rng.uniform(0, 1, (n, CFG.obs_dim)).astype(np.float32),
+        action=rng.uniform(-1, 1, (n, 2)).astype(np.float32),
+        reward=rng.normal(size=n).astype(np.float32),
+        next_observation=rng.uniform(0, 1, (n, CFG.obs_dim)).astype(np.float32),
+        done=rng.random(n) < 0.05, timeout=np.zeros(n, dtype=bool))
     return raw, buffer
 
 
@@ -195,7 +195,7 @@ def test_train_ensemble_smoke_members_diverge():
     ens, info = train_ensemble(raw, buffer, EnsembleConfig(members=3, steps=48, seed=1),
                                GMDRConfig(kappa=0.0625), progress=False)
     assert ens.n_updates == 48
-    obs = torch.as_tensor(buffer["observation"][:100]).expand(3, -1, -1)
+    obs = torch.as_tensor(buffer.observation[:100]).expand(3, -1, -1)
     assert action_diversity(ens.act(obs).numpy()) > 0  # own envs, noise and batches
     # 3 members x 48 steps from random weights end some episodes (collisions), and every ended
     # episode is counted once under exactly one outcome.

@@ -13,7 +13,7 @@ LAYERS = [
      "paths"},
     {"envs"}, {"rollouts"}, {"evaluate"}, {"checkpoints"}, {"datasets"}, {"agents"},
     {"queries"}, {"teachers"}, {"reward"}, {"active"}, {"align"}, {"explain"}, {"viz"}, {"jobs"},
-    {"hub"}, {"experiments"}, {"pipeline"}, {"cli"}, {"bench"},
+    {"hub"}, {"runs"}, {"experiments"}, {"pipeline"}, {"cli"}, {"bench"},
 ]
 RANK = {name: i for i, layer in enumerate(LAYERS) for name in layer}
 ROOT = Path(enquery.__file__).parent
@@ -69,3 +69,60 @@ def test_import_enquery_is_light() -> None:
             "print(sorted(m for m in ('torch', 'pybullet', 'gymnasium', 'typer') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout
+
+
+def _module_graph() -> dict[str, set[str]]:
+    """Each enquery module -> the enquery modules it imports (at any depth of the file)."""
+    modules = {".".join(("enquery", *f.relative_to(ROOT).with_suffix("").parts)).removesuffix(
+        ".__init__"): f for f in ROOT.rglob("*.py")}
+    graph: dict[str, set[str]] = {}
+    for name, file in modules.items():
+        targets: set[str] = set()
+        for node in ast.walk(ast.parse(file.read_text())):
+            if isinstance(node, ast.Import):
+                targets |= {a.name for a in node.names if a.name.startswith("enquery.")}
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0 \
+                    and node.module.startswith("enquery"):
+                for a in node.names:
+                    full = f"{node.module}.{a.name}"
+                    targets.add(full if full in modules else node.module)
+        graph[name] = {t for t in targets if t in modules and t != name}
+    return graph
+
+
+def test_no_import_circle() -> None:
+    """No two modules import each other, directly or through others (package front doors that
+    re-export their own modules lazily aside)."""
+    graph = _module_graph()
+    fronts = {"enquery", "enquery.cli"}  # import their submodules by name, lazily
+    cycles = []
+    state: dict[str, int] = {}
+
+    def visit(node: str, path: list[str]) -> None:
+        state[node] = 1
+        for nxt in sorted(graph[node]):
+            if nxt in fronts or nxt.startswith(node + "."):
+                continue
+            if state.get(nxt) == 1:
+                cycles.append([*path[path.index(nxt):], nxt] if nxt in path else [node, nxt])
+            elif nxt not in state:
+                visit(nxt, [*path, nxt])
+        state[node] = 2
+
+    for node in sorted(graph):
+        if node not in state and node not in fronts:
+            visit(node, [node])
+    assert cycles == []
+
+
+def test_no_function_over_80_lines_outside_bench() -> None:
+    long = []
+    for file in sorted(ROOT.rglob("*.py")):
+        if "bench" in file.relative_to(ROOT).parts:
+            continue
+        for node in ast.walk(ast.parse(file.read_text())):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                lines = (node.end_lineno or node.lineno) - node.lineno + 1
+                if lines > 80:
+                    long.append(f"{file.relative_to(ROOT)}:{node.name} ({lines} lines)")
+    assert long == []

@@ -14,7 +14,7 @@ import pytest
 
 from enquery import paths
 from enquery.experiments.ensemble_grid import GridConfig, run_grid
-from enquery.experiments.parallel import run_tasks
+from enquery.runs.tasks import run_tasks
 
 
 def _square(x: int) -> int:
@@ -62,8 +62,8 @@ def ray_cluster() -> Iterator[str]:
 @pytest.mark.slow
 def test_ray_grid_equals_local_pool(ray_cluster: str, tmp_path: Path) -> None:
     cfg = GridConfig(kappas=(0.0, 0.1), steps=(16,), val_episodes=2)
-    local = run_grid(paths.RAW_POLICY, paths.RAW_REPLAY_BUFFER, tmp_path / "local", cfg, workers=2)
-    remote = run_grid(paths.RAW_POLICY, paths.RAW_REPLAY_BUFFER, tmp_path / "ray", cfg,
+    local = run_grid(paths.RAW_POLICY, paths.RAW_BUFFER_DATASET, tmp_path / "local", cfg, workers=2)
+    remote = run_grid(paths.RAW_POLICY, paths.RAW_BUFFER_DATASET, tmp_path / "ray", cfg,
                       ray_address=ray_cluster)
     assert remote["rows"] == local["rows"]
     assert len(remote["rows"]) == 2

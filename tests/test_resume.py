@@ -13,9 +13,9 @@ import pytest
 
 from enquery.checkpoints.folder import CheckpointError
 from enquery.hashing import tree_hash
-from enquery.jobs.resume import Stage, StageRunner
 from enquery.pipeline.config import resolve
 from enquery.pipeline.run import run_pipeline
+from enquery.runs.stages import Stage, StageRunner
 
 
 def _results(run: Path) -> dict[str, object]:

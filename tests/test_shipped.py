@@ -7,7 +7,7 @@ import pytest
 
 from enquery import paths
 from enquery.agents.policy_io import load_policy
-from enquery.datasets.replay_buffer import read_replay_buffer
+from enquery.datasets.replay_buffer import load_transitions
 from enquery.evaluate.runner import evaluate_policy
 
 pytestmark = pytest.mark.skipif(not paths.RAW_POLICY.is_dir(), reason="no shipped pi_raw")
@@ -25,14 +25,14 @@ def test_shipped_pi_raw_navigates():
 def test_shipped_replay_buffer_fits_pi_raw():
     from datasets import Dataset
 
-    arrays, env_config = read_replay_buffer(paths.RAW_REPLAY_BUFFER)
+    arrays = load_transitions(paths.RAW_BUFFER_DATASET)  # the manifest checks the file
     policy = load_policy(paths.RAW_POLICY)
-    assert env_config == policy.env_config.to_dict()
-    assert arrays["observation"].shape == (80_000, policy.env_config.obs_dim)
-    assert np.isfinite(arrays["reward"]).all()
+    assert arrays.env_config == policy.env_config.to_dict()
+    assert arrays.observation.shape == (80_000, policy.env_config.obs_dim)
+    assert np.isfinite(arrays.reward).all()
     ds = Dataset.from_parquet(str(paths.RAW_REPLAY_BUFFER))
     assert ds.num_rows == 80_000
-    assert np.allclose(ds[123]["observation"], arrays["observation"][123])
+    assert np.allclose(ds[123]["observation"], arrays.observation[123])
 
 
 def test_shipped_reward_model_scores_the_published_pool():

@@ -7,7 +7,13 @@ import pytest
 
 from enquery.agents.policy_io import build_model, load_policy
 from enquery.agents.td3 import TD3Config
-from enquery.datasets.replay_buffer import DatasetError, read_replay_buffer, write_replay_buffer
+from enquery.datasets.replay_buffer import (
+    FIELDS,
+    DatasetError,
+    Transitions,
+    read_replay_buffer,
+    write_replay_buffer,
+)
 from enquery.envs import EnvConfig, RewardConfig
 from enquery.jobs.train_raw import TrainRawConfig, train_raw
 
@@ -26,10 +32,11 @@ def test_train_raw_runs_resumes_and_writes_artefacts(tmp_path):
     policy = load_policy(out / "policy")
     assert policy.meta["run"]["best_step"] in steps
     assert (out / "policy" / "learning_curve.png").stat().st_size > 1000
-    arrays, env_config = read_replay_buffer(out / "replay_buffer.parquet")
+    buf = read_replay_buffer(out / "replay_buffer.parquet")
+    env_config = buf.env_config
     assert env_config == SHAPED.to_dict()
-    assert arrays["observation"].shape[1] == SHAPED.obs_dim
-    assert len(arrays["reward"]) >= 280  # at most the checkpointing step's transition is lost
+    assert buf.obs_dim == SHAPED.obs_dim
+    assert len(buf) >= 280  # at most the checkpointing step's transition is lost
     with pytest.raises(ValueError, match="other settings"):
         train_raw(out, dataclasses.replace(cfg, seed=5), SHAPED, td3, resume=True)
 
@@ -44,11 +51,15 @@ def test_replay_buffer_round_trip_and_bad_file(tmp_path):
         "done": rng.random(20) < 0.1,
         "timeout": np.zeros(20, dtype=bool),
     }
-    path = write_replay_buffer(tmp_path / "buf.parquet", arrays, {"a": 1})
-    back, meta = read_replay_buffer(path)
-    assert meta == {"a": 1}
+    path = write_replay_buffer(tmp_path / "buf.parquet", Transitions(**arrays, env_config={"a": 1}))
+    back = read_replay_buffer(path)
+    assert back.env_config == {"a": 1}
     for k, v in arrays.items():
-        assert np.array_equal(back[k], v), k
+        assert np.array_equal(getattr(back, k), v), k
+    with pytest.raises(ValueError, match="NaN"):
+        Transitions(**{**arrays, "reward": np.full(20, np.nan, np.float32)})
+    with pytest.raises(ValueError, match="19 rows"):
+        Transitions(**{**arrays, "done": arrays["done"][:19]})
     from datasets import Dataset
 
     ds = Dataset.from_parquet(str(path))
@@ -149,10 +160,10 @@ def test_resumed_training_equals_an_uninterrupted_run(tmp_path):
     train_raw(parts, EXACT_CFG, SHAPED, EXACT_TD3, resume=True)
     assert _weights(parts / "state" / "policy.safetensors") == \
         _weights(whole / "state" / "policy.safetensors")
-    a, _ = read_replay_buffer(whole / "replay_buffer.parquet")
-    b, _ = read_replay_buffer(parts / "replay_buffer.parquet")
-    assert all(np.array_equal(a[k], b[k]) for k in a) and len(a["reward"]) == 384
-    with pytest.raises(ValueError, match="beyond --steps 100"):
+    a = read_replay_buffer(whole / "replay_buffer.parquet")
+    b = read_replay_buffer(parts / "replay_buffer.parquet")
+    assert all(np.array_equal(getattr(a, k), getattr(b, k)) for k in FIELDS) and len(a) == 384
+    with pytest.raises(ValueError, match=r"beyond --raw\.steps 100"):
         train_raw(parts, dataclasses.replace(EXACT_CFG, steps=100), SHAPED, EXACT_TD3, resume=True)
 
 
@@ -220,10 +231,10 @@ def test_batched_update_path_learns_the_trivial_scene(precision, optimizer):
                 for i in range(members)]
 
     before = success()
-    empty = {"observation": np.zeros((0, config.obs_dim), np.float32),
-             "next_observation": np.zeros((0, config.obs_dim), np.float32),
-             "action": np.zeros((0, 2), np.float32), "reward": np.zeros(0, np.float32),
-             "done": np.zeros(0, bool), "timeout": np.zeros(0, bool)}
+    empty = Transitions(observation=np.zeros((0, config.obs_dim), np.float32),
+                        next_observation=np.zeros((0, config.obs_dim), np.float32),
+                        action=np.zeros((0, 2), np.float32), reward=np.zeros(0, np.float32),
+                        done=np.zeros(0, bool), timeout=np.zeros(0, bool))
     buffers = MemberBuffers(members, empty, steps)
     rng = np.random.default_rng(0)
     obs = np.stack([env.reset(seed=i)[0] for i, env in enumerate(envs)])

@@ -8,15 +8,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from enquery import paths
 from enquery.agents.ensemble.ensemble_td3 import Batch
-from enquery.datasets.replay_buffer import DatasetError, read_replay_buffer
-from enquery.datasets.versions import open_version, parse_ref
+from enquery.datasets.replay_buffer import Transitions
 from enquery.errors import InvalidInputError
 from enquery.reward.model import RewardModel
 from enquery.rollouts.trajectory import Trajectory
-
-BUFFER_FILE = "replay_buffer.parquet"
 
 
 def mix_rewards(task: np.ndarray, learned: np.ndarray, lam: float) -> np.ndarray:
@@ -63,23 +59,7 @@ def learned_rewards(model: RewardModel, obs: np.ndarray, actions: np.ndarray,
     reward whose mean is not zero on the buffer is a living bonus or penalty, which pays the
     policy for long (timeouts) or short episodes regardless of the preference.
     """
-    return learned_term(model, {"observation": obs, "action": actions}, normalisation,
-                        chunk=chunk)[0]
-
-
-def resolve_buffer(spec: str | Path) -> tuple[Path, str]:
-    """A parquet file, or DATASET[@vNNNN] holding ``replay_buffer.parquet``; returns the file
-    and a label naming the version (for cards)."""
-    p, version = parse_ref(spec)
-    if p.is_file() and not version:
-        return p, paths.shown(p)
-    if not p.is_dir():
-        raise DatasetError(f"{p}: no replay buffer file or dataset folder")
-    v = open_version(p, version)
-    file = v.file(BUFFER_FILE)
-    if not file.is_file():
-        raise DatasetError(f"{file}: dataset {p} version {v.name} holds no {BUFFER_FILE}")
-    return file, f"{paths.shown(p)}@{v.name}"
+    return learned_term(model, obs, actions, normalisation, chunk=chunk)[0]
 
 
 def check_compatible(buffer_file: Path, obs_dim: int, model: RewardModel, model_dir: Path) -> None:
@@ -89,30 +69,22 @@ def check_compatible(buffer_file: Path, obs_dim: int, model: RewardModel, model_
                          f"size {model.obs_dim}, the buffer {buffer_file} holds size {obs_dim}")
 
 
-def load_buffer(spec: str | Path) -> tuple[dict[str, np.ndarray], Path, str]:
-    """A replay buffer (a parquet file or a buffer dataset, optionally @vNNNN) as arrays,
-    hash-checked, with its file and a label for cards."""
-    file, label = resolve_buffer(spec)
-    arrays, _ = read_replay_buffer(file)
-    return arrays, file, label
-
-
 class RelabelledBuffer:
     """One set of transitions, K reward columns: alignment run k samples its own batches with
     rewards ``rewards[k]``. Observations are stored once for all runs."""
 
-    def __init__(self, arrays: dict[str, np.ndarray], rewards: np.ndarray,
+    def __init__(self, transitions: Transitions, rewards: np.ndarray,
                  scorers: list[LearnedReward] | None = None) -> None:
         rewards = np.atleast_2d(np.asarray(rewards, dtype=np.float32))
-        n = len(arrays["reward"])
+        n = len(transitions)
         if rewards.shape[1] != n:
             raise InvalidInputError(f"{rewards.shape[1]} relabelled rewards for {n} transitions")
-        self.obs = torch.from_numpy(np.array(arrays["observation"], dtype=np.float32))
+        self.obs = torch.from_numpy(np.array(transitions.observation, dtype=np.float32))
         self.next_obs = torch.from_numpy(
-            np.array(arrays["next_observation"], dtype=np.float32))
-        self.actions = torch.from_numpy(np.array(arrays["action"], dtype=np.float32))
-        done = arrays["done"].ravel() & ~arrays["timeout"].ravel()  # bootstrap through time limits
-        self.dones = torch.from_numpy(done.astype(np.float32))
+            np.array(transitions.next_observation, dtype=np.float32))
+        self.actions = torch.from_numpy(np.array(transitions.action, dtype=np.float32))
+        # bootstrap through time limits
+        self.dones = torch.from_numpy(transitions.terminal.astype(np.float32))
         self.rewards = torch.from_numpy(rewards)
         self.runs, self.size = rewards.shape
         self.scorers = scorers or []  # run k's learned term, for the epoch rule
@@ -126,9 +98,9 @@ class RelabelledBuffer:
                      next_observations=self.next_obs[idx], dones=self.dones[idx][..., None])
 
 
-def learned_term(model: RewardModel, arrays: dict[str, np.ndarray], normalisation: str = "buffer",
-                 step_cost_quantile: float | None = None, chunk: int = 8192
-                 ) -> tuple[np.ndarray, LearnedReward]:
+def learned_term(model: RewardModel, obs: np.ndarray, actions: np.ndarray,
+                 normalisation: str = "buffer", step_cost_quantile: float | None = None,
+                 chunk: int = 8192) -> tuple[np.ndarray, LearnedReward]:
     """The learned per-step term over a buffer and the scorer that reproduces it.
 
     ``step_cost_quantile`` q gives time its cost offline: the buffer holds almost no timeouts
@@ -139,7 +111,6 @@ def learned_term(model: RewardModel, arrays: dict[str, np.ndarray], normalisatio
     out. None keeps the paper's r* (no cost)."""
     if normalisation not in NORMALISATIONS:
         raise InvalidInputError(f"normalisation must be one of {NORMALISATIONS}, got {normalisation!r}")
-    obs, actions = arrays["observation"], arrays["action"]
     raw = [model.rewards(obs[i:i + chunk], actions[i:i + chunk]) for i in range(0, len(obs), chunk)]
     r = np.concatenate(raw) if raw else np.zeros(0)
     mean, std = 0.0, 1.0
@@ -157,10 +128,11 @@ def learned_term(model: RewardModel, arrays: dict[str, np.ndarray], normalisatio
     return normalised - cost, LearnedReward(model, mean, std, cost)
 
 
-def relabel(arrays: dict[str, np.ndarray], models: list[RewardModel], lam: float,
+def relabel(transitions: Transitions, models: list[RewardModel], lam: float,
             normalisation: str = "buffer", step_cost_quantile: float | None = None
             ) -> RelabelledBuffer:
     """One reward column r* per reward model, over the same transitions."""
-    terms = [learned_term(m, arrays, normalisation, step_cost_quantile) for m in models]
-    columns = [mix_rewards(arrays["reward"], t, lam) for t, _ in terms]
-    return RelabelledBuffer(arrays, np.stack(columns), [s for _, s in terms])
+    terms = [learned_term(m, transitions.observation, transitions.action, normalisation,
+                          step_cost_quantile) for m in models]
+    columns = [mix_rewards(transitions.reward, t, lam) for t, _ in terms]
+    return RelabelledBuffer(transitions, np.stack(columns), [s for _, s in terms])

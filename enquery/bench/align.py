@@ -31,7 +31,8 @@ from enquery import paths
 from enquery.agents.ensemble.ensemble_td3 import EnsembleTD3
 from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.policy_io import load_policy
-from enquery.align.relabel import RelabelledBuffer, load_buffer
+from enquery.align.relabel import RelabelledBuffer
+from enquery.datasets.replay_buffer import Transitions, load_transitions
 
 # (precision, optimizer, bf16 kernels): the last two differ only in how the bf16 path's Adam,
 # Polyak and casts run (PyTorch's ops, or the fused kernels); their values are the same.
@@ -51,19 +52,19 @@ def matmul_peak(dtype: torch.dtype, seconds: float = 1.0) -> float:
     return 2 * 10 * 128 * 400 * 300 * n / (time.perf_counter() - t0) / 1e9
 
 
-def sb3_updates_per_s(arrays: dict[str, np.ndarray], rewards: np.ndarray, updates: int) -> float:
+def sb3_updates_per_s(arrays: Transitions, rewards: np.ndarray, updates: int) -> float:
     n = len(rewards)
     loaded = load_policy(paths.RAW_POLICY, buffer_size=n)
     model = loaded.model
     model.set_logger(configure(None, []))
     rb = model.replay_buffer
     assert rb is not None
-    rb.observations[:n, 0] = arrays["observation"]
-    rb.next_observations[:n, 0] = arrays["next_observation"]
-    rb.actions[:n, 0] = arrays["action"]
+    rb.observations[:n, 0] = arrays.observation
+    rb.next_observations[:n, 0] = arrays.next_observation
+    rb.actions[:n, 0] = arrays.action
     rb.rewards[:n, 0] = rewards
-    rb.dones[:n, 0] = arrays["done"]
-    rb.timeouts[:n, 0] = arrays["timeout"]
+    rb.dones[:n, 0] = arrays.done
+    rb.timeouts[:n, 0] = arrays.timeout
     rb.pos, rb.full = 0, True
     model.train(gradient_steps=5, batch_size=loaded.td3_config.batch_size)  # warm-up
     t0 = time.perf_counter()
@@ -71,7 +72,7 @@ def sb3_updates_per_s(arrays: dict[str, np.ndarray], rewards: np.ndarray, update
     return updates / (time.perf_counter() - t0)
 
 
-def ours(arrays: dict[str, np.ndarray], rewards: np.ndarray, runs: int, updates: int,
+def ours(arrays: Transitions, rewards: np.ndarray, runs: int, updates: int,
          precision: str, optimizer: str, kernels: bool = True) -> tuple[float, float]:
     """(run-updates/s, FLOPs per update of all runs)."""
     raw = load_policy(paths.RAW_POLICY)
@@ -96,14 +97,14 @@ def ours(arrays: dict[str, np.ndarray], rewards: np.ndarray, runs: int, updates:
 
 def _one_thread_worker(barrier: Any, runs: int, updates: int) -> float:
     torch.set_num_threads(1)
-    arrays, _, _ = load_buffer(str(paths.DATASETS / "pi_raw_replay_buffer"))
-    rewards = arrays["reward"].astype(np.float32)
+    arrays = load_transitions(paths.DATASETS / "pi_raw_replay_buffer")
+    rewards = arrays.reward.astype(np.float32)
     ours(arrays, rewards, runs, 10, "bf16", "fused-adam")  # warm-up
     barrier.wait()  # the processes' timed loops overlap
     return ours(arrays, rewards, runs, updates, "bf16", "fused-adam")[0]
 
 
-def processes_vs_threads(arrays: dict[str, np.ndarray], rewards: np.ndarray, runs: int,
+def processes_vs_threads(arrays: Transitions, rewards: np.ndarray, runs: int,
                          updates: int, processes: int) -> tuple[float, float]:
     """(run-updates/s of ``processes`` one-thread processes together, of one process with
     ``processes`` threads), ``runs`` bf16 runs in all."""
@@ -126,8 +127,9 @@ def main() -> None:
     parser.add_argument("--policy-only", action="store_true",
                         help="only the thread policy (long --updates: the sustained rates)")
     args = parser.parse_args()
-    arrays, _, label = load_buffer(str(paths.DATASETS / "pi_raw_replay_buffer"))
-    rewards = arrays["reward"].astype(np.float32)  # relabelling does not change the cost
+    arrays = load_transitions(paths.DATASETS / "pi_raw_replay_buffer")
+    label = arrays.label
+    rewards = arrays.reward.astype(np.float32)  # relabelling does not change the cost
     print(f"buffer {label}, {len(rewards)} transitions, batch 128, TD3+BC (alpha 20)")
     for threads in () if args.policy_only else (int(t) for t in args.threads.split(",")):
         torch.set_num_threads(threads)

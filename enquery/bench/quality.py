@@ -22,7 +22,7 @@ from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.ensemble.selection import member_policy
 from enquery.agents.ensemble.train import EnsembleConfig, action_diversity, train_ensemble
 from enquery.agents.policy_io import load_policy
-from enquery.align.relabel import load_buffer
+from enquery.datasets.replay_buffer import load_transitions
 from enquery.envs.batch import NavBatch
 from enquery.evaluate.runner import evaluate_policy
 
@@ -37,8 +37,8 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     args = parser.parse_args()
     raw = load_policy(paths.RAW_POLICY)
-    buffer = load_buffer(str(paths.RAW_BUFFER_DATASET))[0]
-    probe = buffer["observation"][np.random.default_rng(0).choice(len(buffer["reward"]), 2000,
+    buffer = load_transitions(paths.RAW_BUFFER_DATASET)
+    probe = buffer.observation[np.random.default_rng(0).choice(len(buffer), 2000,
                                                                    replace=False)]
     nav = NavBatch(raw.env_config)
     rows: dict[str, list[tuple[float, float, float, float]]] = {name: [] for name in VARIANTS}

@@ -59,6 +59,8 @@ COMMANDS: tuple[tuple[str, str], ...] = (
      "and..."),
     ("active-queries", "Active vs uniform queries (EnQ and BL): accuracy vs N_Q, optional "
      "aligned..."),
+    ("reward-inputs", "Which reward inputs learn a preference they were not told about, from "
+     "N_Q..."),
     ("train-raw", "Train the raw TD3 policy pi_raw (resumable, with a learning curve and a "
      "model..."),
     ("train-ensemble", "Train an EnQuery ensemble with GMDR from pi_raw's weights and replay "

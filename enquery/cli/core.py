@@ -159,19 +159,17 @@ def label(
     *, config: ConfigArgs,
 ) -> None:
     """Label every query of a dataset with a simulated teacher, or a person in the browser."""
-    from enquery.jobs.queries import label_by_human, label_queries
+    from enquery.jobs.queries import label_queries
 
     cfg = config.build(LabelJob()).labels
-    if cfg.teacher == "human":
-        def ready(url: str) -> None:
-            typer.echo(f"open {url} in a browser; Ctrl-C stops (answers are kept)", err=True)
 
-        human = label_by_human(queries, out, port, journal, _command_line(), on_ready=ready)
-        typer.echo(f"labels {human.root}@{human.name} ({human.manifest['labels']} by a person)"
-                   if human else "no answers yet; nothing written")
-        return
-    v = label_queries(queries, cfg, out, _command_line())
-    typer.echo(f"labels {v.root}@{v.name} ({v.manifest['labels']} by {cfg.teacher})")
+    def ready(url: str) -> None:
+        typer.echo(f"open {url} in a browser; Ctrl-C stops (answers are kept)", err=True)
+
+    v = label_queries(queries, cfg, out, _command_line(), port, journal, on_ready=ready)
+    typer.echo("no answers yet; nothing written" if v is None else
+               f"labels {v.root}@{v.name} ({v.manifest['labels']} by "
+               f"{'a person' if cfg.teacher == 'human' else cfg.teacher})")
 
 
 @app.command()

@@ -12,6 +12,7 @@ from enquery.cli.common import command_line as _command_line
 from enquery.cli.options import ConfigArgs, config_command
 from enquery.experiments.active_queries import ActiveExperimentConfig
 from enquery.experiments.query_efficiency import EfficiencyConfig
+from enquery.experiments.reward_inputs import RewardInputsConfig
 from enquery.jobs.reward import RewardJob
 
 
@@ -64,17 +65,18 @@ def query_efficiency_command(
     enq: Path = typer.Option(None, help="EnQ label dataset (default: the published one)."),
     bl: Path = typer.Option(None, help="BL label dataset (default: the published one)."),
     workers: int = typer.Option(0, help="Processes (0 = one per core)."),
+    ray: str = typer.Option(None, help="Ray cluster address (needs the 'ray' extra)."),
     *, config: ConfigArgs,
 ) -> None:
-    """Paper figure b2: reward-model accuracy vs N_Q for EnQ and BL, native and cross-tested."""
+    """Paper figure b2: reward-model accuracy vs N_Q for EnQ and BL, native and cross-tested
+    (resumable)."""
     from enquery import paths
     from enquery.experiments.query_efficiency import run_query_efficiency
 
     cfg = config.build(EfficiencyConfig())
     labels = {"enq": str(enq or paths.DATASETS / "enq_labels_oracle"),
               "bl": str(bl or paths.DATASETS / "bl_labels_oracle")}
-    result = run_query_efficiency(labels, out, list(cfg.counts), cfg.repeats, cfg.seed,
-                                  workers or None, reward=cfg.reward)
+    result = run_query_efficiency(labels, out, cfg, workers or None, ray)
     for row in result["summary"]:
         typer.echo(f"{row['method']:>3} on {row['test']:>3}  N_Q {row['n_queries']:>3}: "
                    f"{row['mean']:.3f} +/- {row['std']:.3f}  (Spearman d_h "
@@ -85,6 +87,7 @@ def query_efficiency_command(
 def active_queries_command(
     out: Path = typer.Option(..., help="Folder for active_queries.json, the plot and cells."),
     workers: int = typer.Option(0, help="Processes (0 = one per core)."),
+    ray: str = typer.Option(None, help="Ray cluster address (needs the 'ray' extra)."),
     show_config: bool = typer.Option(False, help="Print the resolved config and exit."),
     *, config: ConfigArgs,
 ) -> None:
@@ -101,7 +104,7 @@ def active_queries_command(
         typer.echo(to_json(cfg), nl=False)
         return
     labels = {m: str(paths.DATASETS / f"{m}_labels_oracle") for m in ("enq", "bl")}
-    result = run_active_experiment(out, cfg, labels, workers or None)
+    result = run_active_experiment(out, cfg, labels, workers or None, ray)
     for row in result["summary"]:
         accs = "  ".join(f"on {m}: {row[f'accuracy_on_{m}']:.3f}" for m in cfg.methods)
         typer.echo(f"{row['method']:>3}-{row['select']:<12} N_Q {row['n_queries']:>3}  {accs}  "
@@ -109,3 +112,18 @@ def active_queries_command(
     for row in result.get("alignment", {}).get("rows", []):
         typer.echo(f"{row['name']}: min(d_h) {row['min_human_distance']:.2f} m, "
                    f"SR {100 * row['success_rate']:.1f} %")
+
+
+@config_command(app, "reward-inputs", RewardInputsConfig())
+def reward_inputs_command(
+    out: Path = typer.Option(..., help="Folder for reward_inputs.json / .md and cells."),
+    workers: int = typer.Option(0, help="Processes (0 = one per core)."),
+    ray: str = typer.Option(None, help="Ray cluster address (needs the 'ray' extra)."),
+    *, config: ConfigArgs,
+) -> None:
+    """Which reward inputs learn a preference they were not told about, from N_Q labels, on
+    held-out pairs of every teacher (resumable)."""
+    from enquery.experiments.reward_inputs import run
+
+    run(out, config.build(RewardInputsConfig()), workers or None, ray)
+    typer.echo((out / "reward_inputs.md").read_text(), nl=False)

@@ -46,7 +46,7 @@ def train_ensemble_command(
 
     job = config.build(TrainEnsembleJob())
     evaluation = run_train_ensemble(
-        raw or paths.RAW_POLICY, buffer or paths.RAW_REPLAY_BUFFER, out, job.ensemble, job.gmdr,
+        raw or paths.RAW_POLICY, buffer or paths.RAW_BUFFER_DATASET, out, job.ensemble, job.gmdr,
         command=_command_line(), eval_seed=job.evaluation.seed,
         eval_episodes=job.evaluation.episodes, selection=job.selection, overwrite=overwrite)
     typer.echo(json.dumps({"diversity": evaluation["diversity"], **evaluation["mean"]}, indent=2))
@@ -63,7 +63,7 @@ def ensemble_grid_command(
     from enquery import paths
     from enquery.experiments.ensemble_grid import run_grid
 
-    result = run_grid(paths.RAW_POLICY, paths.RAW_REPLAY_BUFFER, out, config.build(GridConfig()),
+    result = run_grid(paths.RAW_POLICY, paths.RAW_BUFFER_DATASET, out, config.build(GridConfig()),
                       workers=workers or None, ray_address=ray)
     for row in result["rows"]:
         typer.echo(f"kappa {row['kappa']:<7} T {row['steps']:>6}: diversity "

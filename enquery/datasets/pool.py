@@ -24,7 +24,7 @@ import pyarrow.parquet as pq
 
 from enquery.datasets.arrow import column_matrix, fixed_size_list
 from enquery.datasets.card import write_dataset_card
-from enquery.datasets.replay_buffer import DatasetError
+from enquery.datasets.arrow import DatasetError
 from enquery.datasets.versions import Version, open_version, write_version
 from enquery.envs.scene import Scene
 from enquery.rollouts.trajectory import Trajectory

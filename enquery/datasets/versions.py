@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from enquery import __version__
-from enquery.datasets.replay_buffer import DatasetError
+from enquery.datasets.arrow import DatasetError
 from enquery.fileio import atomic_write, unwritable
 from enquery.hashing import file_sha256
 

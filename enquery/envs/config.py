@@ -75,6 +75,11 @@ class SceneSamplingConfig:
             raise InvalidInputError("need 0 <= human_min_fraction <= human_max_fraction <= 1")
 
 
+# The observation's polar entries (then the lidar bins): distances / distance_scale, bearings
+# / pi (see the env docstring).
+OBS_GOAL_DISTANCE, OBS_GOAL_BEARING, OBS_HUMAN_DISTANCE, OBS_HUMAN_BEARING = 0, 1, 2, 3
+
+
 @dataclass(frozen=True)
 class EnvConfig:
     """The whole task. ``EnvConfig()`` is the paper's task (no shaping)."""
@@ -119,6 +124,11 @@ class EnvConfig:
             )
         if self.loop_min_age < 1 or self.loop_tolerance < 0:
             raise InvalidInputError("EnvConfig.loop_min_age must be >= 1 and loop_tolerance >= 0")
+
+    def human_distance(self, obs: Any) -> Any:
+        """d_h [m] of observations (..., obs_dim): their human-distance entry, unscaled (clipped
+        at ``distance_clip * distance_scale``)."""
+        return obs[..., OBS_HUMAN_DISTANCE] * self.distance_scale
 
     @property
     def polar_dim(self) -> int:

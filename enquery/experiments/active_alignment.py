@@ -3,12 +3,11 @@ model at N_Q = ``align_queries`` (Table II's machinery and settings), on the rep
 
 Each repeat's reward model is the one the accuracy curve measured at that N_Q (default recipe,
 seed = repeat, trained on the first N_Q queries that repeat asked). Runs are stacked five to a
-process; each finished task is saved (keyed by its settings) so a killed run resumes.
+process; each task is a resumable cell (:mod:`enquery.runs.cells`), over a process pool or Ray.
 """
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
@@ -23,23 +22,24 @@ def _task(name: str, method: str, repeats: list[int], chosen: list[list[int]],
           out: str) -> dict[str, Any]:
     from enquery import paths
     from enquery.active.rounds import RoundState, labelled_pairs
+    from enquery.align.trainer import AlignConfig
     from enquery.configuration import from_dict
     from enquery.evaluate.config import EvaluateConfig
-    from enquery.experiments.active_queries import ActiveExperimentConfig
     from enquery.jobs.align import align_with_models
     from enquery.queries.dataset import read_queries
-    from enquery.reward.train import train_reward_model
+    from enquery.reward.train import RewardTrainConfig, train_reward_model
 
-    cfg = from_dict(ActiveExperimentConfig, cfg_dict)
+    reward = from_dict(RewardTrainConfig, cfg_dict["reward"])
     qset = read_queries(Path(candidate_dir))
     models = []
     for r, c, lab in zip(repeats, chosen, labels, strict=True):
         pairs = labelled_pairs(qset.pairs, qset.pool, RoundState(tuple(c), tuple(lab), 0))
-        model = train_reward_model(pairs, replace(cfg.reward, seed=r))[0]
+        model = train_reward_model(pairs, replace(reward, seed=r))[0]
         models.append((f"{name}_r{r}", model, f"{len(c)} {name} queries, repeat {r}"))
     results = align_with_models(paths.RAW_POLICY, str(paths.RAW_BUFFER_DATASET), models,
-                                [Path(out) / "policies" / m[0] for m in models], cfg.align,
-                                EvaluateConfig(cfg.eval_seed, cfg.eval_episodes),
+                                [Path(out) / "policies" / m[0] for m in models],
+                                from_dict(AlignConfig, cfg_dict["align"]),
+                                EvaluateConfig(cfg_dict["eval_seed"], cfg_dict["eval_episodes"]),
                                 command="enquery active-queries (see the card)", progress=False)
     return {"name": name, "runs": [
         {"repeat": r, "best_epoch": res.best_epoch, "evaluation": res.evaluation,
@@ -49,54 +49,37 @@ def _task(name: str, method: str, repeats: list[int], chosen: list[list[int]],
 
 def _raw(cfg_dict: dict[str, Any]) -> dict[str, Any]:
     from enquery import paths
-    from enquery.experiments.alignment_table import _raw_task
+    from enquery.experiments.alignment_table import raw_task
 
-    return {"name": "RAW", "runs": _raw_task(str(paths.RAW_POLICY), cfg_dict)["runs"]}
+    return {"name": "RAW", "runs": raw_task(str(paths.RAW_POLICY), cfg_dict)["runs"]}
 
 
 def align_cells(out: Path, cfg: Any, cells: list[dict[str, Any]], candidate_dirs: dict[str, str],
-                workers: int | None) -> dict[str, Any]:
-    from enquery.experiments.parallel import run_tasks
+                workers: int | None, ray_address: str | None = None) -> dict[str, Any]:
+    """The aligned cells of ``cfg.align_cells`` at N_Q = ``cfg.align_queries``, and RAW."""
+    from enquery.runs.cells import CellPlan
 
     n = cfg.align_queries
-    folder = out / "align"
-    folder.mkdir(exist_ok=True)
-    key = json.dumps({k: v for k, v in asdict(cfg).items() if k != "align_cells"}, sort_keys=True)
-    tasks: dict[Any, tuple[Any, ...]] = {}
-    done: dict[str, dict[str, Any]] = {}
-
-    def plan(task: str, args: tuple[Any, ...]) -> None:
-        path = folder / f"{task}.json"
-        if path.exists() and json.loads(path.read_text()).get("key") == key:
-            done[task] = json.loads(path.read_text())
-        else:
-            tasks[task] = (task, *args)
-
-    plan("RAW", (asdict(cfg),))
+    plan = CellPlan(out, "active-queries")
+    settings = {k: v for k, v in asdict(cfg).items() if k != "align_cells"}
+    inputs = tuple(Path(d) for d in candidate_dirs.values())
+    plan.add("align-RAW", settings, (), (asdict(cfg),))
     for cell in cfg.align_cells:
         method = cell.partition("-")[0]
         mine = sorted((c for c in cells if f"{c['method']}-{c['select']}" == cell),
                       key=lambda c: c["repeat"])
         for lo in range(0, len(mine), RUNS_PER_TASK):
             group = mine[lo:lo + RUNS_PER_TASK]
-            plan(f"{cell}_r{group[0]['repeat']}-{group[-1]['repeat']}", (
-                cell, method, [c["repeat"] for c in group], [c["chosen"][:n] for c in group],
-                [c["labels"][:n] for c in group], candidate_dirs[method], asdict(cfg), str(out)))
-
-    from tqdm import tqdm
-
-    for task, result in tqdm(run_tasks(_call, tasks, workers), total=len(tasks),
-                             desc="aligned tasks", disable=not tasks):
-        result["key"] = key
-        tmp = folder / f"{task}.json.tmp"
-        tmp.write_text(json.dumps(result) + "\n")
-        tmp.replace(folder / f"{task}.json")
-        done[str(task)] = result
-    return summarise(list(done.values()), [*cfg.align_cells, "RAW"], n)
+            plan.add(f"align-{cell}_r{group[0]['repeat']}-{group[-1]['repeat']}", settings,
+                     inputs, (cell, method, [c["repeat"] for c in group],
+                              [c["chosen"][:n] for c in group], [c["labels"][:n] for c in group],
+                              candidate_dirs[method], asdict(cfg), str(out)))
+    done = plan.run(_call, workers, ray_address, desc="aligned tasks")
+    return summarise(done, [*cfg.align_cells, "RAW"], n)
 
 
 def _call(task: str, *args: Any) -> dict[str, Any]:
-    return _raw(*args) if task == "RAW" else _task(*args)
+    return _raw(*args) if task == "align-RAW" else _task(*args)
 
 
 def summarise(results: list[dict[str, Any]], names: list[str], n: int) -> dict[str, Any]:

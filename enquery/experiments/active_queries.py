@@ -13,11 +13,9 @@ evaluated on the reported scenes, with RAW on the same scenes.
 
 from __future__ import annotations
 
+import functools
 import json
-import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -29,19 +27,20 @@ from enquery.active.selection import SELECTIONS
 from enquery.align.trainer import AlignConfig
 from enquery.configuration import from_dict
 from enquery.errors import InvalidInputError
+from enquery.fileio import atomic_write
 from enquery.limits import check_limits
 from enquery.recipes import section
 from enquery.reward.train import RewardTrainConfig
+from enquery.runs.cells import CellPlan
 
-_W: dict[str, Any] = {}
 # What a cell does not depend on: the aligned part, and which other cells the run has.
 NOT_IN_CELL_KEY = ("align_cells", "align_queries", "align", "eval_seed", "eval_episodes",
                    "methods", "selections", "repeats")
 
 
-def cell_key(cfg: Any) -> str:
-    return json.dumps({k: v for k, v in asdict(cfg).items() if k not in NOT_IN_CELL_KEY},
-                      sort_keys=True)  # per worker process: candidates, test pairs, diagnostic states
+def cell_settings(cfg: Any) -> dict[str, Any]:
+    """The fields of the experiment's config an accuracy cell depends on."""
+    return {k: v for k, v in asdict(cfg).items() if k not in NOT_IN_CELL_KEY}
 
 
 @dataclass(frozen=True)
@@ -105,29 +104,30 @@ def _candidates(method: str, cfg: ActiveExperimentConfig, out: Path) -> Path:
     return folder / "pairs"
 
 
-def _init(candidate_dirs: dict[str, str], labels: dict[str, str], seed: int) -> None:
-    import torch
-
-    from enquery.experiments.query_efficiency import _load
+@functools.lru_cache(maxsize=2)
+def _worker_state(candidate_dirs_json: str, labels_json: str, seed: int) -> dict[str, Any]:
+    """A worker process's candidates, held-out test pairs and diagnostic states, read once."""
+    from enquery.experiments.query_efficiency import split_labels
     from enquery.jobs.reward import diagnostic_states
     from enquery.queries.dataset import read_queries
 
-    torch.set_num_threads(1)
-    _W["candidates"] = {m: read_queries(Path(d)) for m, d in candidate_dirs.items()}
-    _W["tests"] = {m: test for m, (_, test) in _load(labels, seed).items()}
-    obs_dim = next(iter(_W["candidates"].values())).pool[0].observations.shape[1]
-    _W["states"] = diagnostic_states(None, obs_dim, seed, [])
+    candidates = {m: read_queries(Path(d)) for m, d in json.loads(candidate_dirs_json).items()}
+    tests = {m: test for m, (_, test) in split_labels(json.loads(labels_json), seed).items()}
+    obs_dim = next(iter(candidates.values())).pool[0].observations.shape[1]
+    return {"candidates": candidates, "tests": tests,
+            "states": diagnostic_states(None, obs_dim, seed, [])}
 
 
-def _cell(job: tuple[str, str, int, dict[str, Any]]) -> dict[str, Any]:
+def _cell(name: str, candidate_dirs_json: str, labels_json: str, method: str, rule: str,
+          repeat: int, cfg_dict: dict[str, Any]) -> dict[str, Any]:
     """One method x rule x repeat: rounds to every N_Q, a reward model tested after each."""
     from enquery.reward.diagnostics import diagnose
     from enquery.reward.train import evaluate, train_reward_model
     from enquery.teachers.simulated import Oracle
 
-    method, rule, repeat, cfg_dict = job
     cfg = from_dict(ActiveExperimentConfig, cfg_dict)
-    qset = _W["candidates"][method]
+    worker = _worker_state(candidate_dirs_json, labels_json, cfg.seed)
+    qset = worker["candidates"][method]
     pairs, pool = qset.pairs, qset.pool
     oracle = Oracle()
     active = ActiveConfig(select=rule, queries=max(cfg.counts), rounds=len(cfg.counts),
@@ -141,12 +141,12 @@ def _cell(job: tuple[str, str, int, dict[str, Any]]) -> dict[str, Any]:
     def measure(state: RoundState, _new: list[int]) -> None:
         chosen = labelled_pairs(pairs, pool, state)
         model = train_reward_model(chosen, replace(cfg.reward, seed=repeat))[0]
-        obs, act, d_h, source = _W["states"]
+        obs, act, d_h, source = worker["states"]
         diag = diagnose(model, obs, act, d_h, source)
         rows.append({"method": method, "select": rule, "repeat": repeat,
                      "n_queries": len(state.chosen),
                      **{f"accuracy_on_{m}": evaluate(model, test)["accuracy"]
-                        for m, test in _W["tests"].items()},
+                        for m, test in worker["tests"].items()},
                      "spearman_human_distance": diag.spearman_human_distance,
                      "speed_effect": diag.speed_effect,
                      "equal_labels": sum(1 for p in chosen if p[2] == 0.5)})
@@ -157,38 +157,25 @@ def _cell(job: tuple[str, str, int, dict[str, Any]]) -> dict[str, Any]:
 
 
 def run_active_experiment(out: Path, cfg: ActiveExperimentConfig, labels: dict[str, str],
-                          workers: int | None = None) -> dict[str, Any]:
+                          workers: int | None = None,
+                          ray_address: str | None = None) -> dict[str, Any]:
     """``labels``: the published label dataset of every method ("enq", "bl"), whatever
-    ``cfg.methods`` runs: each cell is tested on both held-out halves."""
-    from tqdm import tqdm
-
-    from enquery.checkpoints.folder import claim_run_folder
-
-    out = claim_run_folder(Path(out), "active-queries")
-    cells_dir = out / "cells"
-    cells_dir.mkdir(exist_ok=True)
+    ``cfg.methods`` runs: each cell is tested on both held-out halves. One resumable cell
+    (:mod:`enquery.runs.cells`) per method x rule x repeat."""
+    plan = CellPlan(out, "active-queries", cfg)
+    out = plan.out
     candidate_dirs = {m: str(_candidates(m, cfg, out)) for m in cfg.methods}
-    key = cell_key(cfg)
-    jobs, cells = [], []
+    dirs_json = json.dumps(candidate_dirs, sort_keys=True)
+    labels_json = json.dumps({m: str(Path(v).resolve()) for m, v in labels.items()},
+                             sort_keys=True)
+    inputs = (*(Path(d) for d in candidate_dirs.values()), *(Path(v) for v in labels.values()))
     for m in cfg.methods:
         for s in cfg.selections:
             for r in range(cfg.repeats):
-                path = cells_dir / f"{m}-{s}-r{r}.json"
-                if path.exists() and json.loads(path.read_text()).get("key") == key:
-                    cells.append(json.loads(path.read_text()))
-                else:
-                    jobs.append((m, s, r, asdict(cfg)))
-    with ProcessPoolExecutor(max_workers=max(1, min(workers or os.cpu_count() or 1, len(jobs))),
-                             mp_context=get_context("spawn"), initializer=_init,
-                             initargs=(candidate_dirs, labels, cfg.seed)) as pool:
-        for cell in tqdm(pool.map(_cell, jobs), total=len(jobs), desc="active cells",
-                         disable=not jobs):
-            cell["key"] = key
-            name = f"{cell['method']}-{cell['select']}-r{cell['repeat']}.json"
-            tmp = cells_dir / (name + ".tmp")
-            tmp.write_text(json.dumps(cell) + "\n")
-            tmp.replace(cells_dir / name)  # a killed run keeps only whole cells
-            cells.append(cell)
+                plan.add(f"{m}-{s}-r{r}", {**cell_settings(cfg), "method": m, "select": s,
+                                           "repeat": r}, inputs,
+                         (dirs_json, labels_json, m, s, r, asdict(cfg)))
+    cells = plan.run(_cell, workers, ray_address, desc="active cells")
     rows = [row for c in cells for row in c["rows"]]
     result: dict[str, Any] = {"config": asdict(cfg),
                               "labels": {m: paths.shown(Path(v)) for m, v in labels.items()},
@@ -197,9 +184,9 @@ def run_active_experiment(out: Path, cfg: ActiveExperimentConfig, labels: dict[s
     if cfg.align_cells:
         from enquery.experiments.active_alignment import align_cells
 
-        result["alignment"] = align_cells(out, cfg, cells, candidate_dirs, workers)
-    (out / "active_queries.json").write_text(json.dumps(result, indent=2) + "\n")
-    (out / "active_queries.md").write_text(render_markdown(result) + "\n")
+        result["alignment"] = align_cells(out, cfg, cells, candidate_dirs, workers, ray_address)
+    atomic_write(out / "active_queries.json", json.dumps(result, indent=2) + "\n")
+    atomic_write(out / "active_queries.md", render_markdown(result) + "\n")
     plot(result, out / "active_queries.png")
     return result
 

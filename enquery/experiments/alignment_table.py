@@ -115,7 +115,9 @@ def _task(method: str, n_queries: int, repeats: list[int], labels: str, raw_dir:
             "wall_s": results[0].wall_s, "runs": rows}
 
 
-def _raw_task(raw_dir: str, cfg_dict: dict[str, Any]) -> dict[str, Any]:
+def raw_task(raw_dir: str, cfg_dict: dict[str, Any]) -> dict[str, Any]:
+    """RAW on the reported scenes of ``cfg_dict`` (its ``eval_seed``, ``eval_episodes``): the
+    row every aligned row is compared with."""
     from enquery.agents.policy_io import load_policy
     from enquery.evaluate.runner import evaluate_policy
 
@@ -148,8 +150,8 @@ def _label_inputs(spec: str, most: int) -> tuple[Path, ...]:
 def run_table(out: Path, cfg: TableConfig, raw_dir: Path, buffer: str, labels: dict[str, str],
               workers: int | None = None, ray_address: str | None = None,
               progress: bool = True, figures: bool = True) -> dict[str, Any]:
-    from enquery.align.relabel import resolve_buffer
-    from enquery.experiments.cells import CellPlan
+    from enquery.datasets.replay_buffer import resolve_buffer
+    from enquery.runs.cells import CellPlan
 
     unknown = sorted(set(cfg.methods) - set(METHODS))
     if unknown:
@@ -157,7 +159,7 @@ def run_table(out: Path, cfg: TableConfig, raw_dir: Path, buffer: str, labels: d
     label_inputs = {m: _label_inputs(labels[m], max((*cfg.queries, *cfg.controls)))
                     for m in cfg.methods}
     buffer_file = resolve_buffer(buffer)[0]
-    plan = CellPlan(out, "alignment-table")
+    plan = CellPlan(out, "alignment-table", cfg)
     out = plan.out
     cfg_dict = asdict(cfg)
     plan.add("RAW", {"eval_seed": cfg.eval_seed, "eval_episodes": cfg.eval_episodes}, (raw_dir,),
@@ -187,7 +189,7 @@ def run_table(out: Path, cfg: TableConfig, raw_dir: Path, buffer: str, labels: d
 
 
 def _dispatch(key: str, *args: Any) -> dict[str, Any]:
-    return _raw_task(*args) if key == "RAW" else _task(*args)
+    return raw_task(*args) if key == "RAW" else _task(*args)
 
 
 def _marks(p: float) -> str:

@@ -20,21 +20,20 @@ from enquery.agents.ensemble.ensemble_td3 import EnsembleTD3
 from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.ensemble.train import EnsembleConfig, action_diversity, train_ensemble
 from enquery.agents.policy_io import load_policy
-from enquery.checkpoints.folder import claim_run_folder
-from enquery.datasets.replay_buffer import read_replay_buffer
+from enquery.datasets.replay_buffer import load_transitions
 from enquery.errors import InvalidInputError
 from enquery.evaluate.config import EvaluateConfig
 from enquery.evaluate.runner import evaluate_policy
-from enquery.experiments.parallel import run_tasks
-from enquery.jobs.resume import Stage, StageRunner
+from enquery.fileio import atomic_write
 from enquery.jobs.train_ensemble import diversity_states
 from enquery.limits import check_limits
+from enquery.runs.cells import CellPlan
 
 
-def _grid_cell(raw_dir: str, buffer_path: str, kappa: float, steps: list[int], seed: int,
-               eval_seed: int, eval_episodes: int) -> list[dict[str, Any]]:
+def _grid_cell(name: str, raw_dir: str, buffer_path: str, kappa: float, steps: list[int], seed: int,
+               eval_seed: int, eval_episodes: int) -> dict[str, Any]:
     raw = load_policy(Path(raw_dir))
-    buffer, _ = read_replay_buffer(Path(buffer_path))
+    buffer = load_transitions(buffer_path)
     states = diversity_states(buffer, 1000, seed)
     rows: list[dict[str, Any]] = []
 
@@ -53,7 +52,7 @@ def _grid_cell(raw_dir: str, buffer_path: str, kappa: float, steps: list[int], s
 
     train_ensemble(raw, buffer, EnsembleConfig(steps=max(steps), seed=seed),
                    GMDRConfig(kappa=kappa), progress=False, on_step=measure)
-    return rows
+    return {"rows": rows}
 
 
 @dataclass(frozen=True)
@@ -80,38 +79,21 @@ def run_grid(raw_dir: Path, buffer_path: Path, out: Path, cfg: GridConfig | None
              workers: int | None = None, ray_address: str | None = None) -> dict[str, Any]:
     """One resumable cell per kappa (key: settings and the content of pi_raw and its buffer),
     each member evaluated on the validation scenes of ``cfg.val_seed``."""
-    from tqdm import tqdm
-
     cfg = cfg or GridConfig()
-    kappas, steps, seed = list(cfg.kappas), list(cfg.steps), cfg.seed
-    eval_seed, eval_episodes = cfg.val_seed, cfg.val_episodes
-
-    out = claim_run_folder(Path(out), "ensemble-grid")
-    runner = StageRunner(out, markers="cells")
-    stages: dict[float, tuple[Stage, str]] = {}
-    jobs: dict[Any, tuple[Any, ...]] = {}
+    kappas, steps, seed = list(cfg.kappas), sorted(cfg.steps), cfg.seed
+    plan = CellPlan(out, "ensemble-grid", cfg)
     for k in kappas:
-        settings = {"kappa": k, "steps": sorted(steps), "seed": seed, "eval_seed": eval_seed,
-                    "eval_episodes": eval_episodes}
-        stage = Stage(f"kappa_{k:g}", settings, (), lambda: {}, inputs=(raw_dir, buffer_path))
-        key = runner.key(stage)
-        stages[k] = (stage, key)
-        if runner.done(stage, key) is None:
-            jobs[k] = (str(raw_dir), str(buffer_path), k, sorted(steps), seed, eval_seed,
-                       eval_episodes)
-    done = run_tasks(_grid_cell, dict(jobs), workers, ray_address)
-    for kappa, rows_of_kappa in tqdm(done, total=len(jobs), desc="kappa runs"):
-        stage, key = stages[float(kappa)]
-        runner.commit(stage, key, {"rows": rows_of_kappa})
-    rows: list[dict[str, Any]] = []
-    for k in kappas:
-        record = runner.done(*stages[k])
-        assert record is not None
-        rows.extend(record["rows"])
-    result = {"kappas": kappas, "steps": sorted(steps), "seed": seed, "val_seed": eval_seed,
-              "val_episodes": eval_episodes, "rows": rows}
-    (out / "grid.json").write_text(json.dumps(result, indent=2) + "\n")
-    plot_grid(result, out)
+        # The cell key of earlier runs (same names), so their finished cells are reused.
+        settings = {"kappa": k, "steps": steps, "seed": seed, "eval_seed": cfg.val_seed,
+                    "eval_episodes": cfg.val_episodes}
+        plan.add(f"kappa_{k:g}", settings, (raw_dir, buffer_path),
+                 (str(raw_dir), str(buffer_path), k, steps, seed, cfg.val_seed, cfg.val_episodes))
+    rows = [row for cell in plan.run(_grid_cell, workers, ray_address, desc="kappa runs")
+            for row in cell["rows"]]
+    result = {"kappas": kappas, "steps": steps, "seed": seed, "val_seed": cfg.val_seed,
+              "val_episodes": cfg.val_episodes, "rows": rows}
+    atomic_write(plan.out / "grid.json", json.dumps(result, indent=2) + "\n")
+    plot_grid(result, plan.out)
     return result
 
 

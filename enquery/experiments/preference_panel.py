@@ -13,58 +13,17 @@ Cells are recorded as resumable stages like Table II's.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from enquery.align.trainer import AlignConfig
 from enquery.configuration import from_dict
 from enquery.errors import InvalidInputError
-from enquery.limits import check_limits
-from enquery.recipes import section
-from enquery.reward.train import RewardTrainConfig
+from enquery.experiments.panel_config import CONTROL, PANEL, QUERIES, PanelConfig
 
-PANEL = ("oracle", "shorter-path", "smoother-path", "pass-left", "pass-right", "personal-space",
-         "obstacle-clearance", "slow-near-human", "bpref-oracle", "bpref-stoc", "bpref-mistake",
-         "bpref-myopic", "bpref-skip", "bpref-equal")
-CONTROL = "random"
-QUERIES = {"EnQ": "enq_queries", "BL": "bl_queries"}
-
-
-@dataclass(frozen=True)
-class PanelConfig:
-    teachers: tuple[str, ...] = PANEL
-    control: bool = True  # add the random-label control (teacher "random")
-    methods: tuple[str, ...] = ("EnQ", "BL")
-    queries: int = 15
-    repeats: int = 10
-    runs_per_task: int = 10
-    align: AlignConfig = section(AlignConfig, epochs=3, updates_per_epoch=1_000)
-    reward: RewardTrainConfig = section(RewardTrainConfig)  # seed set per repeat
-    eval_seed: int = 2026
-    eval_episodes: int = 100
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        check_limits(self)
-        from enquery.teachers.simulated import TEACHERS
-
-        unknown = sorted(set(self.teachers) - set(TEACHERS))
-        if unknown or not self.teachers:
-            raise InvalidInputError(f"panel teachers {unknown} unknown; known: {sorted(TEACHERS)}")
-        if sorted(set(self.methods) - set(QUERIES)):
-            raise InvalidInputError(f"methods must be among {sorted(QUERIES)}: {self.methods}")
-        if min(self.queries, self.repeats, self.runs_per_task, self.eval_episodes) < 1:
-            raise InvalidInputError(f"queries, repeats, runs_per_task, eval_episodes >= 1: {self}")
-        if self.eval_seed == self.align.val_seed:
-            raise InvalidInputError(f"eval_seed {self.eval_seed} is the validation seed")
-
-    def labelled(self) -> tuple[str, ...]:
-        """The label sources, the control first (every teacher's gain is read against it)."""
-        return (CONTROL, *self.teachers) if self.control else self.teachers
-
+__all__ = ["CONTROL", "PANEL", "QUERIES", "PanelConfig", "label_pairs", "run_panel"]
 
 def label_pairs(queries_dir: Path, teacher: str, seed: int) -> list[Any]:
     """Every pair of the query dataset, labelled by ``teacher`` (skipped pairs dropped)."""
@@ -135,15 +94,15 @@ def run_panel(out: Path, cfg: PanelConfig, raw_dir: Path, buffer: str, datasets_
               progress: bool = True, summary_only: bool = False) -> dict[str, Any]:
     """Run the panel's missing cells and write panel.json / panel.md; ``summary_only``
     summarises the cells finished so far without running any."""
-    from enquery.align.relabel import resolve_buffer
+    from enquery.datasets.replay_buffer import resolve_buffer
     from enquery.datasets.versions import open_version
-    from enquery.experiments.cells import CellPlan
     from enquery.experiments.preference_summary import render_markdown, summarise
+    from enquery.runs.cells import CellPlan
 
     queries = {m: datasets_root / QUERIES[m] for m in cfg.methods}
     inputs = {m: open_version(q).path for m, q in queries.items()}
     buffer_file = resolve_buffer(buffer)[0]
-    plan = CellPlan(out, "preference-panel")
+    plan = CellPlan(out, "preference-panel", cfg)
     cfg_dict = asdict(cfg)
     plan.add("RAW", {"eval_seed": cfg.eval_seed, "eval_episodes": cfg.eval_episodes}, (raw_dir,),
              (str(raw_dir), cfg_dict))

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from enquery.experiments.preference_panel import CONTROL, PanelConfig
+from enquery.experiments.panel_config import CONTROL, PanelConfig
 
 # Targets (issue 26): the win rate a teacher's EnQ-15 policies must reach (shorter-path: RAW is
 # near its optimum already), the gain over the control, and the SR margin.

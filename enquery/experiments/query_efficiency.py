@@ -4,16 +4,15 @@ Each method's labelled queries are split once into a test half and a training ha
 N_Q and repeat, N_Q queries are drawn from the training half, a reward model is trained on
 them (the given recipe: the library's default, or the paper's literal one) and tested on its own
 test half (native) and on the other method's (cross); its diagnostics (speed effect, Spearman
-with d_h) are measured on pi_raw's replay-buffer states. Runs go in parallel over a process pool.
+with d_h) are measured on pi_raw's replay-buffer states. Each reward model is a resumable cell
+(:mod:`enquery.runs.cells`): over a process pool or Ray.
 """
 
 from __future__ import annotations
 
+import functools
 import json
-import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -22,16 +21,18 @@ import numpy as np
 from enquery import paths
 from enquery.configuration import from_dict
 from enquery.errors import InvalidInputError
+from enquery.fileio import atomic_write
 from enquery.limits import check_limits
 from enquery.queries.dataset import read_labels
 from enquery.recipes import section
 from enquery.reward.train import LabelledPair, RewardTrainConfig, evaluate, train_reward_model
+from enquery.runs.cells import CellPlan
 
-_DATA: dict[str, tuple[list[LabelledPair], list[LabelledPair]]] = {}
-_STATES: dict[str, Any] = {}
+Split = dict[str, tuple[list[LabelledPair], list[LabelledPair]]]  # method -> (train, test)
 
 
-def _load(labels: dict[str, str], seed: int) -> dict[str, tuple[list[LabelledPair], list[LabelledPair]]]:
+def split_labels(labels: dict[str, str], seed: int) -> Split:
+    """Each method's labelled pairs split once, by ``seed``, into a training and a test half."""
     out = {}
     for method, path in labels.items():
         pairs = read_labels(Path(path)).pairs()
@@ -41,32 +42,32 @@ def _load(labels: dict[str, str], seed: int) -> dict[str, tuple[list[LabelledPai
     return out
 
 
-def _init(labels: dict[str, str], seed: int, reward: dict[str, Any]) -> None:
-    import torch
-
+@functools.lru_cache(maxsize=2)
+def _worker_data(labels_json: str, seed: int) -> tuple[Split, dict[str, Any]]:
+    """A worker process's split and diagnostic states, read once per process."""
     from enquery.jobs.reward import diagnostic_states
 
-    torch.set_num_threads(1)
-    _DATA.update(_load(labels, seed))
-    obs_dim = next(iter(_DATA.values()))[0][0][0].observations.shape[1]
+    data = split_labels(json.loads(labels_json), seed)
+    obs_dim = next(iter(data.values()))[0][0][0].observations.shape[1]
     obs, act, d_h, source = diagnostic_states(None, obs_dim, seed, [
-        t for p in next(iter(_DATA.values()))[1] for t in p[:2]])
-    _STATES.update(obs=obs, act=act, d_h=d_h, source=source, reward=reward)
+        t for p in next(iter(data.values()))[1] for t in p[:2]])
+    return data, {"obs": obs, "act": act, "d_h": d_h, "source": source}
 
 
-def _cell(job: tuple[str, int, int, int]) -> dict[str, Any]:
+def _cell(name: str, labels_json: str, seed: int, reward: dict[str, Any], method: str,
+          n_queries: int, repeat: int) -> dict[str, Any]:
     from enquery.reward.diagnostics import diagnose
 
-    method, n_queries, repeat, seed = job
-    train_pool, _ = _DATA[method]
+    data, states = _worker_data(labels_json, seed)
+    train_pool, _ = data[method]
     rng = np.random.default_rng([seed, repeat, n_queries, 0 if method == "enq" else 1])
     chosen = [train_pool[i] for i in rng.choice(len(train_pool), n_queries, replace=False)]
-    cfg = replace(from_dict(RewardTrainConfig, _STATES["reward"]), seed=repeat)
+    cfg = replace(from_dict(RewardTrainConfig, reward), seed=repeat)
     model, _ = train_reward_model(chosen, cfg)
     row: dict[str, Any] = {"method": method, "n_queries": n_queries, "repeat": repeat}
-    for other, (_, test) in _DATA.items():
+    for other, (_, test) in data.items():
         row[f"accuracy_on_{other}"] = evaluate(model, test)["accuracy"]
-    diag = diagnose(model, _STATES["obs"], _STATES["act"], _STATES["d_h"], _STATES["source"])
+    diag = diagnose(model, states["obs"], states["act"], states["d_h"], states["source"])
     row.update(spearman_human_distance=diag.spearman_human_distance,
                speed_effect=diag.speed_effect)
     return row
@@ -86,38 +87,38 @@ class EfficiencyConfig:
             raise InvalidInputError(f"counts and repeats must be >= 1, seed >= 0: {self}")
 
 
-def run_query_efficiency(labels: dict[str, str], out: Path, counts: list[int], repeats: int = 10,
-                         seed: int = 0, workers: int | None = None,
-                         reward: RewardTrainConfig | None = None) -> dict[str, Any]:
-    """Each method's reward models at every N_Q of ``counts``, tested on its own held-out pairs
-    and on the other method's (resumable per cell)."""
-    from tqdm import tqdm
-
-    from enquery.checkpoints.folder import claim_run_folder
-
-    data = _load(labels, seed)  # bad label datasets are refused before any work
+def run_query_efficiency(labels: dict[str, str], out: Path, cfg: EfficiencyConfig | None = None,
+                         workers: int | None = None,
+                         ray_address: str | None = None) -> dict[str, Any]:
+    """Each method's reward models at every N_Q of ``cfg.counts``, tested on its own held-out
+    pairs and on the other method's; one resumable cell per reward model."""
+    cfg = cfg or EfficiencyConfig()
+    counts, repeats, seed = list(cfg.counts), cfg.repeats, cfg.seed
+    data = split_labels(labels, seed)  # bad label datasets are refused before any work
     for m, (train_pool, _) in data.items():
         if max(counts) > len(train_pool):
             raise InvalidInputError(f"{labels[m]}: {len(train_pool)} training pairs, fewer than "
                                     f"N_Q = {max(counts)}")
-    out = claim_run_folder(Path(out), "query-efficiency")
-    jobs = [(m, n, r, seed) for m in labels for n in counts for r in range(repeats)]
-    rows = []
-    with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
-                             mp_context=get_context("spawn"), initializer=_init,
-                             initargs=(labels, seed, asdict(reward or RewardTrainConfig()))
-                             ) as pool:
-        for row in tqdm(pool.map(_cell, jobs), total=len(jobs), desc="reward models"):
-            rows.append(row)
+    plan = CellPlan(out, "query-efficiency", cfg)
+    reward = asdict(cfg.reward)
+    labels_json = json.dumps({m: str(Path(v).resolve()) for m, v in labels.items()},
+                             sort_keys=True)
+    inputs = tuple(Path(v) for v in labels.values())
+    for m in labels:
+        for n in counts:
+            for r in range(repeats):
+                plan.add(f"{m}_n{n}_r{r}", {"method": m, "n_queries": n, "repeat": r,
+                                            "seed": seed, "reward": reward,
+                                            "methods": sorted(labels)},
+                         inputs, (labels_json, seed, reward, m, n, r))
+    rows = plan.run(_cell, workers, ray_address, desc="reward models")
     result = {"labels": {m: paths.shown(Path(v)) for m, v in labels.items()}, "counts": counts,
-              "repeats": repeats, "seed": seed,
-              "reward": asdict(reward or RewardTrainConfig()),
+              "repeats": repeats, "seed": seed, "reward": reward,
               "test_sizes": {m: len(t) for m, (_, t) in data.items()},
               "train_pool_sizes": {m: len(p) for m, (p, _) in data.items()}, "rows": rows,
               "summary": summarise(rows, list(labels), counts)}
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "query_efficiency.json").write_text(json.dumps(result, indent=2) + "\n")
-    plot(result, out / "query_efficiency.png")
+    atomic_write(plan.out / "query_efficiency.json", json.dumps(result, indent=2) + "\n")
+    plot(result, plan.out / "query_efficiency.png")
     return result
 
 

@@ -5,72 +5,89 @@ it; ``repeats`` draws of N_Q pairs train a reward model per recipe, scored on th
 pairs (held-out accuracy on strict labels). Also the share of draws whose labels pass the
 alignment's evidence gate. Held-out pairs only, never the reported scenes.
 
-    python -m enquery.experiments.reward_inputs --out runs/reward_inputs
+    enquery reward-inputs --out runs/reward_inputs
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-from dataclasses import replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
+
+from enquery.errors import InvalidInputError
+from enquery.fileio import atomic_write
+from enquery.limits import check_limits
+from enquery.runs.cells import CellPlan
 
 TEACHERS = ("oracle", "shorter-path", "smoother-path", "pass-left", "pass-right",
             "personal-space", "obstacle-clearance", "slow-near-human", "bpref-stoc", "random")
+RECIPES = ("features", "human")  # the default reward inputs, and the previous default
 
 
-def run(out: Path, queries: int = 15, repeats: int = 6, gate: float = 0.2,
-        recipes: tuple[str, ...] = ("features", "human")) -> dict[str, Any]:
+@dataclass(frozen=True)
+class RewardInputsConfig:
+    """Reward recipes scored on held-out pairs of every teacher."""
+    queries: int = 15  # N_Q per draw
+    repeats: int = 6  # draws per teacher and method
+    gate: float = 0.2  # the evidence gate whose pass rate is reported
+    recipes: tuple[str, ...] = RECIPES  # features (the default), human (the previous one)
+    teachers: tuple[str, ...] = TEACHERS
+
+    def __post_init__(self) -> None:
+        check_limits(self)
+        if self.queries < 2 or self.repeats < 1 or not 0 < self.gate <= 1:
+            raise InvalidInputError(f"queries >= 2, repeats >= 1, gate in (0, 1]: {self}")
+        if not self.recipes or set(self.recipes) - set(RECIPES):
+            raise InvalidInputError(f"recipes must be some of {list(RECIPES)}: {self.recipes}")
+
+
+def _cell(name: str, method: str, teacher: str, cfg_dict: dict[str, Any]) -> dict[str, Any]:
     from enquery import paths
+    from enquery.configuration import from_dict
     from enquery.experiments.preference_panel import QUERIES, label_pairs
     from enquery.reward.train import RewardTrainConfig, evaluate, train_reward_model
 
+    cfg = from_dict(RewardInputsConfig, cfg_dict)
     known = {"features": RewardTrainConfig(), "human": RewardTrainConfig().human()}
-    chosen = {name: known[name] for name in recipes}
-    results: dict[str, Any] = {}
-    jobs = [(m, t) for m in QUERIES for t in TEACHERS]
-    for method, teacher in tqdm(jobs, desc="teachers"):
-        pairs = label_pairs(paths.DATASETS / QUERIES[method], teacher, 0)
-        cell: dict[str, list[float]] = {name: [] for name in chosen}
-        cell["p_value"] = []
-        for r in range(repeats):
-            rng = np.random.default_rng([r, 0x12])
-            idx = rng.permutation(len(pairs))
-            train, test = [pairs[i] for i in idx[:queries]], [pairs[i] for i in idx[queries:]]
-            for name, cfg in chosen.items():
-                model = train_reward_model(train, replace(cfg, seed=r))[0]
-                cell[name].append(evaluate(model, test)["accuracy"])
-                if name == "features":
-                    cell["p_value"].append(model.meta["evidence"]["p_value"])
-        results[f"{method}/{teacher}"] = {
+    pairs = label_pairs(paths.DATASETS / QUERIES[method], teacher, 0)
+    cell: dict[str, list[float]] = {r: [] for r in cfg.recipes}
+    cell["p_value"] = []
+    for r in range(cfg.repeats):
+        idx = np.random.default_rng([r, 0x12]).permutation(len(pairs))
+        train, test = [pairs[i] for i in idx[:cfg.queries]], [pairs[i] for i in idx[cfg.queries:]]
+        for recipe in cfg.recipes:
+            model = train_reward_model(train, replace(known[recipe], seed=r))[0]
+            cell[recipe].append(evaluate(model, test)["accuracy"])
+            if recipe == "features":
+                cell["p_value"].append(model.meta["evidence"]["p_value"])
+    return {"key": f"{method}/{teacher}",
             **{f"{k}_accuracy": float(np.nanmean(v)) for k, v in cell.items() if k != "p_value"},
-            "gate_pass": float(np.mean(np.array(cell["p_value"]) <= gate)), "raw": cell}
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "reward_inputs.json").write_text(json.dumps(
-        {"queries": queries, "repeats": repeats, "gate": gate, "results": results}, indent=1) + "\n")
-    lines = ["| method / teacher | " + " | ".join(f"{r} accuracy" for r in chosen)
-             + " | gate passed |", "| --- |" + " --- |" * (len(chosen) + 1)]
-    lines += [f"| {k} | " + " | ".join(f"{v[f'{r}_accuracy']:.2f}" for r in chosen)
+            "gate_pass": float(np.mean(np.array(cell["p_value"]) <= cfg.gate))
+            if cell["p_value"] else float("nan"), "raw": cell}
+
+
+def run(out: Path, cfg: RewardInputsConfig | None = None, workers: int | None = None,
+        ray_address: str | None = None) -> dict[str, Any]:
+    """One resumable cell per method x teacher; ``reward_inputs.json`` and ``.md`` in ``out``."""
+    from enquery import paths
+    from enquery.experiments.preference_panel import QUERIES
+
+    cfg = cfg or RewardInputsConfig()
+    plan = CellPlan(out, "reward-inputs", cfg)
+    for method in QUERIES:
+        for teacher in cfg.teachers:
+            plan.add(f"{method}-{teacher}", {**asdict(cfg), "method": method, "teacher": teacher},
+                     (paths.DATASETS / QUERIES[method],), (method, teacher, asdict(cfg)))
+    results = {c.pop("key"): c for c in plan.run(_cell, workers, ray_address, desc="teachers")}
+    atomic_write(plan.out / "reward_inputs.json", json.dumps(
+        {"queries": cfg.queries, "repeats": cfg.repeats, "gate": cfg.gate, "results": results},
+        indent=1) + "\n")
+    lines = ["| method / teacher | " + " | ".join(f"{r} accuracy" for r in cfg.recipes)
+             + " | gate passed |", "| --- |" + " --- |" * (len(cfg.recipes) + 1)]
+    lines += [f"| {k} | " + " | ".join(f"{v[f'{r}_accuracy']:.2f}" for r in cfg.recipes)
               + f" | {v['gate_pass']:.2f} |" for k, v in results.items()]
-    (out / "reward_inputs.md").write_text("\n".join(lines) + "\n")
+    atomic_write(plan.out / "reward_inputs.md", "\n".join(lines) + "\n")
     return results
-
-
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("--queries", type=int, default=15)
-    parser.add_argument("--repeats", type=int, default=6)
-    parser.add_argument("--recipes", default="features,human",
-                        help="comma-separated: features (the default), human (the previous one)")
-    args = parser.parse_args()
-    run(args.out, args.queries, args.repeats, recipes=tuple(args.recipes.split(",")))
-    print((args.out / "reward_inputs.md").read_text())
-
-
-if __name__ == "__main__":
-    main()

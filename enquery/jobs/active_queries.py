@@ -15,7 +15,6 @@ import json
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -28,7 +27,7 @@ from enquery.envs.config import EnvConfig
 from enquery.envs.scene import sample_scene
 from enquery.errors import InvalidInputError
 from enquery.hashing import tree_hash
-from enquery.jobs.queries import LabelConfig
+from enquery.jobs.queries import LabelConfig, query_teacher
 from enquery.limits import check_limits
 from enquery.queries.dataset import (
     LABEL_KIND,
@@ -44,7 +43,6 @@ from enquery.queries.types import QueryPair, SegmentRef
 from enquery.recipes import section
 from enquery.rollouts.rollout import rollout
 from enquery.rollouts.trajectory import Trajectory
-from enquery.teachers.simulated import make_teacher
 
 METHODS = ("enq", "bl")
 
@@ -125,41 +123,13 @@ def _latest(root: Path, kind: str, key: str) -> Version | None:
     return v
 
 
-RoundTeacher = Callable[[QuerySet, list[int], int], list[Preference]]
+def _round_journal(labels_dir: Path) -> Callable[[QuerySet, tuple[int, int] | None], Path]:
+    """Each round's answers go to their own journal, bound to that round's query version."""
+    def path(_queries: QuerySet, round_info: tuple[int, int] | None) -> Path:
+        r = round_info[0] if round_info is not None else 1
+        return labels_dir.with_name(f"{labels_dir.name}.round{r:03d}.journal.jsonl")
 
-
-def _simulated(teacher: LabelConfig) -> RoundTeacher:
-    """Labels of a round's queries; a stochastic teacher's generator is seeded per round, so a
-    resumed run's answers equal an uninterrupted run's."""
-    judge = make_teacher(teacher.teacher)
-
-    def label(qset: QuerySet, ids: list[int], round_index: int) -> list[Preference]:
-        rng = np.random.default_rng([teacher.seed, 0x1A, round_index])
-        by_id = {p.query_id: p for p in qset.pairs}
-        return [judge(qset.segment(by_id[i].a), qset.segment(by_id[i].b), rng) for i in ids]
-
-    return label
-
-
-def _human(server: Any, labels_dir: Path, rounds: int) -> RoundTeacher:
-    """A person answers each round on one open labelling page; each round's answers go to its
-    own journal (bound to that round's query version), so an interrupted round continues."""
-    from dataclasses import replace
-
-    from enquery.teachers.human import Journal
-
-    def label(qset: QuerySet, ids: list[int], round_index: int) -> list[Preference]:
-        r = round_index + 1
-        journal = Journal(labels_dir.with_name(f"{labels_dir.name}.round{r:03d}.journal.jsonl"),
-                          f"{qset.version.root}@{qset.version.name}", qset.version.content_hash)
-        wanted = set(ids)
-        round_set = replace(qset, pairs=[p for p in qset.pairs if p.query_id in wanted])
-        message = (f"round {r} answered; training the reward model that chooses round "
-                   f"{r + 1} (this page updates by itself)" if r < rounds else None)
-        prefs = server.serve_round(round_set, journal, (r, rounds), message)
-        return [prefs.get(i) for i in ids]
-
-    return label
+    return path
 
 
 def make_active_queries(source: Path, cfg: ActiveQueryConfig, out: Path, pool_dir: Path,
@@ -170,9 +140,7 @@ def make_active_queries(source: Path, cfg: ActiveQueryConfig, out: Path, pool_di
     """Run (or resume) every round; returns the pool, the last query and label versions.
     With ``teacher.teacher == "human"`` one labelling page on 127.0.0.1:``port`` serves the
     rounds (``on_ready`` gets its address)."""
-    teacher = teacher or LabelConfig()
-    if teacher.teacher != "human":
-        make_teacher(teacher.teacher)  # unknown teachers fail before any work
+    teacher = teacher or LabelConfig()  # (LabelConfig refuses an unknown teacher)
     dirs = [Path(out).resolve(), Path(pool_dir).resolve(), Path(labels_dir).resolve()]
     if len(set(dirs)) != 3:
         raise InvalidInputError(f"{out}: queries, pool and labels need three folders")
@@ -194,18 +162,12 @@ def make_active_queries(source: Path, cfg: ActiveQueryConfig, out: Path, pool_di
         pool, _ = read_pool(pool_version.root, pool_version.name)
         pairs = _stored_candidates(pool_version)
     state, pending = _resume_state(out, labels_dir, key)
-    server = None
-    if teacher.teacher == "human":
-        from enquery.teachers.human import RoundServer
-
-        server = RoundServer(port, on_ready)
-        teach = _human(server, Path(labels_dir), cfg.active.rounds)
-    else:
-        teach = _simulated(teacher)
+    teach = query_teacher(teacher, _round_journal(Path(labels_dir)), port, on_ready)
     targets = cfg.active.targets()
 
     def finish_round(qset: QuerySet, asked: RoundState, before: int) -> RoundState:
-        answers = teach(qset, list(range(before, len(asked.chosen))), asked.rounds_done - 1)
+        answers = teach.label(qset, list(range(before, len(asked.chosen))),
+                              (asked.rounds_done, cfg.active.rounds))
         done = RoundState(asked.chosen, asked.labels[:before] + tuple(answers), asked.rounds_done)
         _write_round_labels(labels_dir, qset, done, key, teacher, command)
         if progress is not None:
@@ -221,8 +183,7 @@ def make_active_queries(source: Path, cfg: ActiveQueryConfig, out: Path, pool_di
             qset = _write_round_queries(out, pool_version, pairs, asked, key, cfg, command)
             state = finish_round(qset, asked, len(state.chosen))
     finally:
-        if server is not None:
-            server.close()
+        teach.close()
     return pool_version, open_version(out), open_version(labels_dir)
 
 

@@ -14,10 +14,11 @@ import numpy as np
 from enquery import paths
 from enquery.agents.ensemble.ensemble_td3 import resolve_precision
 from enquery.agents.policy_io import POLICY_KIND, LoadedPolicy, load_policy, save_policy
-from enquery.align.relabel import check_compatible, load_buffer, relabel
+from enquery.align.relabel import check_compatible, relabel
 from enquery.align.trainer import RAW_EPOCH, AlignConfig, AlignedRun, align_policies
 from enquery.checkpoints.card import ModelCard, render_card
 from enquery.checkpoints.folder import check_target
+from enquery.datasets.replay_buffer import load_transitions, resolve_buffer
 from enquery.errors import InvalidInputError
 from enquery.evaluate.config import EvaluateConfig
 from enquery.evaluate.preference import Judge, predicted_win_probability, win_rate
@@ -184,8 +185,9 @@ def align_with_models(policy_dir: Path, buffer: str | Path,
     if len(models) != len(outs):
         raise InvalidInputError(f"{len(models)} reward models for {len(outs)} output folders")
     raw = load_policy(policy_dir)
-    arrays, file, label = load_buffer(buffer)
-    obs_dim = arrays["observation"].shape[1]
+    file, label = resolve_buffer(buffer)
+    arrays = load_transitions(buffer)
+    obs_dim = arrays.obs_dim
     if raw.env_config.obs_dim != obs_dim:
         raise InvalidInputError(f"{file}: observations of size {obs_dim}, the policy in {policy_dir} "
                          f"expects {raw.env_config.obs_dim}")

@@ -28,13 +28,13 @@ class EvaluateJob:
 
 
 def _ensemble_buffer(config: dict[str, Any]) -> Path:
-    """The replay buffer the ensemble trained from (relative records resolve against the
-    home), falling back to pi_raw's shipped buffer."""
+    """The replay buffer (file or dataset) the ensemble trained from (relative records resolve
+    against the home), falling back to pi_raw's shipped buffer dataset."""
     recorded = Path(str(config.get("buffer", "")))
     for candidate in (recorded, paths.home() / recorded):
-        if recorded.name and candidate.is_file():
+        if recorded.name and candidate.exists():
             return candidate
-    return paths.RAW_REPLAY_BUFFER
+    return paths.RAW_BUFFER_DATASET
 
 
 def evaluate_checkpoint(policy: Path, cfg: EvaluateConfig, teachers: tuple[str, ...] = (),

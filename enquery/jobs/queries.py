@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -30,6 +32,7 @@ from enquery.queries.types import QueryPair, SegmentRef
 from enquery.recipes import section
 from enquery.rollouts.rollout import rollout
 from enquery.rollouts.trajectory import Trajectory
+from enquery.teachers.protocol import QueryTeacher, SimulatedQueryTeacher
 from enquery.teachers.simulated import make_teacher
 
 
@@ -180,39 +183,38 @@ def make_segment_queries(policy_dir: Path, cfg: SegmentQueryConfig, out: Path, p
                                        metadata={"seed": seed, "segment_length": length})
 
 
-def label_queries(queries_dir: Path, cfg: LabelConfig, out: Path, command: str = "") -> Version:
-    """Label every query of a dataset with a simulated teacher, as a new version of the label
-    dataset at ``out``."""
-    teacher_name, seed = cfg.teacher, cfg.seed
-    check_dataset_target(out, LABEL_KIND)
-    queries = read_queries(queries_dir)
-    teacher = make_teacher(teacher_name)
-    rng = np.random.default_rng([seed, 0x1A])
-    labels = {}
-    for p in queries.pairs:
-        pref = teacher(queries.segment(p.a), queries.segment(p.b), rng)
-        if pref is not None:
-            labels[p.query_id] = pref
-    return write_labels(out, queries, labels, teacher=teacher_name, command=command,
-                        metadata={"seed": seed})
+def query_teacher(cfg: LabelConfig, journal_for: Any = None, port: int = 0,
+                  on_ready: Callable[[str], None] | None = None) -> QueryTeacher:
+    """The teacher ``cfg`` names: a simulated one, or a person on the labelling page
+    (``journal_for(query_set, round_info)`` gives each set's journal path)."""
+    if cfg.teacher == "human":
+        from enquery.teachers.human import HumanTeacher
+
+        if journal_for is None:
+            raise InvalidInputError("a person's labels need a journal path")
+        return HumanTeacher(journal_for, port, on_ready)
+    return SimulatedQueryTeacher(cfg.teacher, cfg.seed)
 
 
-def label_by_human(queries_dir: Path, out: Path, port: int = 0, journal: Path | None = None,
-                   command: str = "", on_ready: object = None) -> Version | None:
-    """Serve the labelling page until all queries are answered or Ctrl-C; the journal keeps
-    every answer, so a restart continues. Writes a label dataset when there are answers."""
-    from enquery.teachers.human import Journal, LabelApp, serve_until_done
-
+def label_queries(queries_dir: Path, cfg: LabelConfig, out: Path, command: str = "",
+                  port: int = 0, journal: Path | None = None,
+                  on_ready: Callable[[str], None] | None = None) -> Version | None:
+    """Label every query of a dataset, as a new version of the label dataset at ``out``: by a
+    simulated teacher, or (``cfg.teacher == "human"``) by a person on the labelling page on
+    127.0.0.1:``port`` until every query is answered or Ctrl-C (the journal, default
+    ``OUT.journal.jsonl``, keeps every answer, so a restart continues). None when a person
+    gave no answer yet."""
     check_dataset_target(out, LABEL_KIND)
     queries = read_queries(queries_dir)
     journal_path = journal or out.with_name(out.name + ".journal.jsonl")
-    ref = f"{queries.version.root}@{queries.version.name}"
-    app = LabelApp(queries, Journal(journal_path, ref, queries.version.content_hash))
-    serve_until_done(app, port, on_ready=on_ready)
-    prefs = app.journal.preferences()
-    if not prefs:
+    teacher = query_teacher(cfg, lambda _q, _r: journal_path, port, on_ready)
+    try:
+        ids = [p.query_id for p in queries.pairs]
+        answers = teacher.label(queries, ids)
+    finally:
+        teacher.close()
+    labels = {i: a for i, a in zip(ids, answers, strict=True) if a is not None}
+    if not labels and cfg.teacher == "human":
         return None
-    return write_labels(out, queries, prefs, teacher="human", command=command,
-                        metadata={"journal": str(journal_path),
-                                  "skipped": len(app.journal.answers) - len(prefs),
-                                  "replaced": app.journal.replaced})
+    return write_labels(out, queries, labels, teacher=cfg.teacher, command=command,
+                        metadata=teacher.metadata())

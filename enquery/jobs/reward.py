@@ -52,18 +52,17 @@ def diagnostic_states(buffer: str | Path | None, obs_dim: int, seed: int,
     """States, actions and d_h [m] to diagnose a reward model on: ``DIAGNOSTIC_STATES`` random
     transitions of a replay buffer (default pi_raw's shipped one), or the given trajectories'
     steps when no buffer of that observation size is at hand."""
-    from enquery.align.relabel import load_buffer
+    from enquery.datasets.replay_buffer import load_transitions
     from enquery.envs.config import EnvConfig
 
     try:
-        arrays, _file, label = load_buffer(buffer if buffer is not None
-                                           else paths.RAW_BUFFER_DATASET)
-        if arrays["observation"].shape[1] == obs_dim:
+        buf = load_transitions(buffer if buffer is not None else paths.RAW_BUFFER_DATASET)
+        if buf.obs_dim == obs_dim:
             rng = np.random.default_rng([seed, 0xD1A6])
-            n = len(arrays["observation"])
+            n = len(buf)
             idx = np.sort(rng.choice(n, size=min(DIAGNOSTIC_STATES, n), replace=False))
-            obs = arrays["observation"][idx]
-            return obs, arrays["action"][idx], obs[:, 2] * EnvConfig().distance_scale, label
+            obs = buf.observation[idx]
+            return obs, buf.action[idx], EnvConfig().human_distance(obs), buf.label
     except (DatasetError, paths.ArtefactsNotFoundError):
         if buffer is not None:
             raise
@@ -78,6 +77,38 @@ class RewardJob:
     """The config of ``enquery train-reward``."""
 
     reward: RewardTrainConfig = section(RewardTrainConfig)
+
+
+def _model_sections(model: RewardModel, cfg: RewardTrainConfig) -> tuple[str, dict[str, str]]:
+    """The card's summary of the model's form, and its sections on the learnt weights and the
+    labels' evidence."""
+    evidence = model.meta.get("evidence")
+    sections: dict[str, str] = {}
+    if cfg.inputs == "features":
+        summary = ("Bradley-Terry reward model, linear over the navigation features "
+                   "(enquery.reward.features), its L2 strength chosen by leave-one-out "
+                   "cross-validation on the labels; output normalised to mean 0, std 1 over the "
+                   "training states.")
+        weights = model.nets[0].linear.weight.detach()[0] / model.nets[0].feature_scale
+        sections["Learnt weights"] = (
+            "Per-step reward per unit of each feature (member 0, before the output "
+            "normalisation):\n\n| feature | weight |\n| --- | --- |\n" + "\n".join(
+                f"| {name} | {w:+.4f} |" for name, w in zip(FEATURE_NAMES, weights.tolist(),
+                                                            strict=True)))
+    else:
+        summary = ("Bradley-Terry reward model with the critic's architecture (two-stream "
+                   "extractor, 400 x 300, one output), output normalised to mean 0, std 1 over "
+                   "the training states.")
+    if isinstance(evidence, dict):
+        acc = evidence.get("cv_accuracy")
+        sections["Evidence of a preference"] = (
+            f"Cross-validated on the {evidence['pairs']} training pairs: log-likelihood gain "
+            f"over chance {evidence['cv_gain']:+.3f} nats per pair, accuracy "
+            f"{'n/a' if acc is None else f'{acc:.2f}'}, L2 strength {evidence['alpha']:g}; "
+            f"permutation p-value **{evidence['p_value']:.3f}** over "
+            f"{evidence['permutations']} label permutations. The alignment uses this model "
+            "only when p is at most its `evidence_gate` (default 0.2); otherwise RAW ships.")
+    return summary, sections
 
 
 def run_train_reward(preferences: str, out: Path, cfg: RewardTrainConfig | None = None,
@@ -122,32 +153,7 @@ def run_train_reward(preferences: str, out: Path, cfg: RewardTrainConfig | None 
         found, diagnosis = report.to_dict(), report.markdown()
     model.meta.update(test_accuracy=accuracy, test_pairs=len(test),
                       diagnostics=found or None)
-    evidence = model.meta.get("evidence")
-    sections: dict[str, str] = {}
-    if cfg.inputs == "features":
-        summary = ("Bradley-Terry reward model, linear over the navigation features "
-                   "(enquery.reward.features), its L2 strength chosen by leave-one-out "
-                   "cross-validation on the labels; output normalised to mean 0, std 1 over the "
-                   "training states.")
-        weights = model.nets[0].linear.weight.detach()[0] / model.nets[0].feature_scale
-        sections["Learnt weights"] = (
-            "Per-step reward per unit of each feature (member 0, before the output "
-            "normalisation):\n\n| feature | weight |\n| --- | --- |\n" + "\n".join(
-                f"| {name} | {w:+.4f} |" for name, w in zip(FEATURE_NAMES, weights.tolist(),
-                                                            strict=True)))
-    else:
-        summary = ("Bradley-Terry reward model with the critic's architecture (two-stream "
-                   "extractor, 400 x 300, one output), output normalised to mean 0, std 1 over "
-                   "the training states.")
-    if isinstance(evidence, dict):
-        acc = evidence.get("cv_accuracy")
-        sections["Evidence of a preference"] = (
-            f"Cross-validated on the {evidence['pairs']} training pairs: log-likelihood gain "
-            f"over chance {evidence['cv_gain']:+.3f} nats per pair, accuracy "
-            f"{'n/a' if acc is None else f'{acc:.2f}'}, L2 strength {evidence['alpha']:g}; "
-            f"permutation p-value **{evidence['p_value']:.3f}** over "
-            f"{evidence['permutations']} label permutations. The alignment uses this model "
-            "only when p is at most its `evidence_gate` (default 0.2); otherwise RAW ships.")
+    summary, sections = _model_sections(model, cfg)
     card = render_card(ModelCard(
         title="EnQuery reward model R_hat(s, a)", library="enquery",
         summary=summary,

@@ -18,7 +18,7 @@ from enquery.agents.ensemble.train import EnsembleConfig, action_diversity, trai
 from enquery.agents.policy_io import LoadedPolicy, load_policy
 from enquery.checkpoints.card import ModelCard, render_card
 from enquery.checkpoints.folder import check_target
-from enquery.datasets.replay_buffer import read_replay_buffer
+from enquery.datasets.replay_buffer import Transitions, load_transitions
 from enquery.envs.batch import NavBatch
 from enquery.envs.config import EnvConfig
 from enquery.errors import InvalidInputError
@@ -28,22 +28,22 @@ from enquery.evaluate.runner import evaluate_policy
 from enquery.recipes import section
 
 
-def diversity_states(buffer: dict[str, np.ndarray], count: int, seed: int) -> np.ndarray:
+def diversity_states(buffer: Transitions, count: int, seed: int) -> np.ndarray:
+    """``count`` observations of the buffer, drawn by ``seed``: where diversity is measured."""
     rng = np.random.default_rng([seed, 0xD1])
-    idx = rng.choice(len(buffer["reward"]), size=min(count, len(buffer["reward"])), replace=False)
-    return buffer["observation"][idx]
+    idx = rng.choice(len(buffer), size=min(count, len(buffer)), replace=False)
+    return buffer.observation[idx]
 
 
 def member_actions(members: list[LoadedPolicy], states: np.ndarray) -> np.ndarray:
     return np.stack([m.act(states) for m in members])
 
 
-def members_diversity(members: list[LoadedPolicy], buffer_path: Path, seed: int = 0,
+def members_diversity(members: list[LoadedPolicy], buffer_path: str | Path, seed: int = 0,
                       count: int = 1000) -> tuple[float, int]:
     """Action diversity of loaded members on ``count`` states of a replay buffer (the measure
     the ensemble's operating point is chosen by); returns it and the number of states."""
-    buffer, _ = read_replay_buffer(buffer_path)
-    states = diversity_states(buffer, count, seed)
+    states = diversity_states(load_transitions(buffer_path), count, seed)
     return action_diversity(member_actions(members, states)), len(states)
 
 
@@ -125,10 +125,10 @@ def run_train_ensemble(raw_dir: Path, buffer_path: Path, out: Path, cfg: Ensembl
                        overwrite: bool = False) -> dict[str, Any]:
     check_target(out, ENSEMBLE_KIND, overwrite)
     raw = load_policy(raw_dir)
-    buffer, _buffer_env = read_replay_buffer(buffer_path)
-    if buffer["observation"].shape[1] != raw.env_config.obs_dim:
-        raise InvalidInputError(f"{buffer_path}: observations of size {buffer['observation'].shape[1]}, "
-                         f"the policy in {raw_dir} expects {raw.env_config.obs_dim}")
+    buffer = load_transitions(buffer_path)
+    if buffer.obs_dim != raw.env_config.obs_dim:
+        raise InvalidInputError(f"{buffer_path}: observations of size {buffer.obs_dim}, "
+                                f"the policy in {raw_dir} expects {raw.env_config.obs_dim}")
     selection = selection or SelectionConfig()
     if selection.seed == eval_seed:
         raise InvalidInputError(f"validation seed {selection.seed} equals the evaluation seed; "

@@ -30,7 +30,7 @@ from enquery.agents.threads import torch_threads
 from enquery.agents.training_state import load_training_state, save_training_state
 from enquery.checkpoints.card import ModelCard, render_card
 from enquery.checkpoints.folder import CheckpointError, claim_run_folder, folder_kind
-from enquery.datasets.replay_buffer import write_replay_buffer
+from enquery.datasets.replay_buffer import Transitions, write_replay_buffer
 from enquery.envs.batch import NavBatch
 from enquery.envs.config import EnvConfig
 from enquery.errors import InvalidInputError
@@ -251,9 +251,9 @@ def train_raw(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig | None = None,
     buf = model.replay_buffer
     assert buf is not None
     n = buf.buffer_size if buf.full else buf.pos
-    write_replay_buffer(out / "replay_buffer.parquet", {
-        "observation": buf.observations[:n, 0], "action": buf.actions[:n, 0],
-        "reward": buf.rewards[:n, 0], "next_observation": buf.next_observations[:n, 0],
-        "done": buf.dones[:n, 0], "timeout": buf.timeouts[:n, 0],
-    }, env_cfg.to_dict())
+    write_replay_buffer(out / "replay_buffer.parquet", Transitions(
+        observation=buf.observations[:n, 0], action=buf.actions[:n, 0],
+        reward=buf.rewards[:n, 0], next_observation=buf.next_observations[:n, 0],
+        done=buf.dones[:n, 0].astype(bool), timeout=buf.timeouts[:n, 0].astype(bool),
+        env_config=env_cfg.to_dict()))
     return out / "policy"

@@ -1,7 +1,7 @@
 """The pipeline: the jobs wired from the shipped defaults (or from scratch), resumable.
 
 Every stage calls one job of :mod:`enquery.jobs`; its key covers its config section and the
-content of everything it reads (see :mod:`enquery.jobs.resume`), so resuming a run folder after
+content of everything it reads (see :mod:`enquery.runs.stages`), so resuming a run folder after
 any change gives what a fresh run with the new settings gives.
 """
 
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -21,9 +21,9 @@ from enquery.checkpoints.folder import RUN_MARKER, claim_run_folder
 from enquery.configuration import to_json
 from enquery.datasets.versions import parse_ref
 from enquery.fileio import atomic_write
-from enquery.jobs.resume import Stage, StageRunner
 from enquery.pipeline import stages as s
 from enquery.pipeline.config import PipelineConfig
+from enquery.runs.stages import Stage, StageRunner, declared_stage
 
 PIPELINE_KIND = "pipeline-run"
 
@@ -80,98 +80,129 @@ def run_pipeline(run_dir: Path, cfg: PipelineConfig, preferences: str | None = N
 StageFactory = Any  # Callable[[dict[str, Any]], Stage]: a stage built once earlier ones ran
 
 
+@dataclass(frozen=True)
+class _Plan:
+    """Where the pipeline's stages read and write."""
+
+    run_dir: Path
+    cfg: PipelineConfig
+    preferences: str | None
+    raw_dir: Path
+    ensemble_dir: Path
+    buffer: Path
+    source: dict[str, str]
+
+    def stage(self, name: str, reads: tuple[str, ...], outputs: tuple[str, ...],
+              body: Any, inputs: tuple[Path, ...] = (), extra: dict[str, Any] | None = None,
+              clean: bool = True) -> Stage:
+        """A stage whose key holds the config fields it ``reads`` (``body`` gets only those)."""
+        return declared_stage(name, self.cfg, reads, outputs, body, inputs, extra, clean)
+
+
 def _stages(run_dir: Path, cfg: PipelineConfig, preferences: str | None,
             from_scratch: bool) -> list[StageFactory]:
-    raw_dir, ensemble_dir = paths.RAW_POLICY, paths.ENSEMBLE
-    buffer = paths.RAW_BUFFER_DATASET
-    source = {"policy": "the shipped pi_raw (cards/pi_raw)",
-              "buffer": "pi_raw's shipped replay buffer"}
-    out: list[StageFactory] = []
     if from_scratch:
-        raw_dir = run_dir / "models/pi_raw/policy"
-        buffer = run_dir / "models/pi_raw/replay_buffer.parquet"
-        ensemble_dir = run_dir / "models/ensemble"
-        source = {"policy": f"pi_raw trained in this run ({cfg.raw.steps} steps, models/pi_raw)",
-                  "buffer": "its replay buffer"}
-        out += [
-            lambda _: Stage("train_raw", {"raw": asdict(cfg.raw)}, ("models/pi_raw",),
-                            lambda: s.train_raw(run_dir / "models/pi_raw", cfg), clean=False),
-            lambda _: Stage("train_ensemble", {"ensemble": asdict(cfg.ensemble),
-                                               "eval": asdict(cfg.evaluation)},
-                            ("models/ensemble",),
-                            lambda: s.train_ensemble(raw_dir, buffer, ensemble_dir, cfg),
-                            inputs=(raw_dir, buffer)),
-        ]
-    d = run_dir / "datasets"
-    labels: dict[str, str] = {}
-    if preferences:
-        labels["PREF"] = preferences
+        plan = _Plan(run_dir, cfg, preferences, run_dir / "models/pi_raw/policy",
+                     run_dir / "models/ensemble", run_dir / "models/pi_raw/replay_buffer.parquet",
+                     {"policy": f"pi_raw trained in this run ({cfg.raw.steps} steps, "
+                                "models/pi_raw)", "buffer": "its replay buffer"})
     else:
-        if cfg.active.enabled:  # queries and labels come together, round by round
-            out.append(lambda _: Stage(
-                "enq_active", {"enq": asdict(cfg.enq), "active": asdict(cfg.active),
-                               "labels": asdict(cfg.labels), "reward": asdict(cfg.reward)},
-                ("datasets/enq_pool", "datasets/enq_queries", "datasets/enq_labels"),
-                lambda: s.enq_active(run_dir, ensemble_dir, cfg), inputs=(ensemble_dir,)))
-        else:
-            out.append(lambda _: Stage(
-                "enq_queries", {"enq": asdict(cfg.enq)}, ("datasets/enq_pool", "datasets/enq_queries"),
-                lambda: s.enq_queries(run_dir, ensemble_dir, cfg), inputs=(ensemble_dir,)))
-        out.append(lambda _: Stage(
-            "bl_queries", {"bl": asdict(cfg.bl)}, ("datasets/bl_pool", "datasets/bl_queries"),
-            lambda: s.bl_queries(run_dir, raw_dir, cfg), inputs=(raw_dir,)))
-        for m in ("bl",) if cfg.active.enabled else ("enq", "bl"):
-            out.append(lambda _, m=m: Stage(
-                f"{m}_labels", {"labels": asdict(cfg.labels)}, (f"datasets/{m}_labels",),
-                lambda: s.labels(run_dir, m, cfg), inputs=(d / f"{m}_queries", d / f"{m}_pool")))
-        labels = {"EnQ": str(d / "enq_labels"), "BL": str(d / "bl_labels")}
-    label_inputs = {n: s.label_inputs(run_dir, spec) for n, spec in labels.items()}
+        plan = _Plan(run_dir, cfg, preferences, paths.RAW_POLICY, paths.ENSEMBLE,
+                     paths.RAW_BUFFER_DATASET, {"policy": "the shipped pi_raw (cards/pi_raw)",
+                                                "buffer": "pi_raw's shipped replay buffer"})
+    out = _training_stages(plan) if from_scratch else []
+    labels, query_stages = _query_stages(plan)
+    return [*out, *query_stages, *_reward_stages(plan, labels), *_final_stages(plan, labels)]
+
+
+def _training_stages(p: _Plan) -> list[StageFactory]:
+    run_dir = p.run_dir
+    return [
+        lambda _: p.stage("train_raw", ("raw",), ("models/pi_raw",),
+                          lambda c: s.train_raw(run_dir / "models/pi_raw", c), clean=False),
+        lambda _: p.stage("train_ensemble", ("ensemble", "gmdr", "evaluation"),
+                          ("models/ensemble",),
+                          lambda c: s.train_ensemble(p.raw_dir, p.buffer, p.ensemble_dir, c),
+                          inputs=(p.raw_dir, p.buffer)),
+    ]
+
+
+def _query_stages(p: _Plan) -> tuple[dict[str, str], list[StageFactory]]:
+    """The label datasets (name -> spec) and the stages that make them."""
+    if p.preferences:
+        return {"PREF": p.preferences}, []
+    run_dir, cfg, d = p.run_dir, p.cfg, p.run_dir / "datasets"
+    out: list[StageFactory] = []
+    if cfg.active.enabled:  # queries and labels come together, round by round
+        out.append(lambda _: p.stage(
+            "enq_active", ("enq", "active", "labels", "reward"),
+            ("datasets/enq_pool", "datasets/enq_queries", "datasets/enq_labels"),
+            lambda c: s.enq_active(run_dir, p.ensemble_dir, c), inputs=(p.ensemble_dir,)))
+    else:
+        out.append(lambda _: p.stage(
+            "enq_queries", ("enq",), ("datasets/enq_pool", "datasets/enq_queries"),
+            lambda c: s.enq_queries(run_dir, p.ensemble_dir, c), inputs=(p.ensemble_dir,)))
+    out.append(lambda _: p.stage(
+        "bl_queries", ("bl",), ("datasets/bl_pool", "datasets/bl_queries"),
+        lambda c: s.bl_queries(run_dir, p.raw_dir, c), inputs=(p.raw_dir,)))
+    for m in ("bl",) if cfg.active.enabled else ("enq", "bl"):
+        out.append(lambda _, m=m: p.stage(
+            f"{m}_labels", ("labels",), (f"datasets/{m}_labels",),
+            lambda c: s.labels(run_dir, m, c), inputs=(d / f"{m}_queries", d / f"{m}_pool")))
+    return {"EnQ": str(d / "enq_labels"), "BL": str(d / "bl_labels")}, out
+
+
+def _label_files(p: _Plan, labels: dict[str, str]) -> dict[str, Any]:
+    return {n: s.label_inputs(p.run_dir, spec) for n, spec in labels.items()}
+
+
+def _reward_stages(p: _Plan, labels: dict[str, str]) -> list[StageFactory]:
+    files = _label_files(p, labels)
+    out: list[StageFactory] = []
     for name, spec in labels.items():
         others = [o for n, o in labels.items() if n != name]
-        out.append(lambda _, name=name, spec=spec, others=others: Stage(
-            f"reward_{name}", {"reward": asdict(cfg.reward),
-                               "version": parse_ref(spec)[1], "tests": len(others)},
-            (f"models/reward_{name}",),
-            lambda: s.reward(run_dir, name, spec, others, cfg),
-            inputs=tuple(p for n in (name, *(o for o in labels if o != name))
-                         for p in label_inputs[n]())))
+        out.append(lambda _, name=name, spec=spec, others=others: p.stage(
+            f"reward_{name}", ("reward",), (f"models/reward_{name}",),
+            lambda c: s.reward(p.run_dir, name, spec, others, c),
+            inputs=tuple(f for n in (name, *(o for o in labels if o != name)) for f in files[n]()),
+            extra={"version": parse_ref(spec)[1], "tests": len(others)}))
+    return out
+
+
+def _final_stages(p: _Plan, labels: dict[str, str]) -> list[StageFactory]:
+    """Table II (optional), alignment, evaluation, figures, recording, report."""
+    run_dir, cfg, files = p.run_dir, p.cfg, _label_files(p, labels)
     names = sorted(labels)
     rewards = tuple(run_dir / f"models/reward_{n}" for n in names)
-    if cfg.table.enabled and not preferences:
-        out.append(lambda _: Stage(
-            "table", {"table": asdict(cfg.table), "align": asdict(cfg.align),
-                      "reward": asdict(cfg.reward), "eval": asdict(cfg.evaluation)}, ("table",),
-            lambda: s.table(run_dir, raw_dir, buffer, labels, cfg),
-            inputs=(raw_dir, buffer, *(p for n in names for p in label_inputs[n]()))))
-    aligned = tuple(run_dir / f"models/aligned_{n}" for n in names)
-    policies = (raw_dir, *aligned)
-    judged = sorted(s.judges(cfg, preferences))
-    out += [
-        lambda _: Stage("align", {"align": asdict(cfg.align), "eval": asdict(cfg.evaluation),
-                                  "rewards": names, "runs": cfg.runs, "judges": judged},
-                        (*(f"models/aligned_{n}" for n in names), "models/align_runs"),
-                        lambda: s.align(run_dir, raw_dir, buffer, names, cfg, preferences),
-                        inputs=(raw_dir, buffer, *rewards)),
-        lambda _: Stage("evaluate", {"eval": asdict(cfg.evaluation), "policies": names,
-                                     "judges": judged},
-                        ("evaluation.json", "trajectories.png"),
-                        lambda: s.evaluate(run_dir, raw_dir, names, cfg, preferences),
-                        inputs=(*policies, *rewards)),
-        lambda _: Stage("streamplots", {"streamplot": asdict(cfg.streamplot),
-                                        "scene_seed": cfg.evaluation.seed, "policies": names},
-                        ("streamplots.png",), lambda: s.streamplots(run_dir, raw_dir, names, cfg),
-                        inputs=policies),
-        lambda _: Stage("recording", {"episodes": cfg.record_episodes,
-                                      "scene_seed": cfg.evaluation.seed, "policies": names},
-                        ("recording.rrd",), lambda: s.recording(run_dir, raw_dir, names, cfg),
-                        inputs=policies),
-        lambda done: Stage("report", {"config": cfg.to_dict(), "source": source,
-                                      "preferences": preferences,
-                                      "summaries": {k: v for k, v in done.items()
-                                                    if k.startswith(("reward_", "align", "table"))}},
-                           ("report.md",),
-                           lambda: s.report(run_dir, cfg, names, done, source, preferences),
-                           inputs=(run_dir / "evaluation.json",
-                                   *((run_dir / "table/table.md",) if cfg.table.enabled else ()))),
+    policies = (p.raw_dir, *(run_dir / f"models/aligned_{n}" for n in names))
+    judged = {"rewards": names, "judges": sorted(s.judges(cfg, p.preferences))}
+    out: list[StageFactory] = []
+    if cfg.table.enabled and not p.preferences:
+        out.append(lambda _: p.stage(
+            "table", ("table", "align", "reward", "evaluation", "seed"), ("table",),
+            lambda c: s.table(run_dir, p.raw_dir, p.buffer, labels, c),
+            inputs=(p.raw_dir, p.buffer, *(f for n in names for f in files[n]()))))
+    return [*out,
+        lambda _: p.stage("align", ("align", "evaluation", "runs", "labels", "name"),
+                          (*(f"models/aligned_{n}" for n in names), "models/align_runs"),
+                          lambda c: s.align(run_dir, p.raw_dir, p.buffer, names, c, p.preferences),
+                          inputs=(p.raw_dir, p.buffer, *rewards), extra=judged),
+        lambda _: p.stage("evaluate", ("evaluation", "labels"), ("evaluation.json",
+                                                                 "trajectories.png"),
+                          lambda c: s.evaluate(run_dir, p.raw_dir, names, c, p.preferences),
+                          inputs=(*policies, *rewards), extra=judged),
+        lambda _: p.stage("streamplots", ("streamplot", "evaluation"), ("streamplots.png",),
+                          lambda c: s.streamplots(run_dir, p.raw_dir, names, c),
+                          inputs=policies, extra={"policies": names}),
+        lambda _: p.stage("recording", ("record_episodes", "evaluation"), ("recording.rrd",),
+                          lambda c: s.recording(run_dir, p.raw_dir, names, c),
+                          inputs=policies, extra={"policies": names}),
+        lambda done: p.stage(
+            "report", tuple(f.name for f in fields(cfg)), ("report.md",),
+            lambda c: s.report(run_dir, cfg, names, done, p.source, p.preferences),
+            inputs=(run_dir / "evaluation.json",
+                    *((run_dir / "table/table.md",) if cfg.table.enabled else ())),
+            extra={"source": p.source, "preferences": p.preferences,
+                   "summaries": {k: v for k, v in done.items()
+                                 if k.startswith(("reward_", "align", "table"))}}),
     ]
-    return out

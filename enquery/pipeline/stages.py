@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -11,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from enquery.datasets.versions import parse_ref
+from enquery.errors import InvalidInputError
 from enquery.fileio import atomic_write
 from enquery.pipeline.config import PipelineConfig
 
@@ -84,8 +86,14 @@ def bl_queries(run_dir: Path, raw_dir: Path, cfg: PipelineConfig) -> dict[str, A
 def labels(run_dir: Path, method: str, cfg: PipelineConfig) -> dict[str, Any]:
     from enquery.jobs.queries import label_queries
 
+    def ready(url: str) -> None:  # with --labels.teacher human: where the person labels
+        sys.stderr.write(f"\nlabel the {method.upper()} queries at {url} (Ctrl-C stops; "
+                         "answers are kept)\n")
+
     v = label_queries(run_dir / f"datasets/{method}_queries", cfg.labels,
-                      run_dir / f"datasets/{method}_labels", command=COMMAND)
+                      run_dir / f"datasets/{method}_labels", command=COMMAND, on_ready=ready)
+    if v is None:
+        raise InvalidInputError(f"no {method.upper()} query was answered; rerun to continue")
     return {"labels": f"datasets/{method}_labels@{v.name}", "count": v.manifest["labels"],
             "teacher": cfg.labels.teacher}
 

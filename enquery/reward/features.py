@@ -18,6 +18,13 @@ from dataclasses import dataclass
 
 import torch
 
+from enquery.envs.config import (
+    OBS_GOAL_BEARING,
+    OBS_GOAL_DISTANCE,
+    OBS_HUMAN_BEARING,
+    OBS_HUMAN_DISTANCE,
+)
+
 # (name, what it measures); the order is the feature vector's.
 FEATURES: tuple[tuple[str, str], ...] = (
     ("human_distance", "d_h [m]"),
@@ -57,10 +64,10 @@ def nav_features(obs: torch.Tensor, actions: torch.Tensor,
                  scales: FeatureScales | None = None) -> torch.Tensor:
     """phi(s, a) for a batch: (N, obs_dim), (N, 2) -> (N, len(FEATURES)), in physical units."""
     c = scales or FeatureScales()
-    d_g = obs[:, 0] * c.distance_scale
-    b_g = obs[:, 1] * math.pi
-    d_h = obs[:, 2] * c.distance_scale
-    b_h = obs[:, 3] * math.pi
+    d_g = obs[:, OBS_GOAL_DISTANCE] * c.distance_scale
+    b_g = obs[:, OBS_GOAL_BEARING] * math.pi
+    d_h = obs[:, OBS_HUMAN_DISTANCE] * c.distance_scale
+    b_h = obs[:, OBS_HUMAN_BEARING] * math.pi
     clearance = obs[:, c.polar_dim:].min(dim=1).values * c.lidar_range
     a = actions.clamp(-1.0, 1.0)
     v = (a[:, 0] + 1.0) * 0.5 * c.max_linear_velocity

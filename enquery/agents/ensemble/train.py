@@ -21,6 +21,7 @@ from enquery.agents.ensemble.ensemble_td3 import OPTIMIZERS, PRECISIONS, Batch, 
 from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.policy_io import LoadedPolicy
 from enquery.agents.threads import torch_threads
+from enquery.datasets.replay_buffer import Transitions
 from enquery.envs.social_nav import SocialNavEnv
 from enquery.errors import InvalidInputError
 from enquery.limits import check_limits
@@ -50,20 +51,20 @@ class EnsembleConfig:
 class MemberBuffers:
     """One replay buffer per member, all seeded with the same initial transitions."""
 
-    def __init__(self, members: int, initial: dict[str, np.ndarray], extra: int) -> None:
-        n = len(initial["reward"])
+    def __init__(self, members: int, initial: Transitions, extra: int) -> None:
+        n = len(initial)
         capacity = n + extra
-        obs_dim = initial["observation"].shape[1]
+        obs_dim = initial.obs_dim
         self.obs = np.zeros((members, capacity, obs_dim), dtype=np.float32)
         self.next_obs = np.zeros((members, capacity, obs_dim), dtype=np.float32)
         self.actions = np.zeros((members, capacity, 2), dtype=np.float32)
         self.rewards = np.zeros((members, capacity), dtype=np.float32)
         self.dones = np.zeros((members, capacity), dtype=np.float32)  # terminal, not time limit
-        self.obs[:, :n] = initial["observation"]
-        self.next_obs[:, :n] = initial["next_observation"]
-        self.actions[:, :n] = initial["action"]
-        self.rewards[:, :n] = initial["reward"].ravel()
-        self.dones[:, :n] = initial["done"].ravel() & ~initial["timeout"].ravel()
+        self.obs[:, :n] = initial.observation
+        self.next_obs[:, :n] = initial.next_observation
+        self.actions[:, :n] = initial.action
+        self.rewards[:, :n] = initial.reward.ravel()
+        self.dones[:, :n] = initial.terminal
         self.size = np.full(members, n)
         self.members = members
 
@@ -90,7 +91,7 @@ class MemberBuffers:
         )
 
 
-def train_ensemble(raw: LoadedPolicy, buffer: dict[str, np.ndarray], cfg: EnsembleConfig,
+def train_ensemble(raw: LoadedPolicy, buffer: Transitions, cfg: EnsembleConfig,
                    gmdr: GMDRConfig, progress: bool = True,
                    on_step: Callable[[int, EnsembleTD3], None] | None = None,
                    ) -> tuple[EnsembleTD3, dict[str, Any]]:
@@ -103,7 +104,7 @@ def train_ensemble(raw: LoadedPolicy, buffer: dict[str, np.ndarray], cfg: Ensemb
         return _train(raw, buffer, cfg, gmdr, progress, on_step)
 
 
-def _train(raw: LoadedPolicy, buffer: dict[str, np.ndarray], cfg: EnsembleConfig,
+def _train(raw: LoadedPolicy, buffer: Transitions, cfg: EnsembleConfig,
            gmdr: GMDRConfig, progress: bool,
            on_step: Callable[[int, EnsembleTD3], None] | None) -> tuple[EnsembleTD3, dict[str, Any]]:
     torch.manual_seed(cfg.seed)

@@ -1,10 +1,13 @@
 """Content-keyed experiment cells: plan each cell, run the missing ones over a process pool
 or Ray, read back every finished one.
 
-A cell is a resumable stage (:mod:`enquery.jobs.resume`) whose key covers its settings and the
+A cell is a resumable stage (:mod:`enquery.runs.stages`) whose key covers its settings and the
 content of the files it reads, so a killed experiment restarted with the same inputs runs only
-what is missing, and a changed input reruns exactly the cells it touches. Table II and the
-preference panel plan their cells through this one class.
+what is missing, and a changed input reruns exactly the cells it touches. Every experiment
+plans its cells through this one class, so every one resumes, runs on Ray (``--ray``) and
+records its resolved config (``config.json``) the same way. A changed config is not refused:
+its cells have other keys, so it runs the cells it needs and keeps the others for a later
+return; the summaries read only the cells of the config at hand.
 """
 
 from __future__ import annotations
@@ -13,20 +16,28 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from enquery.checkpoints.folder import claim_run_folder
-from enquery.jobs.resume import Stage, StageRunner
+from enquery.checkpoints.folder import CONFIG_FILE, claim_run_folder
+from enquery.configuration import to_json
+from enquery.fileio import atomic_write
+from enquery.runs.stages import Stage, StageRunner
 
 
 class CellPlan:
-    def __init__(self, out: Path, kind: str) -> None:
+    """An experiment's cells in the run folder ``out`` (of ``kind``), whose resolved
+    ``config`` (a config dataclass) is recorded as ``out/config.json``."""
+
+    def __init__(self, out: Path, kind: str, config: Any = None) -> None:
         self.out = claim_run_folder(Path(out), kind)
+        if config is not None:
+            atomic_write(self.out / CONFIG_FILE, to_json(config))
         self.runner = StageRunner(self.out, markers="cells")
         self.stages: dict[str, tuple[Stage, str]] = {}
         self.tasks: dict[Any, tuple[Any, ...]] = {}
 
     def add(self, name: str, settings: dict[str, Any], inputs: tuple[Path, ...],
             args: tuple[Any, ...]) -> None:
-        """Plan cell ``name``: ``fn(name, *args)`` unless a record with its key is on disk."""
+        """Plan cell ``name``: ``fn(name, *args)`` unless a record with its key is on disk.
+        ``settings`` are everything the result depends on besides the content of ``inputs``."""
         stage = Stage(name, settings, (), lambda: {}, inputs=inputs)
         key = self.runner.key(stage)
         self.stages[name] = (stage, key)
@@ -40,7 +51,7 @@ class CellPlan:
         in plan order."""
         from tqdm import tqdm
 
-        from enquery.experiments.parallel import run_tasks
+        from enquery.runs.tasks import run_tasks  # loads the process pool only when needed
 
         bar = tqdm(total=len(self.tasks), desc=desc, disable=not progress)
         for done, result in run_tasks(fn, self.tasks, workers, ray_address):
@@ -49,6 +60,10 @@ class CellPlan:
             bar.update(1)
         bar.close()
         return self.finished()
+
+    def result(self, name: str) -> dict[str, Any] | None:
+        """Cell ``name``'s recorded result (None while it is missing)."""
+        return self.runner.done(*self.stages[name])
 
     def finished(self) -> list[dict[str, Any]]:
         """Every finished cell's result, in plan order (the missing ones left out)."""

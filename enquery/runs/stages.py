@@ -11,10 +11,16 @@ hold no absolute paths, so a copied run folder resumes where it stopped.
 
 The pipeline runs stages in order (:meth:`StageRunner.run`); the experiment runners, whose
 cells run in parallel, use :meth:`StageRunner.done` and :meth:`StageRunner.commit` directly.
+
+A stage built with :func:`declared_stage` names the config fields it reads; its settings (and
+so its key) are those fields' values, and its body sees the config through a
+:class:`ConfigView` that refuses every other field. So a key cannot miss a setting the stage
+uses: reading one it did not declare is an error on the first run.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 from collections.abc import Callable
@@ -36,6 +42,41 @@ class Stage:
     run: Callable[[], Summary]  # returns a JSON-able summary
     inputs: tuple[Path, ...] = field(default=())  # files / folders read; their content counts
     clean: bool = True  # False: the stage resumes its own partial outputs (training runs)
+
+
+class ConfigView:
+    """The fields ``reads`` of the config ``cfg``, for the stage ``stage``; any other field
+    access raises."""
+
+    def __init__(self, cfg: Any, reads: tuple[str, ...], stage: str) -> None:
+        object.__setattr__(self, "_view", (cfg, frozenset(reads), stage))
+
+    def __getattr__(self, name: str) -> Any:
+        cfg, reads, stage = object.__getattribute__(self, "_view")
+        if name in reads:
+            return getattr(cfg, name)
+        raise AttributeError(f"stage {stage!r} reads config field {name!r}, which it does not "
+                             f"declare (it declares {sorted(reads)}): add it to its reads")
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError("a config view is read-only")
+
+
+def _jsonable(value: Any) -> Any:
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return dataclasses.asdict(value)
+    return value
+
+
+def declared_stage(name: str, cfg: Any, reads: tuple[str, ...], outputs: tuple[str, ...],
+                   body: Callable[[Any], Summary], inputs: tuple[Path, ...] = (),
+                   extra: dict[str, Any] | None = None, clean: bool = True) -> Stage:
+    """A stage whose settings are the config fields it ``reads`` (plus ``extra``: settings
+    that are not config fields) and whose ``body`` gets the config as a :class:`ConfigView`
+    of those fields."""
+    settings = {r: _jsonable(getattr(cfg, r)) for r in reads} | (extra or {})
+    return Stage(name, settings, outputs, lambda: body(ConfigView(cfg, reads, name)),
+                 inputs=inputs, clean=clean)
 
 
 class StageRunner:

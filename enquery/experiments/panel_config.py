@@ -1,0 +1,51 @@
+"""The preference panel's config: which teachers, methods and budget (shared by the panel's
+runner and its summary, so neither imports the other)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from enquery.align.trainer import AlignConfig
+from enquery.errors import InvalidInputError
+from enquery.limits import check_limits
+from enquery.recipes import section
+from enquery.reward.train import RewardTrainConfig
+
+PANEL = ("oracle", "shorter-path", "smoother-path", "pass-left", "pass-right", "personal-space",
+         "obstacle-clearance", "slow-near-human", "bpref-oracle", "bpref-stoc", "bpref-mistake",
+         "bpref-myopic", "bpref-skip", "bpref-equal")
+CONTROL = "random"
+QUERIES = {"EnQ": "enq_queries", "BL": "bl_queries"}
+
+
+@dataclass(frozen=True)
+class PanelConfig:
+    teachers: tuple[str, ...] = PANEL
+    control: bool = True  # add the random-label control (teacher "random")
+    methods: tuple[str, ...] = ("EnQ", "BL")
+    queries: int = 15
+    repeats: int = 10
+    runs_per_task: int = 10
+    align: AlignConfig = section(AlignConfig, epochs=3, updates_per_epoch=1_000)
+    reward: RewardTrainConfig = section(RewardTrainConfig)  # seed set per repeat
+    eval_seed: int = 2026
+    eval_episodes: int = 100
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        check_limits(self)
+        from enquery.teachers.simulated import TEACHERS
+
+        unknown = sorted(set(self.teachers) - set(TEACHERS))
+        if unknown or not self.teachers:
+            raise InvalidInputError(f"panel teachers {unknown} unknown; known: {sorted(TEACHERS)}")
+        if sorted(set(self.methods) - set(QUERIES)):
+            raise InvalidInputError(f"methods must be among {sorted(QUERIES)}: {self.methods}")
+        if min(self.queries, self.repeats, self.runs_per_task, self.eval_episodes) < 1:
+            raise InvalidInputError(f"queries, repeats, runs_per_task, eval_episodes >= 1: {self}")
+        if self.eval_seed == self.align.val_seed:
+            raise InvalidInputError(f"eval_seed {self.eval_seed} is the validation seed")
+
+    def labelled(self) -> tuple[str, ...]:
+        """The label sources, the control first (every teacher's gain is read against it)."""
+        return (CONTROL, *self.teachers) if self.control else self.teachers
