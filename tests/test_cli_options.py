@@ -78,8 +78,15 @@ def test_every_field_of_a_jobs_config_is_an_option_and_none_is_written_by_hand()
         # The job's config: each generated option is a leaf field, and every leaf is one.
         paths = {o.path for o in options}
         assert len(paths) == len(options)
-        # No hand-written option restates a field of the job's config.
-        hand = own - generated - {"--recipe", "--help"}
+        # No hand-written option restates a field of the job's config (inputs and outputs,
+        # the path options, are not config fields).
+        import inspect
+        from pathlib import Path
+
+        sig = inspect.signature(callback)  # the command's own parameters and their types
+        io = {n for n, q in sig.parameters.items() if "Path" in str(q.annotation)}
+        paths_ = {o for p in cmd.params for o in p.opts if p.name in io}
+        hand = own - generated - paths_ - {"--recipe", "--help"}
         fields = {option_name(p.rpartition(".")[2]) for p in paths}
         assert not (hand & fields - {"--out"}), (name, hand & fields)
     # Every command that runs a job with settings has a generated config.
@@ -214,3 +221,44 @@ def test_every_preset_is_an_override_of_the_quick_job_and_every_recipe_applies()
     assert preset_config("quick") == dataclasses.replace(base, name="quick")
     assert recipe_values(type(base.align), "default") == {}
     assert with_recipe(base, "default") == base
+
+
+EXPERIMENTS = {"alignment-table", "preference-panel", "ensemble-grid", "query-efficiency",
+               "active-queries", "reward-inputs"}
+
+
+def test_every_experiment_resumes_runs_on_ray_and_records_its_config_the_same_way() -> None:
+    """Each experiment command takes --workers and --ray, and its runner plans its cells
+    through the one runs layer (enquery.runs.cells.CellPlan, which writes config.json)."""
+    import ast
+    from pathlib import Path
+
+    import enquery.experiments as experiments
+
+    for name in EXPERIMENTS:
+        cmd, _ = COMMANDS[name]
+        opts = {o for p in cmd.params for o in p.opts}
+        assert {"--workers", "--ray", "--out"} <= opts, name
+    users = set()
+    for file in Path(experiments.__file__).parent.glob("*.py"):
+        tree = ast.parse(file.read_text())
+        names = {a.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)
+                 and n.module == "enquery.runs.cells" for a in n.names}
+        pools = [n for n in ast.walk(tree) if isinstance(n, ast.Name)
+                 and n.id in ("ProcessPoolExecutor", "StageRunner")]
+        assert not pools, f"{file.name} runs its own pool or stages: use enquery.runs"
+        if "CellPlan" in names:
+            users.add(file.stem)
+    assert {"alignment_table", "preference_panel", "ensemble_grid", "query_efficiency",
+            "active_queries", "active_alignment", "reward_inputs"} <= users
+
+
+def test_an_experiment_records_its_resolved_config(tmp_path) -> None:
+    import json
+
+    from enquery.experiments.query_efficiency import EfficiencyConfig
+    from enquery.runs.cells import CellPlan
+
+    cfg = EfficiencyConfig(counts=(3,), repeats=1)
+    plan = CellPlan(tmp_path / "x", "query-efficiency", cfg)
+    assert json.loads((plan.out / "config.json").read_text())["counts"] == [3]

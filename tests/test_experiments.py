@@ -54,7 +54,9 @@ def test_tiny_active_experiment_resumes_and_aligns(tmp_path):
         reward=RewardTrainConfig(steps=5), align_queries=4, align_cells=("enq-disagreement",),
         align=AlignConfig(epochs=1, updates_per_epoch=5, val_episodes=3), eval_episodes=4)
     second = run_active_experiment(tmp_path, aligned_cfg, labels, workers=1)
-    assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "cells").iterdir()} == cells
+    after = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "cells").iterdir()}
+    assert {k: v for k, v in after.items() if not k.startswith("align-")} == cells
+    assert {"align-RAW.json", "align-enq-disagreement_r0-0.json"} <= set(after)
     assert second["rows"] == first["rows"]
     names = [r["name"] for r in second["alignment"]["rows"]]
     assert names == ["enq-disagreement-4", "RAW"]

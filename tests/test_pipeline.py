@@ -86,3 +86,24 @@ def test_pipeline_with_active_enq_asks_in_rounds(tmp_path: Path) -> None:
     assert "chosen actively in 2 rounds by `disagreement`" in (out / "report.md").read_text()
     again = run_pipeline(out, cfg, progress=False)  # resumes with nothing to do
     assert "enq_active" in again["skipped"]
+
+
+@pytest.mark.slow
+def test_table_stage_key_holds_every_field_it_reads(tmp_path: Path) -> None:
+    """The table stage reads the run's seed: its key (derived from the fields it declares)
+    holds it, and a stage reading a field it did not declare is refused."""
+    from dataclasses import replace
+
+    from enquery.pipeline.config import TableSection
+    from enquery.runs.stages import ConfigView
+
+    cfg = replace(preset("tiny"), table=TableSection(enabled=True, queries=(3,), repeats=1))
+    out = tmp_path / "run"
+    run_pipeline(out, cfg, progress=False)
+    record = json.loads((out / "stages" / "table.json").read_text())
+    assert record["settings"]["seed"] == 0 and "table" in record["settings"]
+    assert (out / "table" / "table.md").is_file()
+    view = ConfigView(cfg, ("align",), "align")
+    assert view.align == cfg.align
+    with pytest.raises(AttributeError, match="does not declare"):
+        _ = view.seed

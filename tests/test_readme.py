@@ -1,6 +1,6 @@
-"""Every Python block of the README runs, as a user would run it: in a fresh interpreter, from
-a temporary folder outside the checkout (the shipped artefacts found through the enquery
-home)."""
+"""Every Python block of the README and of the reference pages (``docs/``) runs, as a user would
+run it: in a fresh interpreter, from a temporary folder outside the checkout (the shipped
+artefacts found through the enquery home)."""
 
 from __future__ import annotations
 
@@ -11,12 +11,23 @@ from pathlib import Path
 
 import pytest
 
-README = Path(__file__).resolve().parents[1] / "README.md"
-BLOCKS = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+PAGES = [README, *sorted((ROOT / "docs").glob("*.md"))]
+BLOCKS = [block for page in PAGES
+          for block in re.findall(r"```python\n(.*?)```", page.read_text(), flags=re.S)]
 
 
 def test_the_readme_has_python_blocks() -> None:
-    assert len(BLOCKS) >= 4
+    assert len(re.findall(r"```python\n", README.read_text())) >= 3 and len(BLOCKS) >= 5
+
+
+def test_every_reference_page_is_linked_from_the_readme() -> None:
+    text = README.read_text()
+    assert all(f"(docs/{page.name})" in text for page in PAGES[1:])
+    for page in PAGES:  # relative links from a page resolve
+        for link in re.findall(r"\]\(((?:\.\./)?(?:cards|datasets|docs)/[^)#]+)\)", page.read_text()):
+            assert (page.parent / link).exists(), (page.name, link)
 
 
 @pytest.mark.parametrize("index", range(len(BLOCKS)))

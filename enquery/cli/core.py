@@ -120,8 +120,10 @@ PORT_HELP = "With --labels.teacher human: port on 127.0.0.1 (0 = any)."
 @config_command(query_app, "active", ActiveQueryJob())
 def query_active(
     port: int = typer.Option(8765, help=PORT_HELP),
-    source: Path | None = typer.Option(None, help="Ensemble (EnQ) or pi_raw (BL) folder "
-                                       "(default: the shipped one)."),
+    ensemble: Path | None = typer.Option(None, help="With --queries.method enq: the ensemble "
+                                         "(default: the shipped one)."),
+    policy: Path | None = typer.Option(None, help="With --queries.method bl: pi_raw (default: "
+                                       "the shipped one)."),
     out: Path = typer.Option(..., help="Query dataset folder (one version per round)."),
     pool: Path | None = typer.Option(None, help="Candidate pool folder (default: OUT-pool)."),
     labels: Path | None = typer.Option(None, help="Label dataset folder, one version per round "
@@ -137,7 +139,8 @@ def query_active(
     from enquery.jobs.active_queries import make_active_queries
 
     job = config.build(ActiveQueryJob())
-    src = source or (paths.ENSEMBLE if job.queries.method == "enq" else paths.RAW_POLICY)
+    src = ((ensemble or paths.ENSEMBLE) if job.queries.method == "enq"
+           else (policy or paths.RAW_POLICY))
     pv, qv, lv = make_active_queries(
         src, job.queries, out, pool or out.with_name(out.name + "-pool"),
         labels or out.with_name(out.name + "-labels"), job.labels,

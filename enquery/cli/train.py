@@ -34,8 +34,9 @@ def train_raw_command(
 
 @config_command(app, "train-ensemble", TrainEnsembleJob())
 def train_ensemble_command(
-    raw: Path = typer.Option(None, help="pi_raw checkpoint (default: the shipped one)."),
-    buffer: Path = typer.Option(None, help="pi_raw replay buffer parquet (default: shipped)."),
+    policy: Path = typer.Option(None, help="pi_raw checkpoint (default: the shipped one)."),
+    buffer: str = typer.Option(None, help="pi_raw's replay buffer: DATASET[@vNNNN] or a parquet "
+                                          "file (default: the shipped one)."),
     out: Path = typer.Option(..., help="Ensemble folder to write."),
     overwrite: bool = typer.Option(False, help=OVERWRITE_HELP),
     *, config: ConfigArgs,
@@ -46,7 +47,7 @@ def train_ensemble_command(
 
     job = config.build(TrainEnsembleJob())
     evaluation = run_train_ensemble(
-        raw or paths.RAW_POLICY, buffer or paths.RAW_BUFFER_DATASET, out, job.ensemble, job.gmdr,
+        policy or paths.RAW_POLICY, buffer or paths.RAW_BUFFER_DATASET, out, job.ensemble, job.gmdr,
         command=_command_line(), eval_seed=job.evaluation.seed,
         eval_episodes=job.evaluation.episodes, selection=job.selection, overwrite=overwrite)
     typer.echo(json.dumps({"diversity": evaluation["diversity"], **evaluation["mean"]}, indent=2))

@@ -117,7 +117,7 @@ class TrainEnsembleJob:
     evaluation: EvaluateConfig = section(EvaluateConfig)
 
 
-def run_train_ensemble(raw_dir: Path, buffer_path: Path, out: Path, cfg: EnsembleConfig,
+def run_train_ensemble(raw_dir: Path, buffer_path: str | Path, out: Path, cfg: EnsembleConfig,
                        gmdr: GMDRConfig, command: str = "", eval_seed: int = 2026,
                        eval_episodes: int = 100, n_diversity: int = 1000,
                        progress: bool = True,
@@ -139,7 +139,7 @@ def run_train_ensemble(raw_dir: Path, buffer_path: Path, out: Path, cfg: Ensembl
     info["selection"] = best.record()
     settings = {"ensemble": dataclasses.asdict(cfg), "gmdr": dataclasses.asdict(gmdr),
                 "training": info, "raw_policy": paths.shown(raw_dir),
-                "buffer": paths.shown(buffer_path)}
+                "buffer": paths.shown(Path(buffer_path))}
     states = diversity_states(buffer, n_diversity, cfg.seed)
     with torch.no_grad():
         acts = ens.act(torch.as_tensor(states).expand(cfg.members, -1, -1)).numpy()
