@@ -81,7 +81,6 @@ def test_every_field_of_a_jobs_config_is_an_option_and_none_is_written_by_hand()
         # No hand-written option restates a field of the job's config (inputs and outputs,
         # the path options, are not config fields).
         import inspect
-        from pathlib import Path
 
         sig = inspect.signature(callback)  # the command's own parameters and their types
         io = {n for n, q in sig.parameters.items() if "Path" in str(q.annotation)}
