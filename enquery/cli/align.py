@@ -23,7 +23,7 @@ def align(
     out: Path = typer.Option(..., help="Folder of the aligned policy checkpoint."),
     reward_model: Path = typer.Option(..., "--reward-model", help="Reward-model folder."),
     policy: Path = typer.Option(None, help="Policy to align (default: the shipped pi_raw)."),
-    buffer: str = typer.Option(None, help="Replay buffer: DATASET[@vNNNN] or a parquet file "
+    buffer: str = typer.Option(None, help="Replay buffer: DATASET\\[@vNNNN] or a parquet file "
                                           "(default: pi_raw's shipped buffer)."),
     overwrite: bool = typer.Option(False, help=OVERWRITE_HELP),
     show_config: bool = typer.Option(False, help=SHOW_HELP),

@@ -35,7 +35,7 @@ def train_raw_command(
 @config_command(app, "train-ensemble", TrainEnsembleJob())
 def train_ensemble_command(
     policy: Path = typer.Option(None, help="pi_raw checkpoint (default: the shipped one)."),
-    buffer: str = typer.Option(None, help="pi_raw's replay buffer: DATASET[@vNNNN] or a parquet "
+    buffer: str = typer.Option(None, help="pi_raw's replay buffer: DATASET\\[@vNNNN] or a parquet "
                                           "file (default: the shipped one)."),
     out: Path = typer.Option(..., help="Ensemble folder to write."),
     overwrite: bool = typer.Option(False, help=OVERWRITE_HELP),
@@ -79,7 +79,7 @@ def evaluate(
     card: bool = typer.Option(False, help="Also write the results into the pi_raw model card."),
     teacher: list[str] = typer.Option([], help="Judge against --against: this teacher's win "
                                       "rate on the same scenes (repeatable)."),
-    reward_model: Path | None = typer.Option(None, help="Judge against --against: P[policy > "
+    reward_model: Path | None = typer.Option(None, help="Judge against --against: P\\[policy > "
                                              "it] under this reward model."),
     against: Path | None = typer.Option(None, help="The policy to judge against (default: the "
                                         "shipped pi_raw)."),
