@@ -247,6 +247,32 @@ def _comment(line: str) -> str:
     return ""
 
 
+KEY_WHEN_SET = "enquery_key_when_set"
+
+
+def added_field(default: Any) -> Any:
+    """A config field added after results were recorded under content keys: it enters a key
+    (:func:`key_settings`) only when it is set to something other than ``default``, so records
+    made before it existed stay valid."""
+    return dataclasses.field(default=default, metadata={KEY_WHEN_SET: True})
+
+
+def key_settings(cfg: Any) -> dict[str, Any]:
+    """``dataclasses.asdict(cfg)`` without the :func:`added_field` fields at their defaults: the
+    settings a content key (a cell's, a stage's) is made of."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if f.metadata.get(KEY_WHEN_SET) and value == f.default:
+            continue
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            out[f.name] = key_settings(value)
+        else:
+            out[f.name] = json.loads(json.dumps(value, default=str)) if isinstance(
+                value, tuple) else value
+    return out
+
+
 def to_json(cfg: Any) -> str:
     """A config dataclass as indented, key-sorted JSON."""
     return json.dumps(dataclasses.asdict(cfg), indent=2, sort_keys=True) + "\n"

@@ -13,7 +13,7 @@ import torch
 from enquery import paths
 from enquery.agents.policy_io import load_policy
 from enquery.align.relabel import RelabelledBuffer, learned_rewards, mix_rewards
-from enquery.align.trainer import AlignConfig, align_policies
+from enquery.align.trainer import RAW_EPOCH, AlignConfig, align_policies
 from enquery.datasets.replay_buffer import Transitions, load_transitions
 from enquery.evaluate.runner import evaluate_policy
 from enquery.jobs.align import AlignJob, run_align
@@ -255,3 +255,31 @@ def test_validation_lidar_is_checked() -> None:
 
     with pytest.raises(InvalidInputError, match="val_lidar must be one of"):
         AlignConfig(val_lidar="sonar")
+
+
+def test_a_blend_ships_where_no_full_epoch_keeps_the_sr_floor() -> None:
+    """With ``blends``, the most aligned candidate that keeps the floor ships: a blend of RAW and
+    the most aligned epoch when every full epoch lost SR, RAW when no blend kept it either, and
+    the full epoch when it beats every blend."""
+    from enquery.align.trainer import _choose
+
+    def rec(epoch: int, sr: float, ret: float, alpha: float | None = None) -> dict:
+        r = {"epoch": epoch, "success_rate": sr, "collision_rate": 0.0, "timeout_rate": 0.0,
+             "min_human_distance": 1.0, "learned_return": ret}
+        return r if alpha is None else {**r, "alpha": alpha}
+
+    raw = {"w": torch.zeros(2)}
+    states = [{"w": torch.ones(2)}, {"w": 2 * torch.ones(2)}]
+    history = [rec(1, 0.90, 1.0), rec(2, 0.85, 2.0)]
+    cfg = AlignConfig(blends=(0.25, 0.5))
+    blends = [(rec(2, 0.97, 0.8, 0.25), {"w": 0.5 * torch.ones(2)}),
+              (rec(2, 0.93, 1.5, 0.5), {"w": torch.ones(2)})]
+    run = _choose(history, states, blends, raw, 0.98, cfg)
+    assert (run.best_epoch, run.alpha, run.shipped_raw) == (2, 0.25, None)
+    assert torch.equal(run.state["w"], 0.5 * torch.ones(2)) and run.chosen()["alpha"] == 0.25
+    failed = [(rec(2, 0.90, 0.8, 0.25), {"w": 0.5 * torch.ones(2)})]
+    assert _choose(history, states, failed, raw, 0.98, cfg).best_epoch == RAW_EPOCH
+    good = [rec(1, 0.97, 1.0), rec(2, 0.96, 2.0)]
+    assert _choose(good, states, blends, raw, 0.98, cfg).alpha == 1.0
+    with pytest.raises(ValueError, match="blends"):
+        AlignConfig(blends=(1.5,))

@@ -23,6 +23,7 @@ from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.policy_io import LoadedPolicy
 from enquery.agents.threads import torch_threads
 from enquery.align.relabel import RelabelledBuffer
+from enquery.configuration import added_field
 from enquery.envs.batch import LIDAR_BACKENDS, NavBatch
 from enquery.errors import InvalidInputError
 from enquery.evaluate.runner import evaluate_policy, evaluate_stacked
@@ -95,6 +96,10 @@ class AlignConfig:
     # AVX2-only CPU emulates bf16 products ~40x slower than fp32); the card records which ran.
     precision: str = "auto"
     optimizer: str = "fused-adam"
+    # Weight-space blends RAW + alpha (aligned - RAW) of each run's most aligned epoch (highest
+    # validation learned return), validated like the epochs and chosen by the same rule: a
+    # partly aligned policy that keeps the SR floor where no full epoch does. () = off.
+    blends: tuple[float, ...] = added_field(())
 
     def __post_init__(self) -> None:
         check_limits(self)
@@ -113,6 +118,8 @@ class AlignConfig:
                                     f"{OPTIMIZERS}: {self}")
         if self.val_lidar not in LIDAR_BACKENDS:
             raise InvalidInputError(f"val_lidar must be one of {LIDAR_BACKENDS}, got {self.val_lidar!r}")
+        if any(not 0.0 < a < 1.0 for a in self.blends):
+            raise InvalidInputError(f"blends must lie in (0, 1): {self.blends}")
         if self.step_cost_quantile is not None and not 0.0 <= self.step_cost_quantile <= 1.0:
             raise InvalidInputError(f"step_cost_quantile must lie in [0, 1]: {self.step_cost_quantile}")
 
@@ -134,6 +141,16 @@ class AlignedRun:
     history: list[dict[str, float]]  # per epoch: validation SR, CR, TR, min d_h, learned return
     raw_success_rate: float | None = None  # RAW's validation SR (with the "reward" rule)
     shipped_raw: str | None = None  # why RAW's weights were shipped instead of an epoch
+    alpha: float = 1.0  # < 1: the chosen weights are RAW + alpha (epoch - RAW) (``blends``)
+    blends: tuple[dict[str, float], ...] = ()  # validation of each blend (with its alpha)
+
+    def chosen(self) -> dict[str, float] | None:
+        """The validation record of what ships (None when RAW ships)."""
+        if self.best_epoch == RAW_EPOCH:
+            return None
+        if self.alpha < 1.0:
+            return next(b for b in self.blends if b["alpha"] == self.alpha)
+        return self.history[self.best_epoch - 1]
 
 
 def align_policies(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig,
@@ -183,16 +200,65 @@ def _align(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig, nav: N
             states[i].append({name: t.clone() for name, t in ens.member_state(i).items()})
         bar.set_postfix(val_sr=round(float(np.mean([h[-1]["success_rate"] for h in history])), 3))
     bar.close()
-    runs = []
     raw_state = {name: t.clone() for name, t in raw.model.policy.state_dict().items()}
-    for i in range(k):
-        chosen = choose_epoch(history[i], cfg.epoch_rule, raw_success, cfg.sr_margin)
-        if chosen == RAW_EPOCH:
-            best_sr = max(h["success_rate"] for h in history[i])
-            reason = (f"no epoch kept the validation SR within {100 * cfg.sr_margin:g} points of "
-                      f"RAW's {raw_success:.2f} (best {best_sr:.2f}): RAW's weights shipped")
-            runs.append(AlignedRun(raw_state, RAW_EPOCH, history[i], raw_success, reason))
-            continue
-        runs.append(AlignedRun(state=states[i][chosen - 1], best_epoch=chosen,
-                               history=history[i], raw_success_rate=raw_success))
+    blends = _validate_blends(act, ens, raw_state, states, history, buffer, cfg, nav)
+    runs = [_choose(history[i], states[i], blends[i], raw_state, raw_success, cfg)
+            for i in range(k)]
     return runs, time.perf_counter() - t0
+
+
+def _validate_blends(act: Any, ens: EnsembleTD3, raw_state: StateDict,
+                     states: list[list[StateDict]],
+                     history: list[list[dict[str, float]]], buffer: RelabelledBuffer,
+                     cfg: AlignConfig, nav: NavBatch) -> list[list[tuple[dict[str, float],
+                                                                       StateDict]]]:
+    """Per run, each blend of RAW with its most aligned epoch, and its validation record."""
+    out: list[list[tuple[dict[str, float], StateDict]]] = [[] for _ in states]
+    if not cfg.blends:
+        return out
+    best = [_most_aligned(h) for h in history]
+    for alpha in cfg.blends:
+        mixed = [{n: raw_state[n] + alpha * (states[i][best[i]][n] - raw_state[n])
+                  if raw_state[n].is_floating_point() else states[i][best[i]][n]
+                  for n in raw_state} for i in range(len(states))]
+        ens.load_members(mixed)
+        validation = evaluate_stacked(act, len(states), nav.config, cfg.val_seed,
+                                      cfg.val_episodes, batch=nav)
+        for i, (result, trajectories) in enumerate(validation):
+            scorer = buffer.scorers[i] if buffer.scorers else None
+            out[i].append(({"epoch": best[i] + 1, "alpha": alpha,
+                            "success_rate": result.success_rate,
+                            "collision_rate": result.collision_rate,
+                            "timeout_rate": result.timeout_rate,
+                            "min_human_distance": result.min_human_distance,
+                            "learned_return": float(np.mean([scorer(t) for t in trajectories]))
+                            if scorer else 0.0}, mixed[i]))
+    return out
+
+
+def _most_aligned(history: list[dict[str, float]]) -> int:
+    """The index of the epoch of highest validation learned return (the later on ties)."""
+    return max(range(len(history)), key=lambda e: (history[e]["learned_return"], e))
+
+
+def _choose(history: list[dict[str, float]], states: list[StateDict],
+            blends: list[tuple[dict[str, float], StateDict]], raw_state: StateDict,
+            raw_success: float | None, cfg: AlignConfig) -> AlignedRun:
+    """What one run ships: the epoch (or blend) the rule chooses, else RAW."""
+    chosen = choose_epoch(history, cfg.epoch_rule, raw_success, cfg.sr_margin)
+    records = tuple(r for r, _ in blends)
+    if cfg.epoch_rule == "reward" and blends:
+        floor = (raw_success if raw_success is not None else 1.0) - cfg.sr_margin
+        best_full = history[chosen - 1]["learned_return"] if chosen != RAW_EPOCH else -np.inf
+        ok = [(r, st) for r, st in blends if r["success_rate"] >= floor - 1e-9
+              and r["learned_return"] > best_full]
+        if ok:
+            record, state = max(ok, key=lambda rs: (rs[0]["learned_return"], rs[0]["alpha"]))
+            return AlignedRun(state, int(record["epoch"]), history, raw_success,
+                              alpha=record["alpha"], blends=records)
+    if chosen == RAW_EPOCH:
+        best_sr = max(h["success_rate"] for h in [*history, *records])
+        reason = (f"no epoch kept the validation SR within {100 * cfg.sr_margin:g} points of "
+                  f"RAW's {raw_success:.2f} (best {best_sr:.2f}): RAW's weights shipped")
+        return AlignedRun(raw_state, RAW_EPOCH, history, raw_success, reason, blends=records)
+    return AlignedRun(states[chosen - 1], chosen, history, raw_success, blends=records)

@@ -20,7 +20,7 @@ import numpy as np
 
 from enquery import paths
 from enquery.align.trainer import AlignConfig
-from enquery.configuration import from_dict
+from enquery.configuration import from_dict, key_settings
 from enquery.errors import InvalidInputError
 from enquery.limits import check_limits
 from enquery.recipes import section
@@ -106,7 +106,7 @@ def _task(method: str, n_queries: int, repeats: list[int], labels: str, raw_dir:
                                 EvaluateConfig(cfg.eval_seed, cfg.eval_episodes),
                                 command="enquery alignment-table (see the table card)",
                                 progress=False, judges={"oracle": make_teacher("oracle")})
-    rows = [{"repeat": r, "best_epoch": res.best_epoch, "history": res.history,
+    rows = [{"repeat": r, "best_epoch": res.best_epoch, "alpha": res.alpha, "history": res.history,
              "evaluation": res.evaluation, "shipped_raw": res.shipped_raw,
              "win_rate": res.win_rates["oracle"]["rate"],
              "episode_min_human_distance": res.episode_min_human_distance,
@@ -164,7 +164,7 @@ def run_table(out: Path, cfg: TableConfig, raw_dir: Path, buffer: str, labels: d
     cfg_dict = asdict(cfg)
     plan.add("RAW", {"eval_seed": cfg.eval_seed, "eval_episodes": cfg.eval_episodes}, (raw_dir,),
              (str(raw_dir), cfg_dict))
-    settings = {k: v for k, v in cfg_dict.items()
+    settings = {k: v for k, v in key_settings(cfg).items()
                 if k not in ("runs_per_task", "repeats", "controls")}
     cells = [(m, n, False) for m, n in configurations(cfg)]
     cells += [(m, n, True) for m in cfg.methods for n in cfg.controls]

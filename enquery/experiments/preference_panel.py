@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from enquery.configuration import from_dict
+from enquery.configuration import from_dict, key_settings
 from enquery.errors import InvalidInputError
 from enquery.experiments.panel_config import CONTROL, PANEL, QUERIES, PanelConfig
 
@@ -67,7 +67,8 @@ def _task(teacher: str, method: str, repeats: list[int], queries_dir: str, raw_d
                                 EvaluateConfig(cfg.eval_seed, cfg.eval_episodes),
                                 command="enquery preference-panel (see the card)",
                                 progress=False, judges=judges)
-    rows = [{"repeat": r, "best_epoch": res.best_epoch, "shipped_raw": res.shipped_raw,
+    rows = [{"repeat": r, "best_epoch": res.best_epoch, "alpha": res.alpha,
+             "shipped_raw": res.shipped_raw,
              "evidence": m[1].meta.get("evidence"), "evaluation": res.evaluation,
              "win_rates": {k: v["rate"] for k, v in res.win_rates.items()},
              "predicted_win": res.predicted_win}
@@ -106,7 +107,7 @@ def run_panel(out: Path, cfg: PanelConfig, raw_dir: Path, buffer: str, datasets_
     cfg_dict = asdict(cfg)
     plan.add("RAW", {"eval_seed": cfg.eval_seed, "eval_episodes": cfg.eval_episodes}, (raw_dir,),
              (str(raw_dir), cfg_dict))
-    settings = {k: v for k, v in cfg_dict.items() if k not in ("runs_per_task", "repeats",
+    settings = {k: v for k, v in key_settings(cfg).items() if k not in ("runs_per_task", "repeats",
                                                                 "teachers", "control")}
     for teacher in cfg.labelled():
         for method in cfg.methods:

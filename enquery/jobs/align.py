@@ -56,7 +56,10 @@ def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, comman
             f"(1 - {cfg['lam']}) * r, R_hat (re-normalised over the buffer) from "
             f"{meta['reward_model']}, then {cfg['epochs']} epochs of {cfg['updates_per_epoch']} "
             f"{update} from all of pi_raw's weights. Chosen epoch: **{meta['best_epoch']}** "
-            f"({rule}).\n\n" + (f"**RAW shipped.** {meta['shipped_raw']}.\n\n"
+            f"({rule})" + (f", blended with RAW's weights at alpha = **{meta['alpha']:g}**: RAW + "
+                           "alpha (epoch - RAW), the most aligned blend that kept the SR floor"
+                           if meta.get("alpha", 1.0) < 1.0 else "")
+            + ".\n\n" + (f"**RAW shipped.** {meta['shipped_raw']}.\n\n"
                                  if meta.get("shipped_raw") else "")
             + "| epoch | val SR | val CR | val TR | val min d_h [m] | learned return |\n"
             "| --- | --- | --- | --- | --- | --- |\n" + history),
@@ -110,8 +113,8 @@ def save_aligned(raw: LoadedPolicy, run: AlignedRun, out: Path, meta: dict[str, 
                  evaluation: dict[str, Any] | None, command: str) -> Path:
     """Save one alignment run's chosen weights as a policy checkpoint with its card and evaluation."""
     raw.model.policy.load_state_dict(run.state)
-    meta = {**meta, "best_epoch": run.best_epoch, "history": run.history,
-            "evaluation": evaluation}
+    meta = {**meta, "best_epoch": run.best_epoch, "alpha": run.alpha, "history": run.history,
+            "blends": list(run.blends), "evaluation": evaluation}
     extra = ({"evaluation.json": (json.dumps(evaluation, indent=2) + "\n").encode()}
              if evaluation is not None else None)
     return save_policy(raw.model, out, raw.env_config, raw.td3_config,
@@ -161,6 +164,8 @@ class AlignResult:
     # judge name -> WinRate dict; and P[aligned > RAW] under the run's own reward model.
     win_rates: dict[str, Any] = field(default_factory=dict)
     predicted_win: float | None = None
+    alpha: float = 1.0  # < 1: RAW's weights blended with the epoch's (AlignConfig.blends)
+    chosen_learned_return: float | None = None  # validation learned return of what ships
 
     def to_dict(self) -> dict[str, Any]:
         """The result as a JSON-able dict."""
@@ -227,7 +232,8 @@ def align_with_models(policy_dir: Path, buffer: str | Path,
         results.append(AlignResult(
             name, run.best_epoch, run.history, evaluation,
             [round(t.min_human_distance, 4) for t in trajectories], [t.outcome for t in trajectories],
-            round(wall, 1), run.shipped_raw, evaluation["win_rates"], evaluation["predicted_win"]))
+            round(wall, 1), run.shipped_raw, evaluation["win_rates"], evaluation["predicted_win"],
+            run.alpha, None if (c := run.chosen()) is None else c["learned_return"]))
     return results
 
 

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from enquery.configuration import key_settings
 from enquery.fileio import atomic_write
 from enquery.hashing import json_hash, tree_hash
 
@@ -64,7 +65,7 @@ class ConfigView:
 
 def _jsonable(value: Any) -> Any:
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return dataclasses.asdict(value)
+        return key_settings(value)
     return value
 
 
