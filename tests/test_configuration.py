@@ -60,3 +60,18 @@ def test_stored_config_round_trips_and_lists_every_field() -> None:
     with pytest.raises(ConfigError, match="no such field"):
         from_dict(PipelineConfig, {**asdict(cfg), "bogus": 1})
     assert apply_overrides(cfg, {}) == cfg
+
+
+def test_a_field_added_later_enters_content_keys_only_when_set() -> None:
+    """Records keyed before ``AlignConfig.blends`` existed stay valid: the field is left out of
+    the key settings at its default and is in them once set."""
+    from dataclasses import asdict, replace
+
+    from enquery.align.trainer import AlignConfig
+    from enquery.configuration import key_settings
+
+    cfg = AlignConfig()
+    settings = key_settings(cfg)
+    assert "blends" not in settings
+    assert settings == {k: v for k, v in asdict(cfg).items() if k != "blends"}
+    assert key_settings(replace(cfg, blends=(0.5,)))["blends"] == [0.5]
