@@ -168,6 +168,7 @@ def test_align_command_writes_a_card_naming_its_inputs(tmp_path: Path) -> None:
     assert "0.25 * (R_hat - c), c the 0.9-quantile" in card and "TD3+BC updates (alpha 20)" in card
     assert "Chosen epoch" in card and "highest mean learned return" in card
     assert card.count("## Evaluation") == 1 and "## Usage" in card
+    assert f"| threads_used | `{len(__import__('os').sched_getaffinity(0))}` |" in card
     from huggingface_hub import ModelCard
 
     data = ModelCard.load(out / "README.md").data  # lineage a hub reader sees
@@ -283,3 +284,22 @@ def test_a_blend_ships_where_no_full_epoch_keeps_the_sr_floor() -> None:
     assert _choose(good, states, blends, raw, 0.98, cfg).alpha == 1.0
     with pytest.raises(ValueError, match="blends"):
         AlignConfig(blends=(1.5,))
+
+
+def test_a_single_alignment_uses_every_core_and_says_how_many() -> None:
+    """``enquery align`` runs on every core (threads 0), the count is resolved from the cores
+    this process may use, and torch's own count is restored after the block."""
+    import os
+
+    from enquery.agents.threads import resolve_threads, torch_threads
+    from enquery.jobs.align import AlignJob
+
+    assert AlignJob().align.threads == 0 and AlignConfig().threads == 1
+    cores = len(os.sched_getaffinity(0))
+    assert resolve_threads(0) == cores and resolve_threads(3) == 3
+    before = torch.get_num_threads()
+    with torch_threads(0):
+        assert torch.get_num_threads() == cores
+    assert torch.get_num_threads() == before
+    with pytest.raises(ValueError, match="threads"):
+        AlignConfig(threads=-1)

@@ -73,6 +73,9 @@ class AlignConfig:
     # (the reference sensor, which reported evaluations always use).
     val_lidar: str = "planar"
     seed: int = 0
+    # torch threads of the alignment (0: every core; a single `enquery align` uses them all,
+    # a process pool of stacked runs one per worker). Results are deterministic for a given
+    # count; the card records the count used.
     threads: int = 1
     # Beyond the paper:
     step_cost_quantile: float | None = 0.9  # per-step cost: this quantile of R_hat (relabel.py)
@@ -118,6 +121,8 @@ class AlignConfig:
                                     f"{OPTIMIZERS}: {self}")
         if self.val_lidar not in LIDAR_BACKENDS:
             raise InvalidInputError(f"val_lidar must be one of {LIDAR_BACKENDS}, got {self.val_lidar!r}")
+        if self.threads < 0:
+            raise InvalidInputError(f"threads must be >= 0 (0: every core), got {self.threads}")
         if any(not 0.0 < a < 1.0 for a in self.blends):
             raise InvalidInputError(f"blends must lie in (0, 1): {self.blends}")
         if self.step_cost_quantile is not None and not 0.0 <= self.step_cost_quantile <= 1.0:

@@ -14,6 +14,7 @@ import numpy as np
 from enquery import paths
 from enquery.agents.ensemble.ensemble_td3 import resolve_precision
 from enquery.agents.policy_io import POLICY_KIND, LoadedPolicy, load_policy, save_policy
+from enquery.agents.threads import resolve_threads
 from enquery.align.relabel import check_compatible, relabel
 from enquery.align.trainer import RAW_EPOCH, AlignConfig, AlignedRun, align_policies
 from enquery.checkpoints.card import ModelCard, render_card
@@ -89,7 +90,8 @@ def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, comman
                  "(de Heuvel et al., RO-MAN 2024, section Policy Alignment)."),
         tags=["td3", "aligned", "preference-alignment"], base_model=meta["raw_policy"],
         datasets=[meta["buffer"], *([preferences] if preferences else [])], metrics=metrics,
-        command=command, hyperparameters={**cfg, "wall_s": round(meta["wall_s"], 1)},
+        command=command, hyperparameters={**cfg, "threads_used": meta.get("threads_used"),
+                                          "wall_s": round(meta["wall_s"], 1)},
         lineage={k: v for k, v in lineage.items() if v is not None},
         usage=("```python\nfrom enquery.agents.policy_io import load_policy\n\n"
                "policy = load_policy(\"THIS_FOLDER\")   # policy.act(obs_batch) -> actions\n```\n\n"
@@ -224,7 +226,8 @@ def align_with_models(policy_dir: Path, buffer: str | Path,
         meta = {"raw_policy": paths.shown(policy_dir), "buffer": label, "reward_model": source,
                 "reward_model_sha256": model.content_hash(), **read,
                 "reward_model_meta": model.meta, "align": cfg.to_dict(),
-                "precision_used": resolve_precision(cfg.precision), "wall_s": wall,
+                "precision_used": resolve_precision(cfg.precision),
+                "threads_used": resolve_threads(cfg.threads), "wall_s": wall,
                 "shipped_raw": run.shipped_raw}
         evaluation, trajectories = evaluate_and_save(
             raw, run, out, meta, scenes, command,
@@ -261,7 +264,8 @@ class AlignJob:
     """The config of ``enquery align``: how pi_raw is aligned, and the reported scenes the
     aligned policy is evaluated on."""
 
-    align: AlignConfig = section(AlignConfig)
+    # One alignment run on its own uses every core (0); the card records the count.
+    align: AlignConfig = section(AlignConfig, threads=0)
     evaluation: EvaluateConfig = section(EvaluateConfig)
 
 
