@@ -53,6 +53,7 @@ class Transitions:
     timeout: np.ndarray  # (n,) bool: ended by the time limit (bootstrap through it)
     env_config: dict[str, Any] = field(default_factory=dict, compare=False)  # as collected
     label: str = field(default="", compare=False)  # where it came from, for cards
+    file: Path | None = field(default=None, compare=False)  # the parquet file it was read from
 
     def __post_init__(self) -> None:
         n = len(self.reward)
@@ -127,7 +128,7 @@ def read_replay_buffer(path: Path, label: str = "") -> Transitions:
         reward=table.column("reward").to_numpy(),
         next_observation=column_matrix(table, "next_observation"),
         done=table.column("done").to_numpy(), timeout=table.column("timeout").to_numpy(),
-        env_config=env_config, label=label or paths.shown(path))
+        env_config=env_config, label=label or paths.shown(path), file=path)
 
 
 def resolve_buffer(spec: str | Path) -> tuple[Path, str]:

@@ -19,7 +19,7 @@ from enquery.align.relabel import check_compatible, relabel
 from enquery.align.trainer import RAW_EPOCH, AlignConfig, AlignedRun, align_policies
 from enquery.checkpoints.card import ModelCard, render_card
 from enquery.checkpoints.folder import check_target
-from enquery.datasets.replay_buffer import load_transitions, resolve_buffer
+from enquery.datasets.replay_buffer import load_transitions
 from enquery.errors import InvalidInputError
 from enquery.evaluate.config import EvaluateConfig
 from enquery.evaluate.preference import Judge, predicted_win_probability, win_rate
@@ -192,8 +192,8 @@ def align_with_models(policy_dir: Path, buffer: str | Path,
     if len(models) != len(outs):
         raise InvalidInputError(f"{len(models)} reward models for {len(outs)} output folders")
     raw = load_policy(policy_dir)
-    file, label = resolve_buffer(buffer)
-    arrays = load_transitions(buffer)
+    arrays = load_transitions(buffer)  # resolved and hash-checked once
+    file, label = Path(arrays.file or buffer), arrays.label
     obs_dim = arrays.obs_dim
     if raw.env_config.obs_dim != obs_dim:
         raise InvalidInputError(f"{file}: observations of size {obs_dim}, the policy in {policy_dir} "

@@ -23,10 +23,9 @@ from enquery.teachers.human.server import (
     REQUEST_DEADLINE_S,
     RoundServer,
     make_server,
-    serve_until_done,
 )
 from enquery.teachers.human.teacher import HumanTeacher
 
 __all__ = ["ANSWERS", "JOURNAL_FORMAT", "MAX_BODY", "MAX_JSON_DEPTH", "READ_TIMEOUT_S",
            "REQUEST_DEADLINE_S", "DuplicateAnswerError", "HumanTeacher", "Journal", "LabelApp", "RoundServer",
-           "make_server", "parse_answer", "serve_until_done"]
+           "make_server", "parse_answer"]

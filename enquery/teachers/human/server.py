@@ -165,19 +165,6 @@ class _LabelServer(ThreadingHTTPServer):
                          f"({sys.exc_info()[1]!r})\n")
 
 
-def serve_until_done(app: LabelApp, port: int = 0, poll: float = 0.5,
-                     on_ready: Any = None) -> None:
-    """Serve until every query has an answer or the process is interrupted (Ctrl-C)."""
-    server = RoundServer(port, on_ready, poll)
-    try:
-        server.start(app)
-        server.wait()
-    except KeyboardInterrupt:
-        pass
-    finally:
-        server.close()
-
-
 class RoundServer:
     """A labelling server in a background thread. For active runs one server serves every
     round: the page stays open; when a round is answered it shows ``next_message`` (e.g.
