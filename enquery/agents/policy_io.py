@@ -84,8 +84,16 @@ def save_policy(model: TD3, path: Path, env_config: EnvConfig, td3_config: TD3Co
                 card: str, meta: dict[str, Any] | None = None,
                 extra_files: dict[str, bytes] | None = None) -> Path:
     """Write a policy checkpoint folder (weights of actor, critics and their targets)."""
-    return write_checkpoint(path, policy_config(env_config, td3_config, meta),
-                            dict(model.policy.state_dict()), card, extra_files)
+    return save_policy_state(dict(model.policy.state_dict()), path, env_config, td3_config, card,
+                             meta, extra_files)
+
+
+def save_policy_state(state: dict[str, torch.Tensor], path: Path, env_config: EnvConfig,
+                      td3_config: TD3Config, card: str, meta: dict[str, Any] | None = None,
+                      extra_files: dict[str, bytes] | None = None) -> Path:
+    """:func:`save_policy` from an SB3 ``TD3Policy`` state dict (a trainer's own networks)."""
+    return write_checkpoint(path, policy_config(env_config, td3_config, meta), state, card,
+                            extra_files)
 
 
 def _configs(path: Path, config: dict[str, Any]) -> tuple[EnvConfig, TD3Config]:

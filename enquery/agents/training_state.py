@@ -28,8 +28,10 @@ from enquery.errors import InvalidInputError
 _BUFFER_FIELDS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
 
 
-def _flatten_optimizer(prefix: str, optimizer: torch.optim.Optimizer,
+def flatten_optimizer(prefix: str, optimizer: torch.optim.Optimizer,
                        tensors: dict[str, torch.Tensor]) -> list[dict[str, Any]]:
+    """Put ``optimizer``'s state tensors into ``tensors`` under ``prefix``; return its
+    param groups (JSON-able) for :func:`restore_optimizer`."""
     state = optimizer.state_dict()
     for index, entries in state["state"].items():
         for key, value in entries.items():
@@ -37,8 +39,9 @@ def _flatten_optimizer(prefix: str, optimizer: torch.optim.Optimizer,
     return state["param_groups"]
 
 
-def _restore_optimizer(prefix: str, optimizer: torch.optim.Optimizer,
+def restore_optimizer(prefix: str, optimizer: torch.optim.Optimizer,
                        tensors: dict[str, torch.Tensor], groups: list[dict[str, Any]]) -> None:
+    """Load what :func:`flatten_optimizer` saved back into ``optimizer``."""
     state: dict[int, dict[str, torch.Tensor]] = {}
     for name, value in tensors.items():
         if name.startswith(prefix + "."):
@@ -66,8 +69,8 @@ def save_training_state(model: TD3, folder: Path, progress: dict[str, Any]) -> N
     filled = buf.buffer_size if buf.full else buf.pos
     tensors: dict[str, torch.Tensor] = {"torch_rng": torch.get_rng_state()}
     groups = {
-        "actor": _flatten_optimizer("actor", model.actor.optimizer, tensors),
-        "critic": _flatten_optimizer("critic", model.critic.optimizer, tensors),
+        "actor": flatten_optimizer("actor", model.actor.optimizer, tensors),
+        "critic": flatten_optimizer("critic", model.critic.optimizer, tensors),
     }
     np_state = cast(tuple[Any, ...], np.random.get_state(legacy=True))  # SB3's noise uses it
     noise = model.action_noise
@@ -120,8 +123,8 @@ def load_training_state(model: TD3, folder: Path) -> dict[str, Any]:
     if filled > buf.buffer_size or any(len(a) != filled for a in arrays.values()):
         raise CheckpointError(f"{folder}: buffer.npz does not hold the {filled} transitions "
                               f"progress.json records (buffer_size {buf.buffer_size})")
-    _restore_optimizer("actor", model.actor.optimizer, tensors, record["optimizer_groups"]["actor"])
-    _restore_optimizer("critic", model.critic.optimizer, tensors,
+    restore_optimizer("actor", model.actor.optimizer, tensors, record["optimizer_groups"]["actor"])
+    restore_optimizer("critic", model.critic.optimizer, tensors,
                        record["optimizer_groups"]["critic"])
     torch.set_rng_state(tensors["torch_rng"])
     name, keys, pos, has_gauss, cached = record["numpy_global_rng"]

@@ -69,36 +69,72 @@ class NavBatch:
             raise InvalidInputError("NavBatch.reset needs at least one scene")
         for scene in dict.fromkeys(scenes):
             validate_scene(scene, cfg)
-        keys = [room_key(s) for s in scenes]
-        self.worlds.retain(set(keys))
         self.scenes = list(scenes)
         b = self.size = len(scenes)
+        self.x, self.y, self.heading = np.zeros(b), np.zeros(b), np.zeros(b)
+        self.goal, self.human = np.zeros((b, 2)), np.zeros((b, 2))
+        # Obstacles padded to (B, K); padding boxes sit far away with zero size and never touch.
+        self._boxes = np.zeros((b, max(len(s.obstacles) for s in scenes), 4))
+        self.steps = np.zeros(b, dtype=np.int64)
+        self.active = np.ones(b, dtype=bool)
+        self.path = np.zeros((b, cfg.max_steps + 1, 2))
+        self.obs = np.zeros((b, cfg.obs_dim), dtype=np.float32)
+        rows = np.arange(b)
+        self._place(rows, self.scenes)
+        self._regroup()
+        self._observe(rows)
+        return self.obs.copy()
+
+    def reset_rows(self, rows: np.ndarray, scenes: Sequence[Scene]) -> np.ndarray:
+        """Start new episodes for the robots ``rows`` on ``scenes`` while the others go on (a
+        training collector replacing its finished robots); returns every observation."""
+        rows = np.asarray(rows, dtype=np.int64)
+        if rows.shape != (len(scenes),) or (rows.size and not 0 <= rows.min() <= rows.max() < self.size):
+            raise InvalidInputError(f"reset_rows needs one scene per row of the {self.size} "
+                                    f"robots, got rows {rows.tolist()} for {len(scenes)} scenes")
+        if rows.size == 0:
+            return self.obs.copy()
+        for scene in dict.fromkeys(scenes):
+            validate_scene(scene, self.config)
+        for row, scene in zip(rows.tolist(), scenes, strict=True):
+            self.scenes[row] = scene
+        k = max(len(s.obstacles) for s in scenes)
+        if k > self._boxes.shape[1]:
+            pad = np.zeros((self.size, k - self._boxes.shape[1], 4))
+            pad[:, :, 0] = 1e9
+            self._boxes = np.concatenate([self._boxes, pad], axis=1)
+        self._place(rows, scenes)
+        self._regroup()
+        self._observe(rows)
+        return self.obs.copy()
+
+    def _place(self, rows: np.ndarray, scenes: Sequence[Scene]) -> None:
+        """Robots ``rows`` at the start poses of ``scenes``, with their goals, humans, cubes."""
+        start = np.array([s.start for s in scenes], dtype=float)
+        self.x[rows], self.y[rows], self.heading[rows] = start[:, 0], start[:, 1], start[:, 2]
+        self.goal[rows] = np.array([s.goal for s in scenes], dtype=float)
+        self.human[rows] = np.array([s.human for s in scenes], dtype=float)
+        self._boxes[rows] = 0.0
+        self._boxes[rows, :, 0] = 1e9
+        for row, s in zip(rows.tolist(), scenes, strict=True):
+            for j, o in enumerate(s.obstacles):
+                self._boxes[row, j] = (o.x, o.y, o.half_size, o.yaw)
+        self.steps[rows] = 0
+        self.active[rows] = True
+        self.path[rows] = 0.0
+        self.path[rows, 0, 0] = self.x[rows]
+        self.path[rows, 0, 1] = self.y[rows]
+
+    def _regroup(self) -> None:
+        """Robots grouped by room (one pybullet ray batch each); rooms no robot uses dropped."""
+        keys = [room_key(s) for s in self.scenes]
+        self.worlds.retain(set(keys))
         groups: dict[RoomKey, list[int]] = {}
-        for i, (scene, key) in enumerate(zip(scenes, keys, strict=True)):
+        for i, (scene, key) in enumerate(zip(self.scenes, keys, strict=True)):
             if self.lidar_backend == "pybullet":
                 self.worlds.room(scene)
             groups.setdefault(key, []).append(i)
         self._groups = {key: np.array(members) for key, members in groups.items()}
-        start = np.array([s.start for s in scenes], dtype=float)
-        self.x, self.y, self.heading = start[:, 0].copy(), start[:, 1].copy(), start[:, 2].copy()
-        self.goal = np.array([s.goal for s in scenes], dtype=float)
-        self.human = np.array([s.human for s in scenes], dtype=float)
-        k = max(len(s.obstacles) for s in scenes)
-        # Obstacles padded to (B, K); padding boxes sit far away with zero size and never touch.
-        boxes = np.zeros((b, k, 4))
-        boxes[:, :, 0] = 1e9
-        for i, s in enumerate(scenes):
-            for j, o in enumerate(s.obstacles):
-                boxes[i, j] = (o.x, o.y, o.half_size, o.yaw)
-        self._boxes = boxes
-        self.steps = np.zeros(b, dtype=np.int64)
-        self.active = np.ones(b, dtype=bool)
-        self.path = np.zeros((b, cfg.max_steps + 1, 2))
-        self.path[:, 0, 0] = self.x
-        self.path[:, 0, 1] = self.y
-        self.obs = np.zeros((b, cfg.obs_dim), dtype=np.float32)
-        self._observe(np.arange(b))
-        return self.obs.copy()
 
     # -- mid-episode state (exact resume of training) ---------------------------------------
     STATE = ("x", "y", "heading", "steps", "active", "path", "obs")

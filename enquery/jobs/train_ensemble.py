@@ -109,9 +109,10 @@ def _selection_text(selection: dict[str, Any] | None) -> str:
 @dataclass(frozen=True)
 class TrainEnsembleJob:
     """The config of ``enquery train-ensemble``: the ensemble's training, GMDR, per-member
-    selection on validation scenes, and the reported scenes of its card."""
+    selection on validation scenes, and the reported scenes of its card. One job uses every
+    core (``ensemble.threads`` 0; the card's training record holds ``threads_used``)."""
 
-    ensemble: EnsembleConfig = section(EnsembleConfig)
+    ensemble: EnsembleConfig = section(EnsembleConfig, threads=0)
     gmdr: GMDRConfig = section(GMDRConfig)
     selection: SelectionConfig = section(SelectionConfig)
     evaluation: EvaluateConfig = section(EvaluateConfig)

@@ -79,7 +79,7 @@ class PipelineConfig:
     active: ActiveSection = section(ActiveSection)
     # With --from-scratch: pi_raw and the ensemble (with GMDR) are trained first.
     raw: TrainRawConfig = section(TrainRawConfig)
-    ensemble: EnsembleConfig = section(EnsembleConfig)
+    ensemble: EnsembleConfig = section(EnsembleConfig, threads=0)  # every core
     gmdr: GMDRConfig = section(GMDRConfig)
 
     def __post_init__(self) -> None:

@@ -34,7 +34,7 @@ class EnsembleConfig:
     members: int = 4  # N_E
     steps: int = 25_000  # T, environment steps per member
     seed: int = 0
-    threads: int = 1
+    threads: int = 1  # torch threads (0: every core this process may use)
     precision: str = "fp32"  # "bf16": matrix products in bfloat16 (EnsembleTD3)
     optimizer: str = "adam"  # "fused-adam": one fused Adam kernel per network
 
@@ -43,9 +43,9 @@ class EnsembleConfig:
         if self.precision not in PRECISIONS or self.optimizer not in OPTIMIZERS:
             raise InvalidInputError(f"precision must be one of {PRECISIONS}, optimizer one of "
                                     f"{OPTIMIZERS}: {self}")
-        if self.members < 2 or self.steps < 1 or self.seed < 0 or self.threads < 1:
+        if self.members < 2 or self.steps < 1 or self.seed < 0 or self.threads < 0:
             raise InvalidInputError(f"an ensemble needs members >= 2, steps >= 1, seed >= 0 and "
-                                    f"threads >= 1: {self}")
+                                    f"threads >= 0 (0: every core): {self}")
 
 
 class MemberBuffers:
@@ -152,7 +152,8 @@ def _train(raw: LoadedPolicy, buffer: Transitions, cfg: EnsembleConfig,
     for env in envs:
         env.close()
     info = {"wall_s": round(time.perf_counter() - t0, 1), "episodes": episodes,
-            "config": dataclasses.asdict(cfg), "gmdr": dataclasses.asdict(gmdr)}
+            "config": dataclasses.asdict(cfg), "gmdr": dataclasses.asdict(gmdr),
+            "threads_used": torch.get_num_threads()}
     return ens, info
 
 

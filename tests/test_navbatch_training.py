@@ -1,0 +1,161 @@
+"""pi_raw's fast trainer: many robots collecting in one NavBatch, the project's TD3 update."""
+
+import csv
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from enquery.agents.navbatch_td3 import NavBatchTD3
+from enquery.agents.policy_io import load_policy
+from enquery.agents.td3 import TD3Config
+from enquery.datasets.replay_buffer import FIELDS, read_replay_buffer
+from enquery.envs import EnvConfig, RewardConfig
+from enquery.envs.batch import NavBatch
+from enquery.envs.scene import sample_scenes
+from enquery.errors import InvalidInputError
+from enquery.jobs.train_raw import TrainRawConfig, train_raw
+
+SHAPED = dataclasses.replace(EnvConfig(), rewards=RewardConfig(progress_shaping=1.0))
+SHORT = dataclasses.replace(SHAPED, max_steps=20)  # episodes end (and restart) within the tests
+SMALL_TD3 = TD3Config(buffer_size=2000, learning_starts=64, batch_size=32, train_freq=32)
+
+
+@pytest.mark.parametrize("lidar", ["planar", "pybullet"])
+def test_reset_rows_starts_new_episodes_and_leaves_the_others_alone(lidar):
+    scenes = sample_scenes(3, 5, SHAPED)
+    moving, untouched = NavBatch(SHAPED, lidar=lidar), NavBatch(SHAPED, lidar=lidar)
+    moving.reset(scenes[:3])
+    untouched.reset(scenes[:3])
+    actions = np.array([[0.5, 0.2], [1.0, -0.3], [0.0, 0.9]])
+    for _ in range(4):
+        moving.step(actions)
+        untouched.step(actions)
+    obs = moving.reset_rows(np.array([2, 0]), [scenes[3], scenes[4]])
+    fresh = NavBatch(SHAPED, lidar=lidar)
+    fresh_obs = fresh.reset([scenes[4], scenes[3]])
+    assert np.array_equal(obs[[0, 2]], fresh_obs)
+    assert np.array_equal(obs[1], untouched.obs[1])
+    assert moving.steps.tolist() == [0, 4, 0] and moving.scenes[0] == scenes[4]
+    assert np.array_equal(moving.path[1], untouched.path[1])
+    # The restarted robots now step as a fresh batch on their scenes does.
+    a = np.array([[0.7, 0.1], [0.2, 0.2], [0.3, -0.5]])
+    step_obs, reward, *_ = moving.step(a)
+    fresh_step, fresh_reward, *_ = fresh.step(a[[0, 2]])
+    assert np.array_equal(step_obs[[0, 2]], fresh_step) and np.array_equal(reward[[0, 2]], fresh_reward)
+    with pytest.raises(InvalidInputError, match="one scene per row"):
+        moving.reset_rows(np.array([5]), [scenes[0]])
+    for nav in (moving, untouched, fresh):
+        nav.close()
+
+
+def _learner(robots=8, seed=0, total=384):
+    return NavBatchTD3(SHORT, SMALL_TD3, seed, total, robots=robots)
+
+
+def test_one_gradient_step_per_transition_after_learning_starts():
+    learner = _learner()
+    learner.learn(384)
+    # Chunks of 32 transitions; updates once more than learning_starts (64) are stored, as SB3.
+    assert learner.num_timesteps == 384 and learner.ens.n_updates == 384 - 64
+    assert learner.buffer.size == 384
+    assert sum(learner.episodes[k] for k in ("success", "collision", "timeout")) >= 8
+    with pytest.raises(InvalidInputError, match="multiple of the 8 robots"):
+        learner.learn(20)
+    learner.close()
+
+
+def test_saved_and_restored_training_equals_an_uninterrupted_run(tmp_path):
+    whole = _learner()
+    whole.learn(384)
+    first = _learner()
+    first.learn(160)
+    first.save_state(tmp_path / "state", {"run": {"note": "kept"}})
+    first.learn(8)  # the state on disk is what counts, not what happened after it
+    second = _learner()
+    assert second.load_state(tmp_path / "state")["run"] == {"note": "kept"}
+    second.learn(384 - 160)
+    for key, value in whole.state_dict().items():
+        assert torch.equal(value, second.state_dict()[key]), key
+    assert whole.episodes == second.episodes
+    for f in ("observation", "action", "reward", "next_observation", "terminal", "timeout"):
+        assert np.array_equal(getattr(whole.buffer, f), getattr(second.buffer, f)), f
+    other = _learner(robots=4)
+    with pytest.raises(ValueError, match="4 robots"):
+        other.load_state(tmp_path / "state")
+    for learner in (whole, first, second, other):
+        learner.close()
+
+
+def test_the_buffer_wraps_like_sb3s_and_exports_oldest_first():
+    td3 = dataclasses.replace(SMALL_TD3, buffer_size=100)
+    learner = NavBatchTD3(SHORT, td3, 0, 1000, robots=8)
+    learner.learn(128)
+    assert learner.buffer.size == 100 and learner.buffer.pos == 28
+    exported = learner.buffer.transitions({})
+    # The newest transition is last: the current observations are its next observations'
+    # successors, so the last 8 rows are the latest step's robots.
+    assert np.array_equal(exported.observation[-8:], learner.buffer.observation[20:28])
+    assert len(exported) == 100
+    learner.close()
+
+
+def test_train_raw_with_the_navbatch_trainer_resumes_exactly(tmp_path):
+    cfg = TrainRawConfig(steps=384, eval_every=96, eval_episodes=2, trainer="navbatch", robots=8,
+                         threads=1)
+    whole, parts = tmp_path / "whole", tmp_path / "parts"
+    train_raw(whole, cfg, SHAPED, SMALL_TD3, command="test")
+    train_raw(parts, dataclasses.replace(cfg, steps=192), SHAPED, SMALL_TD3)
+    train_raw(parts, cfg, SHAPED, SMALL_TD3, resume=True)
+    a, b = (load_policy(p / "policy") for p in (whole, parts))
+    for key, value in a.model.policy.state_dict().items():
+        assert torch.equal(value, b.model.policy.state_dict()[key]), key
+    with (parts / "learning_curve.csv").open() as f:
+        assert [int(r["steps"]) for r in csv.DictReader(f)] == [96, 192, 288, 384]
+    ra, rb = (read_replay_buffer(p / "replay_buffer.parquet") for p in (whole, parts))
+    assert len(ra) == 384 and all(np.array_equal(getattr(ra, k), getattr(rb, k)) for k in FIELDS)
+    card = (whole / "policy" / "README.md").read_text()
+    assert "8 robots collected at once in one NavBatch" in card and "1 torch thread" in card
+    assert a.meta["run"]["trainer"] == "navbatch" and a.meta["run"]["threads_used"] == 1
+    with pytest.raises(ValueError, match="other settings"):
+        train_raw(parts, dataclasses.replace(cfg, trainer="sb3"), SHAPED, SMALL_TD3, resume=True)
+
+
+def test_navbatch_trainer_settings_are_validated():
+    with pytest.raises(InvalidInputError, match="multiples of robots"):
+        TrainRawConfig(steps=1000, robots=64, trainer="navbatch")
+    with pytest.raises(InvalidInputError, match="trainer must be one of"):
+        TrainRawConfig(trainer="fast")
+    TrainRawConfig(steps=1000, robots=64)  # the SB3 trainer ignores robots
+
+
+@pytest.mark.slow
+def test_navbatch_trainer_learns_the_trivial_scene():
+    """The trivial-scene learning test of ``tests/test_training.py`` for the NavBatch trainer:
+    five seeds, 600 transitions each from 8 robots; the success rate on 16 fixed scenes rises
+    from 0 to (nearly) 1 in at least four."""
+    from test_training import trivial_task
+
+    from enquery.envs import Scene
+    from enquery.rollouts.rollout import rollout
+
+    config, scenes, td3 = trivial_task()
+
+    def trivial(rng):
+        return Scene(start=(0.0, 0.0, float(rng.uniform(-0.2, 0.2))), goal=(0.58, 0.0),
+                     human=(1.0, 4.0), obstacles=())
+
+    def success(learner):
+        return float(np.mean([t.outcome == "success" for t in rollout(learner.act, scenes, config)]))
+
+    before, after = [], []
+    for seed in range(5):
+        learner = NavBatchTD3(config, td3, seed, 600, robots=8, scenes=trivial)
+        before.append(success(learner))
+        learner.learn(600)
+        after.append(success(learner))
+        learner.close()
+    print(f"success before {before}, after 600 transitions {after}")
+    assert max(before) <= 0.1, before
+    assert sum(a >= 0.9 for a in after) >= 4, after
