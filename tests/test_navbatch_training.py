@@ -116,7 +116,7 @@ def test_train_raw_with_the_navbatch_trainer_resumes_exactly(tmp_path):
     ra, rb = (read_replay_buffer(p / "replay_buffer.parquet") for p in (whole, parts))
     assert len(ra) == 384 and all(np.array_equal(getattr(ra, k), getattr(rb, k)) for k in FIELDS)
     card = (whole / "policy" / "README.md").read_text()
-    assert "8 robots collected at once in one NavBatch" in card and "1 torch thread" in card
+    assert "8 robots collected at once in a NavBatch" in card and "1 torch thread" in card
     assert a.meta["run"]["trainer"] == "navbatch" and a.meta["run"]["threads_used"] == 1
     with pytest.raises(ValueError, match="other settings"):
         train_raw(parts, dataclasses.replace(cfg, trainer="sb3"), SHAPED, SMALL_TD3, resume=True)

@@ -116,7 +116,7 @@ class NavBatchTD3:
     ``scenes`` draws each new episode's scene (default: the task's :func:`sample_scene`)."""
 
     def __init__(self, env_config: EnvConfig, td3_config: TD3Config, seed: int, total_steps: int,
-                 robots: int = 40, lidar: str = "planar", optimizer: str = "fused-adam",
+                 robots: int = 1, lidar: str = "pybullet", optimizer: str = "fused-adam",
                  scenes: SceneSampler | None = None) -> None:
         if robots < 1:
             raise InvalidInputError(f"robots must be >= 1, got {robots}")

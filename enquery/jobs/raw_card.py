@@ -16,9 +16,10 @@ from enquery.fileio import atomic_write
 def _trainer_text(run: dict[str, Any]) -> str:
     threads = run.get("threads_used", run.get("threads"))
     if run.get("trainer", "sb3") == "navbatch":
-        how = (f"with the project's TD3 update (fused Adam) while {run['robots']} robots "
-               f"collected at once in one NavBatch ({run['collect_lidar']} lidar), one gradient "
-               "step per transition")
+        robots = run["robots"]
+        who = "one robot collected" if robots == 1 else f"{robots} robots collected at once"
+        how = (f"with the project's TD3 update (fused Adam) while {who} in a NavBatch "
+               f"({run['collect_lidar']} lidar), one gradient step per transition")
     else:
         how = "with SB3's `TD3.learn` on one gymnasium env"
     return f"{how}, on {threads} torch thread(s)"

@@ -74,10 +74,13 @@ class TrainRawConfig:
     # was trained); "navbatch": the project's TD3 update (fused Adam) with many robots
     # collecting at once in one NavBatch, one gradient step per transition as in SB3's recipe
     trainer: str = added_field("sb3")
-    # navbatch: robots collecting at once (steps and eval_every must be multiples of it)
-    robots: int = added_field(40)
-    # navbatch: the collection lidar ("planar": exact 2D casting; evaluations use pybullet)
-    collect_lidar: str = added_field("planar")
+    # navbatch: robots collecting at once (steps and eval_every must be multiples of it). One
+    # robot is SB3's data stream; 40 at once collect 1.13x faster but learnt nothing in 30k
+    # steps where one robot reached validation SR 0.54-1.0 by 25k (cards/benchmarks.md)
+    robots: int = added_field(1)
+    # navbatch: the collection lidar ("pybullet", the reference; "planar": exact 2D casting,
+    # faster for many robots); evaluations always use pybullet
+    collect_lidar: str = added_field("pybullet")
 
     RECIPES: ClassVar[dict[str, dict[str, Any]]] = {"paper": {"progress_shaping": 0.0}}
 
