@@ -241,19 +241,21 @@ def _learn_navbatch(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg:
     run["steps"] = cfg.steps
     bar = tqdm(total=cfg.steps, initial=learner.num_timesteps, desc="train-raw (navbatch)",
                mininterval=2)
-    with bar:
-        curve = _Curve(out, cfg, env_cfg, td3_cfg, bar, run)
-        if learner.num_timesteps >= cfg.steps:
-            bar.write(f"{out}: already trained for {learner.num_timesteps} steps; nothing to do")
-        while learner.num_timesteps < cfg.steps:
-            t = learner.num_timesteps
-            target = min(cfg.steps, (t // cfg.eval_every + 1) * cfg.eval_every)
-            learner.learn(target - t, on_chunk=bar.update)
-            curve.evaluate(learner.act, learner.num_timesteps, learner.state_dict)
-            run["episodes"] = dict(learner.episodes)
-            learner.save_state(state, {"run": run})
+    curve = _Curve(out, cfg, env_cfg, td3_cfg, bar, run)
+    try:
+        with bar:
+            if learner.num_timesteps >= cfg.steps:
+                bar.write(f"{out}: already trained for {learner.num_timesteps} steps; nothing to do")
+            while learner.num_timesteps < cfg.steps:
+                t = learner.num_timesteps
+                target = min(cfg.steps, (t // cfg.eval_every + 1) * cfg.eval_every)
+                learner.learn(target - t, on_chunk=bar.update)
+                curve.evaluate(learner.act, learner.num_timesteps, learner.state_dict)
+                run["episodes"] = dict(learner.episodes)
+                learner.save_state(state, {"run": run})
+    finally:  # the pybullet clients of both batches
         curve.close()
-    learner.close()
+        learner.close()
     return learner.buffer.transitions(env_cfg.to_dict())
 
 
