@@ -5,6 +5,7 @@ or no evidence ships RAW and says so."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,8 @@ import pytest
 from scipy import stats
 
 from enquery import paths
+from enquery.align.trainer import AlignConfig
+from enquery.errors import InvalidInputError
 from enquery.evaluate.preference import predicted_win_probability, win_rate
 from enquery.queries.dataset import read_queries, slice_trajectory
 from enquery.reward.model import RewardModel
@@ -93,6 +96,27 @@ def test_win_rate_on_hand_made_pairs(enq_segments) -> None:
         win_rate(shorter, candidate, reference[:2])
 
 
+def test_success_loss_counts_paired_scenes(enq_segments) -> None:
+    """Only the scenes where one of the two fails count; the bound is above the observed loss
+    and shrinks with agreement; identical outcomes give a loss of 0 bounded by 0."""
+    import dataclasses
+
+    from enquery.evaluate.metrics import success_loss
+
+    ok = [t for pair in enq_segments for t in pair if t.outcome == "success"][:40]
+    bad = [dataclasses.replace(t, outcome="collision") for t in ok]
+    same = success_loss(ok, ok)
+    assert (same.loss, same.upper_bound, same.lost, same.gained) == (0.0, 0.0, 0, 0)
+    candidate = bad[:4] + ok[4:39] + bad[39:]  # loses scenes 0-3 and 39
+    reference = ok[:39] + bad[39:]  # fails scene 39 itself
+    loss = success_loss(candidate, reference, confidence=0.9)
+    assert (loss.lost, loss.gained, loss.scenes) == (4, 0, 40)
+    assert loss.loss == pytest.approx(0.1) and loss.upper_bound > 0.1
+    assert success_loss(candidate, reference, 0.95).upper_bound > loss.upper_bound
+    with pytest.raises(InvalidInputError, match="same scenes"):
+        success_loss(candidate, reference[:3])
+
+
 def _tiny_align(tmp_path: Path, model: RewardModel, cfg_changes: dict) -> tuple[object, Path]:
     from enquery.align.trainer import AlignConfig
     from enquery.evaluate.config import EvaluateConfig
@@ -137,6 +161,45 @@ def test_no_safe_epoch_ships_raw_and_says_so(tmp_path: Path, enq_segments, monke
     assert "RAW shipped" in (out / "README.md").read_text()
     assert "RAW's weights shipped" in capsys.readouterr().err
     assert result.win_rates["oracle"]["rate"] == 0.5  # RAW against RAW: every scene equal
+
+
+def test_confirmation_on_fresh_scenes_ships_raw_when_the_choice_fails_it(
+        tmp_path: Path, enq_segments, monkeypatch, capsys) -> None:
+    """An epoch that keeps the floor on the validation scenes is validated again on fresh
+    scenes (confirm_seed); it passes with the real rollouts, and when its rollouts on the fresh
+    scenes only are made to fail, RAW ships, and the result, card and terminal say why."""
+    import dataclasses
+
+    import enquery.align.trainer as trainer
+
+    model, _ = train_reward_model(_draw(enq_segments, "oracle", 0)[0],
+                                  RewardTrainConfig(permutations=0))
+    confirm = {"evidence_gate": None, "confirm_episodes": 3, "confirm_seed": 1_234}
+    passed, out = _tiny_align(tmp_path / "pass", model, confirm)
+    assert passed.best_epoch == 1 and passed.shipped_raw is None
+    card = (out / "README.md").read_text()
+    assert "Confirmation on 3 fresh scenes of seed 1234" in card and "it kept the floor" in card
+    meta = json.loads((out / "config.json").read_text())["meta"]
+    assert meta["confirmation"]["passed"] is True and meta["confirmation"]["episodes"] == 3
+
+    real = trainer.evaluate_stacked
+
+    def failing_on_fresh_scenes(act, members, config, seed, *args, **kwargs):
+        out = real(act, members, config, seed, *args, **kwargs)
+        if seed != 1_234:
+            return out
+        return [(result, [dataclasses.replace(t, outcome="collision") for t in trajectories])
+                for result, trajectories in out]
+
+    monkeypatch.setattr(trainer, "evaluate_stacked", failing_on_fresh_scenes)
+    failed, out = _tiny_align(tmp_path / "fail", model, confirm)
+    assert failed.best_epoch == 0 and "fresh scenes of seed 1234" in failed.shipped_raw
+    assert _same_weights(out, paths.RAW_POLICY)
+    card = (out / "README.md").read_text()
+    assert "RAW shipped" in card and "did **not** keep the floor" in card
+    assert "RAW's weights shipped" in capsys.readouterr().err
+    with pytest.raises(InvalidInputError, match="confirm_seed"):
+        AlignConfig(confirm_episodes=3, confirm_seed=1_000)
 
 
 def test_labels_without_evidence_ship_raw_without_aligning(tmp_path: Path, enq_segments) -> None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from contextlib import closing
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any, ClassVar
 
 import numpy as np
@@ -26,6 +26,7 @@ from enquery.align.relabel import RelabelledBuffer
 from enquery.configuration import added_field
 from enquery.envs.batch import LIDAR_BACKENDS, NavBatch
 from enquery.errors import InvalidInputError
+from enquery.evaluate.metrics import success_loss
 from enquery.evaluate.runner import evaluate_policy, evaluate_stacked
 from enquery.limits import check_limits
 
@@ -103,6 +104,15 @@ class AlignConfig:
     # validation learned return), validated like the epochs and chosen by the same rule: a
     # partly aligned policy that keeps the SR floor where no full epoch does. () = off.
     blends: tuple[float, ...] = added_field(())
+    # A second look before shipping: what a run chose (its epoch or blend, the most aligned of
+    # those that kept the floor) is rolled out again on this many fresh scenes of
+    # ``confirm_seed`` beside RAW, and ships only if its SR loss against RAW there is within
+    # ``sr_margin`` at ``confirm_confidence`` (a one-sided paired bound), else RAW ships.
+    # Choosing among epochs, blends and runs on one set of scenes favours candidates that
+    # passed the floor by luck; scenes no choice has seen do not. 0 = off.
+    confirm_episodes: int = added_field(0)
+    confirm_seed: int = added_field(1_002)
+    confirm_confidence: float = added_field(0.9)
 
     def __post_init__(self) -> None:
         check_limits(self)
@@ -123,6 +133,13 @@ class AlignConfig:
             raise InvalidInputError(f"val_lidar must be one of {LIDAR_BACKENDS}, got {self.val_lidar!r}")
         if self.threads < 0:
             raise InvalidInputError(f"threads must be >= 0 (0: every core), got {self.threads}")
+        if self.confirm_episodes < 0:
+            raise InvalidInputError(f"confirm_episodes must be >= 0 (0: off), got {self.confirm_episodes}")
+        if self.confirm_episodes and self.confirm_seed == self.val_seed:
+            raise InvalidInputError(f"confirm_seed {self.confirm_seed} equals val_seed: the "
+                                    "confirmation needs scenes the choice has not seen")
+        if not 0.5 <= self.confirm_confidence < 1.0:
+            raise InvalidInputError(f"confirm_confidence must lie in [0.5, 1), got {self.confirm_confidence}")
         if any(not 0.0 < a < 1.0 for a in self.blends):
             raise InvalidInputError(f"blends must lie in (0, 1): {self.blends}")
         if self.step_cost_quantile is not None and not 0.0 <= self.step_cost_quantile <= 1.0:
@@ -148,6 +165,9 @@ class AlignedRun:
     shipped_raw: str | None = None  # why RAW's weights were shipped instead of an epoch
     alpha: float = 1.0  # < 1: the chosen weights are RAW + alpha (epoch - RAW) (``blends``)
     blends: tuple[dict[str, float], ...] = ()  # validation of each blend (with its alpha)
+    # The confirmation of what the run chose (AlignConfig.confirm_episodes): seed, episodes,
+    # its SR and RAW's there, and whether it passed; None when off or nothing was chosen.
+    confirmation: dict[str, Any] | None = None
 
     def chosen(self) -> dict[str, float] | None:
         """The validation record of what ships (None when RAW ships)."""
@@ -209,7 +229,45 @@ def _align(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig, nav: N
     blends = _validate_blends(act, ens, raw_state, states, history, buffer, cfg, nav)
     runs = [_choose(history[i], states[i], blends[i], raw_state, raw_success, cfg)
             for i in range(k)]
+    if cfg.confirm_episodes and cfg.epoch_rule == "reward":
+        runs = _confirm(raw, ens, act, runs, raw_state, cfg, nav)
     return runs, time.perf_counter() - t0
+
+
+def _confirm(raw: LoadedPolicy, ens: EnsembleTD3, act: Any, runs: list[AlignedRun],
+             raw_state: StateDict, cfg: AlignConfig, nav: NavBatch) -> list[AlignedRun]:
+    """Each run's choice against RAW on ``cfg.confirm_episodes`` fresh scenes: a choice ships
+    only when the upper confidence bound of its paired SR loss there is within
+    ``cfg.sr_margin``; otherwise RAW's weights replace it."""
+    if all(r.best_epoch == RAW_EPOCH for r in runs):
+        return runs
+    seed, n = cfg.confirm_seed, cfg.confirm_episodes
+    raw_result, raw_trajectories = evaluate_policy(raw.act, raw.env_config, seed, n, batch=nav)
+    ens.load_members([r.state for r in runs])
+    results = evaluate_stacked(act, len(runs), raw.env_config, seed, n, batch=nav)
+    out = []
+    for run, (result, trajectories) in zip(runs, results, strict=True):
+        if run.best_epoch == RAW_EPOCH:
+            out.append(run)
+            continue
+        loss = success_loss(trajectories, raw_trajectories, cfg.confirm_confidence)
+        passed = loss.upper_bound <= cfg.sr_margin + 1e-9
+        record = {"seed": seed, "episodes": n, "success_rate": result.success_rate,
+                  "raw_success_rate": raw_result.success_rate,
+                  "min_human_distance": result.min_human_distance, **loss.to_dict(),
+                  "passed": passed}
+        if passed:
+            out.append(replace(run, confirmation=record))
+            continue
+        what = f"epoch {run.best_epoch}" + (f" blended at alpha {run.alpha:g}" if run.alpha < 1 else "")
+        reason = (f"the chosen {what} kept the SR floor on the validation scenes but not on "
+                  f"{n} fresh scenes of seed {seed}: SR {result.success_rate:.3f} against RAW's "
+                  f"{raw_result.success_rate:.3f}, a loss of up to {100 * loss.upper_bound:.1f} "
+                  f"points at {100 * loss.confidence:g} % confidence (floor "
+                  f"{100 * cfg.sr_margin:g}): RAW's weights shipped")
+        out.append(replace(run, state=raw_state, best_epoch=RAW_EPOCH, shipped_raw=reason,
+                           alpha=1.0, confirmation=record))
+    return out
 
 
 def _validate_blends(act: Any, ens: EnsembleTD3, raw_state: StateDict,

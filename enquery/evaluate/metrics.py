@@ -46,3 +46,42 @@ def summarize(trajectories: Sequence[Trajectory]) -> EvaluationResult:
         steps=float(np.mean([len(t) for t in trajectories])),
         mean_return=float(np.mean([t.ret for t in trajectories])),
     )
+
+
+@dataclass(frozen=True)
+class SuccessLoss:
+    """How much lower a candidate's SR is than a reference's on the same scenes: the observed
+    loss and a one-sided upper confidence bound on the true loss (paired: only the scenes
+    where exactly one of the two succeeds carry information)."""
+
+    scenes: int
+    lost: int  # scenes the reference finishes and the candidate does not
+    gained: int  # the reverse
+    loss: float  # (lost - gained) / scenes: the reference's SR minus the candidate's
+    upper_bound: float  # at ``confidence``
+    confidence: float
+
+    def to_dict(self) -> dict[str, Any]:
+        """The figures as a JSON-able dict."""
+        return dataclasses.asdict(self)
+
+
+def success_loss(candidate: Sequence[Trajectory], reference: Sequence[Trajectory],
+                 confidence: float = 0.95) -> SuccessLoss:
+    """The paired SR loss of ``candidate`` against ``reference`` (trajectory i of each is the
+    same scene), with a normal-approximation upper bound on the per-scene loss's mean."""
+    if len(candidate) != len(reference) or not candidate:
+        raise InvalidInputError(f"an SR comparison needs the same scenes: {len(candidate)} "
+                                f"trajectories against {len(reference)}")
+    if not 0.5 <= confidence < 1.0:
+        raise InvalidInputError(f"confidence must lie in [0.5, 1), got {confidence}")
+    from statistics import NormalDist
+
+    c = np.array([t.outcome == "success" for t in candidate], dtype=float)
+    r = np.array([t.outcome == "success" for t in reference], dtype=float)
+    d = r - c  # +1 a scene lost, -1 a scene gained
+    n = len(d)
+    se = float(d.std(ddof=1) / np.sqrt(n)) if n > 1 else 0.0
+    z = NormalDist().inv_cdf(confidence)
+    return SuccessLoss(n, int((d > 0).sum()), int((d < 0).sum()), float(d.mean()),
+                       float(d.mean() + z * se), confidence)

@@ -60,8 +60,8 @@ def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, comman
             f"({rule})" + (f", blended with RAW's weights at alpha = **{meta['alpha']:g}**: RAW + "
                            "alpha (epoch - RAW), the most aligned blend that kept the SR floor"
                            if meta.get("alpha", 1.0) < 1.0 else "")
-            + ".\n\n" + (f"**RAW shipped.** {meta['shipped_raw']}.\n\n"
-                                 if meta.get("shipped_raw") else "")
+            + ".\n\n" + _confirmation_text(meta.get("confirmation"))
+            + (f"**RAW shipped.** {meta['shipped_raw']}.\n\n" if meta.get("shipped_raw") else "")
             + "| epoch | val SR | val CR | val TR | val min d_h [m] | learned return |\n"
             "| --- | --- | --- | --- | --- | --- |\n" + history),
     }
@@ -100,6 +100,18 @@ def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, comman
         sections=sections))
 
 
+def _confirmation_text(record: dict[str, Any] | None) -> str:
+    if not record:
+        return ""
+    verdict = "kept" if record["passed"] else "did **not** keep"
+    bound = (f", a paired SR loss of {100 * record['loss']:.1f} points, at most "
+             f"{100 * record['upper_bound']:.1f} at {100 * record['confidence']:g} % confidence"
+             if "upper_bound" in record else "")
+    return (f"Confirmation on {record['episodes']} fresh scenes of seed {record['seed']} (no "
+            f"choice saw them): the chosen weights' SR {record['success_rate']:.3f} against "
+            f"RAW's {record['raw_success_rate']:.3f}{bound}; it {verdict} the floor.\n\n")
+
+
 def _verdict_text(evaluation: dict[str, Any]) -> str:
     parts = [f"{name} {w['rate']:.2f} ({w['scenes']} scenes)"
              for name, w in evaluation.get("win_rates", {}).items() if w.get("rate") is not None]
@@ -116,7 +128,8 @@ def save_aligned(raw: LoadedPolicy, run: AlignedRun, out: Path, meta: dict[str, 
     """Save one alignment run's chosen weights as a policy checkpoint with its card and evaluation."""
     raw.model.policy.load_state_dict(run.state)
     meta = {**meta, "best_epoch": run.best_epoch, "alpha": run.alpha, "history": run.history,
-            "blends": list(run.blends), "evaluation": evaluation}
+            "blends": list(run.blends), "confirmation": run.confirmation,
+            "evaluation": evaluation}
     extra = ({"evaluation.json": (json.dumps(evaluation, indent=2) + "\n").encode()}
              if evaluation is not None else None)
     return save_policy(raw.model, out, raw.env_config, raw.td3_config,
@@ -189,6 +202,8 @@ def align_with_models(policy_dir: Path, buffer: str | Path,
     scenes = scenes or EvaluateConfig()
     if cfg.val_seed == scenes.seed:
         raise InvalidInputError(f"validation seed {cfg.val_seed} equals the evaluation seed")
+    if cfg.confirm_episodes and cfg.confirm_seed == scenes.seed:
+        raise InvalidInputError(f"confirmation seed {cfg.confirm_seed} equals the evaluation seed")
     if len(models) != len(outs):
         raise InvalidInputError(f"{len(models)} reward models for {len(outs)} output folders")
     raw = load_policy(policy_dir)
@@ -264,8 +279,9 @@ class AlignJob:
     """The config of ``enquery align``: how pi_raw is aligned, and the reported scenes the
     aligned policy is evaluated on."""
 
-    # One alignment run on its own uses every core (0); the card records the count.
-    align: AlignConfig = section(AlignConfig, threads=0)
+    # One alignment run on its own uses every core (0); the card records the count. What it
+    # chose is confirmed on 200 fresh scenes before it ships (docs/alignment.md).
+    align: AlignConfig = section(AlignConfig, threads=0, confirm_episodes=200)
     evaluation: EvaluateConfig = section(EvaluateConfig)
 
 

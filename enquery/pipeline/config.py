@@ -67,8 +67,11 @@ class PipelineConfig:
     labels: LabelConfig = section(LabelConfig)
     reward: RewardTrainConfig = section(RewardTrainConfig)
     # Three runs per method at 3 x 1,000 updates (the preference panel's budget) on two threads:
-    # the main job stays within a few minutes on two cores.
-    align: AlignConfig = section(AlignConfig, epochs=3, updates_per_epoch=1_000, threads=2)
+    # the main job stays within a few minutes on two cores. What each run chose is confirmed on
+    # 200 fresh scenes before it ships (a choice among 9 candidates on one set of scenes let a
+    # policy 7 SR points below RAW through).
+    align: AlignConfig = section(AlignConfig, epochs=3, updates_per_epoch=1_000, threads=2,
+                                 confirm_episodes=200)
     evaluation: EvaluateConfig = section(EvaluateConfig)
     streamplot: StreamPlotConfig = section(StreamPlotConfig)
     record_episodes: int = 4
@@ -99,6 +102,7 @@ class PipelineConfig:
 PRESETS: dict[str, dict[str, Any]] = {
     "tiny": {"enq.queries": 4, "bl.queries": 4, "bl.episodes": 8, "align.epochs": 1,
              "align.updates_per_epoch": 20, "align.val_episodes": 3, "align.threads": 1,
+             "align.confirm_episodes": 4,
              "evaluation.episodes": 6, "streamplot.resolution": 1.0, "streamplot.size": 4.0,
              "streamplot.max_steps": 40, "record_episodes": 1, "runs": 2, "raw.steps": 200,
              "ensemble.steps": 64},

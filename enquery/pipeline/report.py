@@ -46,6 +46,10 @@ def _inputs_text(cfg: PipelineConfig, names: list[str], summaries: dict[str, Any
     rule = ("the epoch of highest learned return among those with validation SR >= RAW's - "
             f"{100 * a.sr_margin:g} points (RAW's weights when none is)" if a.epoch_rule == "reward"
             else "the epoch of best validation SR")
+    confirm = (f", the choice confirmed against RAW on {a.confirm_episodes} fresh scenes of seed "
+               f"{a.confirm_seed} (RAW's weights unless its SR loss there is within "
+               f"{100 * a.sr_margin:g} points at {100 * a.confirm_confidence:g} % confidence)"
+               if a.confirm_episodes and a.epoch_rule == "reward" else "")
     literal = (a.lam == 0.06 and a.step_cost_quantile is None and a.bc_alpha == 0
                and a.epoch_rule == "success" and r.inputs == "state-action" and r.steps == 0
                and not r.normalise_inputs)
@@ -55,7 +59,7 @@ def _inputs_text(cfg: PipelineConfig, names: list[str], summaries: dict[str, Any
             f"{learned} + (1 - {a.lam}) r, then {a.epochs} epoch{'s' * (a.epochs != 1)} of "
             f"{a.updates_per_epoch} "
             f"{update} updates, {rule} on {a.val_episodes} validation scenes of seed "
-            f"{a.val_seed}. Reward models ({inputs}): {budget}, seed {r.seed}. Recipe: "
+            f"{a.val_seed}{confirm}. Reward models ({inputs}): {budget}, seed {r.seed}. Recipe: "
             + ("the paper's literal one." if literal else "enquery's defaults (`--recipe paper` "
                "runs the paper's literal recipe)."))
 
