@@ -12,7 +12,7 @@ import torch
 
 from enquery import paths
 from enquery.agents.policy_io import load_policy
-from enquery.align.relabel import RelabelledBuffer, learned_rewards, mix_rewards
+from enquery.align.relabel import RelabelledBuffer, learned_rewards, mix_rewards, relabel
 from enquery.align.trainer import RAW_EPOCH, AlignConfig, align_policies
 from enquery.datasets.replay_buffer import Transitions, load_transitions
 from enquery.evaluate.runner import evaluate_policy
@@ -284,6 +284,31 @@ def test_a_blend_ships_where_no_full_epoch_keeps_the_sr_floor() -> None:
     assert _choose(good, states, blends, raw, 0.98, cfg).alpha == 1.0
     with pytest.raises(ValueError, match="blends"):
         AlignConfig(blends=(1.5,))
+
+
+def test_each_reward_model_ships_its_best_lambda() -> None:
+    """With ``lam_choices`` each model ships the candidate over lambdas of highest validation
+    learned return among those that moved (the smaller lambda on ties), and RAW with every
+    lambda's reason when none moved; the relabelled columns use each candidate's lambda."""
+    from enquery.align.trainer import AlignedRun, best_over_lambdas
+
+    def run(epoch: int, ret: float, reason: str | None = None) -> AlignedRun:
+        history = [{"epoch": 1, "success_rate": 1.0, "learned_return": ret}]
+        return AlignedRun({"w": torch.full((1,), float(epoch))}, epoch, history, 1.0, reason)
+
+    lams = (0.25, 0.5)
+    assert best_over_lambdas([run(1, 1.0), run(1, 3.0)], lams).lam == 0.5
+    assert best_over_lambdas([run(1, 2.0), run(1, 2.0)], lams).lam == 0.25
+    assert best_over_lambdas([run(1, 1.0), run(RAW_EPOCH, 0.0, "floor")], lams).lam == 0.25
+    none = best_over_lambdas([run(RAW_EPOCH, 0.0, "a"), run(RAW_EPOCH, 0.0, "b")], lams)
+    assert none.best_epoch == RAW_EPOCH and none.shipped_raw == "at lambda 0.25: a; at lambda 0.5: b"
+    with pytest.raises(ValueError, match="lam_choices"):
+        AlignConfig(lam=0.25, lam_choices=(0.25,))
+    arrays = toy_buffer()
+    model = RewardModel([RewardNet(RewardNetConfig())], [0.0], [1.0], {})
+    buffer = relabel(arrays, [model, model], [0.0, 0.5])
+    assert np.array_equal(buffer.rewards[0].numpy(), arrays.reward)
+    assert not np.array_equal(buffer.rewards[1].numpy(), arrays.reward)
 
 
 def test_a_single_alignment_uses_every_core_and_says_how_many() -> None:

@@ -202,6 +202,17 @@ def test_confirmation_on_fresh_scenes_ships_raw_when_the_choice_fails_it(
         AlignConfig(confirm_episodes=3, confirm_seed=1_000)
 
 
+def test_lambda_choices_align_a_run_per_lambda_and_ship_one(tmp_path: Path, enq_segments) -> None:
+    model, _ = train_reward_model(_draw(enq_segments, "oracle", 0)[0],
+                                  RewardTrainConfig(permutations=0))
+    result, out = _tiny_align(tmp_path, model, {"evidence_gate": None, "lam_choices": (0.5,)})
+    assert result.lam in (0.25, 0.5) and result.best_epoch in (0, 1)
+    meta = json.loads((out / "config.json").read_text())["meta"]
+    assert meta["lam_used"] == result.lam
+    card = (out / "README.md").read_text()
+    assert f"r* = {result.lam:g} *" in card and "lambda chosen per reward model among [0.25, 0.5]" in card
+
+
 def test_labels_without_evidence_ship_raw_without_aligning(tmp_path: Path, enq_segments) -> None:
     model, _ = train_reward_model(_draw(enq_segments, "random", 3)[0],
                                   RewardTrainConfig(permutations=50))

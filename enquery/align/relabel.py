@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -128,11 +129,19 @@ def learned_term(model: RewardModel, obs: np.ndarray, actions: np.ndarray,
     return normalised - cost, LearnedReward(model, mean, std, cost)
 
 
-def relabel(transitions: Transitions, models: list[RewardModel], lam: float,
+def relabel(transitions: Transitions, models: list[RewardModel], lam: float | Sequence[float],
             normalisation: str = "buffer", step_cost_quantile: float | None = None
             ) -> RelabelledBuffer:
-    """One reward column r* per reward model, over the same transitions."""
-    terms = [learned_term(m, transitions.observation, transitions.action, normalisation,
-                          step_cost_quantile) for m in models]
-    columns = [mix_rewards(transitions.reward, t, lam) for t, _ in terms]
+    """One reward column r* per reward model, over the same transitions; ``lam`` is one lambda
+    for all or one per model (a model listed twice is computed once)."""
+    lams = [float(lam)] * len(models) if isinstance(lam, int | float) else [float(x) for x in lam]
+    if len(lams) != len(models):
+        raise InvalidInputError(f"{len(lams)} lambdas for {len(models)} reward models")
+    cache: dict[int, tuple[np.ndarray, LearnedReward]] = {}
+    for m in models:
+        if id(m) not in cache:
+            cache[id(m)] = learned_term(m, transitions.observation, transitions.action,
+                                        normalisation, step_cost_quantile)
+    terms = [cache[id(m)] for m in models]
+    columns = [mix_rewards(transitions.reward, t, x) for (t, _), x in zip(terms, lams, strict=True)]
     return RelabelledBuffer(transitions, np.stack(columns), [s for _, s in terms])

@@ -113,6 +113,11 @@ class AlignConfig:
     confirm_episodes: int = added_field(0)
     confirm_seed: int = added_field(1_002)
     confirm_confidence: float = added_field(0.9)
+    # Further lambdas tried beside ``lam`` for every reward model (stacked runs of their own):
+    # each model ships the candidate, over lambdas and epochs, of highest validation learned
+    # return among those that keep the SR floor (and its confirmation). How far to move is
+    # then chosen per preference on validation scenes, not fixed for all. () = ``lam`` only.
+    lam_choices: tuple[float, ...] = added_field(())
 
     def __post_init__(self) -> None:
         check_limits(self)
@@ -140,6 +145,9 @@ class AlignConfig:
                                     "confirmation needs scenes the choice has not seen")
         if not 0.5 <= self.confirm_confidence < 1.0:
             raise InvalidInputError(f"confirm_confidence must lie in [0.5, 1), got {self.confirm_confidence}")
+        if any(not 0.0 <= x <= 1.0 for x in self.lam_choices) or self.lam in self.lam_choices:
+            raise InvalidInputError(f"lam_choices must lie in [0, 1] and differ from lam "
+                                    f"{self.lam}: {self.lam_choices}")
         if any(not 0.0 < a < 1.0 for a in self.blends):
             raise InvalidInputError(f"blends must lie in (0, 1): {self.blends}")
         if self.step_cost_quantile is not None and not 0.0 <= self.step_cost_quantile <= 1.0:
@@ -168,6 +176,7 @@ class AlignedRun:
     # The confirmation of what the run chose (AlignConfig.confirm_episodes): seed, episodes,
     # its SR and RAW's there, and whether it passed; None when off or nothing was chosen.
     confirmation: dict[str, Any] | None = None
+    lam: float | None = None  # the lambda of this run's reward column (None: AlignConfig.lam)
 
     def chosen(self) -> dict[str, float] | None:
         """The validation record of what ships (None when RAW ships)."""
@@ -325,3 +334,22 @@ def _choose(history: list[dict[str, float]], states: list[StateDict],
                   f"RAW's {raw_success:.2f} (best {best_sr:.2f}): RAW's weights shipped")
         return AlignedRun(raw_state, RAW_EPOCH, history, raw_success, reason, blends=records)
     return AlignedRun(states[chosen - 1], chosen, history, raw_success, blends=records)
+
+
+def best_over_lambdas(runs: list[AlignedRun], lams: tuple[float, ...]) -> AlignedRun:
+    """Of one reward model's runs at the lambdas ``lams``, the one whose choice has the highest
+    validation learned return (the smaller lambda on ties); RAW, with every lambda's reason,
+    when each of them shipped RAW."""
+    if len(runs) != len(lams):
+        raise InvalidInputError(f"{len(runs)} runs for {len(lams)} lambdas")
+    tagged = [replace(r, lam=x) for r, x in zip(runs, lams, strict=True)]
+    moved = [r for r in tagged if r.best_epoch != RAW_EPOCH]
+    if moved:
+        return max(moved, key=lambda r: (_chosen_return(r), -(r.lam or 0.0)))
+    reason = "; ".join(f"at lambda {r.lam:g}: {r.shipped_raw}" for r in tagged)
+    return replace(tagged[0], shipped_raw=reason)
+
+
+def _chosen_return(run: AlignedRun) -> float:
+    record = run.chosen()
+    return record["learned_return"] if record is not None else -np.inf

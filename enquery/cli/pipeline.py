@@ -50,3 +50,7 @@ def pipeline(
         typer.echo(f"  {out / name}")
     typer.echo(f"  models in {out / 'models'}, datasets in {out / 'datasets'}")
     typer.echo(f"  browse the rollouts: rerun {out / 'recording.rrd'}")
+    for name, summary in (result["stages"].get("align") or {}).items():
+        if isinstance(summary, dict) and summary.get("shipped_raw"):
+            typer.echo(f"warning: {name} shipped RAW's weights, no aligned policy: "
+                       f"{summary['shipped_raw']} (report.md says so too)", err=True)

@@ -16,7 +16,13 @@ from enquery.agents.ensemble.ensemble_td3 import resolve_precision
 from enquery.agents.policy_io import POLICY_KIND, LoadedPolicy, load_policy, save_policy
 from enquery.agents.threads import resolve_threads
 from enquery.align.relabel import check_compatible, relabel
-from enquery.align.trainer import RAW_EPOCH, AlignConfig, AlignedRun, align_policies
+from enquery.align.trainer import (
+    RAW_EPOCH,
+    AlignConfig,
+    AlignedRun,
+    align_policies,
+    best_over_lambdas,
+)
 from enquery.checkpoints.card import ModelCard, render_card
 from enquery.checkpoints.folder import check_target
 from enquery.datasets.replay_buffer import load_transitions
@@ -50,11 +56,15 @@ def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, comman
     else:
         rule = (f"best success rate on {cfg['val_episodes']} validation scenes of seed "
                 f"{cfg['val_seed']}; ties to the later epoch")
+    lam = meta["lam_used"] if meta.get("lam_used") is not None else cfg["lam"]
+    choices = cfg.get("lam_choices") or ()
+    chosen_lam = (f" (lambda chosen per reward model among {sorted([cfg['lam'], *choices])} like "
+                  "the epoch, below)" if choices else "")
     sections = {
         "Alignment": (
             f"pi_raw ({meta['raw_policy']}) aligned without new environment interaction: its "
-            f"replay buffer {meta['buffer']} relabelled with r* = {cfg['lam']} * {learned} + "
-            f"(1 - {cfg['lam']}) * r, R_hat (re-normalised over the buffer) from "
+            f"replay buffer {meta['buffer']} relabelled with r* = {lam:g} * {learned} + "
+            f"(1 - {lam:g}) * r{chosen_lam}, R_hat (re-normalised over the buffer) from "
             f"{meta['reward_model']}, then {cfg['epochs']} epochs of {cfg['updates_per_epoch']} "
             f"{update} from all of pi_raw's weights. Chosen epoch: **{meta['best_epoch']}** "
             f"({rule})" + (f", blended with RAW's weights at alpha = **{meta['alpha']:g}**: RAW + "
@@ -128,7 +138,7 @@ def save_aligned(raw: LoadedPolicy, run: AlignedRun, out: Path, meta: dict[str, 
     """Save one alignment run's chosen weights as a policy checkpoint with its card and evaluation."""
     raw.model.policy.load_state_dict(run.state)
     meta = {**meta, "best_epoch": run.best_epoch, "alpha": run.alpha, "history": run.history,
-            "blends": list(run.blends), "confirmation": run.confirmation,
+            "blends": list(run.blends), "confirmation": run.confirmation, "lam_used": run.lam,
             "evaluation": evaluation}
     extra = ({"evaluation.json": (json.dumps(evaluation, indent=2) + "\n").encode()}
              if evaluation is not None else None)
@@ -181,6 +191,7 @@ class AlignResult:
     predicted_win: float | None = None
     alpha: float = 1.0  # < 1: RAW's weights blended with the epoch's (AlignConfig.blends)
     chosen_learned_return: float | None = None  # validation learned return of what ships
+    lam: float | None = None  # the lambda chosen (AlignConfig.lam_choices; None: its lam)
 
     def to_dict(self) -> dict[str, Any]:
         """The result as a JSON-able dict."""
@@ -217,15 +228,8 @@ def align_with_models(policy_dir: Path, buffer: str | Path,
         check_compatible(file, obs_dim, model, Path(source))
     gated = [evidence_block(model, cfg.evidence_gate) for _, model, _ in models]
     open_models = [m for (_, m, _), g in zip(models, gated, strict=True) if g is None]
-    aligned: list[AlignedRun] = []
-    wall = 0.0
-    if open_models:
-        relabelled = relabel(arrays, open_models, cfg.lam, cfg.normalisation,
-                             cfg.step_cost_quantile)
-        aligned, wall = align_policies(raw, relabelled, cfg, progress=progress,
-                                       desc="align " + "+".join(n for (n, _, _), g in
-                                                                 zip(models, gated, strict=True)
-                                                                 if g is None))
+    aligned, wall = _align_open(raw, arrays, open_models, cfg, progress, "align " + "+".join(
+        n for (n, _, _), g in zip(models, gated, strict=True) if g is None))
     raw_state = {k: t.clone() for k, t in raw.model.policy.state_dict().items()}
     raw_trajectories = evaluate_policy(raw.act, raw.env_config, scenes.seed, scenes.episodes,
                                        lidar=scenes.lidar)[1]
@@ -251,8 +255,25 @@ def align_with_models(policy_dir: Path, buffer: str | Path,
             name, run.best_epoch, run.history, evaluation,
             [round(t.min_human_distance, 4) for t in trajectories], [t.outcome for t in trajectories],
             round(wall, 1), run.shipped_raw, evaluation["win_rates"], evaluation["predicted_win"],
-            run.alpha, None if (c := run.chosen()) is None else c["learned_return"]))
+            run.alpha, None if (c := run.chosen()) is None else c["learned_return"], run.lam))
     return results
+
+
+def _align_open(raw: LoadedPolicy, arrays: Any, models: list[RewardModel], cfg: AlignConfig,
+                progress: bool, desc: str) -> tuple[list[AlignedRun], float]:
+    """One run per model, or with ``cfg.lam_choices`` one per model and lambda (all stacked),
+    each model keeping its best candidate (:func:`best_over_lambdas`)."""
+    if not models:
+        return [], 0.0
+    lams = (cfg.lam, *cfg.lam_choices)
+    relabelled = relabel(arrays, [m for m in models for _ in lams],
+                         [x for _ in models for x in lams], cfg.normalisation,
+                         cfg.step_cost_quantile)
+    runs, wall = align_policies(raw, relabelled, cfg, progress=progress, desc=desc)
+    if not cfg.lam_choices:
+        return runs, wall
+    n = len(lams)
+    return [best_over_lambdas(runs[i * n:(i + 1) * n], lams) for i in range(len(models))], wall
 
 
 def evidence_block(model: RewardModel, gate: float | None) -> str | None:

@@ -152,10 +152,14 @@ def align(run_dir: Path, raw_dir: Path, buffer: Path, names: list[str],
         empty: dict[str, Any] = {}
         wins = [next(iter(r.win_rates.values()), empty).get("rate") for _, r in runs]
         summary[n] = {
-            "chosen_run": k, "best_epoch": chosen.best_epoch, "shipped_raw": chosen.shipped_raw,
+            "chosen_run": k, "best_epoch": chosen.best_epoch,
+            "shipped_raw": (None if aligned else f"every one of the {cfg.runs} runs shipped "
+                            "RAW's weights: " + "; ".join(f"run {j}: {r.shipped_raw}"
+                                                         for j, r in runs)),
             "success_rate": chosen.evaluation["success_rate"],
             "min_human_distance": chosen.evaluation["min_human_distance"],
             "runs": [{"run": j, "best_epoch": r.best_epoch, "shipped_raw": r.shipped_raw,
+                      "lam": r.lam,
                       "success_rate": r.evaluation["success_rate"],
                       "min_human_distance": r.evaluation["min_human_distance"],
                       "win_rate": w, "predicted_win": r.predicted_win}
