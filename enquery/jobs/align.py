@@ -28,6 +28,7 @@ from enquery.checkpoints.folder import check_target
 from enquery.datasets.replay_buffer import load_transitions
 from enquery.errors import InvalidInputError
 from enquery.evaluate.config import EvaluateConfig
+from enquery.evaluate.metrics import EvaluationResult
 from enquery.evaluate.preference import Judge, predicted_win_probability, win_rate
 from enquery.evaluate.runner import evaluate_policy
 from enquery.hashing import file_sha256, tree_hash
@@ -159,14 +160,15 @@ def verdicts(judges: Mapping[str, Judge], model: RewardModel | None,
 
 
 def evaluate_and_save(raw: LoadedPolicy, run: AlignedRun, out: Path, meta: dict[str, Any],
-                      scenes: EvaluateConfig, command: str,
-                      judge: Any = None) -> tuple[dict[str, Any], list[Trajectory]]:
-    """Evaluate the run's chosen epoch on the reported ``scenes`` and save it with its card;
-    returns the evaluation and the trajectories (for per-episode figures). ``judge`` maps the
-    trajectories to extra evaluation fields (win rates against RAW)."""
+                      scenes: EvaluateConfig, command: str, judge: Any = None,
+                      rollouts: tuple[EvaluationResult, list[Trajectory]] | None = None,
+                      ) -> tuple[dict[str, Any], list[Trajectory]]:
+    """Evaluate the run's chosen epoch on the reported ``scenes`` (or take its ``rollouts`` there)
+    and save it with its card; returns the evaluation and the trajectories (for per-episode
+    figures). ``judge`` maps the trajectories to extra evaluation fields (win rates)."""
     raw.model.policy.load_state_dict(run.state)
-    result, trajectories = evaluate_policy(raw.act, raw.env_config, scenes.seed, scenes.episodes,
-                                           lidar=scenes.lidar)
+    result, trajectories = rollouts or evaluate_policy(
+        raw.act, raw.env_config, scenes.seed, scenes.episodes, lidar=scenes.lidar)
     evaluation = {"seed": scenes.seed, **result.to_dict(),
                   **(judge(trajectories) if judge is not None else {})}
     save_aligned(raw, run, out, meta, evaluation, command)
@@ -231,8 +233,9 @@ def align_with_models(policy_dir: Path, buffer: str | Path,
     aligned, wall = _align_open(raw, arrays, open_models, cfg, progress, "align " + "+".join(
         n for (n, _, _), g in zip(models, gated, strict=True) if g is None))
     raw_state = {k: t.clone() for k, t in raw.model.policy.state_dict().items()}
-    raw_trajectories = evaluate_policy(raw.act, raw.env_config, scenes.seed, scenes.episodes,
-                                       lidar=scenes.lidar)[1]
+    raw_rollouts = evaluate_policy(raw.act, raw.env_config, scenes.seed, scenes.episodes,
+                                   lidar=scenes.lidar)
+    raw_trajectories = raw_rollouts[1]
     it = iter(aligned)
     runs = [next(it) if g is None else AlignedRun(raw_state, RAW_EPOCH, [], None, g) for g in gated]
     for (name, _, _), run in zip(models, runs, strict=True):
@@ -250,7 +253,9 @@ def align_with_models(policy_dir: Path, buffer: str | Path,
                 "shipped_raw": run.shipped_raw}
         evaluation, trajectories = evaluate_and_save(
             raw, run, out, meta, scenes, command,
-            lambda ts, model=model: verdicts(judges or {}, model, ts, raw_trajectories))
+            lambda ts, model=model: verdicts(judges or {}, model, ts, raw_trajectories),
+            # RAW's weights roll out as RAW did on these scenes (deterministic): not again.
+            raw_rollouts if run.best_epoch == RAW_EPOCH else None)
         results.append(AlignResult(
             name, run.best_epoch, run.history, evaluation,
             [round(t.min_human_distance, 4) for t in trajectories], [t.outcome for t in trajectories],
