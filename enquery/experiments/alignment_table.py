@@ -107,6 +107,7 @@ def _task(method: str, n_queries: int, repeats: list[int], labels: str, raw_dir:
                                 command="enquery alignment-table (see the table card)",
                                 progress=False, judges={"oracle": make_teacher("oracle")})
     rows = [{"repeat": r, "best_epoch": res.best_epoch, "alpha": res.alpha, "history": res.history,
+             **({"lam": res.lam} if res.lam is not None else {}),
              "evaluation": res.evaluation, "shipped_raw": res.shipped_raw,
              "win_rate": res.win_rates["oracle"]["rate"],
              "episode_min_human_distance": res.episode_min_human_distance,

@@ -68,7 +68,7 @@ def _task(teacher: str, method: str, repeats: list[int], queries_dir: str, raw_d
                                 command="enquery preference-panel (see the card)",
                                 progress=False, judges=judges)
     rows = [{"repeat": r, "best_epoch": res.best_epoch, "alpha": res.alpha,
-             "shipped_raw": res.shipped_raw,
+             "shipped_raw": res.shipped_raw, **({"lam": res.lam} if res.lam is not None else {}),
              "evidence": m[1].meta.get("evidence"), "evaluation": res.evaluation,
              "win_rates": {k: v["rate"] for k, v in res.win_rates.items()},
              "predicted_win": res.predicted_win}
