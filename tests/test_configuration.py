@@ -72,6 +72,9 @@ def test_a_field_added_later_enters_content_keys_only_when_set() -> None:
 
     cfg = AlignConfig()
     settings = key_settings(cfg)
-    assert "blends" not in settings
-    assert settings == {k: v for k, v in asdict(cfg).items() if k != "blends"}
+    added = {"blends", "confirm_episodes", "confirm_seed", "confirm_confidence", "lam_choices"}
+    assert not added & set(settings)
+    assert settings == {k: v for k, v in asdict(cfg).items() if k not in added}
     assert key_settings(replace(cfg, blends=(0.5,)))["blends"] == [0.5]
+    assert key_settings(replace(cfg, confirm_episodes=200))["confirm_episodes"] == 200
+    assert key_settings(replace(cfg, lam_choices=(0.5,)))["lam_choices"] == [0.5]
