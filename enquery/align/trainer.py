@@ -3,7 +3,9 @@
 Each run starts from all of pi_raw's weights (actor, critics, targets) and takes plain TD3
 updates (GMDR off) on its own reward column; K runs share one stacked network
 (:class:`EnsembleTD3` with kappa = 0, whose update equals SB3's ``TD3.train``, tested). After
-every epoch each run is validated, and each keeps its epoch of best validation success rate.
+every epoch each run is validated; each keeps the epoch its rule chooses (by default the most
+aligned epoch that keeps the SR floor and, with ``confirm_episodes``, keeps it again on fresh
+scenes; RAW's weights when none does).
 """
 
 from __future__ import annotations
