@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import tempfile
 from pathlib import Path
@@ -33,7 +34,7 @@ def d3rlpy_updates_per_s(python: str, npz: Path, updates: int, threads: int) -> 
     """d3rlpy's TD3+BC in its own interpreter: its JSON line."""
     out = subprocess.run([python, str(CHILD), str(npz), str(updates), str(threads)],
                          check=True, capture_output=True, text=True,
-                         env={"OMP_NUM_THREADS": str(threads), "PATH": "/usr/bin:/bin"})
+                         env={**os.environ, "OMP_NUM_THREADS": str(threads)})
     return dict(json.loads(out.stdout.strip().splitlines()[-1]))
 
 

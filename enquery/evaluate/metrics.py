@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
+from statistics import NormalDist
 from typing import Any
 
 import numpy as np
@@ -75,8 +76,6 @@ def success_loss(candidate: Sequence[Trajectory], reference: Sequence[Trajectory
                                 f"trajectories against {len(reference)}")
     if not 0.5 <= confidence < 1.0:
         raise InvalidInputError(f"confidence must lie in [0.5, 1), got {confidence}")
-    from statistics import NormalDist
-
     c = np.array([t.outcome == "success" for t in candidate], dtype=float)
     r = np.array([t.outcome == "success" for t in reference], dtype=float)
     d = r - c  # +1 a scene lost, -1 a scene gained

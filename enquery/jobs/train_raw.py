@@ -234,6 +234,15 @@ def _learn_navbatch(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg:
     """:class:`NavBatchTD3` up to each evaluation point, then the evaluation, then the state."""
     learner = NavBatchTD3(env_cfg, td3_cfg, cfg.seed, cfg.steps, robots=cfg.robots,
                           lidar=cfg.collect_lidar)
+    try:  # the pybullet clients of the learner's batches, on any exit (a refused resume too)
+        _navbatch_loop(out, cfg, env_cfg, td3_cfg, run, resume, learner)
+    finally:
+        learner.close()
+    return learner.buffer.transitions(env_cfg.to_dict())
+
+
+def _navbatch_loop(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg: TD3Config,
+                   run: dict[str, Any], resume: bool, learner: NavBatchTD3) -> None:
     state = out / "state"
     if resume and state.is_dir():
         run.update(learner.load_state(state)["run"])
@@ -253,10 +262,8 @@ def _learn_navbatch(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg:
                 curve.evaluate(learner.act, learner.num_timesteps, learner.state_dict)
                 run["episodes"] = dict(learner.episodes)
                 learner.save_state(state, {"run": run})
-    finally:  # the pybullet clients of both batches
+    finally:  # the evaluation batch's pybullet clients
         curve.close()
-        learner.close()
-    return learner.buffer.transitions(env_cfg.to_dict())
 
 
 def train_raw(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig | None = None,
