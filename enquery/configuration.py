@@ -250,11 +250,16 @@ def _comment(line: str) -> str:
 KEY_WHEN_SET = "enquery_key_when_set"
 
 
-def added_field(default: Any) -> Any:
+_UNSET = object()
+
+
+def added_field(default: Any, recorded: Any = _UNSET) -> Any:
     """A config field added after results were recorded under content keys: it enters a key
-    (:func:`key_settings`) only when it is set to something other than ``default``, so records
-    made before it existed stay valid."""
-    return dataclasses.field(default=default, metadata={KEY_WHEN_SET: True})
+    (:func:`key_settings`) only when it is set to something other than ``recorded`` (the
+    behaviour those records had; ``default`` unless the default changed later), so records
+    made before it existed stay valid and a changed default never reuses them."""
+    before = default if recorded is _UNSET else recorded
+    return dataclasses.field(default=default, metadata={KEY_WHEN_SET: True, "recorded": before})
 
 
 def key_settings(cfg: Any) -> dict[str, Any]:
@@ -263,7 +268,7 @@ def key_settings(cfg: Any) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for f in dataclasses.fields(cfg):
         value = getattr(cfg, f.name)
-        if f.metadata.get(KEY_WHEN_SET) and value == f.default:
+        if f.metadata.get(KEY_WHEN_SET) and value == f.metadata.get("recorded", f.default):
             continue
         if dataclasses.is_dataclass(value) and not isinstance(value, type):
             out[f.name] = key_settings(value)

@@ -78,3 +78,19 @@ def test_a_field_added_later_enters_content_keys_only_when_set() -> None:
     assert key_settings(replace(cfg, blends=(0.5,)))["blends"] == [0.5]
     assert key_settings(replace(cfg, confirm_episodes=200))["confirm_episodes"] == 200
     assert key_settings(replace(cfg, lam_choices=(0.5,)))["lam_choices"] == [0.5]
+
+
+def test_an_added_field_whose_default_changed_keys_the_new_default() -> None:
+    """A default that changes after records were made enters the key (those records used the
+    old behaviour), and setting the old value back finds them again."""
+    from dataclasses import dataclass, replace
+
+    from enquery.configuration import added_field, key_settings
+
+    @dataclass(frozen=True)
+    class Cfg:
+        a: int = 1
+        b: bool = added_field(True, recorded=False)
+
+    assert key_settings(Cfg()) == {"a": 1, "b": True}
+    assert key_settings(replace(Cfg(), b=False)) == {"a": 1}

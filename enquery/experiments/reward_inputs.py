@@ -24,7 +24,8 @@ from enquery.runs.cells import CellPlan
 
 TEACHERS = ("oracle", "shorter-path", "smoother-path", "pass-left", "pass-right",
             "personal-space", "obstacle-clearance", "slow-near-human", "bpref-stoc", "random")
-RECIPES = ("features", "human")  # the default reward inputs, and the previous default
+# The default reward inputs, with single-feature candidates, and the previous default.
+RECIPES = ("features", "features+single", "human")
 
 
 @dataclass(frozen=True)
@@ -33,7 +34,7 @@ class RewardInputsConfig:
     queries: int = 15  # N_Q per draw
     repeats: int = 6  # draws per teacher and method
     gate: float = 0.2  # the evidence gate whose pass rate is reported
-    recipes: tuple[str, ...] = RECIPES  # features (the default), human (the previous one)
+    recipes: tuple[str, ...] = ("features", "human")
     teachers: tuple[str, ...] = TEACHERS
 
     def __post_init__(self) -> None:
@@ -51,22 +52,27 @@ def _cell(name: str, method: str, teacher: str, cfg_dict: dict[str, Any]) -> dic
     from enquery.reward.train import RewardTrainConfig, evaluate, train_reward_model
 
     cfg = from_dict(RewardInputsConfig, cfg_dict)
-    known = {"features": RewardTrainConfig(), "human": RewardTrainConfig().human()}
+    known = {"features": RewardTrainConfig(single_features=False),
+             "features+single": RewardTrainConfig(single_features=True),
+             "human": RewardTrainConfig().human()}
     pairs = label_pairs(paths.DATASETS / QUERIES[method], teacher, 0)
     cell: dict[str, list[float]] = {r: [] for r in cfg.recipes}
-    cell["p_value"] = []
+    p_values: dict[str, list[float]] = {r: [] for r in cfg.recipes if r.startswith("features")}
     for r in range(cfg.repeats):
         idx = np.random.default_rng([r, 0x12]).permutation(len(pairs))
         train, test = [pairs[i] for i in idx[:cfg.queries]], [pairs[i] for i in idx[cfg.queries:]]
         for recipe in cfg.recipes:
             model = train_reward_model(train, replace(known[recipe], seed=r))[0]
             cell[recipe].append(evaluate(model, test)["accuracy"])
-            if recipe == "features":
-                cell["p_value"].append(model.meta["evidence"]["p_value"])
+            if recipe in p_values:
+                p_values[recipe].append(model.meta["evidence"]["p_value"])
+    gate = {r: float(np.mean(np.array(v) <= cfg.gate)) for r, v in p_values.items()}
     return {"key": f"{method}/{teacher}",
-            **{f"{k}_accuracy": float(np.nanmean(v)) for k, v in cell.items() if k != "p_value"},
-            "gate_pass": float(np.mean(np.array(cell["p_value"]) <= cfg.gate))
-            if cell["p_value"] else float("nan"), "raw": cell}
+            **{f"{k}_accuracy": float(np.nanmean(v)) for k, v in cell.items()},
+            # "gate_pass": the first features recipe's (the key older records have).
+            "gate_pass": next(iter(gate.values()), float("nan")),
+            **{f"{r}_gate_pass": g for r, g in gate.items()},
+            "raw": {**cell, **{f"p_value:{r}": v for r, v in p_values.items()}}}
 
 
 def run(out: Path, cfg: RewardInputsConfig | None = None, workers: int | None = None,
@@ -85,9 +91,12 @@ def run(out: Path, cfg: RewardInputsConfig | None = None, workers: int | None = 
     atomic_write(plan.out / "reward_inputs.json", json.dumps(
         {"queries": cfg.queries, "repeats": cfg.repeats, "gate": cfg.gate, "results": results},
         indent=1) + "\n")
+    gated = [r for r in cfg.recipes if r.startswith("features")]
     lines = ["| method / teacher | " + " | ".join(f"{r} accuracy" for r in cfg.recipes)
-             + " | gate passed |", "| --- |" + " --- |" * (len(cfg.recipes) + 1)]
+             + "".join(f" | {r} gate passed" for r in gated) + " |",
+             "| --- |" + " --- |" * (len(cfg.recipes) + len(gated))]
     lines += [f"| {k} | " + " | ".join(f"{v[f'{r}_accuracy']:.2f}" for r in cfg.recipes)
-              + f" | {v['gate_pass']:.2f} |" for k, v in results.items()]
+              + "".join(f" | {v.get(f'{r}_gate_pass', v['gate_pass']):.2f}" for r in gated)
+              + " |" for k, v in results.items()]
     atomic_write(plan.out / "reward_inputs.md", "\n".join(lines) + "\n")
     return results

@@ -104,7 +104,10 @@ def _model_sections(model: RewardModel, cfg: RewardTrainConfig) -> tuple[str, di
         sections["Evidence of a preference"] = (
             f"Cross-validated on the {evidence['pairs']} training pairs: log-likelihood gain "
             f"over chance {evidence['cv_gain']:+.3f} nats per pair, accuracy "
-            f"{'n/a' if acc is None else f'{acc:.2f}'}, L2 strength {evidence['alpha']:g}; "
+            f"{'n/a' if acc is None else f'{acc:.2f}'}, L2 strength {evidence['alpha']:g}"
+            + (f", on the feature `{FEATURE_NAMES[int(evidence['column'])]}` alone (chosen "
+               "among single-feature models and the all-feature one)"
+               if evidence.get("column") is not None else "") + "; "
             f"permutation p-value **{evidence['p_value']:.3f}** over "
             f"{evidence['permutations']} label permutations. The alignment uses this model "
             "only when p is at most its `evidence_gate` (default 0.2); otherwise RAW ships.")

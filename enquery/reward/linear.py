@@ -13,6 +13,12 @@ grid; its p-value is the share of random permutations of the labels among the pa
 it (the whole selection repeated on each permutation; ties count as reached, so the test is
 conservative). The alignment uses the learned reward only when p is small
 (``AlignConfig.evidence_gate``).
+
+**Single-feature candidates** (``singles``): besides the model over all features, every model
+on one feature alone competes in the same cross-validated selection. Many preferences people
+state are about one quantity (the distance kept from the human, the side it is passed on, the
+turning), and a one-weight model is learnt from far fewer labels than a sixteen-weight one; the
+permutation test repeats the whole selection, candidates included, so its p-value stays exact.
 """
 
 from __future__ import annotations
@@ -37,10 +43,15 @@ class Evidence:
     cv_accuracy: float | None  # on strict (0/1) labels; None when there are none
     p_value: float
     permutations: int
+    column: int | None = None  # the single feature chosen; None: all features
+
 
     def to_dict(self) -> dict[str, float | int | None]:
-        """The evidence as a JSON-able dict."""
-        return asdict(self)
+        """The evidence as a JSON-able dict (``column`` only when one feature was chosen)."""
+        out = asdict(self)
+        if self.column is None:
+            del out["column"]
+        return out
 
 
 def _sigmoid(z: np.ndarray) -> np.ndarray:
@@ -97,6 +108,22 @@ def fold_ids(n: int, rng: np.random.Generator, max_folds: int = 20) -> np.ndarra
     return np.asarray(rng.permutation(n) % max_folds)
 
 
+def _candidate_scores(Ds: np.ndarray, Y: np.ndarray, alphas: Sequence[float], folds: np.ndarray,
+                      singles: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Held-out logits (P, C, n) and log-likelihoods (P, C) of every candidate: all features at
+    each L2 strength, then (``singles``) each column alone, scaled to unit RMS, at each."""
+    logits, ll = cv_scores(Ds, Y, alphas, folds)
+    if not singles:
+        return logits, ll
+    parts_z, parts_ll = [logits], [ll]
+    for k in range(Ds.shape[1]):
+        col = Ds[:, k:k + 1]
+        z, l_ = cv_scores(col / scale_of(col), Y, alphas, folds)
+        parts_z.append(z)
+        parts_ll.append(l_)
+    return np.concatenate(parts_z, axis=1), np.concatenate(parts_ll, axis=1)
+
+
 def scale_of(D: np.ndarray) -> float:
     """The RMS of a design matrix's entries (1 when they are all zero): one scale for all."""
     rms = float(np.sqrt(np.mean(D ** 2))) if D.size else 0.0
@@ -105,9 +132,10 @@ def scale_of(D: np.ndarray) -> float:
 
 def select_and_test(D: np.ndarray, y: np.ndarray, alphas: Sequence[float] = L2_GRID,
                     permutations: int = 200, rng: np.random.Generator | None = None,
-                    chunk: int = 50) -> Evidence:
-    """Choose the L2 strength by leave-one-out log-likelihood and test the labels against
-    ``permutations`` random permutations of them (the selection repeated on each)."""
+                    chunk: int = 50, singles: bool = False) -> Evidence:
+    """Choose the L2 strength (and with ``singles`` the feature set: all, or one column) by
+    leave-one-out log-likelihood and test the labels against ``permutations`` random
+    permutations of them (the selection repeated on each)."""
     n = len(y)
     if n < 3:  # too few pairs to hold one out and still learn
         return Evidence(float(max(alphas)), n, float(np.log(0.5)), 0.0, None, 1.0, 0)
@@ -116,8 +144,11 @@ def select_and_test(D: np.ndarray, y: np.ndarray, alphas: Sequence[float] = L2_G
     folds = fold_ids(n, rng)
     # Many pairs are strong evidence by themselves; fewer permutations bound the work.
     permutations = min(permutations, max(50, (200 * 15) // n)) if permutations else 0
-    logits, ll = cv_scores(Ds, y[None, :], alphas, folds)
-    best = int(np.flatnonzero(ll[0] >= ll[0].max() - 1e-12)[-1])  # ties: the stronger L2
+    logits, ll = _candidate_scores(Ds, y[None, :], alphas, folds, singles)
+    A = len(alphas)
+    # Ties: the first feature set (all features first), and within it the stronger L2.
+    top = np.flatnonzero(ll[0] >= ll[0].max() - 1e-12)
+    best = int(top[top // A == top[0] // A][-1])
     strict = (y == 0.0) | (y == 1.0)
     accuracy = (float(np.mean((logits[0, best, strict] > 0) == (y[strict] == 1.0)))
                 if strict.any() else None)
@@ -125,16 +156,24 @@ def select_and_test(D: np.ndarray, y: np.ndarray, alphas: Sequence[float] = L2_G
     null: list[np.ndarray] = []
     for lo in range(0, permutations, chunk):
         Yp = np.stack([rng.permutation(y) for _ in range(min(chunk, permutations - lo))])
-        null.append(cv_scores(Ds, Yp, alphas, folds)[1].max(axis=1))
+        null.append(_candidate_scores(Ds, Yp, alphas, folds, singles)[1].max(axis=1))
     reached = int(np.sum(np.concatenate(null) >= observed - 1e-12)) if null else 0
     p = (1 + reached) / (1 + permutations)
-    return Evidence(float(alphas[best]), n, observed, observed - float(np.log(0.5)), accuracy,
-                    float(p), permutations)
+    return Evidence(float(alphas[best % A]), n, observed, observed - float(np.log(0.5)),
+                    accuracy, float(p), permutations, None if best < A else best // A - 1)
 
 
-def fit_weights(D: np.ndarray, y: np.ndarray, alpha: float) -> np.ndarray:
+def fit_weights(D: np.ndarray, y: np.ndarray, alpha: float, column: int | None = None
+                ) -> np.ndarray:
     """The weights on all pairs at L2 strength ``alpha`` (on the unit-RMS scaled differences),
-    returned for the unscaled differences."""
+    returned for the unscaled differences; with ``column`` a model on that feature alone (the
+    other weights 0), scaled as in the selection."""
     s = scale_of(D)
-    W = fit_batch(D / s, y[None, :], np.ones((1, len(y))), np.array([alpha]))
-    return np.asarray(W[0] / s)
+    if column is None:
+        W = fit_batch(D / s, y[None, :], np.ones((1, len(y))), np.array([alpha]))
+        return np.asarray(W[0] / s)
+    col = D[:, column:column + 1] / s
+    c = scale_of(col)
+    w = np.zeros(D.shape[1])
+    w[column] = fit_batch(col / c, y[None, :], np.ones((1, len(y))), np.array([alpha]))[0, 0] / (s * c)
+    return w

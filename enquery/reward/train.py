@@ -16,6 +16,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
+from enquery.configuration import added_field
 from enquery.errors import InvalidInputError
 from enquery.limits import check_limits
 from enquery.reward.bradley_terry import bradley_terry_loss, preference_accuracy, segment_returns
@@ -49,6 +50,9 @@ class RewardTrainConfig:
     l2_grid: tuple[float, ...] = L2_GRID
     # Label permutations for the evidence p-value (enquery.reward.linear); 0 skips the test.
     permutations: int = 200
+    # "features" only: models on one feature alone compete with the all-feature model in the
+    # leave-one-out selection (and in the permutation test, so the p-value stays exact).
+    single_features: bool = added_field(False)
 
     def __post_init__(self) -> None:
         check_limits(self)
@@ -270,12 +274,13 @@ def _train_linear(pairs: list[LabelledPair], cfg: RewardTrainConfig, net_cfg: Re
     D = sum_a - sum_b
     y = np.array([float(p[2]) for p in pairs])
     evidence = select_and_test(D, y, cfg.l2_grid, cfg.permutations,
-                               np.random.default_rng([cfg.seed, 0xE71D]))
+                               np.random.default_rng([cfg.seed, 0xE71D]),
+                               singles=cfg.single_features)
     nets, means, stds = [], [], []
     for member in range(cfg.ensemble):
         idx = (np.arange(len(y)) if member == 0 else
                np.random.default_rng([cfg.seed, member]).integers(0, len(y), len(y)))
-        w = fit_weights(D[idx], y[idx], evidence.alpha)
+        w = fit_weights(D[idx], y[idx], evidence.alpha, evidence.column)
         net = RewardNet(net_cfg)
         with torch.no_grad():
             net.feature_scale.copy_(scale)

@@ -1,0 +1,47 @@
+"""The linear feature reward's selection: single-feature candidates find the one feature the
+labels depend on, and the permutation p-value stays calibrated with them in the selection."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from enquery.reward.linear import fit_weights, select_and_test
+
+
+def _design(seed: int, n: int = 15, k: int = 16) -> np.ndarray:
+    # Columns on very different scales, as summed navigation features are.
+    rng = np.random.default_rng(seed)
+    return rng.normal(size=(n, k)) * np.geomspace(0.01, 100.0, k)
+
+
+def test_single_feature_candidates_find_the_feature_the_labels_follow() -> None:
+    found, dense_p, single_p = [], [], []
+    for seed in range(4):
+        D = _design(seed)
+        y = (D[:, 5] > 0).astype(float)
+        dense = select_and_test(D, y, permutations=30, rng=np.random.default_rng(seed))
+        single = select_and_test(D, y, permutations=30, rng=np.random.default_rng(seed),
+                                 singles=True)
+        assert dense.column is None and "column" not in dense.to_dict()
+        found.append(single.column)
+        dense_p.append(dense.p_value)
+        single_p.append(single.p_value)
+        w = fit_weights(D, y, single.alpha, single.column)
+        assert w[5] > 0 and np.count_nonzero(w) == 1
+    assert found == [5] * 4, found
+    # One weight is learnt from 15 labels far more surely than sixteen.
+    assert max(single_p) < 0.05 and np.mean(single_p) < np.mean(dense_p), (single_p, dense_p)
+
+
+@pytest.mark.slow
+def test_the_p_value_stays_calibrated_with_single_feature_candidates() -> None:
+    """Coin-flip labels: with the 17 feature sets in the selection (and in every permutation)
+    p <= 0.2 happens about one time in five, not more."""
+    p = [select_and_test(_design(seed), np.random.default_rng(seed + 100).integers(0, 2, 15)
+                         .astype(float), permutations=20, rng=np.random.default_rng(seed),
+                         singles=True).p_value for seed in range(30)]
+    passed = sum(v <= 0.2 for v in p)
+    # With 20 permutations P[p <= 0.2] = 4/21 under the null; Binomial(30, 0.19): mean 5.7,
+    # P[X >= 12] ~ 1 %, P[X <= 1] ~ 1 %.
+    assert 1 < passed < 12, sorted(p)
