@@ -20,9 +20,9 @@ def test_single_feature_candidates_find_the_feature_the_labels_follow() -> None:
     for seed in range(4):
         D = _design(seed)
         y = (D[:, 5] > 0).astype(float)
-        dense = select_and_test(D, y, permutations=30, rng=np.random.default_rng(seed))
-        single = select_and_test(D, y, permutations=30, rng=np.random.default_rng(seed),
-                                 singles=True)
+        dense = select_and_test(D, y, permutations=50, rng=np.random.default_rng(seed))
+        single = select_and_test(D, y, permutations=50, rng=np.random.default_rng(seed),
+                                 singles=tuple(range(16)))
         assert dense.column is None and "column" not in dense.to_dict()
         found.append(single.column)
         dense_p.append(dense.p_value)
@@ -40,7 +40,7 @@ def test_the_p_value_stays_calibrated_with_single_feature_candidates() -> None:
     p <= 0.2 happens about one time in five, not more."""
     p = [select_and_test(_design(seed), np.random.default_rng(seed + 100).integers(0, 2, 15)
                          .astype(float), permutations=20, rng=np.random.default_rng(seed),
-                         singles=True).p_value for seed in range(30)]
+                         singles=tuple(range(16))).p_value for seed in range(30)]
     passed = sum(v <= 0.2 for v in p)
     # With 20 permutations P[p <= 0.2] = 4/21 under the null; Binomial(30, 0.19): mean 5.7,
     # P[X >= 12] ~ 1 %, P[X <= 1] ~ 1 %.

@@ -109,14 +109,14 @@ def fold_ids(n: int, rng: np.random.Generator, max_folds: int = 20) -> np.ndarra
 
 
 def _candidate_scores(Ds: np.ndarray, Y: np.ndarray, alphas: Sequence[float], folds: np.ndarray,
-                      singles: bool) -> tuple[np.ndarray, np.ndarray]:
+                      singles: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
     """Held-out logits (P, C, n) and log-likelihoods (P, C) of every candidate: all features at
-    each L2 strength, then (``singles``) each column alone, scaled to unit RMS, at each."""
+    each L2 strength, then each column of ``singles`` alone, scaled to unit RMS, at each."""
     logits, ll = cv_scores(Ds, Y, alphas, folds)
     if not singles:
         return logits, ll
     parts_z, parts_ll = [logits], [ll]
-    for k in range(Ds.shape[1]):
+    for k in singles:
         col = Ds[:, k:k + 1]
         z, l_ = cv_scores(col / scale_of(col), Y, alphas, folds)
         parts_z.append(z)
@@ -132,10 +132,10 @@ def scale_of(D: np.ndarray) -> float:
 
 def select_and_test(D: np.ndarray, y: np.ndarray, alphas: Sequence[float] = L2_GRID,
                     permutations: int = 200, rng: np.random.Generator | None = None,
-                    chunk: int = 50, singles: bool = False) -> Evidence:
-    """Choose the L2 strength (and with ``singles`` the feature set: all, or one column) by
-    leave-one-out log-likelihood and test the labels against ``permutations`` random
-    permutations of them (the selection repeated on each)."""
+                    chunk: int = 50, singles: Sequence[int] = ()) -> Evidence:
+    """Choose the L2 strength (and with ``singles`` the feature set: all, or one of those
+    columns) by leave-one-out log-likelihood and test the labels against ``permutations``
+    random permutations of them (the selection repeated on each)."""
     n = len(y)
     if n < 3:  # too few pairs to hold one out and still learn
         return Evidence(float(max(alphas)), n, float(np.log(0.5)), 0.0, None, 1.0, 0)
@@ -160,7 +160,8 @@ def select_and_test(D: np.ndarray, y: np.ndarray, alphas: Sequence[float] = L2_G
     reached = int(np.sum(np.concatenate(null) >= observed - 1e-12)) if null else 0
     p = (1 + reached) / (1 + permutations)
     return Evidence(float(alphas[best % A]), n, observed, observed - float(np.log(0.5)),
-                    accuracy, float(p), permutations, None if best < A else best // A - 1)
+                    accuracy, float(p), permutations,
+                    None if best < A else int(singles[best // A - 1]))
 
 
 def fit_weights(D: np.ndarray, y: np.ndarray, alpha: float, column: int | None = None

@@ -20,6 +20,7 @@ from enquery.configuration import added_field
 from enquery.errors import InvalidInputError
 from enquery.limits import check_limits
 from enquery.reward.bradley_terry import bradley_terry_loss, preference_accuracy, segment_returns
+from enquery.reward.features import TIME_FEATURE
 from enquery.reward.linear import L2_GRID, fit_weights, select_and_test
 from enquery.reward.model import INPUTS, RewardModel, RewardNet, RewardNetConfig
 from enquery.rollouts.trajectory import Trajectory
@@ -50,8 +51,10 @@ class RewardTrainConfig:
     l2_grid: tuple[float, ...] = L2_GRID
     # Label permutations for the evidence p-value (enquery.reward.linear); 0 skips the test.
     permutations: int = 200
-    # "features" only: models on one feature alone compete with the all-feature model in the
-    # leave-one-out selection (and in the permutation test, so the p-value stays exact).
+    # "features" only: models on one feature alone (any but time) compete with the all-feature
+    # model in the leave-one-out selection (and in the permutation test: the p-value stays
+    # exact). Off: better held-out accuracy, but no better alignment on validation scenes
+    # (cards/experiments/preference_panel/pilot_seed1001.md).
     single_features: bool = added_field(False)
 
     def __post_init__(self) -> None:
@@ -257,6 +260,12 @@ def _segment_sums(net: RewardNet, pairs: Sequence[LabelledPair]) -> tuple[np.nda
         return np.stack([total(a) for a, _, _ in pairs]), np.stack([total(b) for _, b, _ in pairs])
 
 
+def _single_candidates(k: int) -> tuple[int, ...]:
+    # Not the time feature: alone it is a constant per step, which the reward's normalisation
+    # and the alignment's step cost remove, so a duration preference would align to nothing.
+    return tuple(i for i in range(k) if i != TIME_FEATURE)
+
+
 def _train_linear(pairs: list[LabelledPair], cfg: RewardTrainConfig, net_cfg: RewardNetConfig,
                   meta: dict[str, object] | None) -> tuple[RewardModel, list[dict[str, Any]]]:
     """The "features" recipe: scale each feature by its std over the training states, choose
@@ -275,7 +284,8 @@ def _train_linear(pairs: list[LabelledPair], cfg: RewardTrainConfig, net_cfg: Re
     y = np.array([float(p[2]) for p in pairs])
     evidence = select_and_test(D, y, cfg.l2_grid, cfg.permutations,
                                np.random.default_rng([cfg.seed, 0xE71D]),
-                               singles=cfg.single_features)
+                               singles=_single_candidates(D.shape[1]) if cfg.single_features
+                               else ())
     nets, means, stds = [], [], []
     for member in range(cfg.ensemble):
         idx = (np.arange(len(y)) if member == 0 else
