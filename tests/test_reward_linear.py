@@ -24,6 +24,10 @@ def test_single_feature_candidates_find_the_feature_the_labels_follow() -> None:
         single = select_and_test(D, y, permutations=50, rng=np.random.default_rng(seed),
                                  singles=tuple(range(16)))
         assert dense.column is None and "column" not in dense.to_dict()
+        tested = select_and_test(D, y, permutations=50, rng=np.random.default_rng(seed),
+                                 singles=tuple(range(16)), choose_single=False)
+        assert tested.column is None and tested.alpha == dense.alpha
+        assert tested.p_value == single.p_value  # the same test; only the model differs
         found.append(single.column)
         dense_p.append(dense.p_value)
         single_p.append(single.p_value)

@@ -52,8 +52,8 @@ def _cell(name: str, method: str, teacher: str, cfg_dict: dict[str, Any]) -> dic
     from enquery.reward.train import RewardTrainConfig, evaluate, train_reward_model
 
     cfg = from_dict(RewardInputsConfig, cfg_dict)
-    known = {"features": RewardTrainConfig(single_features=False),
-             "features+single": RewardTrainConfig(single_features=True),
+    known = {"features": RewardTrainConfig(single_features="off"),
+             "features+single": RewardTrainConfig(single_features="select"),
              "human": RewardTrainConfig().human()}
     pairs = label_pairs(paths.DATASETS / QUERIES[method], teacher, 0)
     cell: dict[str, list[float]] = {r: [] for r in cfg.recipes}

@@ -132,10 +132,13 @@ def scale_of(D: np.ndarray) -> float:
 
 def select_and_test(D: np.ndarray, y: np.ndarray, alphas: Sequence[float] = L2_GRID,
                     permutations: int = 200, rng: np.random.Generator | None = None,
-                    chunk: int = 50, singles: Sequence[int] = ()) -> Evidence:
+                    chunk: int = 50, singles: Sequence[int] = (), choose_single: bool = True
+                    ) -> Evidence:
     """Choose the L2 strength (and with ``singles`` the feature set: all, or one of those
     columns) by leave-one-out log-likelihood and test the labels against ``permutations``
-    random permutations of them (the selection repeated on each)."""
+    random permutations of them (the selection repeated on each). With ``choose_single``
+    False the single-feature models enter the test only: the model is the best all-feature
+    one, the p-value that of the best candidate."""
     n = len(y)
     if n < 3:  # too few pairs to hold one out and still learn
         return Evidence(float(max(alphas)), n, float(np.log(0.5)), 0.0, None, 1.0, 0)
@@ -149,6 +152,8 @@ def select_and_test(D: np.ndarray, y: np.ndarray, alphas: Sequence[float] = L2_G
     # Ties: the first feature set (all features first), and within it the stronger L2.
     top = np.flatnonzero(ll[0] >= ll[0].max() - 1e-12)
     best = int(top[top // A == top[0] // A][-1])
+    if not choose_single:
+        best = int(np.flatnonzero(ll[0, :A] >= ll[0, :A].max() - 1e-12)[-1])
     strict = (y == 0.0) | (y == 1.0)
     accuracy = (float(np.mean((logits[0, best, strict] > 0) == (y[strict] == 1.0)))
                 if strict.any() else None)
@@ -159,7 +164,8 @@ def select_and_test(D: np.ndarray, y: np.ndarray, alphas: Sequence[float] = L2_G
         null.append(_candidate_scores(Ds, Yp, alphas, folds, singles)[1].max(axis=1))
     reached = int(np.sum(np.concatenate(null) >= observed - 1e-12)) if null else 0
     p = (1 + reached) / (1 + permutations)
-    return Evidence(float(alphas[best % A]), n, observed, observed - float(np.log(0.5)),
+    chosen = float(ll[0, best])
+    return Evidence(float(alphas[best % A]), n, chosen, chosen - float(np.log(0.5)),
                     accuracy, float(p), permutations,
                     None if best < A else int(singles[best // A - 1]))
 

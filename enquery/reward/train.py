@@ -26,6 +26,7 @@ from enquery.reward.model import INPUTS, RewardModel, RewardNet, RewardNetConfig
 from enquery.rollouts.trajectory import Trajectory
 
 LabelledPair = tuple[Trajectory, Trajectory, float]
+SINGLE_FEATURES = ("off", "test", "select")  # RewardTrainConfig.single_features
 
 
 @dataclass(frozen=True)
@@ -51,11 +52,12 @@ class RewardTrainConfig:
     l2_grid: tuple[float, ...] = L2_GRID
     # Label permutations for the evidence p-value (enquery.reward.linear); 0 skips the test.
     permutations: int = 200
-    # "features" only: models on one feature alone (any but time) compete with the all-feature
-    # model in the leave-one-out selection (and in the permutation test: the p-value stays
-    # exact). Off: better held-out accuracy, but no better alignment on validation scenes
-    # (cards/experiments/preference_panel/pilot_seed1001.md).
-    single_features: bool = added_field(False)
+    # "features" only: models on one feature alone (any but time) in the evidence test
+    # ("test": the labels' p-value is the best candidate's, the reward the all-feature fit) or
+    # also as the reward ("select"); the permutation test repeats the whole selection, so its
+    # p-value stays exact. "select" predicts held-out labels better but did not align better
+    # on validation scenes (cards/experiments/preference_panel/pilot_seed1001.md).
+    single_features: str = added_field("off")
 
     def __post_init__(self) -> None:
         check_limits(self)
@@ -65,6 +67,9 @@ class RewardTrainConfig:
             raise InvalidInputError(f"val_fraction in [0, 1), learning_rate > 0, weight_decay >= 0: {self}")
         if self.inputs not in INPUTS:
             raise InvalidInputError(f"inputs must be one of {INPUTS}, got {self.inputs!r}")
+        if self.single_features not in SINGLE_FEATURES:
+            raise InvalidInputError(f"single_features must be one of {SINGLE_FEATURES}, got "
+                                    f"{self.single_features!r}")
         if not self.l2_grid or min(self.l2_grid) <= 0 or self.permutations < 0:
             raise InvalidInputError(f"l2_grid must hold positive strengths and permutations be "
                                     f">= 0: {self.l2_grid}, {self.permutations}")
@@ -284,8 +289,9 @@ def _train_linear(pairs: list[LabelledPair], cfg: RewardTrainConfig, net_cfg: Re
     y = np.array([float(p[2]) for p in pairs])
     evidence = select_and_test(D, y, cfg.l2_grid, cfg.permutations,
                                np.random.default_rng([cfg.seed, 0xE71D]),
-                               singles=_single_candidates(D.shape[1]) if cfg.single_features
-                               else ())
+                               singles=(() if cfg.single_features == "off"
+                                        else _single_candidates(D.shape[1])),
+                               choose_single=cfg.single_features == "select")
     nets, means, stds = [], [], []
     for member in range(cfg.ensemble):
         idx = (np.arange(len(y)) if member == 0 else
