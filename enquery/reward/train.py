@@ -55,9 +55,11 @@ class RewardTrainConfig:
     # "features" only: models on one feature alone (any but time) in the evidence test
     # ("test": the labels' p-value is the best candidate's, the reward the all-feature fit) or
     # also as the reward ("select"); the permutation test repeats the whole selection, so its
-    # p-value stays exact. "select" predicts held-out labels better but did not align better
-    # on validation scenes (cards/experiments/preference_panel/pilot_seed1001.md).
-    single_features: str = added_field("off")
+    # p-value stays exact. "test" passed more draws of real preferences and aligned as well or
+    # better for every piloted teacher; "select" predicts held-out labels better but aligned
+    # worse for some (cards/experiments/preference_panel/pilot_seed1001.md). Records made
+    # before the field existed used "off".
+    single_features: str = added_field("test", recorded="off")
 
     def __post_init__(self) -> None:
         check_limits(self)
