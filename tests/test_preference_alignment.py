@@ -76,6 +76,22 @@ def test_a_feature_model_saves_and_scores_identically(tmp_path: Path, enq_segmen
     assert loaded.uncertainty(held_out[0].observations[:-1], held_out[0].actions).max() > 0
 
 
+def test_the_default_evidence_test_keeps_the_all_feature_reward(enq_segments) -> None:
+    """single_features = "test" (the default) changes the labels' p-value, never the reward:
+    the same weights as "off"; "select" may put the reward on one feature."""
+    train, held_out = _draw(enq_segments, "personal-space", 0)
+    models = {mode: train_reward_model(train, RewardTrainConfig(permutations=20,
+                                                                single_features=mode))[0]
+              for mode in ("off", "test", "select")}
+    assert RewardTrainConfig().single_features == "test"
+    off, test = (models[m].score(held_out[0]) for m in ("off", "test"))
+    assert np.array_equal(off, test)
+    assert "column" not in models["test"].meta["evidence"]
+    column = models["select"].meta["evidence"].get("column")
+    weights = models["select"].nets[0].linear.weight.detach().numpy()[0]
+    assert column is not None and np.flatnonzero(weights).tolist() == [column]
+
+
 def test_win_rate_on_hand_made_pairs(enq_segments) -> None:
     """Scene i against scene i; only scenes both finish count; equal is one half; the same
     trajectory is equal whatever the judge says; a skip does not count."""
