@@ -68,7 +68,9 @@ def test_tiny_preference_panel_judges_every_policy_and_resumes(tmp_path: Path) -
     from enquery.align.trainer import AlignConfig
     from enquery.experiments.preference_panel import PanelConfig, run_panel
 
+    # Judged by a wider panel than the labelling teachers (PanelConfig.judges).
     cfg = PanelConfig(teachers=("oracle", "shorter-path"), methods=("EnQ",), queries=6,
+                      judges=("oracle", "shorter-path", "pass-left"),
                       repeats=2, runs_per_task=2, eval_episodes=4,
                       align=AlignConfig(epochs=1, updates_per_epoch=10, val_episodes=3))
     args = (tmp_path, cfg, paths.RAW_POLICY, str(paths.RAW_BUFFER_DATASET), paths.DATASETS)
@@ -76,7 +78,8 @@ def test_tiny_preference_panel_judges_every_policy_and_resumes(tmp_path: Path) -
     rows = {(r["teacher"], r["method"]): r for r in summary["rows"]}
     assert set(rows) == {("oracle", "EnQ"), ("shorter-path", "EnQ"), ("random", "EnQ")}
     oracle = rows[("oracle", "EnQ")]
-    assert set(oracle["win_rates"]) == {"oracle", "shorter-path"} and oracle["runs"] == 2
+    assert set(oracle["win_rates"]) == {"oracle", "shorter-path", "pass-left"}
+    assert oracle["runs"] == 2
     assert oracle["control_win_rate"] == rows[("random", "EnQ")]["win_rates"]["oracle"]
     assert "| random | EnQ |" in (tmp_path / "panel.md").read_text()
     stamp = {p: p.stat().st_mtime_ns for p in (tmp_path / "cells").glob("*.json")}

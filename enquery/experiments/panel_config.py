@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from enquery.align.trainer import AlignConfig
+from enquery.configuration import added_field
 from enquery.errors import InvalidInputError
 from enquery.limits import check_limits
 from enquery.recipes import section
@@ -21,6 +22,9 @@ QUERIES = {"EnQ": "enq_queries", "BL": "bl_queries"}
 @dataclass(frozen=True)
 class PanelConfig:
     teachers: tuple[str, ...] = PANEL
+    # Who judges every aligned policy (win rate against RAW); empty: the labelling teachers. A
+    # wider panel lets a few teachers' cells be rerun and read beside the whole panel's.
+    judges: tuple[str, ...] = added_field(())
     control: bool = True  # add the random-label control (teacher "random")
     methods: tuple[str, ...] = ("EnQ", "BL")
     queries: int = 15
@@ -39,12 +43,19 @@ class PanelConfig:
         unknown = sorted(set(self.teachers) - set(TEACHERS))
         if unknown or not self.teachers:
             raise InvalidInputError(f"panel teachers {unknown} unknown; known: {sorted(TEACHERS)}")
+        unknown = sorted(set(self.judges) - set(TEACHERS))
+        if unknown:
+            raise InvalidInputError(f"panel judges {unknown} unknown; known: {sorted(TEACHERS)}")
         if sorted(set(self.methods) - set(QUERIES)):
             raise InvalidInputError(f"methods must be among {sorted(QUERIES)}: {self.methods}")
         if min(self.queries, self.repeats, self.runs_per_task, self.eval_episodes) < 1:
             raise InvalidInputError(f"queries, repeats, runs_per_task, eval_episodes >= 1: {self}")
         if self.eval_seed == self.align.val_seed:
             raise InvalidInputError(f"eval_seed {self.eval_seed} is the validation seed")
+
+    def judging(self) -> tuple[str, ...]:
+        """The teachers that judge every aligned policy."""
+        return self.judges or self.teachers
 
     def labelled(self) -> tuple[str, ...]:
         """The label sources, the control first (every teacher's gain is read against it)."""

@@ -61,7 +61,7 @@ def _task(teacher: str, method: str, repeats: list[int], queries_dir: str, raw_d
         model = train_reward_model(subset, replace(cfg.reward, seed=cfg.seed * 1000 + r))[0]
         models.append((f"{teacher}_{method}_r{r}", model,
                        f"{cfg.queries} pairs of {queries_dir} labelled by {teacher}, repeat {r}"))
-    judges = {t: make_teacher(t) for t in cfg.teachers}
+    judges = {t: make_teacher(t) for t in cfg.judging()}
     results = align_with_models(Path(raw_dir), buffer, models,
                                 [Path(out) / "policies" / m[0] for m in models], cfg.align,
                                 EvaluateConfig(cfg.eval_seed, cfg.eval_episodes),
@@ -114,7 +114,7 @@ def run_panel(out: Path, cfg: PanelConfig, raw_dir: Path, buffer: str, datasets_
             for start in range(0, cfg.repeats, cfg.runs_per_task):
                 repeats = list(range(start, min(start + cfg.runs_per_task, cfg.repeats)))
                 plan.add(f"{teacher}_{method}_r{repeats[0]}-{repeats[-1]}",
-                         {**settings, "judges": list(cfg.teachers), "teacher": teacher,
+                         {**settings, "judges": list(cfg.judging()), "teacher": teacher,
                           "method": method, "repeats": repeats},
                          (raw_dir, buffer_file, inputs[method]),
                          (teacher, method, repeats, str(queries[method]), str(raw_dir), buffer,

@@ -46,11 +46,11 @@ def summarise(cells: list[dict[str, Any]], cfg: PanelConfig) -> dict[str, Any]:
             runs.setdefault((c["teacher"], c["method"]), []).extend(c["runs"])
     rows = []
     for (teacher, method), rs in sorted(runs.items()):
-        row = {"teacher": teacher, "method": method, **_row(rs, cfg.teachers)}
+        row = {"teacher": teacher, "method": method, **_row(rs, cfg.judging())}
         control = runs.get((CONTROL, method))
         if teacher != CONTROL:
             own = row["win_rates"].get(teacher)
-            base = _row(control, cfg.teachers)["win_rates"].get(teacher) if control else None
+            base = _row(control, cfg.judging())["win_rates"].get(teacher) if control else None
             row.update(win_rate=own, control_win_rate=base,
                        gain=None if own is None or base is None else own - base)
             row["targets_met"] = bool(
