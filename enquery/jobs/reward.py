@@ -109,7 +109,10 @@ def _model_sections(model: RewardModel, cfg: RewardTrainConfig) -> tuple[str, di
                "among single-feature models and the all-feature one)"
                if evidence.get("column") is not None else "") + "; "
             f"permutation p-value **{evidence['p_value']:.3f}** over "
-            f"{evidence['permutations']} label permutations. The alignment uses this model "
+            f"{evidence['permutations']} label permutations"
+            + (" (the test's selection included the one-feature models)"
+               if evidence.get("single_features") in ("test", "select") else "")
+            + ". The alignment uses this model "
             "only when p is at most its `evidence_gate` (default 0.2); otherwise RAW ships.")
     return summary, sections
 

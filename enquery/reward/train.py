@@ -308,6 +308,7 @@ def _train_linear(pairs: list[LabelledPair], cfg: RewardTrainConfig, net_cfg: Re
         nets.append(net)
         means.append(float(raw.mean()))
         stds.append(max(float(raw.std()) if raw.numel() > 1 else 1.0, 1e-8))
-    info = {"best_epoch": 0, "train_pairs": len(pairs), "val_pairs": 0,
-            "evidence": evidence.to_dict(), **(meta or {})}
-    return RewardModel(nets, means, stds, info), [{"evidence": evidence.to_dict()}]
+    record = {**evidence.to_dict(), "single_features": cfg.single_features}
+    info = {"best_epoch": 0, "train_pairs": len(pairs), "val_pairs": 0, "evidence": record,
+            **(meta or {})}
+    return RewardModel(nets, means, stds, info), [{"evidence": record}]
