@@ -86,11 +86,24 @@ def test_killed_label_keeps_every_version(data, tmp_path):
     assert dataset_problems(data / "labels") == []  # the inputs were only read
 
 
+@pytest.fixture(scope="module")
+def startup_s() -> float:
+    """How long the interpreter takes to reach enquery's code on this machine now: the
+    ``--version`` fast path returns from there, just before the Ctrl-C handler is installed."""
+    t0 = time.perf_counter()
+    subprocess.run(_enquery("--version"), check=True, capture_output=True)
+    return time.perf_counter() - t0
+
+
 @pytest.mark.parametrize("delay", [0.1, 0.6, 2.0])
-def test_ctrl_c_at_start_is_one_line_and_exit_130(delay):
+def test_ctrl_c_at_start_is_one_line_and_exit_130(delay, startup_s):
     """SIGINT while the command is still importing torch and pybullet (the first seconds):
-    one line, exit code 130, no traceback."""
+    one line, exit code 130, no traceback. An interrupt before the interpreter reaches
+    enquery's code (~40 ms quiet, longer on a loaded machine) is Python's own, so the earliest
+    point is taken after that."""
     from enquery import paths
+
+    delay = max(delay, 1.5 * startup_s)
 
     # As from a terminal: Ctrl-C at its default (pytest-xdist workers ignore SIGINT, and a
     # child inherits that; enquery then keeps it ignored, as under nohup).
