@@ -24,7 +24,9 @@ from enquery.runs.cells import CellPlan
 
 TEACHERS = ("oracle", "shorter-path", "smoother-path", "pass-left", "pass-right",
             "personal-space", "obstacle-clearance", "slow-near-human", "bpref-stoc", "random")
-# The default reward inputs, with single-feature candidates, and the previous default.
+# features: the all-feature model and test (single_features "off"; the default "test" has its
+# accuracy and the next one's gate pass rate); features+single: a one-feature model may be the
+# reward ("select"); human: the previous default.
 RECIPES = ("features", "features+single", "human")
 
 

@@ -45,7 +45,6 @@ class Evidence:
     permutations: int
     column: int | None = None  # the single feature chosen; None: all features
 
-
     def to_dict(self) -> dict[str, float | int | None]:
         """The evidence as a JSON-able dict (``column`` only when one feature was chosen)."""
         out = asdict(self)
