@@ -257,3 +257,33 @@ def test_evaluate_command_judges_against_raw(tmp_path: Path) -> None:
     bad = CliRunner().invoke(app, ["evaluate", str(paths.RAW_POLICY), "--evaluation.episodes", "2",
                                    "--teacher", "nobody"])
     assert bad.exit_code == 2 and "unknown teacher 'nobody'" in bad.output
+
+
+def test_the_improvement_check_ships_raw_when_the_reward_is_unsure(tmp_path: Path,
+                                                                   enq_segments) -> None:
+    """The epoch's P[better than RAW] under the reward's posterior is recorded and shown; a
+    posterior made uninformative (a huge covariance) puts it near 0.5, under the 0.9 asked,
+    so RAW ships and the result and card say why."""
+    from enquery.reward.improvement import WEIGHT_COVARIANCE
+
+    model, _ = train_reward_model(_draw(enq_segments, "oracle", 0)[0],
+                                  RewardTrainConfig(permutations=0))
+    check = {"evidence_gate": None, "improvement_confidence": 0.9}
+    sure, out = _tiny_align(tmp_path / "sure", model, check)
+    p = sure.history[0]["improvement"]
+    assert p is not None and 0.0 <= p <= 1.0
+    assert sure.best_epoch == (1 if p >= 0.9 else 0)
+    off, _ = _tiny_align(tmp_path / "off", model, {"evidence_gate": None})
+    assert off.history[0]["improvement"] == p and off.best_epoch == 1  # recorded, not a rule
+    card = (out / "README.md").read_text()
+    assert "P[better than RAW]" in card and f"| {p:.2f} |" in card
+    cov = np.asarray(model.meta[WEIGHT_COVARIANCE])
+    vague = RewardModel(model.nets, model.mean, model.std,
+                        {**model.meta, WEIGHT_COVARIANCE: (cov * 1e8).tolist()})
+    unsure, out = _tiny_align(tmp_path / "unsure", vague, check)
+    assert abs(unsure.history[0]["improvement"] - 0.5) < 0.05
+    assert unsure.best_epoch == 0 and "under the reward model's posterior" in unsure.shipped_raw
+    assert _same_weights(out, paths.RAW_POLICY)
+    assert "RAW shipped" in (out / "README.md").read_text()
+    with pytest.raises(InvalidInputError, match="improvement_confidence"):
+        AlignConfig(improvement_confidence=0.3)

@@ -49,3 +49,35 @@ def test_the_p_value_stays_calibrated_with_single_feature_candidates() -> None:
     # With 20 permutations P[p <= 0.2] = 4/21 under the null; Binomial(30, 0.19): mean 5.7,
     # P[X >= 12] ~ 1 %, P[X <= 1] ~ 1 %.
     assert 1 < passed < 12, sorted(p)
+
+
+def _loss(D: np.ndarray, y: np.ndarray, w: np.ndarray, alpha: float) -> float:
+    # fit_weights' objective in the unscaled weights: the L2 term acts on w * scale_of(D).
+    z = D @ w
+    s = float(np.sqrt(np.mean(D ** 2)))
+    return float(np.sum(np.logaddexp(0.0, z) - y * z) + 0.5 * alpha * np.sum((w * s) ** 2))
+
+
+def test_the_weight_covariance_is_the_inverse_hessian_at_the_fit() -> None:
+    from enquery.reward.linear import weight_covariance
+
+    D = _design(3, k=4)
+    y = (D[:, 1] + 0.3 * np.random.default_rng(0).normal(size=15) > 0).astype(float)
+    alpha = 0.3
+    w = fit_weights(D, y, alpha)
+    eps = 1e-4 * np.maximum(np.abs(w), 1e-3)
+    H = np.zeros((4, 4))
+    for i in range(4):
+        for j in range(4):
+            e_i, e_j = np.eye(4)[i] * eps[i], np.eye(4)[j] * eps[j]
+            H[i, j] = (_loss(D, y, w + e_i + e_j, alpha) - _loss(D, y, w + e_i - e_j, alpha)
+                       - _loss(D, y, w - e_i + e_j, alpha) + _loss(D, y, w - e_i - e_j, alpha)
+                       ) / (4 * eps[i] * eps[j])
+    cov, expected = weight_covariance(D, y, alpha), np.linalg.inv(H)
+    unit = np.sqrt(np.outer(np.diag(expected), np.diag(expected)))  # columns differ by 1e4
+    np.testing.assert_allclose(cov / unit, expected / unit, atol=1e-3)
+    single = weight_covariance(D, y, alpha, column=1)
+    assert single[1, 1] > 0 and np.count_nonzero(single) == 1
+    # More labels pin the weights down further.
+    D2, y2 = np.concatenate([D] * 4), np.concatenate([y] * 4)
+    assert np.trace(weight_covariance(D2, y2, alpha)) < np.trace(weight_covariance(D, y, alpha))

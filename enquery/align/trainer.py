@@ -31,6 +31,7 @@ from enquery.errors import InvalidInputError
 from enquery.evaluate.metrics import success_loss
 from enquery.evaluate.runner import evaluate_policy, evaluate_stacked
 from enquery.limits import check_limits
+from enquery.reward.improvement import improvement
 
 EPOCH_RULES = ("success", "reward")
 
@@ -39,16 +40,18 @@ RAW_EPOCH = 0  # "epoch 0": RAW's own weights, shipped when no epoch is safe
 
 
 def choose_epoch(history: list[dict[str, float]], rule: str, raw_success: float | None = None,
-                 sr_margin: float = 0.03) -> int:
+                 sr_margin: float = 0.03, improvement_confidence: float | None = None) -> int:
     """The chosen epoch (1-based) of one run's validation ``history``; ties go to the later,
     more aligned epoch. "reward" only chooses among epochs whose validation SR is at least
-    RAW's minus ``sr_margin`` and returns :data:`RAW_EPOCH` (ship RAW) when none is; "success"
-    (the paper's) takes the best SR, whatever it is."""
+    RAW's minus ``sr_margin`` and, with ``improvement_confidence``, whose recorded
+    ``improvement`` (P[better than RAW] under the reward's posterior; None: not known) is at
+    least that, and returns :data:`RAW_EPOCH` (ship RAW) when none is; "success" (the
+    paper's) takes the best SR, whatever it is."""
     if not history:
         raise InvalidInputError("no epochs to choose from")
     if rule == "reward":
-        floor = (raw_success if raw_success is not None else 1.0) - sr_margin
-        eligible = [h for h in history if h["success_rate"] >= floor - 1e-9]
+        eligible = [h for h in history if _safe(h, raw_success, sr_margin)
+                    and _improves(h, improvement_confidence)]
         if not eligible:
             return RAW_EPOCH
         best = max(eligible, key=lambda h: (h["learned_return"], h["epoch"]))
@@ -56,6 +59,16 @@ def choose_epoch(history: list[dict[str, float]], rule: str, raw_success: float 
     if rule != "success":
         raise InvalidInputError(f"epoch_rule must be one of {EPOCH_RULES}, got {rule!r}")
     return int(max(history, key=lambda h: (h["success_rate"], h["epoch"]))["epoch"])
+
+
+def _safe(record: dict[str, Any], raw_success: float | None, sr_margin: float) -> bool:
+    floor = (raw_success if raw_success is not None else 1.0) - sr_margin
+    return bool(record["success_rate"] >= floor - 1e-9)
+
+
+def _improves(record: dict[str, Any], confidence: float | None) -> bool:
+    p = record.get("improvement")
+    return confidence is None or p is None or bool(p >= confidence - 1e-12)
 
 
 @dataclass(frozen=True)
@@ -120,6 +133,13 @@ class AlignConfig:
     # return among those that keep the SR floor (and its confirmation). How far to move is
     # then chosen per preference on validation scenes, not fixed for all. () = ``lam`` only.
     lam_choices: tuple[float, ...] = added_field(())
+    # The improvement check: an epoch (or blend) is eligible only when the reward model's
+    # weight posterior makes it better than RAW on the validation scenes with at least this
+    # probability (enquery.reward.improvement; models without a posterior are not checked).
+    # The probability is recorded in every epoch's validation record either way. Off: on the
+    # validation pilot no level helped (<= 0.7 changed one run, >= 0.75 shipped RAW for real
+    # preferences; cards/experiments/preference_panel/pilot_seed1001.md). None = off.
+    improvement_confidence: float | None = added_field(None)
 
     def __post_init__(self) -> None:
         check_limits(self)
@@ -154,6 +174,9 @@ class AlignConfig:
             raise InvalidInputError(f"blends must lie in (0, 1): {self.blends}")
         if self.step_cost_quantile is not None and not 0.0 <= self.step_cost_quantile <= 1.0:
             raise InvalidInputError(f"step_cost_quantile must lie in [0, 1]: {self.step_cost_quantile}")
+        if self.improvement_confidence is not None and not 0.5 <= self.improvement_confidence < 1.0:
+            raise InvalidInputError(f"improvement_confidence must lie in [0.5, 1) or be None: "
+                                    f"{self.improvement_confidence}")
 
     def to_dict(self) -> dict[str, Any]:
         """The config as a JSON-able dict (what aligned cards record)."""
@@ -207,10 +230,11 @@ def _align(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig, nav: N
                       env_cfg.distance_scale, bc_alpha=cfg.bc_alpha, precision=cfg.precision,
                       optimizer=cfg.optimizer)
     ens.load_members([dict(raw.model.policy.state_dict())] * k)
-    raw_success = None
+    raw_success, raw_val = None, None
     if cfg.epoch_rule == "reward":  # the SR floor is relative to RAW on the same scenes
-        raw_success = evaluate_policy(raw.act, env_cfg, cfg.val_seed, cfg.val_episodes,
-                                      batch=nav)[0].success_rate
+        raw_result, raw_val = evaluate_policy(raw.act, env_cfg, cfg.val_seed, cfg.val_episodes,
+                                              batch=nav)
+        raw_success = raw_result.success_rate
 
     def act(obs: np.ndarray) -> np.ndarray:
         return ens.act(torch.as_tensor(obs)).numpy()
@@ -226,23 +250,33 @@ def _align(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig, nav: N
             bar.update(1)
         validation = evaluate_stacked(act, k, env_cfg, cfg.val_seed, cfg.val_episodes, batch=nav)
         for i, (result, trajectories) in enumerate(validation):
-            scorer = buffer.scorers[i] if buffer.scorers else None
-            learned = float(np.mean([scorer(t) for t in trajectories])) if scorer else 0.0
-            history[i].append({"epoch": epoch, "success_rate": result.success_rate,
-                               "collision_rate": result.collision_rate,
-                               "timeout_rate": result.timeout_rate,
-                               "min_human_distance": result.min_human_distance,
-                               "learned_return": learned})
+            history[i].append({"epoch": epoch, **_record(result, trajectories, buffer, i,
+                                                         raw_val, cfg)})
             states[i].append({name: t.clone() for name, t in ens.member_state(i).items()})
         bar.set_postfix(val_sr=round(float(np.mean([h[-1]["success_rate"] for h in history])), 3))
     bar.close()
     raw_state = {name: t.clone() for name, t in raw.model.policy.state_dict().items()}
-    blends = _validate_blends(act, ens, raw_state, states, history, buffer, cfg, nav)
+    blends = _validate_blends(act, ens, raw_state, states, history, buffer, cfg, nav, raw_val)
     runs = [_choose(history[i], states[i], blends[i], raw_state, raw_success, cfg)
             for i in range(k)]
     if cfg.confirm_episodes and cfg.epoch_rule == "reward":
         runs = _confirm(raw, ens, act, runs, raw_state, cfg, nav)
     return runs, time.perf_counter() - t0
+
+
+def _record(result: Any, trajectories: list[Any], buffer: RelabelledBuffer, i: int,
+            raw_val: list[Any] | None, cfg: AlignConfig) -> dict[str, Any]:
+    """Run i's validation record: SR, failure rates, min d_h, mean learned return and (with
+    RAW's validation rollouts) P[better than RAW] under its reward's posterior (None: unknown)."""
+    scorer = buffer.scorers[i] if buffer.scorers else None
+    record: dict[str, Any] = {
+        "success_rate": result.success_rate, "collision_rate": result.collision_rate,
+        "timeout_rate": result.timeout_rate, "min_human_distance": result.min_human_distance,
+        "learned_return": float(np.mean([scorer(t) for t in trajectories])) if scorer else 0.0}
+    if raw_val is not None:  # with the "reward" rule, recorded whether or not it is a rule
+        found = improvement(scorer.model, trajectories, raw_val) if scorer else None
+        record["improvement"] = None if found is None else found.probability
+    return record
 
 
 def _confirm(raw: LoadedPolicy, ens: EnsembleTD3, act: Any, runs: list[AlignedRun],
@@ -284,8 +318,8 @@ def _confirm(raw: LoadedPolicy, ens: EnsembleTD3, act: Any, runs: list[AlignedRu
 def _validate_blends(act: Any, ens: EnsembleTD3, raw_state: StateDict,
                      states: list[list[StateDict]],
                      history: list[list[dict[str, float]]], buffer: RelabelledBuffer,
-                     cfg: AlignConfig, nav: NavBatch) -> list[list[tuple[dict[str, float],
-                                                                       StateDict]]]:
+                     cfg: AlignConfig, nav: NavBatch, raw_val: list[Any] | None
+                     ) -> list[list[tuple[dict[str, float], StateDict]]]:
     """Per run, each blend of RAW with its most aligned epoch, and its validation record."""
     out: list[list[tuple[dict[str, float], StateDict]]] = [[] for _ in states]
     if not cfg.blends:
@@ -299,14 +333,8 @@ def _validate_blends(act: Any, ens: EnsembleTD3, raw_state: StateDict,
         validation = evaluate_stacked(act, len(states), nav.config, cfg.val_seed,
                                       cfg.val_episodes, batch=nav)
         for i, (result, trajectories) in enumerate(validation):
-            scorer = buffer.scorers[i] if buffer.scorers else None
             out[i].append(({"epoch": best[i] + 1, "alpha": alpha,
-                            "success_rate": result.success_rate,
-                            "collision_rate": result.collision_rate,
-                            "timeout_rate": result.timeout_rate,
-                            "min_human_distance": result.min_human_distance,
-                            "learned_return": float(np.mean([scorer(t) for t in trajectories]))
-                            if scorer else 0.0}, mixed[i]))
+                            **_record(result, trajectories, buffer, i, raw_val, cfg)}, mixed[i]))
     return out
 
 
@@ -319,21 +347,29 @@ def _choose(history: list[dict[str, float]], states: list[StateDict],
             blends: list[tuple[dict[str, float], StateDict]], raw_state: StateDict,
             raw_success: float | None, cfg: AlignConfig) -> AlignedRun:
     """What one run ships: the epoch (or blend) the rule chooses, else RAW."""
-    chosen = choose_epoch(history, cfg.epoch_rule, raw_success, cfg.sr_margin)
+    level = cfg.improvement_confidence
+    chosen = choose_epoch(history, cfg.epoch_rule, raw_success, cfg.sr_margin, level)
     records = tuple(r for r, _ in blends)
     if cfg.epoch_rule == "reward" and blends:
-        floor = (raw_success if raw_success is not None else 1.0) - cfg.sr_margin
         best_full = history[chosen - 1]["learned_return"] if chosen != RAW_EPOCH else -np.inf
-        ok = [(r, st) for r, st in blends if r["success_rate"] >= floor - 1e-9
-              and r["learned_return"] > best_full]
+        ok = [(r, st) for r, st in blends if _safe(r, raw_success, cfg.sr_margin)
+              and _improves(r, level) and r["learned_return"] > best_full]
         if ok:
             record, state = max(ok, key=lambda rs: (rs[0]["learned_return"], rs[0]["alpha"]))
             return AlignedRun(state, int(record["epoch"]), history, raw_success,
                               alpha=record["alpha"], blends=records)
     if chosen == RAW_EPOCH:
-        best_sr = max(h["success_rate"] for h in [*history, *records])
-        reason = (f"no epoch kept the validation SR within {100 * cfg.sr_margin:g} points of "
-                  f"RAW's {raw_success:.2f} (best {best_sr:.2f}): RAW's weights shipped")
+        candidates = [*history, *records]
+        safe = [h for h in candidates if _safe(h, raw_success, cfg.sr_margin)]
+        if safe:  # the improvement check stopped them
+            best_p = max(float(h["improvement"]) for h in safe)
+            reason = (f"no epoch that kept the validation SR floor was better than RAW with "
+                      f"probability {level:g} under the reward model's posterior (best "
+                      f"{best_p:.2f}): RAW's weights shipped")
+        else:
+            best_sr = max(h["success_rate"] for h in candidates)
+            reason = (f"no epoch kept the validation SR within {100 * cfg.sr_margin:g} points of "
+                      f"RAW's {raw_success:.2f} (best {best_sr:.2f}): RAW's weights shipped")
         return AlignedRun(raw_state, RAW_EPOCH, history, raw_success, reason, blends=records)
     return AlignedRun(states[chosen - 1], chosen, history, raw_success, blends=records)
 

@@ -40,9 +40,12 @@ from enquery.rollouts.trajectory import Trajectory
 def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, command: str) -> str:
     """The aligned policy's model card: lineage, the alignment, its epoch table and evaluation."""
     cfg = meta["align"]
+    checked = cfg.get("improvement_confidence") is not None
+    shown = any("improvement" in h for h in meta["history"])
     history = "\n".join(f"| {h['epoch']} | {h['success_rate']:.2f} | {h['collision_rate']:.2f} | "
                         f"{h['timeout_rate']:.2f} | {h['min_human_distance']:.2f} | "
                         f"{h.get('learned_return', float('nan')):.1f} |"
+                        + (f" {_probability(h.get('improvement'))} |" if shown else "")
                         for h in meta["history"])
     cost = cfg.get("step_cost_quantile")
     learned = (f"(R_hat - c), c the {cost:g}-quantile of R_hat over the buffer (a per-step cost)"
@@ -52,8 +55,10 @@ def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, comman
     if cfg.get("epoch_rule", "success") == "reward":
         rule = (f"highest mean learned return on {cfg['val_episodes']} validation scenes of seed "
                 f"{cfg['val_seed']} among the epochs whose validation SR is >= RAW's - "
-                f"{100 * cfg.get('sr_margin', 0.03):g} points, RAW's weights when none is; ties "
-                "to the later epoch")
+                f"{100 * cfg.get('sr_margin', 0.03):g} points"
+                + (f" and that the reward model's weight posterior makes better than RAW there "
+                   f"with probability >= {cfg['improvement_confidence']:g}" if checked else "")
+                + ", RAW's weights when none is; ties to the later epoch")
     else:
         rule = (f"best success rate on {cfg['val_episodes']} validation scenes of seed "
                 f"{cfg['val_seed']}; ties to the later epoch")
@@ -73,8 +78,9 @@ def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, comman
                            if meta.get("alpha", 1.0) < 1.0 else "")
             + ".\n\n" + _confirmation_text(meta.get("confirmation"))
             + (f"**RAW shipped.** {meta['shipped_raw']}.\n\n" if meta.get("shipped_raw") else "")
-            + "| epoch | val SR | val CR | val TR | val min d_h [m] | learned return |\n"
-            "| --- | --- | --- | --- | --- | --- |\n" + history),
+            + "| epoch | val SR | val CR | val TR | val min d_h [m] | learned return |"
+            + (" P[better than RAW] |" if shown else "") + "\n"
+            + "| --- " * (7 if shown else 6) + "|\n" + history),
     }
     metrics: dict[str, float] = {}
     if evaluation is not None:
@@ -109,6 +115,10 @@ def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, comman
                "```bash\nenquery evaluate THIS_FOLDER --teacher oracle   # SR, min d_h, win "
                "rate against pi_raw\n```"),
         sections=sections))
+
+
+def _probability(p: float | None) -> str:
+    return "n/a (no posterior)" if p is None else f"{p:.2f}"
 
 
 def _confirmation_text(record: dict[str, Any] | None) -> str:
@@ -155,7 +165,7 @@ def verdicts(judges: Mapping[str, Judge], model: RewardModel | None,
                             np.random.default_rng([0x3A1, k])).to_dict()
              for k, (name, judge) in enumerate(sorted(judges.items()))}
     predicted = (None if model is None else predicted_win_probability(
-        lambda t: float(model.score(t).sum()), trajectories, raw_trajectories))
+        model.trajectory_return, trajectories, raw_trajectories))
     return {"win_rates": rates, "predicted_win": predicted}
 
 

@@ -200,7 +200,8 @@ def _score_frames_file(model: RewardModel, path: Path) -> dict[str, Any]:
     episode = (table.column("episode_index").to_numpy() if "episode_index" in table.column_names
                else np.zeros(len(obs), dtype=np.int64))
     rewards = model.rewards(obs, act)
-    episodes = [{"episode": int(e), "return": float(rewards[episode == e].sum()),
+    episodes = [{"episode": int(e), "return": float(rewards[episode == e].sum()
+                                                   + (episode == e).sum() * model.step_shift),
                  "rewards": rewards[episode == e].round(5).tolist()} for e in np.unique(episode)]
     return {"trajectories": str(path), "episodes": episodes}
 
@@ -219,6 +220,7 @@ def run_score(model_dir: Path, trajectories: str) -> dict[str, Any]:
     episodes = []
     for i, t in enumerate(pool):
         r = model.score(t)
-        episodes.append({"episode": i, "return": float(r.sum()), "rewards": r.round(5).tolist()})
+        episodes.append({"episode": i, "return": model.trajectory_return(t),
+                         "rewards": r.round(5).tolist()})
     return {"reward_model": str(model_dir), "pool": str(path), "version": v.name,
             "episodes": episodes}

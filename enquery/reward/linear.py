@@ -183,3 +183,22 @@ def fit_weights(D: np.ndarray, y: np.ndarray, alpha: float, column: int | None =
     w = np.zeros(D.shape[1])
     w[column] = fit_batch(col / c, y[None, :], np.ones((1, len(y))), np.array([alpha]))[0, 0] / (s * c)
     return w
+
+
+def weight_covariance(D: np.ndarray, y: np.ndarray, alpha: float, column: int | None = None
+                      ) -> np.ndarray:
+    """The Laplace posterior covariance of :func:`fit_weights`'s weights (same units): the
+    inverse Hessian of the L2-regularised log-loss at the fit. With ``column`` only that
+    weight varies (the others are fixed at 0)."""
+    K = D.shape[1]
+    w = fit_weights(D, y, alpha, column)
+    p = _sigmoid(D @ w)
+    s = scale_of(D)
+    scale = s if column is None else s * scale_of(D[:, column:column + 1] / s)
+    keep = np.arange(K) if column is None else np.array([column])
+    # In the scaled coordinates of the fit (W = w * scale) the L2 term is alpha |W|^2 / 2.
+    Ds = D[:, keep] / scale
+    H = (Ds * (p * (1.0 - p))[:, None]).T @ Ds + alpha * np.eye(len(keep))
+    cov = np.zeros((K, K))
+    cov[np.ix_(keep, keep)] = np.linalg.inv(H) / scale ** 2
+    return cov

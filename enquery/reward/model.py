@@ -195,8 +195,16 @@ class RewardModel:
         return values[0] if single else values
 
     def trajectory_return(self, trajectory: Trajectory) -> float:
-        """The sum of R_hat over a trajectory's steps: what the Bradley-Terry model compares."""
-        return float(self.score(trajectory).sum())
+        """What the Bradley-Terry model compares: the sum over steps of each member's raw
+        reward in units of its std (the members' mean). The per-step rewards' shift (``mean``)
+        is left out: summed, it would add a length term the labels never fitted."""
+        return float(self.score(trajectory).sum() + len(trajectory) * self.step_shift)
+
+    @property
+    def step_shift(self) -> float:
+        """What the normalisation subtracts from every step (in R_hat's units): a return over
+        T steps is the normalised rewards' sum plus T times this."""
+        return float(np.mean([m / s for m, s in zip(self.mean, self.std, strict=True)]))
 
     def preference_probability(self, a: Trajectory, b: Trajectory) -> float:
         """P[a preferred to b] = sigmoid(R_hat(a) - R_hat(b)) (Bradley-Terry, sums over steps)."""

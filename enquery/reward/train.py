@@ -21,7 +21,8 @@ from enquery.errors import InvalidInputError
 from enquery.limits import check_limits
 from enquery.reward.bradley_terry import bradley_terry_loss, preference_accuracy, segment_returns
 from enquery.reward.features import TIME_FEATURE
-from enquery.reward.linear import L2_GRID, fit_weights, select_and_test
+from enquery.reward.improvement import WEIGHT_COVARIANCE
+from enquery.reward.linear import L2_GRID, fit_weights, select_and_test, weight_covariance
 from enquery.reward.model import INPUTS, RewardModel, RewardNet, RewardNetConfig
 from enquery.rollouts.trajectory import Trajectory
 
@@ -309,6 +310,9 @@ def _train_linear(pairs: list[LabelledPair], cfg: RewardTrainConfig, net_cfg: Re
         means.append(float(raw.mean()))
         stds.append(max(float(raw.std()) if raw.numel() > 1 else 1.0, 1e-8))
     record = {**evidence.to_dict(), "single_features": cfg.single_features}
+    # The posterior of member 0's weights: how sure the labels make the alignment that a
+    # policy beats RAW (enquery.reward.improvement).
+    covariance = weight_covariance(D, y, evidence.alpha, evidence.column)
     info = {"best_epoch": 0, "train_pairs": len(pairs), "val_pairs": 0, "evidence": record,
-            **(meta or {})}
+            WEIGHT_COVARIANCE: covariance.tolist(), **(meta or {})}
     return RewardModel(nets, means, stds, info), [{"evidence": record}]
