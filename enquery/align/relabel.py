@@ -75,7 +75,8 @@ class RelabelledBuffer:
     rewards ``rewards[k]``. Observations are stored once for all runs."""
 
     def __init__(self, transitions: Transitions, rewards: np.ndarray,
-                 scorers: list[LearnedReward] | None = None) -> None:
+                 scorers: list[LearnedReward] | None = None,
+                 lams: Sequence[float] | None = None) -> None:
         rewards = np.atleast_2d(np.asarray(rewards, dtype=np.float32))
         n = len(transitions)
         if rewards.shape[1] != n:
@@ -89,6 +90,7 @@ class RelabelledBuffer:
         self.rewards = torch.from_numpy(rewards)
         self.runs, self.size = rewards.shape
         self.scorers = scorers or []  # run k's learned term, for the epoch rule
+        self.lams = list(lams) if lams is not None else []  # run k's lambda (new experience's r*)
 
     def sample(self, rng: np.random.Generator, batch_size: int) -> Batch:
         """A batch of transitions with each run's relabelled reward r*."""
@@ -144,4 +146,4 @@ def relabel(transitions: Transitions, models: list[RewardModel], lam: float | Se
                                         normalisation, step_cost_quantile)
     terms = [cache[id(m)] for m in models]
     columns = [mix_rewards(transitions.reward, t, x) for (t, _), x in zip(terms, lams, strict=True)]
-    return RelabelledBuffer(transitions, np.stack(columns), [s for _, s in terms])
+    return RelabelledBuffer(transitions, np.stack(columns), [s for _, s in terms], lams)

@@ -24,6 +24,7 @@ from enquery.agents.ensemble.ensemble_td3 import OPTIMIZERS, PRECISIONS, Ensembl
 from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.policy_io import LoadedPolicy
 from enquery.agents.threads import torch_threads
+from enquery.align.online import Collector, GrowingBuffer, collect_schedule
 from enquery.align.relabel import RelabelledBuffer
 from enquery.configuration import added_field
 from enquery.envs.batch import LIDAR_BACKENDS, NavBatch
@@ -140,6 +141,10 @@ class AlignConfig:
     # validation pilot no level helped (<= 0.7 changed one run, >= 0.75 shipped RAW for real
     # preferences; cards/experiments/preference_panel/pilot_seed1001.md). None = off.
     improvement_confidence: float | None = added_field(None)
+    # New experience (enquery.align.online): each run also drives this many steps per epoch in
+    # its own pybullet env (TD3's exploration noise), spread evenly over the epoch's updates;
+    # what it collects joins its buffer with the same r*. 0 = offline, the paper's alignment.
+    online_steps: int = added_field(0)
 
     def __post_init__(self) -> None:
         check_limits(self)
@@ -174,6 +179,8 @@ class AlignConfig:
             raise InvalidInputError(f"blends must lie in (0, 1): {self.blends}")
         if self.step_cost_quantile is not None and not 0.0 <= self.step_cost_quantile <= 1.0:
             raise InvalidInputError(f"step_cost_quantile must lie in [0, 1]: {self.step_cost_quantile}")
+        if self.online_steps < 0:
+            raise InvalidInputError(f"online_steps must be >= 0 (0: offline), got {self.online_steps}")
         if self.improvement_confidence is not None and not 0.5 <= self.improvement_confidence < 1.0:
             raise InvalidInputError(f"improvement_confidence must lie in [0.5, 1) or be None: "
                                     f"{self.improvement_confidence}")
@@ -244,17 +251,28 @@ def _align(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig, nav: N
     t0 = time.perf_counter()
     bar = tqdm(total=cfg.epochs * cfg.updates_per_epoch, desc=desc, disable=not progress,
                mininterval=2, unit="upd")
-    for epoch in range(1, cfg.epochs + 1):
-        for _ in range(cfg.updates_per_epoch):
-            ens.update(buffer.sample(rng, td3.batch_size))
-            bar.update(1)
-        validation = evaluate_stacked(act, k, env_cfg, cfg.val_seed, cfg.val_episodes, batch=nav)
-        for i, (result, trajectories) in enumerate(validation):
-            history[i].append({"epoch": epoch, **_record(result, trajectories, buffer, i,
-                                                         raw_val, cfg)})
-            states[i].append({name: t.clone() for name, t in ens.member_state(i).items()})
-        bar.set_postfix(val_sr=round(float(np.mean([h[-1]["success_rate"] for h in history])), 3))
-    bar.close()
+    collector = _collector(buffer, cfg, env_cfg, td3.exploration_noise)
+    source = collector.buffer if collector is not None else buffer
+    schedule = collect_schedule(cfg.updates_per_epoch, cfg.online_steps)
+    try:
+        for epoch in range(1, cfg.epochs + 1):
+            for u in range(cfg.updates_per_epoch):
+                if collector is not None:
+                    for _ in range(int(schedule[u])):
+                        collector.step(act)
+                ens.update(source.sample(rng, td3.batch_size))
+                bar.update(1)
+            validation = evaluate_stacked(act, k, env_cfg, cfg.val_seed, cfg.val_episodes,
+                                          batch=nav)
+            for i, (result, trajectories) in enumerate(validation):
+                history[i].append({"epoch": epoch, **_record(result, trajectories, buffer, i,
+                                                             raw_val, cfg)})
+                states[i].append({name: t.clone() for name, t in ens.member_state(i).items()})
+            bar.set_postfix(val_sr=round(float(np.mean([h[-1]["success_rate"] for h in history])), 3))
+    finally:
+        bar.close()
+        if collector is not None:
+            collector.close()
     raw_state = {name: t.clone() for name, t in raw.model.policy.state_dict().items()}
     blends = _validate_blends(act, ens, raw_state, states, history, buffer, cfg, nav, raw_val)
     runs = [_choose(history[i], states[i], blends[i], raw_state, raw_success, cfg)
@@ -262,6 +280,18 @@ def _align(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig, nav: N
     if cfg.confirm_episodes and cfg.epoch_rule == "reward":
         runs = _confirm(raw, ens, act, runs, raw_state, cfg, nav)
     return runs, time.perf_counter() - t0
+
+
+def _collector(buffer: RelabelledBuffer, cfg: AlignConfig, env_cfg: Any, noise: float
+               ) -> Collector | None:
+    """The runs' envs and growing buffer with ``cfg.online_steps`` (None: offline)."""
+    if not cfg.online_steps:
+        return None
+    if len(buffer.scorers) != buffer.runs or len(buffer.lams) != buffer.runs:
+        raise InvalidInputError("online alignment needs every run's reward model and lambda "
+                                "(a buffer made by enquery.align.relabel.relabel)")
+    grown = GrowingBuffer(buffer, cfg.epochs * cfg.online_steps)
+    return Collector(env_cfg, grown, buffer.lams, noise, cfg.seed)
 
 
 def _record(result: Any, trajectories: list[Any], buffer: RelabelledBuffer, i: int,
