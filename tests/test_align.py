@@ -12,8 +12,9 @@ import torch
 
 from enquery import paths
 from enquery.agents.policy_io import load_policy
+from enquery.align.choice import RAW_EPOCH
 from enquery.align.relabel import RelabelledBuffer, learned_rewards, mix_rewards, relabel
-from enquery.align.trainer import RAW_EPOCH, AlignConfig, align_policies
+from enquery.align.trainer import AlignConfig, align_policies
 from enquery.datasets.replay_buffer import Transitions, load_transitions
 from enquery.evaluate.runner import evaluate_policy
 from enquery.jobs.align import AlignJob, run_align
@@ -193,7 +194,7 @@ def test_align_command_writes_a_card_naming_its_inputs(tmp_path: Path) -> None:
 
 
 def test_epoch_rules_on_a_toy_history() -> None:
-    from enquery.align.trainer import RAW_EPOCH, choose_epoch
+    from enquery.align.choice import RAW_EPOCH, choose_epoch
 
     history = [  # epoch 3 lingers: most learned return, but its SR falls below the floor
         {"epoch": 1, "success_rate": 0.97, "learned_return": -40.0},
@@ -214,7 +215,7 @@ def test_epoch_rules_on_a_toy_history() -> None:
 
 
 def test_the_improvement_check_leaves_out_epochs_the_reward_is_unsure_of() -> None:
-    from enquery.align.trainer import RAW_EPOCH, choose_epoch
+    from enquery.align.choice import RAW_EPOCH, choose_epoch
 
     history = [
         {"epoch": 1, "success_rate": 0.97, "learned_return": -40.0, "improvement": 0.95},

@@ -24,6 +24,7 @@ from enquery.agents.ensemble.ensemble_td3 import OPTIMIZERS, PRECISIONS, Ensembl
 from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.policy_io import LoadedPolicy
 from enquery.agents.threads import torch_threads
+from enquery.align.choice import EPOCH_RULES, RAW_EPOCH, choose_epoch, improves, is_safe, most_aligned
 from enquery.align.online import Collector, GrowingBuffer, collect_schedule
 from enquery.align.relabel import RelabelledBuffer
 from enquery.configuration import added_field
@@ -33,43 +34,6 @@ from enquery.evaluate.metrics import success_loss
 from enquery.evaluate.runner import evaluate_policy, evaluate_stacked
 from enquery.limits import check_limits
 from enquery.reward.improvement import improvement
-
-EPOCH_RULES = ("success", "reward")
-
-
-RAW_EPOCH = 0  # "epoch 0": RAW's own weights, shipped when no epoch is safe
-
-
-def choose_epoch(history: list[dict[str, float]], rule: str, raw_success: float | None = None,
-                 sr_margin: float = 0.03, improvement_confidence: float | None = None) -> int:
-    """The chosen epoch (1-based) of one run's validation ``history``; ties go to the later,
-    more aligned epoch. "reward" only chooses among epochs whose validation SR is at least
-    RAW's minus ``sr_margin`` and, with ``improvement_confidence``, whose recorded
-    ``improvement`` (P[better than RAW] under the reward's posterior; None: not known) is at
-    least that, and returns :data:`RAW_EPOCH` (ship RAW) when none is; "success" (the
-    paper's) takes the best SR, whatever it is."""
-    if not history:
-        raise InvalidInputError("no epochs to choose from")
-    if rule == "reward":
-        eligible = [h for h in history if _safe(h, raw_success, sr_margin)
-                    and _improves(h, improvement_confidence)]
-        if not eligible:
-            return RAW_EPOCH
-        best = max(eligible, key=lambda h: (h["learned_return"], h["epoch"]))
-        return int(best["epoch"])
-    if rule != "success":
-        raise InvalidInputError(f"epoch_rule must be one of {EPOCH_RULES}, got {rule!r}")
-    return int(max(history, key=lambda h: (h["success_rate"], h["epoch"]))["epoch"])
-
-
-def _safe(record: dict[str, Any], raw_success: float | None, sr_margin: float) -> bool:
-    floor = (raw_success if raw_success is not None else 1.0) - sr_margin
-    return bool(record["success_rate"] >= floor - 1e-9)
-
-
-def _improves(record: dict[str, Any], confidence: float | None) -> bool:
-    p = record.get("improvement")
-    return confidence is None or p is None or bool(p >= confidence - 1e-12)
 
 
 @dataclass(frozen=True)
@@ -354,7 +318,7 @@ def _validate_blends(act: Any, ens: EnsembleTD3, raw_state: StateDict,
     out: list[list[tuple[dict[str, float], StateDict]]] = [[] for _ in states]
     if not cfg.blends:
         return out
-    best = [_most_aligned(h) for h in history]
+    best = [most_aligned(h) for h in history]
     for alpha in cfg.blends:
         mixed = [{n: raw_state[n] + alpha * (states[i][best[i]][n] - raw_state[n])
                   if raw_state[n].is_floating_point() else states[i][best[i]][n]
@@ -368,11 +332,6 @@ def _validate_blends(act: Any, ens: EnsembleTD3, raw_state: StateDict,
     return out
 
 
-def _most_aligned(history: list[dict[str, float]]) -> int:
-    """The index of the epoch of highest validation learned return (the later on ties)."""
-    return max(range(len(history)), key=lambda e: (history[e]["learned_return"], e))
-
-
 def _choose(history: list[dict[str, float]], states: list[StateDict],
             blends: list[tuple[dict[str, float], StateDict]], raw_state: StateDict,
             raw_success: float | None, cfg: AlignConfig) -> AlignedRun:
@@ -382,15 +341,15 @@ def _choose(history: list[dict[str, float]], states: list[StateDict],
     records = tuple(r for r, _ in blends)
     if cfg.epoch_rule == "reward" and blends:
         best_full = history[chosen - 1]["learned_return"] if chosen != RAW_EPOCH else -np.inf
-        ok = [(r, st) for r, st in blends if _safe(r, raw_success, cfg.sr_margin)
-              and _improves(r, level) and r["learned_return"] > best_full]
+        ok = [(r, st) for r, st in blends if is_safe(r, raw_success, cfg.sr_margin)
+              and improves(r, level) and r["learned_return"] > best_full]
         if ok:
             record, state = max(ok, key=lambda rs: (rs[0]["learned_return"], rs[0]["alpha"]))
             return AlignedRun(state, int(record["epoch"]), history, raw_success,
                               alpha=record["alpha"], blends=records)
     if chosen == RAW_EPOCH:
         candidates = [*history, *records]
-        safe = [h for h in candidates if _safe(h, raw_success, cfg.sr_margin)]
+        safe = [h for h in candidates if is_safe(h, raw_success, cfg.sr_margin)]
         if safe:  # the improvement check stopped them
             best_p = max(float(h["improvement"]) for h in safe)
             reason = (f"no epoch that kept the validation SR floor was better than RAW with "

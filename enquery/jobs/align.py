@@ -15,14 +15,9 @@ from enquery import paths
 from enquery.agents.ensemble.ensemble_td3 import resolve_precision
 from enquery.agents.policy_io import POLICY_KIND, LoadedPolicy, load_policy, save_policy
 from enquery.agents.threads import resolve_threads
+from enquery.align.choice import RAW_EPOCH
 from enquery.align.relabel import check_compatible, relabel
-from enquery.align.trainer import (
-    RAW_EPOCH,
-    AlignConfig,
-    AlignedRun,
-    align_policies,
-    best_over_lambdas,
-)
+from enquery.align.trainer import AlignConfig, AlignedRun, align_policies, best_over_lambdas
 from enquery.checkpoints.card import ModelCard, render_card
 from enquery.checkpoints.folder import check_target
 from enquery.datasets.replay_buffer import load_transitions
