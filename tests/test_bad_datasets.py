@@ -63,7 +63,8 @@ def test_missing_info_json(made):
 
 def test_query_referencing_a_missing_episode(made):
     from enquery.datasets.replay_buffer import DatasetError
-    from enquery.datasets.versions import version_names, write_version
+    from enquery.datasets.version_write import write_version
+    from enquery.datasets.versions import version_names
     from enquery.queries.types import QueryPair, SegmentRef
 
     tmp_path, pool_v, queries = made

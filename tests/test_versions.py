@@ -7,7 +7,8 @@ import time
 import pytest
 
 from enquery.datasets.replay_buffer import DatasetError
-from enquery.datasets.versions import open_version, verify_version, version_names, write_version
+from enquery.datasets.version_write import write_version
+from enquery.datasets.versions import open_version, verify_version, version_names
 
 
 def _writer(text):
@@ -58,7 +59,7 @@ def test_killed_write_leaves_previous_version_intact(tmp_path):
     script = f"""
 import time
 from pathlib import Path
-from enquery.datasets.versions import write_version
+from enquery.datasets.version_write import write_version
 def build(folder):
     (folder / "part.bin").write_bytes(b"x" * 1000)
     print("writing", flush=True)
@@ -101,7 +102,8 @@ def test_datasets_cli(tmp_path):
 
 
 def test_an_identical_rerun_adds_no_version(tmp_path):
-    from enquery.datasets.versions import version_names, write_version
+    from enquery.datasets.version_write import write_version
+    from enquery.datasets.versions import version_names
 
     def build(folder):
         (folder / "data.txt").write_text("same\n")

@@ -64,7 +64,8 @@ def datasets_show(path: Path = typer.Argument(...),
 def datasets_verify(path: Path = typer.Argument(...)) -> None:
     """Check LATEST and every file of every version against its manifest (exit 1 on a
     problem), and remove staging folders a killed write left behind."""
-    from enquery.datasets.versions import dataset_problems, remove_stale_staging, version_names
+    from enquery.datasets.version_write import remove_stale_staging
+    from enquery.datasets.versions import dataset_problems, version_names
 
     problems = dataset_problems(path)
     for problem in problems:

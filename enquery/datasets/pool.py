@@ -24,7 +24,8 @@ import pyarrow.parquet as pq
 
 from enquery.datasets.arrow import DatasetError, column_matrix, fixed_size_list
 from enquery.datasets.card import write_dataset_card
-from enquery.datasets.versions import Version, open_version, write_version
+from enquery.datasets.version_write import write_version
+from enquery.datasets.versions import Version, open_version
 from enquery.envs.scene import Scene
 from enquery.rollouts.trajectory import Trajectory
 

@@ -22,7 +22,8 @@ from enquery import paths
 from enquery.active.rounds import ActiveConfig, Preference, RoundState, next_batch
 from enquery.active.selection import enq_candidates
 from enquery.datasets.pool import POOL_KIND, read_pool, write_pool
-from enquery.datasets.versions import Version, check_dataset_target, open_version, version_names
+from enquery.datasets.version_write import check_dataset_target
+from enquery.datasets.versions import Version, open_version, version_names
 from enquery.envs.config import EnvConfig
 from enquery.envs.scene import sample_scene
 from enquery.errors import InvalidInputError

@@ -49,7 +49,7 @@ def evaluate_checkpoint(policy: Path, cfg: EvaluateConfig, teachers: tuple[str, 
     ``record`` and ``load_pool`` read)."""
     if save_rollouts is not None:
         from enquery.datasets.pool import POOL_KIND
-        from enquery.datasets.versions import check_dataset_target
+        from enquery.datasets.version_write import check_dataset_target
 
         if is_ensemble(policy):
             raise InvalidInputError(f"{policy}: --save-rollouts saves one policy's rollouts; "

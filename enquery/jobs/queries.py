@@ -13,7 +13,8 @@ from enquery import paths
 from enquery.agents.ensemble.io import load_ensemble
 from enquery.agents.policy_io import load_policy
 from enquery.datasets.pool import POOL_KIND, write_pool
-from enquery.datasets.versions import Version, check_dataset_target
+from enquery.datasets.version_write import check_dataset_target
+from enquery.datasets.versions import Version
 from enquery.envs.config import EnvConfig
 from enquery.envs.scene import sample_scene
 from enquery.errors import InvalidInputError

@@ -21,7 +21,8 @@ from enquery.datasets.arrow import read_table
 from enquery.datasets.card import write_dataset_card
 from enquery.datasets.pool import EPISODES_FILE, read_pool
 from enquery.datasets.replay_buffer import DatasetError
-from enquery.datasets.versions import Version, open_reference, open_version, reference, write_version
+from enquery.datasets.version_write import write_version
+from enquery.datasets.versions import Version, open_reference, open_version, reference
 from enquery.queries.types import QueryPair, SegmentRef
 from enquery.rollouts.trajectory import Trajectory
 
