@@ -225,9 +225,9 @@ def test_the_improvement_check_leaves_out_epochs_the_reward_is_unsure_of() -> No
     assert choose_epoch(history, "reward", 0.97) == 2  # off: the most aligned safe epoch
     # Epoch 2 is the most aligned, but its reward is not sure it beats RAW; epoch 3 is not
     # known (a model without a posterior) and stays eligible.
-    assert choose_epoch(history, "reward", 0.97, improvement_confidence=0.9) == 3
-    assert choose_epoch(history[:2], "reward", 0.97, improvement_confidence=0.9) == 1
-    assert choose_epoch(history[1:2], "reward", 0.97, improvement_confidence=0.9) == RAW_EPOCH
+    assert choose_epoch(history, "reward", 0.97, improvement_level=0.9) == 3
+    assert choose_epoch(history[:2], "reward", 0.97, improvement_level=0.9) == 1
+    assert choose_epoch(history[1:2], "reward", 0.97, improvement_level=0.9) == RAW_EPOCH
 
 
 def test_step_cost_makes_the_learned_term_a_cost_on_most_states() -> None:

@@ -65,19 +65,22 @@ def test_stored_config_round_trips_and_lists_every_field() -> None:
 def test_a_field_added_later_enters_content_keys_only_when_set() -> None:
     """Records keyed before ``AlignConfig.blends`` existed stay valid: the field is left out of
     the key settings at its default and is in them once set."""
-    from dataclasses import asdict, replace
+    from dataclasses import asdict, fields, replace
 
     from enquery.align.trainer import AlignConfig
-    from enquery.configuration import key_settings
+    from enquery.configuration import KEY_WHEN_SET, key_settings
 
     cfg = AlignConfig()
     settings = key_settings(cfg)
-    added = {"blends", "confirm_episodes", "confirm_seed", "confirm_confidence", "lam_choices"}
+    added = {f.name for f in fields(AlignConfig) if f.metadata.get(KEY_WHEN_SET)}
+    assert {"blends", "confirm_episodes", "confirm_seed", "confirm_confidence",
+            "lam_choices", "improvement_level", "online_steps"} <= added
     assert not added & set(settings)
     assert settings == {k: v for k, v in asdict(cfg).items() if k not in added}
     assert key_settings(replace(cfg, blends=(0.5,)))["blends"] == [0.5]
     assert key_settings(replace(cfg, confirm_episodes=200))["confirm_episodes"] == 200
     assert key_settings(replace(cfg, lam_choices=(0.5,)))["lam_choices"] == [0.5]
+    assert key_settings(replace(cfg, online_steps=100))["online_steps"] == 100
 
 
 def test_an_added_field_whose_default_changed_keys_the_new_default() -> None:

@@ -268,7 +268,7 @@ def test_the_improvement_check_ships_raw_when_the_reward_is_unsure(tmp_path: Pat
 
     model, _ = train_reward_model(_draw(enq_segments, "oracle", 0)[0],
                                   RewardTrainConfig(permutations=0))
-    check = {"evidence_gate": None, "improvement_confidence": 0.9}
+    check = {"evidence_gate": None, "improvement_level": 0.9}
     sure, out = _tiny_align(tmp_path / "sure", model, check)
     p = sure.history[0]["improvement"]
     assert p is not None and 0.0 <= p <= 1.0
@@ -285,5 +285,5 @@ def test_the_improvement_check_ships_raw_when_the_reward_is_unsure(tmp_path: Pat
     assert unsure.best_epoch == 0 and "under the reward model's posterior" in unsure.shipped_raw
     assert _same_weights(out, paths.RAW_POLICY)
     assert "RAW shipped" in (out / "README.md").read_text()
-    with pytest.raises(InvalidInputError, match="improvement_confidence"):
-        AlignConfig(improvement_confidence=0.3)
+    with pytest.raises(InvalidInputError, match="improvement_level"):
+        AlignConfig(improvement_level=0.3)

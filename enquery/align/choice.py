@@ -16,10 +16,10 @@ RAW_EPOCH = 0  # "epoch 0": RAW's own weights, shipped when no epoch is safe
 
 
 def choose_epoch(history: list[dict[str, float]], rule: str, raw_success: float | None = None,
-                 sr_margin: float = 0.03, improvement_confidence: float | None = None) -> int:
+                 sr_margin: float = 0.03, improvement_level: float | None = None) -> int:
     """The chosen epoch (1-based) of one run's validation ``history``; ties go to the later,
     more aligned epoch. "reward" only chooses among epochs whose validation SR is at least
-    RAW's minus ``sr_margin`` and, with ``improvement_confidence``, whose recorded
+    RAW's minus ``sr_margin`` and, with ``improvement_level``, whose recorded
     ``improvement`` (P[better than RAW] under the reward's posterior; None: not known) is at
     least that, and returns :data:`RAW_EPOCH` (ship RAW) when none is; "success" (the
     paper's) takes the best SR, whatever it is."""
@@ -27,7 +27,7 @@ def choose_epoch(history: list[dict[str, float]], rule: str, raw_success: float 
         raise InvalidInputError("no epochs to choose from")
     if rule == "reward":
         eligible = [h for h in history if is_safe(h, raw_success, sr_margin)
-                    and improves(h, improvement_confidence)]
+                    and improves(h, improvement_level)]
         if not eligible:
             return RAW_EPOCH
         best = max(eligible, key=lambda h: (h["learned_return"], h["epoch"]))

@@ -104,7 +104,7 @@ class AlignConfig:
     # The probability is recorded in every epoch's validation record either way. Off: on the
     # validation pilot no level helped (<= 0.7 changed one run, >= 0.75 shipped RAW for real
     # preferences; cards/experiments/preference_panel/pilot_seed1001.md). None = off.
-    improvement_confidence: float | None = added_field(None)
+    improvement_level: float | None = added_field(None)
     # New experience (enquery.align.online): each run also drives this many steps per epoch in
     # its own pybullet env (TD3's exploration noise), spread evenly over the epoch's updates;
     # what it collects joins its buffer with the same r*. 0 = offline, the paper's alignment.
@@ -145,9 +145,9 @@ class AlignConfig:
             raise InvalidInputError(f"step_cost_quantile must lie in [0, 1]: {self.step_cost_quantile}")
         if self.online_steps < 0:
             raise InvalidInputError(f"online_steps must be >= 0 (0: offline), got {self.online_steps}")
-        if self.improvement_confidence is not None and not 0.5 <= self.improvement_confidence < 1.0:
-            raise InvalidInputError(f"improvement_confidence must lie in [0.5, 1) or be None: "
-                                    f"{self.improvement_confidence}")
+        if self.improvement_level is not None and not 0.5 <= self.improvement_level < 1.0:
+            raise InvalidInputError(f"improvement_level must lie in [0.5, 1) or be None: "
+                                    f"{self.improvement_level}")
 
     def to_dict(self) -> dict[str, Any]:
         """The config as a JSON-able dict (what aligned cards record)."""
@@ -336,7 +336,7 @@ def _choose(history: list[dict[str, float]], states: list[StateDict],
             blends: list[tuple[dict[str, float], StateDict]], raw_state: StateDict,
             raw_success: float | None, cfg: AlignConfig) -> AlignedRun:
     """What one run ships: the epoch (or blend) the rule chooses, else RAW."""
-    level = cfg.improvement_confidence
+    level = cfg.improvement_level
     chosen = choose_epoch(history, cfg.epoch_rule, raw_success, cfg.sr_margin, level)
     records = tuple(r for r, _ in blends)
     if cfg.epoch_rule == "reward" and blends:

@@ -35,7 +35,7 @@ from enquery.rollouts.trajectory import Trajectory
 def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, command: str) -> str:
     """The aligned policy's model card: lineage, the alignment, its epoch table and evaluation."""
     cfg = meta["align"]
-    checked = cfg.get("improvement_confidence") is not None
+    checked = cfg.get("improvement_level") is not None
     shown = any("improvement" in h for h in meta["history"])
     history = "\n".join(f"| {h['epoch']} | {h['success_rate']:.2f} | {h['collision_rate']:.2f} | "
                         f"{h['timeout_rate']:.2f} | {h['min_human_distance']:.2f} | "
@@ -52,7 +52,7 @@ def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, comman
                 f"{cfg['val_seed']} among the epochs whose validation SR is >= RAW's - "
                 f"{100 * cfg.get('sr_margin', 0.03):g} points"
                 + (f" and that the reward model's weight posterior makes better than RAW there "
-                   f"with probability >= {cfg['improvement_confidence']:g}" if checked else "")
+                   f"with probability >= {cfg['improvement_level']:g}" if checked else "")
                 + ", RAW's weights when none is; ties to the later epoch")
     else:
         rule = (f"best success rate on {cfg['val_episodes']} validation scenes of seed "
