@@ -149,7 +149,9 @@ def _weights(folder):
 
 
 EXACT_TD3 = TD3Config(buffer_size=2000, learning_starts=64, batch_size=32, train_freq=32)
-EXACT_CFG = TrainRawConfig(steps=384, eval_every=96, eval_episodes=2)
+# One torch thread: the job's default (every core) would give each xdist worker two threads on
+# two cores, and these runs took 177 s in CI against 23 s alone.
+EXACT_CFG = TrainRawConfig(steps=384, eval_every=96, eval_episodes=2, threads=1)
 
 
 @pytest.mark.slow
