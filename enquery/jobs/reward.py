@@ -200,8 +200,7 @@ def _score_frames_file(model: RewardModel, path: Path) -> dict[str, Any]:
     episode = (table.column("episode_index").to_numpy() if "episode_index" in table.column_names
                else np.zeros(len(obs), dtype=np.int64))
     rewards = model.rewards(obs, act)
-    episodes = [{"episode": int(e), "return": float(rewards[episode == e].sum()
-                                                   + (episode == e).sum() * model.step_shift),
+    episodes = [{"episode": int(e), "return": model.return_of(rewards[episode == e]),
                  "rewards": rewards[episode == e].round(5).tolist()} for e in np.unique(episode)]
     return {"trajectories": str(path), "episodes": episodes}
 

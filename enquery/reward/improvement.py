@@ -21,7 +21,6 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
-import torch
 
 from enquery.reward.model import RewardModel
 from enquery.rollouts.trajectory import Trajectory
@@ -44,28 +43,21 @@ class Improvement:
         return asdict(self)
 
 
-def _feature_sums(model: RewardModel, t: Trajectory) -> np.ndarray:
-    net = model.nets[0]
-    with torch.no_grad():
-        phi = net.scaled_features(torch.as_tensor(np.array(t.observations[:-1])),
-                                  torch.as_tensor(np.array(t.actions)))
-    return np.asarray(phi.sum(dim=0).double().numpy())
-
-
 def improvement(model: RewardModel, candidate: Sequence[Trajectory],
                 reference: Sequence[Trajectory]) -> Improvement | None:
     """``candidate[i]`` against ``reference[i]`` (the same scene i) under ``model``'s posterior;
     None for a model without one (the critic-shaped nets, checkpoints from before it was
     recorded) or when no scene has both reaching the goal."""
     cov = model.meta.get(WEIGHT_COVARIANCE)
-    if model.nets[0].config.inputs != "features" or cov is None:
+    net = model.nets[0]
+    if net.config.inputs != "features" or cov is None:
         return None
     pairs = [(c, r) for c, r in zip(candidate, reference, strict=True)
              if c.outcome == "success" and r.outcome == "success"]
     if not pairs:
         return None
-    w = model.nets[0].linear.weight.detach().double().numpy()[0]
-    delta = np.stack([_feature_sums(model, c) - _feature_sums(model, r) for c, r in pairs])
+    w = net.linear.weight.detach().double().numpy()[0]
+    delta = np.stack([net.feature_sum(c) - net.feature_sum(r) for c, r in pairs])
     mean = delta.mean(axis=0)
     gain = float(w @ mean)
     var_w = max(float(mean @ np.asarray(cov, dtype=np.float64) @ mean), 0.0)

@@ -128,6 +128,14 @@ class RewardNet(nn.Module):
         """phi(s, a) divided by the saved per-feature scale ("features" inputs)."""
         return nav_features(obs, actions, self.config.feature_scales()) / self.feature_scale
 
+    def feature_sum(self, trajectory: Trajectory) -> np.ndarray:
+        """The scaled features summed over a trajectory's steps, (K,) in float64: what a
+        linear reward's return is the dot product of."""
+        with torch.no_grad():
+            phi = self.scaled_features(torch.as_tensor(np.array(trajectory.observations[:-1])),
+                                       torch.as_tensor(np.array(trajectory.actions)))
+        return np.asarray(phi.sum(dim=0).double().numpy())
+
     def fit_input_normalisation(self, obs: np.ndarray) -> None:
         """Set the input standardisation from training states (N, obs_dim); constant features
         keep scale 1. Does nothing unless the config asks for it."""
@@ -198,7 +206,11 @@ class RewardModel:
         """What the Bradley-Terry model compares: the sum over steps of each member's raw
         reward in units of its std (the members' mean). The per-step rewards' shift (``mean``)
         is left out: summed, it would add a length term the labels never fitted."""
-        return float(self.score(trajectory).sum() + len(trajectory) * self.step_shift)
+        return self.return_of(self.score(trajectory))
+
+    def return_of(self, rewards: np.ndarray) -> float:
+        """:meth:`trajectory_return` from one trajectory's per-step rewards (:meth:`rewards`)."""
+        return float(np.sum(rewards) + len(rewards) * self.step_shift)
 
     @property
     def step_shift(self) -> float:

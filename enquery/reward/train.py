@@ -259,13 +259,8 @@ def _train_steps(net: RewardNet, train: list[LabelledPair], val: list[LabelledPa
 
 def _segment_sums(net: RewardNet, pairs: Sequence[LabelledPair]) -> tuple[np.ndarray, np.ndarray]:
     """Summed scaled features of every A and B segment, (n, K) each."""
-    with torch.no_grad():
-        def total(t: Trajectory) -> np.ndarray:
-            phi = net.scaled_features(torch.as_tensor(np.array(t.observations[:-1])),
-                                      torch.as_tensor(np.array(t.actions)))
-            return np.asarray(phi.sum(dim=0).double().numpy())
-
-        return np.stack([total(a) for a, _, _ in pairs]), np.stack([total(b) for _, b, _ in pairs])
+    return (np.stack([net.feature_sum(a) for a, _, _ in pairs]),
+            np.stack([net.feature_sum(b) for _, b, _ in pairs]))
 
 
 def _single_candidates(k: int) -> tuple[int, ...]:
