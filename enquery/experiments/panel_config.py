@@ -28,6 +28,10 @@ class PanelConfig:
     control: bool = True  # add the random-label control (teacher "random")
     methods: tuple[str, ...] = ("EnQ", "BL")
     queries: int = 15
+    # Which N_Q of the published pairs a repeat labels: "uniform" (a random draw, the paper's
+    # EnQ) or "d-optimal" (enquery.active.design over ``design_candidates`` random candidates).
+    design: str = added_field("uniform")
+    design_candidates: int = added_field(50)
     repeats: int = 10
     runs_per_task: int = 10
     align: AlignConfig = section(AlignConfig, epochs=3, updates_per_epoch=1_000)
@@ -48,6 +52,11 @@ class PanelConfig:
             raise InvalidInputError(f"panel judges {unknown} unknown; known: {sorted(TEACHERS)}")
         if sorted(set(self.methods) - set(QUERIES)):
             raise InvalidInputError(f"methods must be among {sorted(QUERIES)}: {self.methods}")
+        from enquery.active.design import DESIGNS
+
+        if self.design not in DESIGNS or self.design_candidates < self.queries:
+            raise InvalidInputError(f"design must be one of {DESIGNS} over design_candidates >= "
+                                    f"queries: {self.design!r}, {self.design_candidates}")
         if min(self.queries, self.repeats, self.runs_per_task, self.eval_episodes) < 1:
             raise InvalidInputError(f"queries, repeats, runs_per_task, eval_episodes >= 1: {self}")
         if self.eval_seed == self.align.val_seed:

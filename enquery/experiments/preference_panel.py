@@ -42,6 +42,20 @@ def label_pairs(queries_dir: Path, teacher: str, seed: int) -> list[Any]:
     return out
 
 
+def draw(pairs: list[Any], cfg: PanelConfig, rng: np.random.Generator) -> list[int]:
+    """The indices of the N_Q labelled pairs a repeat learns from, by ``cfg.design``."""
+    if cfg.design == "uniform":
+        return sorted(int(i) for i in rng.choice(len(pairs), cfg.queries, replace=False))
+    from enquery.active.design import d_optimal
+    from enquery.reward.model import RewardNet, RewardNetConfig
+
+    candidates = rng.choice(len(pairs), min(cfg.design_candidates, len(pairs)), replace=False)
+    net = RewardNet(RewardNetConfig(obs_dim=pairs[0][0].observations.shape[1], inputs="features"))
+    differences = np.stack([net.feature_sum(pairs[i][0]) - net.feature_sum(pairs[i][1])
+                            for i in candidates])
+    return sorted(int(candidates[k]) for k in d_optimal(differences, cfg.queries))
+
+
 def _task(teacher: str, method: str, repeats: list[int], queries_dir: str, raw_dir: str,
           buffer: str, cfg_dict: dict[str, Any], out: str) -> dict[str, Any]:
     from enquery.evaluate.config import EvaluateConfig
@@ -57,7 +71,7 @@ def _task(teacher: str, method: str, repeats: list[int], queries_dir: str, raw_d
     models = []
     for r in repeats:
         rng = np.random.default_rng([cfg.seed, r, cfg.queries, sorted(QUERIES).index(method)])
-        subset = [pairs[i] for i in sorted(rng.choice(len(pairs), cfg.queries, replace=False))]
+        subset = [pairs[i] for i in draw(pairs, cfg, rng)]
         model = train_reward_model(subset, replace(cfg.reward, seed=cfg.seed * 1000 + r))[0]
         models.append((f"{teacher}_{method}_r{r}", model,
                        f"{cfg.queries} pairs of {queries_dir} labelled by {teacher}, repeat {r}"))
