@@ -31,3 +31,24 @@ def test_d_optimal_is_a_function_of_its_input() -> None:
     assert d_optimal(d, 30)[-1] in range(30) and sorted(d_optimal(d, 30)) == list(range(30))
     with pytest.raises(InvalidInputError, match="design of 31 of 30"):
         d_optimal(d, 31)
+
+
+def test_the_panels_draw_keeps_its_uniform_subsets_and_designs_among_candidates() -> None:
+    from enquery import paths
+    from enquery.experiments.panel_config import QUERIES, PanelConfig
+    from enquery.experiments.preference_panel import draw, label_pairs
+
+    pairs = label_pairs(paths.DATASETS / QUERIES["EnQ"], "oracle", 0)[:60]
+    cfg = PanelConfig()
+
+    def rng() -> np.random.Generator:
+        return np.random.default_rng([0, 1, 15, 0])
+
+    # "uniform" is the draw the recorded cells used.
+    assert draw(pairs, cfg, rng()) == sorted(int(i) for i in rng().choice(60, 15, replace=False))
+    designed = PanelConfig(design="d-optimal", design_candidates=30)
+    chosen = draw(pairs, designed, rng())
+    assert chosen == draw(pairs, designed, rng()) and len(set(chosen)) == 15
+    assert set(chosen) <= {int(i) for i in rng().choice(60, 30, replace=False)}
+    with pytest.raises(InvalidInputError, match="design_candidates"):
+        PanelConfig(design="d-optimal", design_candidates=10)
