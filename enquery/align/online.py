@@ -102,11 +102,13 @@ class Collector:
         actions = actions.astype(np.float32)
         task = np.empty(k)
         terminal = np.zeros(k, dtype=np.float32)
+        crashed = np.zeros(k, dtype=bool)
         stored_next = np.empty_like(self.obs)
         next_obs = np.empty_like(self.obs)
         for i, env in enumerate(self.envs):
             o, r, term, trunc, info = env.step(actions[i])
             task[i], terminal[i], stored_next[i] = r, float(term), o
+            crashed[i] = bool(term and not info["success"])
             if term or trunc:
                 self.episodes["success" if info["success"] else
                               "collision" if info["collision"] else "timeout"] += 1
@@ -114,6 +116,7 @@ class Collector:
             next_obs[i] = o
         learned = np.array([s.per_step(self.obs[i:i + 1], actions[i:i + 1])[0]
                             for i, s in enumerate(self.buffer.base.scorers)])
+        learned += np.where(crashed, [s.failure_charge for s in self.buffer.base.scorers], 0.0)
         lams = np.asarray(self.lams)
         rewards = (lams * learned + (1.0 - lams) * task).astype(np.float32)
         self.buffer.add(self.obs, actions, rewards, stored_next, terminal, task)

@@ -11,6 +11,7 @@ import torch
 
 from enquery.agents.ensemble.ensemble_td3 import Batch
 from enquery.datasets.replay_buffer import Transitions
+from enquery.envs.config import OBS_GOAL_DISTANCE, EnvConfig
 from enquery.errors import InvalidInputError
 from enquery.reward.model import RewardModel
 from enquery.rollouts.trajectory import Trajectory
@@ -30,25 +31,44 @@ def mix_rewards(task: np.ndarray, learned: np.ndarray, lam: float) -> np.ndarray
 # kept (a reward over features with a time feature has learnt what a step is worth);
 # "preferences": the model's own normalisation.
 NORMALISATIONS = ("buffer", "scale", "preferences")
+# What a failed episode's end (a collision) is worth in the learned term: "none" (the paper's
+# r*: nothing, so with a per-step cost a crash saves the cost of the steps it cuts short) or
+# "mean" (the buffer's mean learned term for every step it cut short: a crash buys no escape
+# from the learned cost; the absorbing-state fix of Kostrikov et al. 2019, DAC).
+FAILURE_VALUES = ("none", "mean")
 
 
 @dataclass(frozen=True)
 class LearnedReward:
     """The learned term of r* as the alignment sees it: R_hat re-normalised by (mean, std) and
     less a per-step ``cost``. Called on a trajectory it gives that trajectory's learned return
-    (the epoch rule's measure)."""
+    (the epoch rule's measure). ``failure`` is the learned term of each step a collision cut
+    short (0: the paper's r*, see :data:`FAILURE_VALUES`): the critic sees it discounted over an
+    unending absorbing state (``failure_charge``, as it bootstraps through time limits), the
+    learned return over the steps left to the ``horizon`` (the env's ``max_steps``)."""
 
     model: RewardModel
     mean: float
     std: float
     cost: float
+    failure: float = 0.0
+    gamma: float = 0.98
+    horizon: int = 500
 
     def per_step(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """The normalised learned reward of every buffer transition."""
         return (self.model.rewards(obs, actions) - self.mean) / self.std - self.cost
 
+    @property
+    def failure_charge(self) -> float:
+        """The learned term added at a collision's transition: ``failure`` for ever, discounted."""
+        return self.failure / (1.0 - self.gamma)
+
     def __call__(self, trajectory: Trajectory) -> float:
-        return float(self.per_step(trajectory.observations[:-1], trajectory.actions).sum())
+        total = float(self.per_step(trajectory.observations[:-1], trajectory.actions).sum())
+        if trajectory.outcome == "collision":
+            total += self.failure * max(self.horizon - len(trajectory.actions), 0)
+        return total
 
 
 def learned_rewards(model: RewardModel, obs: np.ndarray, actions: np.ndarray,
@@ -103,7 +123,8 @@ class RelabelledBuffer:
 
 def learned_term(model: RewardModel, obs: np.ndarray, actions: np.ndarray,
                  normalisation: str = "buffer", step_cost_quantile: float | None = None,
-                 chunk: int = 8192) -> tuple[np.ndarray, LearnedReward]:
+                 chunk: int = 8192, failure_value: str = "none", gamma: float = 0.98,
+                 horizon: int = 500) -> tuple[np.ndarray, LearnedReward]:
     """The learned per-step term over a buffer and the scorer that reproduces it.
 
     ``step_cost_quantile`` q gives time its cost offline: the buffer holds almost no timeouts
@@ -111,7 +132,13 @@ def learned_term(model: RewardModel, obs: np.ndarray, actions: np.ndarray,
     the policy can linger pays it to linger for ever. Subtracting the q-quantile c of the
     normalised R_hat makes the learned term a cost on a fraction q of the buffer's states: every
     extra step costs unless it is spent in the best states, and the goal's +20 stays the way
-    out. None keeps the paper's r* (no cost)."""
+    out. None keeps the paper's r* (no cost). ``failure_value``, ``gamma`` and ``horizon`` set
+    the scorer's value of a collision (:data:`FAILURE_VALUES`); the returned per-step term does
+    not include it (:func:`relabel` adds it at the buffer's collisions)."""
+    if failure_value not in FAILURE_VALUES:
+        raise InvalidInputError(f"failure_value must be one of {FAILURE_VALUES}, got {failure_value!r}")
+    if not 0.0 < gamma < 1.0 or horizon < 1:
+        raise InvalidInputError(f"gamma must lie in (0, 1) and horizon be >= 1: {gamma}, {horizon}")
     if normalisation not in NORMALISATIONS:
         raise InvalidInputError(f"normalisation must be one of {NORMALISATIONS}, got {normalisation!r}")
     raw = [model.rewards(obs[i:i + chunk], actions[i:i + chunk]) for i in range(0, len(obs), chunk)]
@@ -128,22 +155,41 @@ def learned_term(model: RewardModel, obs: np.ndarray, actions: np.ndarray,
         if not 0.0 <= step_cost_quantile <= 1.0:
             raise InvalidInputError(f"step_cost_quantile must lie in [0, 1], got {step_cost_quantile}")
         cost = float(np.quantile(normalised, step_cost_quantile))
-    return normalised - cost, LearnedReward(model, mean, std, cost)
+    term = normalised - cost
+    failure = float(term.mean()) if failure_value == "mean" and len(term) else 0.0
+    return term, LearnedReward(model, mean, std, cost, failure, gamma, horizon)
+
+
+def failed_terminals(transitions: Transitions) -> np.ndarray:
+    """The transitions that ended an episode by a collision: terminal, and the goal not reached
+    (its distance in the observation above the env's ``goal_tolerance``: the env's own test)."""
+    cfg = EnvConfig()
+    scale = float(transitions.env_config.get("distance_scale", cfg.distance_scale))
+    tolerance = float(transitions.env_config.get("goal_tolerance", cfg.goal_tolerance))
+    goal_distance = transitions.next_observation[:, OBS_GOAL_DISTANCE].astype(np.float64) * scale
+    return np.asarray(transitions.terminal & (goal_distance > tolerance + 1e-6))
 
 
 def relabel(transitions: Transitions, models: list[RewardModel], lam: float | Sequence[float],
-            normalisation: str = "buffer", step_cost_quantile: float | None = None
-            ) -> RelabelledBuffer:
+            normalisation: str = "buffer", step_cost_quantile: float | None = None,
+            failure_value: str = "none", gamma: float = 0.98) -> RelabelledBuffer:
     """One reward column r* per reward model, over the same transitions; ``lam`` is one lambda
-    for all or one per model (a model listed twice is computed once)."""
+    for all or one per model (a model listed twice is computed once). With ``failure_value``
+    "mean" each collision's learned term also carries :attr:`LearnedReward.failure_charge`."""
     lams = [float(lam)] * len(models) if isinstance(lam, int | float) else [float(x) for x in lam]
     if len(lams) != len(models):
         raise InvalidInputError(f"{len(lams)} lambdas for {len(models)} reward models")
+    horizon = int(transitions.env_config.get("max_steps", EnvConfig().max_steps))
+    failed = failed_terminals(transitions) if failure_value != "none" else None
     cache: dict[int, tuple[np.ndarray, LearnedReward]] = {}
     for m in models:
         if id(m) not in cache:
-            cache[id(m)] = learned_term(m, transitions.observation, transitions.action,
-                                        normalisation, step_cost_quantile)
+            term, scorer = learned_term(m, transitions.observation, transitions.action,
+                                        normalisation, step_cost_quantile,
+                                        failure_value=failure_value, gamma=gamma, horizon=horizon)
+            if failed is not None:
+                term = np.where(failed, term + scorer.failure_charge, term)
+            cache[id(m)] = term, scorer
     terms = [cache[id(m)] for m in models]
     columns = [mix_rewards(transitions.reward, t, x) for (t, _), x in zip(terms, lams, strict=True)]
     return RelabelledBuffer(transitions, np.stack(columns), [s for _, s in terms], lams)

@@ -26,7 +26,7 @@ from enquery.agents.policy_io import LoadedPolicy
 from enquery.agents.threads import torch_threads
 from enquery.align.choice import EPOCH_RULES, RAW_EPOCH, choose_epoch, improves, is_safe, most_aligned
 from enquery.align.online import Collector, GrowingBuffer, collect_schedule
-from enquery.align.relabel import RelabelledBuffer
+from enquery.align.relabel import FAILURE_VALUES, RelabelledBuffer
 from enquery.configuration import added_field
 from enquery.envs.batch import LIDAR_BACKENDS, NavBatch
 from enquery.errors import InvalidInputError
@@ -109,6 +109,12 @@ class AlignConfig:
     # its own pybullet env (TD3's exploration noise), spread evenly over the epoch's updates;
     # what it collects joins its buffer with the same r*. 0 = offline, the paper's alignment.
     online_steps: int = added_field(0)
+    # What a collision is worth in the learned term (enquery.align.relabel.FAILURE_VALUES):
+    # "none" (the paper's r*) or "mean" (the buffer's mean learned term for every step the crash
+    # cut short, in the critic's targets and in the epoch rule's learned return). With the step
+    # cost the learned term is negative on most states, so under "none" a crash saves the
+    # policy the cost of the rest of its way to the goal.
+    failure_value: str = added_field("none")
 
     def __post_init__(self) -> None:
         check_limits(self)
@@ -129,6 +135,9 @@ class AlignConfig:
             raise InvalidInputError(f"val_lidar must be one of {LIDAR_BACKENDS}, got {self.val_lidar!r}")
         if self.threads < 0:
             raise InvalidInputError(f"threads must be >= 0 (0: every core), got {self.threads}")
+        if self.failure_value not in FAILURE_VALUES:
+            raise InvalidInputError(f"failure_value must be one of {FAILURE_VALUES}, got "
+                                    f"{self.failure_value!r}")
         if self.confirm_episodes < 0:
             raise InvalidInputError(f"confirm_episodes must be >= 0 (0: off), got {self.confirm_episodes}")
         if self.confirm_episodes and self.confirm_seed == self.val_seed:

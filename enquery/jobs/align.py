@@ -278,7 +278,7 @@ def _align_open(raw: LoadedPolicy, arrays: Any, models: list[RewardModel], cfg: 
     lams = (cfg.lam, *cfg.lam_choices)
     relabelled = relabel(arrays, [m for m in models for _ in lams],
                          [x for _ in models for x in lams], cfg.normalisation,
-                         cfg.step_cost_quantile)
+                         cfg.step_cost_quantile, cfg.failure_value, raw.td3_config.gamma)
     runs, wall = align_policies(raw, relabelled, cfg, progress=progress, desc=desc)
     if not cfg.lam_choices:
         return runs, wall
