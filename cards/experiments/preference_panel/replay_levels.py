@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from enquery.align.choice import choose_epoch
+
 LEVELS = (None, 0.5, 0.6, 0.7, 0.8)
 
 
@@ -39,14 +41,6 @@ def extract(run_dir: Path, out: Path) -> None:
                                "teachers": teachers}, indent=1) + "\n")
 
 
-def choose(epochs: list[dict], raw_sr: float, level: float | None, margin: float = 0.03) -> int:
-    eligible = [e for e in epochs if e["success_rate"] >= raw_sr - margin - 1e-9
-                and (level is None or e["improvement"] is None or e["improvement"] >= level)]
-    if not eligible:
-        return 0
-    return int(max(eligible, key=lambda e: (e["learned_return"], e["epoch"]))["epoch"])
-
-
 def replay(data_file: Path, raw_validation_sr: float) -> None:
     data = json.loads(data_file.read_text())
     teachers = list(data["teachers"])
@@ -58,7 +52,8 @@ def replay(data_file: Path, raw_validation_sr: float) -> None:
         for t in teachers:
             wins, srs, unknown, raw = [], [], 0, 0
             for run in data["teachers"][t]:
-                e = choose(run["epochs"], raw_validation_sr, level) if run["epochs"] else 0
+                e = (choose_epoch(run["epochs"], "reward", raw_validation_sr, 0.03, level)
+                     if run["epochs"] else 0)
                 raw += e == 0
                 if e == run["shipped_epoch"]:
                     wins.append(run["win"])
