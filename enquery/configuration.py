@@ -116,13 +116,19 @@ def _coerce(value: Any, tp: Any, name: str) -> Any:
 
 
 def from_dict(cls: type[T], data: Mapping[str, Any], prefix: str = "") -> T:
-    """Rebuild ``cls`` from ``dataclasses.asdict`` output; unknown keys are an error."""
+    """Rebuild ``cls`` from ``dataclasses.asdict`` output; unknown keys are an error, and an
+    :func:`added_field` the record lacks takes the value it was recorded under."""
     hints = _hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     unknown = sorted(set(data) - names)
     if unknown:
         raise ConfigError(f"{prefix}{unknown[0]}: no such field in {cls.__name__}")
     kwargs = {k: _coerce(v, hints[k], prefix + k) for k, v in data.items()}
+    # A record written before an added field existed had the behaviour it was added with, not
+    # today's default (which may have changed since).
+    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+        if f.name not in data and f.metadata.get(KEY_WHEN_SET):
+            kwargs[f.name] = f.metadata["recorded"]
     try:
         return cls(**kwargs)
     except (TypeError, ValueError) as exc:

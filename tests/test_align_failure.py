@@ -11,6 +11,7 @@ import pytest
 
 from enquery.align.relabel import failed_terminals, learned_term, relabel
 from enquery.align.trainer import AlignConfig
+from enquery.recipes import with_recipe
 from enquery.datasets.replay_buffer import Transitions
 from enquery.envs.scene import Scene
 from enquery.reward.model import RewardModel, RewardNet, RewardNetConfig
@@ -76,7 +77,8 @@ def test_a_crash_is_charged_the_steps_it_cut_short_in_the_learned_return() -> No
 
 
 def test_failure_value_is_validated() -> None:
-    assert AlignConfig().failure_value == "none"
+    assert AlignConfig().failure_value == "mean"
+    assert with_recipe(AlignConfig(), "paper").failure_value == "none"
     with pytest.raises(ValueError, match="failure_value"):
         AlignConfig(failure_value="worst")
     with pytest.raises(ValueError, match="failure_value"):

@@ -75,8 +75,12 @@ def test_a_field_added_later_enters_content_keys_only_when_set() -> None:
     added = {f.name for f in fields(AlignConfig) if f.metadata.get(KEY_WHEN_SET)}
     assert {"blends", "confirm_episodes", "confirm_seed", "confirm_confidence",
             "lam_choices", "improvement_level", "online_steps"} <= added
-    assert not added & set(settings)
-    assert settings == {k: v for k, v in asdict(cfg).items() if k not in added}
+    # Two defaults changed after their records: those enter the key at today's default.
+    changed = {"failure_value", "improvement_level"}
+    assert added & set(settings) == changed
+    assert settings == {k: v for k, v in asdict(cfg).items() if k not in added - changed}
+    old = replace(cfg, failure_value="none", improvement_level=None)
+    assert not added & set(key_settings(old))
     assert key_settings(replace(cfg, blends=(0.5,)))["blends"] == [0.5]
     assert key_settings(replace(cfg, confirm_episodes=200))["confirm_episodes"] == 200
     assert key_settings(replace(cfg, lam_choices=(0.5,)))["lam_choices"] == [0.5]
@@ -97,3 +101,7 @@ def test_an_added_field_whose_default_changed_keys_the_new_default() -> None:
 
     assert key_settings(Cfg()) == {"a": 1, "b": True}
     assert key_settings(replace(Cfg(), b=False)) == {"a": 1}
+    # A record written before the field existed is read back with the behaviour it had.
+    from enquery.configuration import from_dict
+    assert from_dict(Cfg, {"a": 2}) == Cfg(a=2, b=False)
+    assert from_dict(Cfg, {"a": 2, "b": True}) == Cfg(a=2, b=True)

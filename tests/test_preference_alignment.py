@@ -190,7 +190,9 @@ def test_confirmation_on_fresh_scenes_ships_raw_when_the_choice_fails_it(
 
     model, _ = train_reward_model(_draw(enq_segments, "oracle", 0)[0],
                                   RewardTrainConfig(permutations=0))
-    confirm = {"evidence_gate": None, "confirm_episodes": 3, "confirm_seed": 1_234}
+    # The improvement check is off: the tiny alignment is for the confirmation step alone.
+    confirm = {"evidence_gate": None, "improvement_level": None, "confirm_episodes": 3,
+               "confirm_seed": 1_234}
     passed, out = _tiny_align(tmp_path / "pass", model, confirm)
     assert passed.best_epoch == 1 and passed.shipped_raw is None
     card = (out / "README.md").read_text()

@@ -40,7 +40,8 @@ from enquery.reward.improvement import improvement
 class AlignConfig:
     # Defaults: chosen on validation scenes (cards/experiments/alignment_sweep); the paper's
     # literal recipe is ``with_recipe(AlignConfig(), "paper")`` (lambda 0.06, plain TD3, no step
-    # cost, best-SR epoch, fp32 with SB3's Adam, no evidence gate).
+    # cost, best-SR epoch, fp32 with SB3's Adam, no evidence gate, improvement check or crash
+    # charge).
     """How pi_raw is aligned: lambda, the learned reward's normalisation and step cost, the TD3+BC
     updates and epochs, the epoch rule and its safety margin, the evidence gate, precision."""
     lam: float = 0.25  # lambda, the reward weighting factor (the paper's: 0.06)
@@ -101,10 +102,11 @@ class AlignConfig:
     # The improvement check: an epoch (or blend) is eligible only when the reward model's
     # weight posterior makes it better than RAW on the validation scenes with at least this
     # probability (enquery.reward.improvement; models without a posterior are not checked).
-    # The probability is recorded in every epoch's validation record either way. Off: on the
-    # validation pilot no level helped (<= 0.7 changed one run, >= 0.75 shipped RAW for real
-    # preferences; cards/experiments/preference_panel/pilot_seed1001.md). None = off.
-    improvement_level: float | None = added_field(None)
+    # The probability is recorded in every epoch's validation record either way. 0.6: on the
+    # crash-charged validation pilots it changed only the teacher whose model doubts its own
+    # epochs (shorter-path 0.19 -> 0.42 win, SR 94.8 -> 99.0 %); >= 0.75 shipped RAW for real
+    # preferences (cards/experiments/preference_panel/pilot_seed1001.md). None = off.
+    improvement_level: float | None = added_field(0.6, recorded=None)
     # New experience (enquery.align.online): each run also drives this many steps per epoch in
     # its own pybullet env (TD3's exploration noise), spread evenly over the epoch's updates;
     # what it collects joins its buffer with the same r*. 0 = offline, the paper's alignment.
@@ -113,8 +115,10 @@ class AlignConfig:
     # "none" (the paper's r*) or "mean" (the buffer's mean learned term for every step the crash
     # cut short, in the critic's targets and in the epoch rule's learned return). With the step
     # cost the learned term is negative on most states, so under "none" a crash saves the
-    # policy the cost of the rest of its way to the goal.
-    failure_value: str = added_field("none")
+    # policy the cost of the rest of its way to the goal. "mean" on the validation pilot kept
+    # the gains of long alignments at RAW's SR (4 of 7 teachers met issue 26's targets, 2 with
+    # "none"; pilot_seed1001.md).
+    failure_value: str = added_field("mean", recorded="none")
 
     def __post_init__(self) -> None:
         check_limits(self)
@@ -164,7 +168,8 @@ class AlignConfig:
 
     RECIPES: ClassVar[dict[str, dict[str, Any]]] = {"paper": {
         "lam": 0.06, "step_cost_quantile": None, "bc_alpha": 0.0, "epoch_rule": "success",
-        "precision": "fp32", "optimizer": "adam", "evidence_gate": None}}
+        "precision": "fp32", "optimizer": "adam", "evidence_gate": None,
+        "improvement_level": None, "failure_value": "none"}}
 
 
 @dataclass(frozen=True)

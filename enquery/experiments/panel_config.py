@@ -34,7 +34,9 @@ class PanelConfig:
     design_candidates: int = added_field(50)
     repeats: int = 10
     runs_per_task: int = 10
-    align: AlignConfig = section(AlignConfig, epochs=3, updates_per_epoch=1_000)
+    # 10 epochs x 1,000 updates: the budget chosen on the validation pilot with crashes charged
+    # (Table II's 10k updates, checked ten times; pilot_seed1001.md).
+    align: AlignConfig = section(AlignConfig, epochs=10, updates_per_epoch=1_000)
     reward: RewardTrainConfig = section(RewardTrainConfig)  # seed set per repeat
     eval_seed: int = 2026
     eval_episodes: int = 100
