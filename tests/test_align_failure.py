@@ -11,9 +11,9 @@ import pytest
 
 from enquery.align.relabel import failed_terminals, learned_term, relabel
 from enquery.align.trainer import AlignConfig
-from enquery.recipes import with_recipe
 from enquery.datasets.replay_buffer import Transitions
 from enquery.envs.scene import Scene
+from enquery.recipes import with_recipe
 from enquery.reward.model import RewardModel, RewardNet, RewardNetConfig
 from enquery.rollouts.trajectory import Trajectory
 
