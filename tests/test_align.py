@@ -168,6 +168,7 @@ def test_align_command_writes_a_card_naming_its_inputs(tmp_path: Path) -> None:
     assert "datasets/pi_raw_replay_buffer@v0001" in card and "reward_enq_oracle" in card
     assert "0.25 * (R_hat - c), c the 0.9-quantile" in card and "TD3+BC updates (alpha 20)" in card
     assert "Chosen epoch" in card and "highest mean learned return" in card
+    assert "each collision in the buffer charged" in card and "with probability >= 0.6" in card
     assert card.count("## Evaluation") == 1 and "## Usage" in card
     assert f"| threads_used | `{len(__import__('os').sched_getaffinity(0))}` |" in card
     from huggingface_hub import ModelCard
@@ -191,6 +192,7 @@ def test_align_command_writes_a_card_naming_its_inputs(tmp_path: Path) -> None:
     assert literal.exit_code == 0, literal.output
     card = (tmp_path / "literal" / "README.md").read_text()
     assert "0.06 * R_hat(s, a)" in card and "best success rate" in card and "TD3+BC" not in card
+    assert "collision in the buffer charged" not in card
 
 
 def test_epoch_rules_on_a_toy_history() -> None:
