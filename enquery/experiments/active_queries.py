@@ -58,7 +58,7 @@ class ActiveExperimentConfig:
     reward: RewardTrainConfig = section(RewardTrainConfig)
     align_cells: tuple[str, ...] = ()  # e.g. ("enq-disagreement", "bl-uniform")
     align_queries: int = 15
-    align: AlignConfig = section(AlignConfig, epochs=4, updates_per_epoch=2_500)  # Table II's
+    align: AlignConfig = section(AlignConfig, epochs=10, updates_per_epoch=1_000)  # Table II's
     eval_seed: int = 2026
     eval_episodes: int = 100
 

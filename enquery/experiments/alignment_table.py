@@ -35,9 +35,11 @@ class TableConfig:
     queries: tuple[int, ...] = (15, 60)
     repeats: int = 10
     runs_per_task: int = 5
-    # A quarter of the paper's 10k updates per epoch (compute); 100 validation scenes as in the
-    # sweep that chose these settings (at 50 the SR floor's standard error is ~4 points).
-    align: AlignConfig = section(AlignConfig, epochs=4, updates_per_epoch=2_500)
+    # The paper's first epoch of 10k updates, validated every 1,000 (the preference panel's
+    # budget, chosen on its validation pilot with crashes charged; 4 x 2,500 before
+    # 2026-12-23); 100 validation scenes as in the sweep that chose these settings (at 50 the SR
+    # floor's standard error is ~4 points).
+    align: AlignConfig = section(AlignConfig, epochs=10, updates_per_epoch=1_000)
     reward: RewardTrainConfig = section(RewardTrainConfig)  # seed set per repeat
     eval_seed: int = 2026
     eval_episodes: int = 100
