@@ -63,6 +63,15 @@ def test_tiny_active_experiment_resumes_and_aligns(tmp_path):
     assert "enq-disagreement-4" in (tmp_path / "active_queries.md").read_text()
 
 
+def test_panel_summary_of_no_cells_is_a_clear_error(tmp_path: Path) -> None:
+    from enquery.errors import InvalidInputError
+    from enquery.experiments.preference_panel import PanelConfig, run_panel
+
+    with pytest.raises(InvalidInputError, match=r"no finished RAW cell.*--summary-only"):
+        run_panel(tmp_path / "empty", PanelConfig(methods=("EnQ",)), paths.RAW_POLICY,
+                  str(paths.RAW_BUFFER_DATASET), paths.DATASETS, summary_only=True)
+
+
 @pytest.mark.slow
 def test_tiny_preference_panel_judges_every_policy_and_resumes(tmp_path: Path) -> None:
     from enquery.align.trainer import AlignConfig

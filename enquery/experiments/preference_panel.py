@@ -136,6 +136,10 @@ def run_panel(out: Path, cfg: PanelConfig, raw_dir: Path, buffer: str, datasets_
     cells = (plan.finished() if summary_only
              else plan.run(_dispatch, workers, ray_address, progress, desc="panel tasks"))
     out = plan.out
+    if not any(c["teacher"] == "RAW" for c in cells):
+        raise InvalidInputError(f"{out / 'cells'}: no finished RAW cell for this config, so "
+                                "there is nothing to summarise; run the panel without "
+                                "--summary-only first (or copy its cells there)")
     summary = summarise(cells, cfg)
     (out / "panel.json").write_text(json.dumps(summary, indent=2) + "\n")
     (out / "panel.md").write_text(render_markdown(summary) + "\n")
