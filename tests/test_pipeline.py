@@ -25,6 +25,9 @@ def test_tiny_pipeline_writes_every_artefact(uninterrupted: Path) -> None:
     report = (uninterrupted / "report.md").read_text()
     for row in ("| RAW |", "| EnQ |", "| BL |"):
         assert row in report
+    # The recipe's text names the crash charge and the improvement check it ran with.
+    assert "each collision charged the buffer's mean learned term" in report
+    assert "better than RAW with probability >= 0.6" in report
     for name in ("streamplots.png", "trajectories.png", "recording.rrd"):
         assert (uninterrupted / name).stat().st_size > 1000, name
     evaluation = json.loads((uninterrupted / "evaluation.json").read_text())

@@ -42,9 +42,14 @@ def _inputs_text(cfg: PipelineConfig, names: list[str], summaries: dict[str, Any
                      if a.evidence_gate is not None else ""))
     learned = ("R_hat" if a.step_cost_quantile is None
                else f"(R_hat - c), c its {a.step_cost_quantile:g}-quantile over the buffer")
+    crash = (", each collision charged the buffer's mean learned term for every step it cut short"
+             if a.failure_value == "mean" else "")
     update = f"TD3+BC (alpha {a.bc_alpha:g})" if a.bc_alpha > 0 else "TD3"
     rule = ("the epoch of highest learned return among those with validation SR >= RAW's - "
-            f"{100 * a.sr_margin:g} points (RAW's weights when none is)" if a.epoch_rule == "reward"
+            f"{100 * a.sr_margin:g} points"
+            + (f" and better than RAW with probability >= {a.improvement_level:g} under the "
+               "reward model's weight posterior" if a.improvement_level is not None else "")
+            + " (RAW's weights when none is)" if a.epoch_rule == "reward"
             else "the epoch of best validation SR")
     confirm = (f", the choice confirmed against RAW on {a.confirm_episodes} fresh scenes of seed "
                f"{a.confirm_seed} (RAW's weights unless its SR loss there is within "
@@ -52,11 +57,12 @@ def _inputs_text(cfg: PipelineConfig, names: list[str], summaries: dict[str, Any
                if a.confirm_episodes and a.epoch_rule == "reward" else "")
     literal = (a.lam == 0.06 and a.step_cost_quantile is None and a.bc_alpha == 0
                and a.epoch_rule == "success" and r.inputs == "state-action" and r.steps == 0
-               and not r.normalise_inputs)
+               and not r.normalise_inputs and a.failure_value == "none"
+               and a.improvement_level is None)
     inputs = f"{r.inputs} inputs" + (", standardised" if r.normalise_inputs else "")
     return (f"RAW is {source['policy']}; each other row ({rows}) is RAW aligned with a reward "
             f"model learned from {prefs}: {source['buffer']} relabelled with r* = {a.lam} "
-            f"{learned} + (1 - {a.lam}) r, then {a.epochs} epoch{'s' * (a.epochs != 1)} of "
+            f"{learned} + (1 - {a.lam}) r{crash}, then {a.epochs} epoch{'s' * (a.epochs != 1)} of "
             f"{a.updates_per_epoch} "
             f"{update} updates, {rule} on {a.val_episodes} validation scenes of seed "
             f"{a.val_seed}{confirm}. Reward models ({inputs}): {budget}, seed {r.seed}. Recipe: "
