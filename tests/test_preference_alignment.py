@@ -275,7 +275,8 @@ def test_the_improvement_check_ships_raw_when_the_reward_is_unsure(tmp_path: Pat
     p = sure.history[0]["improvement"]
     assert p is not None and 0.0 <= p <= 1.0
     assert sure.best_epoch == (1 if p >= 0.9 else 0)
-    off, _ = _tiny_align(tmp_path / "off", model, {"evidence_gate": None})
+    off, _ = _tiny_align(tmp_path / "off", model,
+                         {"evidence_gate": None, "improvement_level": None})
     assert off.history[0]["improvement"] == p and off.best_epoch == 1  # recorded, not a rule
     card = (out / "README.md").read_text()
     assert "P[better than RAW]" in card and f"| {p:.2f} |" in card

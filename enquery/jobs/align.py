@@ -31,6 +31,10 @@ from enquery.recipes import section
 from enquery.reward.model import RewardModel
 from enquery.rollouts.trajectory import Trajectory
 
+CRASH_CHARGE = ("; each collision in the buffer charged lambda x the buffer's mean learned term "
+                "/ (1 - gamma), and a collided validation rollout that mean for each step it cut "
+                "short (`failure_value` \"mean\")")
+
 
 def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, command: str) -> str:
     """The aligned policy's model card: lineage, the alignment, its epoch table and evaluation."""
@@ -68,9 +72,7 @@ def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, comman
             f"(1 - {lam:g}) * r{chosen_lam}, R_hat (re-normalised over the buffer) from "
             f"{meta['reward_model']}, then {cfg['epochs']} epochs of {cfg['updates_per_epoch']} "
             f"{update} from all of pi_raw's weights"
-            + ("; each collision in the buffer charged lambda x the buffer's mean learned term "
-               "/ (1 - gamma), and a collided validation rollout that mean for each step it cut "
-               "short (`failure_value` \"mean\")" if cfg.get("failure_value") == "mean" else "")
+            + (CRASH_CHARGE if cfg.get("failure_value") == "mean" else "")
             + f". Chosen epoch: **{meta['best_epoch']}** "
             f"({rule})" + (f", blended with RAW's weights at alpha = **{meta['alpha']:g}**: RAW + "
                            "alpha (epoch - RAW), the most aligned blend that kept the SR floor"
