@@ -1,0 +1,25 @@
+"""The ceiling benchmark records every matrix product of an update and counts its FLOPs right."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+from torch.utils.flop_counter import FlopCounterMode
+
+from enquery.bench.ceiling import MatmulRecorder, product_flops, replay_seconds
+
+
+def test_recorder_sees_forward_and_backward_products_and_counts_their_flops() -> None:
+    torch.manual_seed(0)
+    net = nn.Sequential(nn.Linear(7, 5), nn.ReLU(), nn.Linear(5, 3))
+    x = torch.randn(4, 7)
+    stacked = torch.randn(2, 4, 6, requires_grad=True)
+    w = torch.randn(2, 6, 3, requires_grad=True)
+    recorder, counter = MatmulRecorder(), FlopCounterMode(display=False)
+    with recorder, counter:
+        (net(x).sum() + torch.bmm(stacked, w).sum()).backward()
+    # forward: 2 addmm + 1 bmm; backward: the weights' and the hidden input's gradients (the
+    # first layer's input needs none) and both bmm operands' gradients
+    assert len(recorder.calls) == 3 + 3 + 2
+    assert product_flops(recorder.calls) == counter.get_total_flops()
+    assert replay_seconds(recorder.calls, repeats=2) > 0.0
