@@ -137,6 +137,11 @@ def test_tiny_table_end_to_end_and_resume(tmp_path: Path) -> None:
     again = run_table(*args, workers=1, progress=False, figures=False)  # resumes: nothing to do
     assert again == table
     assert all(p.stat().st_mtime_ns == t for p, t in stamp.items())
+    # A table of fewer rows finds the cells it shares (a cell's key holds no list of rows).
+    enq = run_table(tmp_path, replace(cfg, methods=("EnQ",)), *args[2:], workers=1,
+                    progress=False, figures=False)
+    assert [r["name"] for r in enq["rows"]] == ["EnQ-4", "EnQ-4 random labels", "RAW"]
+    assert all(p.stat().st_mtime_ns == t for p, t in stamp.items())
     # A damaged cell record is redone, and only that one.
     damaged = tmp_path / "cells" / "BL-4_r0-1.json"
     damaged.write_text(damaged.read_text().replace('"repeat": 1', '"repeat": 7', 1))

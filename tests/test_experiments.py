@@ -1,4 +1,5 @@
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -94,3 +95,6 @@ def test_tiny_preference_panel_judges_every_policy_and_resumes(tmp_path: Path) -
     stamp = {p: p.stat().st_mtime_ns for p in (tmp_path / "cells").glob("*.json")}
     assert run_panel(*args, workers=1, progress=False) == summary
     assert all(p.stat().st_mtime_ns == t for p, t in stamp.items())
+    # A cell does not depend on the other methods: a panel of EnQ and BL finds the EnQ cells.
+    both = run_panel(tmp_path, replace(cfg, methods=("EnQ", "BL")), *args[2:], summary_only=True)
+    assert both["rows"] == summary["rows"]

@@ -139,3 +139,30 @@ def test_a_resumable_stage_keeps_partial_outputs_only_under_the_same_key(tmp_pat
         StageRunner(tmp_path).run(stage(2, fail=True))
     StageRunner(tmp_path).run(stage(3, fail=False))  # another key: starts clean
     assert progress.read_text() == "3"
+
+
+def test_a_cell_recorded_with_a_setting_since_dropped_from_the_key_is_found(tmp_path: Path) -> None:
+    """An experiment cell keyed by a setting its result never depended on (the panel's method
+    list) still counts once that setting leaves the key, and only when nothing else changed."""
+    from enquery.runs.cells import CellPlan
+
+    data = tmp_path / "data.txt"
+    data.write_text("one")
+    old = CellPlan(tmp_path / "run", "test-cells")
+    old.add("a_EnQ", {"n": 1, "method": "EnQ", "methods": ["EnQ"]}, (data,), ())
+    stage, key = old.stages["a_EnQ"]
+    old.runner.commit(stage, key, {"result": 42})
+
+    def pending(settings: dict[str, object], dropped: tuple[str, ...] = ("methods",)) -> bool:
+        plan = CellPlan(tmp_path / "run", "test-cells")
+        plan.add("a_EnQ", settings, (data,), (), dropped=dropped)
+        if "a_EnQ" not in plan.tasks:
+            assert plan.result("a_EnQ") == {"result": 42}
+        return "a_EnQ" in plan.tasks
+
+    assert not pending({"n": 1, "method": "EnQ"})
+    assert pending({"n": 1, "method": "EnQ"}, dropped=())  # without the rule: a new key
+    assert pending({"n": 2, "method": "EnQ"})  # a setting that counts still reruns the cell
+    assert pending({"n": 1, "method": "EnQ", "extra": 0})
+    data.write_text("two")
+    assert pending({"n": 1, "method": "EnQ"})  # and so does changed input content

@@ -167,8 +167,10 @@ def run_table(out: Path, cfg: TableConfig, raw_dir: Path, buffer: str, labels: d
     cfg_dict = asdict(cfg)
     plan.add("RAW", {"eval_seed": cfg.eval_seed, "eval_episodes": cfg.eval_episodes}, (raw_dir,),
              (str(raw_dir), cfg_dict))
+    # Which other rows the table has does not change a cell (``dropped``: cells recorded while
+    # the method and N_Q lists were part of the key count too).
     settings = {k: v for k, v in key_settings(cfg).items()
-                if k not in ("runs_per_task", "repeats", "controls")}
+                if k not in ("runs_per_task", "repeats", "controls", "methods", "queries")}
     cells = [(m, n, False) for m, n in configurations(cfg)]
     cells += [(m, n, True) for m in cfg.methods for n in cfg.controls]
     for method, n, control in cells:
@@ -179,7 +181,7 @@ def run_table(out: Path, cfg: TableConfig, raw_dir: Path, buffer: str, labels: d
                             **({"control": True} if control else {})},
                      (raw_dir, buffer_file, *label_inputs[method]),
                      (method, n, repeats, labels[method], str(raw_dir), buffer, cfg_dict,
-                      str(out), control))
+                      str(out), control), dropped=("methods", "queries"))
     finished = plan.run(_dispatch, workers, ray_address, progress, desc="table tasks")
     table = summarise(finished, cfg)
     (out / "table.json").write_text(json.dumps(table, indent=2) + "\n")

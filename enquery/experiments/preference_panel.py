@@ -121,8 +121,11 @@ def run_panel(out: Path, cfg: PanelConfig, raw_dir: Path, buffer: str, datasets_
     cfg_dict = asdict(cfg)
     plan.add("RAW", {"eval_seed": cfg.eval_seed, "eval_episodes": cfg.eval_episodes}, (raw_dir,),
              (str(raw_dir), cfg_dict))
+    # A cell's result does not depend on which other teachers and methods the panel runs, so a
+    # sitting of some of them finds the cells of another; cells recorded while the method list
+    # was part of the key count too (``dropped``).
     settings = {k: v for k, v in key_settings(cfg).items() if k not in ("runs_per_task", "repeats",
-                                                                "teachers", "control")}
+                                                                "teachers", "control", "methods")}
     for teacher in cfg.labelled():
         for method in cfg.methods:
             for start in range(0, cfg.repeats, cfg.runs_per_task):
@@ -132,7 +135,7 @@ def run_panel(out: Path, cfg: PanelConfig, raw_dir: Path, buffer: str, datasets_
                           "method": method, "repeats": repeats},
                          (raw_dir, buffer_file, inputs[method]),
                          (teacher, method, repeats, str(queries[method]), str(raw_dir), buffer,
-                          cfg_dict, str(plan.out)))
+                          cfg_dict, str(plan.out)), dropped=("methods",))
     cells = (plan.finished() if summary_only
              else plan.run(_dispatch, workers, ray_address, progress, desc="panel tasks"))
     out = plan.out

@@ -12,6 +12,7 @@ return; the summaries read only the cells of the config at hand.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -35,14 +36,33 @@ class CellPlan:
         self.tasks: dict[Any, tuple[Any, ...]] = {}
 
     def add(self, name: str, settings: dict[str, Any], inputs: tuple[Path, ...],
-            args: tuple[Any, ...]) -> None:
+            args: tuple[Any, ...], dropped: tuple[str, ...] = ()) -> None:
         """Plan cell ``name``: ``fn(name, *args)`` unless a record with its key is on disk.
-        ``settings`` are everything the result depends on besides the content of ``inputs``."""
+        ``settings`` are everything the result depends on besides the content of ``inputs``.
+        ``dropped`` names settings that earlier versions put in the key although the result does
+        not depend on them: a record made with them counts as this cell's when its settings,
+        those removed, are ``settings`` (its own key, inputs included, still has to hold)."""
         stage = Stage(name, settings, (), lambda: {}, inputs=inputs)
         key = self.runner.key(stage)
+        if self.runner.done(stage, key) is None and dropped:
+            stage, key = self._recorded_with(stage, key, dropped)
         self.stages[name] = (stage, key)
         if self.runner.done(stage, key) is None:
             self.tasks[name] = (name, *args)
+
+    def _recorded_with(self, stage: Stage, key: str, dropped: tuple[str, ...]) -> tuple[Stage, str]:
+        """The recorded cell's stage and key when it differs from ``stage`` only in ``dropped``
+        settings; else ``stage`` and ``key`` unchanged."""
+        try:
+            recorded = json.loads(self.runner.marker(stage.name).read_text())["settings"]
+        except (OSError, ValueError, KeyError, TypeError):
+            return stage, key
+        plain = json.loads(json.dumps(stage.settings, default=str))
+        if not isinstance(recorded, dict) or not set(recorded) - set(plain) <= set(dropped) or {
+                k: v for k, v in recorded.items() if k not in dropped} != plain:
+            return stage, key
+        old = Stage(stage.name, recorded, (), lambda: {}, inputs=stage.inputs)
+        return old, self.runner.key(old)
 
     def run(self, fn: Callable[..., dict[str, Any]], workers: int | None = None,
             ray_address: str | None = None, progress: bool = True,
