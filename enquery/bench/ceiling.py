@@ -28,10 +28,11 @@ import torch
 from stable_baselines3.common.logger import configure
 from torch.utils._python_dispatch import TorchDispatchMode
 
-from enquery.agents.ensemble.ensemble_td3 import Batch, EnsembleTD3
+from enquery.agents.ensemble.ensemble_td3 import EnsembleTD3
 from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.policy_io import build_model
 from enquery.agents.td3 import TD3Config
+from enquery.bench.ensemble import _batch
 from enquery.bench.train import sb3_rate
 from enquery.envs import shaped_config
 
@@ -91,14 +92,6 @@ def product_flops(calls: list[tuple[Any, list[Any], dict[str, Any]]]) -> float:
         a, b = [x for x in args if isinstance(x, tuple)][-2:]  # (.., m, k) @ (.., k, n)
         total += 2.0 * float(np.prod(a[0])) * b[0][-1]
     return total
-
-
-def _batch(rng: np.random.Generator, members: int, size: int, obs_dim: int) -> Batch:
-    def t(*shape: int) -> torch.Tensor:
-        return torch.as_tensor(rng.uniform(0, 1, shape), dtype=torch.float32)
-
-    return Batch(t(members, size, obs_dim), t(members, size, 2) * 2 - 1, t(members, size, 1),
-                 t(members, size, obs_dim), (t(members, size, 1) < 0.05).float())
 
 
 def workload(members: int, bc_alpha: float, kappa: float, updates: int
