@@ -2,11 +2,19 @@
 
 from __future__ import annotations
 
+import json
+
+import pytest
 import torch
 from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
-from enquery.bench.ceiling import MatmulRecorder, product_flops, replay_seconds
+from enquery.bench.ceiling import (
+    MatmulRecorder,
+    product_flops,
+    replay_seconds,
+    shipped_ensemble_ms_per_step,
+)
 
 
 def test_recorder_sees_forward_and_backward_products_and_counts_their_flops() -> None:
@@ -23,3 +31,13 @@ def test_recorder_sees_forward_and_backward_products_and_counts_their_flops() ->
     assert len(recorder.calls) == 3 + 3 + 2
     assert product_flops(recorder.calls) == counter.get_total_flops()
     assert replay_seconds(recorder.calls, repeats=2) > 0.0
+
+
+def test_shipped_ensemble_rate_is_read_from_its_card(tmp_path) -> None:
+    config = tmp_path / "config.json"
+    config.write_text(json.dumps({"training": {"wall_s": 50.0, "config": {"steps": 1000}}}))
+    assert shipped_ensemble_ms_per_step(config) == 50.0
+    assert shipped_ensemble_ms_per_step() > 0.0  # the shipped card's own record
+    config.write_text(json.dumps({"training": {"config": {"steps": 1000}}}))
+    with pytest.raises(ValueError, match=r"config\.json: no recorded training wall time"):
+        shipped_ensemble_ms_per_step(config)

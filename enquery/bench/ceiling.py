@@ -19,8 +19,10 @@ the reference each target is stated against, measured in the same run.
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -28,6 +30,7 @@ import torch
 from stable_baselines3.common.logger import configure
 from torch.utils._python_dispatch import TorchDispatchMode
 
+from enquery import paths
 from enquery.agents.ensemble.ensemble_td3 import EnsembleTD3
 from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.policy_io import build_model
@@ -38,9 +41,15 @@ from enquery.envs import shaped_config
 
 aten = torch.ops.aten
 MATMULS = {aten.mm.default, aten.addmm.default, aten.bmm.default, aten.baddbmm.default}
-# The shipped ensemble's recorded wall time (cards/enquery_ensemble/config.json): 2,385 s for
-# 25,000 env steps of its four members; issue 30's "current wall time per member-step".
-SHIPPED_ENSEMBLE_MS_PER_STEP = 2385.0 / 25_000 * 1e3
+def shipped_ensemble_ms_per_step(config: Path | None = None) -> float:
+    """Milliseconds per env step of the shipped ensemble's recorded training run (its card's
+    ``config.json``): issue 30's "current" figure for ensemble training."""
+    config = config or paths.ENSEMBLE / "config.json"
+    try:
+        training = json.loads(config.read_text())["training"]
+        return float(training["wall_s"]) / int(training["config"]["steps"]) * 1e3
+    except (OSError, KeyError, TypeError, ValueError) as err:
+        raise ValueError(f"{config}: no recorded training wall time and steps ({err!r})") from err
 
 
 class MatmulRecorder(TorchDispatchMode):
@@ -140,6 +149,7 @@ def main() -> None:
         torch.set_num_threads(threads)
         sb3_update = sb3_train_seconds(args.updates)
         sb3_learn = sb3_rate(args.learn_steps, seed=0)
+        ensemble_ms = shipped_ensemble_ms_per_step()
         rows: list[tuple[str, Callable[[], tuple[float, float, float]], float, float, str]] = [
             ("align (1 run, TD3+BC)", lambda: workload(1, 20.0, 0.0, args.updates),
              1 / sb3_update, 3.0, "SB3 TD3.train updates/s"),
@@ -147,11 +157,11 @@ def main() -> None:
              sb3_learn, 4.0, "SB3 TD3.learn env steps/s"),
             ("train-ensemble (4 members, GMDR)", lambda: workload(4, 0.0, GMDRConfig().kappa,
                                                                   args.updates),
-             1e3 / SHIPPED_ENSEMBLE_MS_PER_STEP, 4.0, "shipped ensemble steps/s"),
+             1e3 / ensemble_ms, 4.0, "shipped ensemble steps/s"),
         ]
         print(f"\n{threads} thread(s); SB3 TD3.train {1 / sb3_update:.1f} updates/s, "
               f"SB3 TD3.learn {sb3_learn:.1f} env steps/s, shipped ensemble "
-              f"{1e3 / SHIPPED_ENSEMBLE_MS_PER_STEP:.1f} steps/s")
+              f"{1e3 / ensemble_ms:.1f} steps/s")
         for name, run, reference, target, ref_name in rows:
             full, products, gflop = run()
             print(f"  {name:<34} full update {1 / full:6.1f}/s ({1 / full / reference:4.2f}x)"
