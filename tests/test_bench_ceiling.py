@@ -15,6 +15,8 @@ from enquery.bench.ceiling import (
     replay_seconds,
     shipped_ensemble_ms_per_step,
 )
+from enquery.checkpoints import CONFIG_FILE, CheckpointError
+from enquery.checkpoints.folder import FORMAT_VERSION
 
 
 def test_recorder_sees_forward_and_backward_products_and_counts_their_flops() -> None:
@@ -34,10 +36,12 @@ def test_recorder_sees_forward_and_backward_products_and_counts_their_flops() ->
 
 
 def test_shipped_ensemble_rate_is_read_from_its_card(tmp_path) -> None:
-    config = tmp_path / "config.json"
-    config.write_text(json.dumps({"training": {"wall_s": 50.0, "config": {"steps": 1000}}}))
-    assert shipped_ensemble_ms_per_step(config) == 50.0
+    card = {"format_version": FORMAT_VERSION, "kind": "td3-ensemble",
+            "training": {"wall_s": 50.0, "config": {"steps": 1000}}}
+    (tmp_path / CONFIG_FILE).write_text(json.dumps(card))
+    assert shipped_ensemble_ms_per_step(tmp_path) == 50.0
     assert shipped_ensemble_ms_per_step() > 0.0  # the shipped card's own record
-    config.write_text(json.dumps({"training": {"config": {"steps": 1000}}}))
-    with pytest.raises(ValueError, match=r"config\.json: no recorded training wall time"):
-        shipped_ensemble_ms_per_step(config)
+    del card["training"]["wall_s"]
+    (tmp_path / CONFIG_FILE).write_text(json.dumps(card))
+    with pytest.raises(CheckpointError, match=r"config\.json: no recorded training wall time"):
+        shipped_ensemble_ms_per_step(tmp_path)

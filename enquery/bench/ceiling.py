@@ -19,7 +19,6 @@ the reference each target is stated against, measured in the same run.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -37,19 +36,23 @@ from enquery.agents.policy_io import build_model
 from enquery.agents.td3 import TD3Config
 from enquery.bench.ensemble import _batch
 from enquery.bench.train import sb3_rate
+from enquery.checkpoints import CONFIG_FILE, CheckpointError, read_config
 from enquery.envs import shaped_config
 
 aten = torch.ops.aten
 MATMULS = {aten.mm.default, aten.addmm.default, aten.bmm.default, aten.baddbmm.default}
-def shipped_ensemble_ms_per_step(config: Path | None = None) -> float:
+
+
+def shipped_ensemble_ms_per_step(card: Path | None = None) -> float:
     """Milliseconds per env step of the shipped ensemble's recorded training run (its card's
     ``config.json``): issue 30's "current" figure for ensemble training."""
-    config = config or paths.ENSEMBLE / "config.json"
+    card = card or paths.ENSEMBLE
+    training = read_config(card, kind="td3-ensemble").get("training", {})
     try:
-        training = json.loads(config.read_text())["training"]
         return float(training["wall_s"]) / int(training["config"]["steps"]) * 1e3
-    except (OSError, KeyError, TypeError, ValueError) as err:
-        raise ValueError(f"{config}: no recorded training wall time and steps ({err!r})") from err
+    except (KeyError, TypeError, ValueError) as err:
+        raise CheckpointError(f"{card / CONFIG_FILE}: no recorded training wall time and steps "
+                              f"({err!r})") from err
 
 
 class MatmulRecorder(TorchDispatchMode):
@@ -145,11 +148,11 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=200)
     parser.add_argument("--learn-steps", type=int, default=600, help="timed TD3.learn env steps")
     args = parser.parse_args()
+    ensemble_ms = shipped_ensemble_ms_per_step()
     for threads in (int(t) for t in args.threads.split(",")):
         torch.set_num_threads(threads)
         sb3_update = sb3_train_seconds(args.updates)
         sb3_learn = sb3_rate(args.learn_steps, seed=0)
-        ensemble_ms = shipped_ensemble_ms_per_step()
         rows: list[tuple[str, Callable[[], tuple[float, float, float]], float, float, str]] = [
             ("align (1 run, TD3+BC)", lambda: workload(1, 20.0, 0.0, args.updates),
              1 / sb3_update, 3.0, "SB3 TD3.train updates/s"),

@@ -29,7 +29,7 @@ def summarise(run: Path) -> tuple[str, dict[str, Any]]:
             "success_rate": policy["success_rate"],
             "min_human_distance": policy["min_human_distance"],
             "win_rate": policy["win_rates"][teacher]["rate"],
-            "shipped_raw": bool(shipped.get("shipped_raw")),
+            "shipped_raw": bool(shipped["shipped_raw"]),
             "runs_raw": sum(bool(r["shipped_raw"]) for r in runs),
             "runs_confirm_failed": sum("fresh scenes" in (r["shipped_raw"] or "") for r in runs),
             "runs": len(runs),
@@ -49,11 +49,11 @@ def main() -> None:
         for method in ("BL", "EnQ"):
             m = row[method]
             safe = m["shipped_raw"] or m["success_rate"] >= raw_sr - FLOOR_POINTS / 100 - 1e-9
-            print(f"| {teacher} | {method} | {raw_sr:.0%} | {m['success_rate']:.0%} "
+            print(f"| {teacher} | {method} | {100 * raw_sr:.0f} | {100 * m['success_rate']:.0f} "
                   f"| {m['min_human_distance']:.2f} | {m['win_rate']:.2f} "
                   f"| {'yes' if m['shipped_raw'] else 'no'} "
                   f"| {m['runs_raw']} of {m['runs']} ({m['runs_confirm_failed']} by the confirmation) "
-                  f"| {'met' if safe else '**not met**'} |".replace("%", ""))
+                  f"| {'met' if safe else '**not met**'} |")
     out.write_text(json.dumps(rows, indent=1, sort_keys=True) + "\n")
 
 
