@@ -16,6 +16,7 @@ from enquery.align.choice import RAW_EPOCH
 from enquery.align.relabel import RelabelledBuffer, learned_rewards, mix_rewards, relabel
 from enquery.align.trainer import AlignConfig, align_policies
 from enquery.datasets.replay_buffer import Transitions, load_transitions
+from enquery.errors import InvalidInputError
 from enquery.evaluate.runner import evaluate_policy
 from enquery.jobs.align import AlignJob, run_align
 from enquery.reward.model import RewardModel, RewardNet, RewardNetConfig
@@ -189,7 +190,16 @@ def test_align_command_writes_a_card_naming_its_inputs(tmp_path: Path) -> None:
     assert lineage["preferences_content_hash"] == trained_on["content_hash"]
     policy = load_policy(out)
     assert policy.meta["best_epoch"] in (0, 1, 2) and len(policy.meta["history"]) == 2
+    assert all("learned_gain" in h for h in policy.meta["history"])
+    assert "learned gain over RAW |" in card
     assert json.loads((out / "evaluation.json").read_text())["episodes"] == 2
+    gain = CliRunner().invoke(app, [
+        "align", "--reward-model", str(paths.CARDS / "reward_enq_oracle"), "--out",
+        str(tmp_path / "gain"), "--align.epochs", "1", "--align.updates-per-epoch", "5",
+        "--align.val-episodes", "2", "--evaluation.episodes", "2",
+        "--align.choice-measure", "gain"])
+    assert gain.exit_code == 0, gain.output
+    assert "highest mean learned gain over RAW" in (tmp_path / "gain" / "README.md").read_text()
     literal = CliRunner().invoke(app, [
         "align", "--reward-model", str(paths.CARDS / "reward_enq_oracle"), "--out",
         str(tmp_path / "literal"), "--align.epochs", "1", "--align.updates-per-epoch", "5",
@@ -237,6 +247,42 @@ def test_the_improvement_check_leaves_out_epochs_the_reward_is_unsure_of() -> No
     assert choose_epoch(history[1:2], "reward", 0.97, improvement_level=0.9) == RAW_EPOCH
 
 
+def test_the_gain_measure_does_not_pay_an_epoch_for_lingering() -> None:
+    """A timed-out rollout sums the learned term to the time limit: under "return" the epoch
+    that lingers where R_hat is high on one scene of thirty outranks the one that finishes
+    every scene better than RAW; under "gain" (paired, on the scenes both finish) it does not."""
+    from types import SimpleNamespace
+
+    from enquery.align.choice import aligned_score, choose_epoch, learned_gain
+
+    def rollouts(outcomes: list[str], returns: list[float]) -> list[SimpleNamespace]:
+        return [SimpleNamespace(outcome=o, value=r) for o, r in zip(outcomes, returns, strict=True)]
+
+    def score(t: SimpleNamespace) -> float:
+        return float(t.value)
+
+    raw = rollouts(["success"] * 30, [-50.0] * 30)
+    finishes = rollouts(["success"] * 30, [-40.0] * 30)  # 10 better on every scene
+    lingers = rollouts(["timeout"] + ["success"] * 29, [2000.0] + [-48.0] * 29)
+    history = []
+    for epoch, ts in ((1, finishes), (2, lingers)):
+        values = [score(t) for t in ts]
+        history.append({"epoch": epoch, "success_rate": sum(t.outcome == "success" for t in ts) / 30,
+                        "learned_return": sum(values) / 30,
+                        "learned_gain": learned_gain(score, ts, values, raw)})
+    assert history[1]["learned_return"] > history[0]["learned_return"]
+    assert history[0]["learned_gain"] == pytest.approx(10.0)
+    assert history[1]["learned_gain"] == pytest.approx(2.0)  # its 29 finished scenes only
+    assert choose_epoch(history, "reward", 1.0, sr_margin=0.04) == 2
+    assert choose_epoch(history, "reward", 1.0, sr_margin=0.04, measure="gain") == 1
+    # No scene both finish: not known, so never preferred; no scorer: no gain either way.
+    assert learned_gain(score, rollouts(["timeout"], [9.0]), [9.0], raw[:1]) is None
+    assert aligned_score({"learned_gain": None}, "gain") == float("-inf")
+    assert learned_gain(None, finishes, [0.0] * 30, raw) == 0.0
+    with pytest.raises(InvalidInputError, match="measure"):
+        aligned_score(history[0], "win")
+
+
 def test_step_cost_makes_the_learned_term_a_cost_on_most_states() -> None:
     from enquery.align.relabel import learned_term
 
@@ -275,11 +321,11 @@ def test_improved_recipe_keeps_the_task_when_the_learned_reward_is_zero() -> Non
     assert runs[0].raw_success_rate is not None
 
 
-def test_validation_lidar_is_checked() -> None:
-    from enquery.errors import InvalidInputError
-
+def test_validation_lidar_and_choice_measure_are_checked() -> None:
     with pytest.raises(InvalidInputError, match="val_lidar must be one of"):
         AlignConfig(val_lidar="sonar")
+    with pytest.raises(InvalidInputError, match="choice_measure must be one of"):
+        AlignConfig(choice_measure="win")
 
 
 def test_a_blend_ships_where_no_full_epoch_keeps_the_sr_floor() -> None:

@@ -1,8 +1,9 @@
 """Which epoch of an alignment run ships: the rules over its validation records.
 
-A record is one validated epoch (or blend) of one run: its SR, learned return and, where known,
-P[better than RAW] under the reward's posterior. The default rule ships the most aligned
-record that keeps the SR floor; :data:`RAW_EPOCH` means none did and RAW's weights ship.
+A record is one validated epoch (or blend) of one run: its SR, learned return, learned gain
+over RAW and, where known, P[better than RAW] under the reward's posterior. The default rule
+ships the most aligned record (by a :data:`MEASURES` figure) that keeps the SR floor;
+:data:`RAW_EPOCH` means none did and RAW's weights ship.
 """
 
 from __future__ import annotations
@@ -13,13 +14,31 @@ from enquery.errors import InvalidInputError
 
 EPOCH_RULES = ("success", "reward")
 RAW_EPOCH = 0  # "epoch 0": RAW's own weights, shipped when no epoch is safe
+# How aligned a record is: "return", the mean learned return over all its validation rollouts
+# (a timed-out rollout sums the learned term over every step to the time limit, so an epoch
+# that lingers where R_hat is high scores well for failing); "gain", the mean paired gain in
+# learned return over RAW on the scenes both finish (the win rate's and the improvement
+# check's scenes: failures are the SR floor's business).
+MEASURES = ("return", "gain")
+_MEASURE_KEYS = {"return": "learned_return", "gain": "learned_gain"}
+
+
+def aligned_score(record: dict[str, Any], measure: str = "return") -> float:
+    """How aligned a validation record is under ``measure`` (-inf where it is not known: no
+    scene that both the record's policy and RAW finished)."""
+    if measure not in _MEASURE_KEYS:
+        raise InvalidInputError(f"measure must be one of {MEASURES}, got {measure!r}")
+    value = record.get(_MEASURE_KEYS[measure])
+    return float("-inf") if value is None else float(value)
 
 
 def choose_epoch(history: list[dict[str, float]], rule: str, raw_success: float | None = None,
-                 sr_margin: float = 0.03, improvement_level: float | None = None) -> int:
+                 sr_margin: float = 0.03, improvement_level: float | None = None,
+                 measure: str = "return") -> int:
     """The chosen epoch (1-based) of one run's validation ``history``; ties go to the later,
-    more aligned epoch. "reward" only chooses among epochs whose validation SR is at least
-    RAW's minus ``sr_margin`` and, with ``improvement_level``, whose recorded
+    more aligned epoch. "reward" takes the highest ``measure`` (:data:`MEASURES`) among the
+    epochs whose validation SR is at least RAW's minus ``sr_margin`` and, with
+    ``improvement_level``, whose recorded
     ``improvement`` (P[better than RAW] under the reward's posterior; None: not known) is at
     least that, and returns :data:`RAW_EPOCH` (ship RAW) when none is; "success" (the
     paper's) takes the best SR, whatever it is."""
@@ -30,7 +49,7 @@ def choose_epoch(history: list[dict[str, float]], rule: str, raw_success: float 
                     and improves(h, improvement_level)]
         if not eligible:
             return RAW_EPOCH
-        best = max(eligible, key=lambda h: (h["learned_return"], h["epoch"]))
+        best = max(eligible, key=lambda h: (aligned_score(h, measure), h["epoch"]))
         return int(best["epoch"])
     if rule != "success":
         raise InvalidInputError(f"epoch_rule must be one of {EPOCH_RULES}, got {rule!r}")
@@ -50,6 +69,19 @@ def improves(record: dict[str, Any], confidence: float | None) -> bool:
     return confidence is None or p is None or bool(p >= confidence - 1e-12)
 
 
-def most_aligned(history: list[dict[str, float]]) -> int:
-    """The index of the epoch of highest validation learned return (the later on ties)."""
-    return max(range(len(history)), key=lambda e: (history[e]["learned_return"], e))
+def most_aligned(history: list[dict[str, float]], measure: str = "return") -> int:
+    """The index of the epoch of highest validation ``measure`` (the later on ties)."""
+    return max(range(len(history)), key=lambda e: (aligned_score(history[e], measure), e))
+
+
+def learned_gain(scorer: Any, trajectories: list[Any], returns: list[float],
+                 raw_val: list[Any]) -> float | None:
+    """The mean of (learned return - RAW's) over the validation scenes both reach the goal
+    (0.0 without a scorer; None when no scene has both)."""
+    both = [(r, raw) for t, r, raw in zip(trajectories, returns, raw_val, strict=True)
+            if t.outcome == "success" and raw.outcome == "success"]
+    if not both:
+        return None
+    if scorer is None:
+        return 0.0
+    return float(sum(r - scorer(raw) for r, raw in both) / len(both))

@@ -24,7 +24,17 @@ from enquery.agents.ensemble.ensemble_td3 import OPTIMIZERS, PRECISIONS, Ensembl
 from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.policy_io import LoadedPolicy
 from enquery.agents.threads import torch_threads
-from enquery.align.choice import EPOCH_RULES, RAW_EPOCH, choose_epoch, improves, is_safe, most_aligned
+from enquery.align.choice import (
+    EPOCH_RULES,
+    MEASURES,
+    RAW_EPOCH,
+    aligned_score,
+    choose_epoch,
+    improves,
+    is_safe,
+    learned_gain,
+    most_aligned,
+)
 from enquery.align.online import Collector, GrowingBuffer, collect_schedule
 from enquery.align.relabel import FAILURE_VALUES, RelabelledBuffer
 from enquery.configuration import added_field
@@ -119,6 +129,11 @@ class AlignConfig:
     # the gains of long alignments at RAW's SR (4 of 7 teachers met issue 26's targets, 2 with
     # "none"; pilot_seed1001.md).
     failure_value: str = added_field("mean", recorded="none")
+    # How the "reward" rule ranks what keeps the floor (epochs, blends, lambdas, the pipeline's
+    # runs): enquery.align.choice.MEASURES. On the validation pilots an epoch's learned return
+    # rose with its timeout rate (median correlation within a run +0.55 at 10 x 1,000, +0.71 at
+    # 15 x 1,000): "return" favours the epochs that linger on a few scenes, "gain" does not.
+    choice_measure: str = added_field("return")
 
     def __post_init__(self) -> None:
         check_limits(self)
@@ -156,6 +171,8 @@ class AlignConfig:
             raise InvalidInputError(f"blends must lie in (0, 1): {self.blends}")
         if self.step_cost_quantile is not None and not 0.0 <= self.step_cost_quantile <= 1.0:
             raise InvalidInputError(f"step_cost_quantile must lie in [0, 1]: {self.step_cost_quantile}")
+        if self.choice_measure not in MEASURES:
+            raise InvalidInputError(f"choice_measure must be one of {MEASURES}, got {self.choice_measure!r}")
         if self.online_steps < 0:
             raise InvalidInputError(f"online_steps must be >= 0 (0: offline), got {self.online_steps}")
         if self.improvement_level is not None and not 0.5 <= self.improvement_level < 1.0:
@@ -275,16 +292,20 @@ def _collector(buffer: RelabelledBuffer, cfg: AlignConfig, env_cfg: Any, noise: 
 def _record(result: Any, trajectories: list[Any], buffer: RelabelledBuffer, i: int,
             raw_val: list[Any] | None, cfg: AlignConfig) -> dict[str, Any]:
     """Run i's validation record: SR, failure rates, min d_h, mean learned return and (with
-    RAW's validation rollouts) P[better than RAW] under its reward's posterior (None: unknown)."""
+    RAW's validation rollouts) its paired learned gain over RAW on the scenes both finish and
+    P[better than RAW] under its reward's posterior (None: unknown)."""
     scorer = buffer.scorers[i] if buffer.scorers else None
+    returns = [scorer(t) for t in trajectories] if scorer else [0.0] * len(trajectories)
     record: dict[str, Any] = {
         "success_rate": result.success_rate, "collision_rate": result.collision_rate,
         "timeout_rate": result.timeout_rate, "min_human_distance": result.min_human_distance,
-        "learned_return": float(np.mean([scorer(t) for t in trajectories])) if scorer else 0.0}
+        "learned_return": float(np.mean(returns)) if returns else 0.0}
     if raw_val is not None:  # with the "reward" rule, recorded whether or not it is a rule
+        record["learned_gain"] = learned_gain(scorer, trajectories, returns, raw_val)
         found = improvement(scorer.model, trajectories, raw_val) if scorer else None
         record["improvement"] = None if found is None else found.probability
     return record
+
 
 
 def _confirm(raw: LoadedPolicy, ens: EnsembleTD3, act: Any, runs: list[AlignedRun],
@@ -332,7 +353,7 @@ def _validate_blends(act: Any, ens: EnsembleTD3, raw_state: StateDict,
     out: list[list[tuple[dict[str, float], StateDict]]] = [[] for _ in states]
     if not cfg.blends:
         return out
-    best = [most_aligned(h) for h in history]
+    best = [most_aligned(h, cfg.choice_measure) for h in history]
     for alpha in cfg.blends:
         mixed = [{n: raw_state[n] + alpha * (states[i][best[i]][n] - raw_state[n])
                   if raw_state[n].is_floating_point() else states[i][best[i]][n]
@@ -351,14 +372,16 @@ def _choose(history: list[dict[str, float]], states: list[StateDict],
             raw_success: float | None, cfg: AlignConfig) -> AlignedRun:
     """What one run ships: the epoch (or blend) the rule chooses, else RAW."""
     level = cfg.improvement_level
-    chosen = choose_epoch(history, cfg.epoch_rule, raw_success, cfg.sr_margin, level)
+    measure = cfg.choice_measure
+    chosen = choose_epoch(history, cfg.epoch_rule, raw_success, cfg.sr_margin, level, measure)
     records = tuple(r for r, _ in blends)
     if cfg.epoch_rule == "reward" and blends:
-        best_full = history[chosen - 1]["learned_return"] if chosen != RAW_EPOCH else -np.inf
+        best_full = (aligned_score(history[chosen - 1], measure) if chosen != RAW_EPOCH
+                     else -np.inf)
         ok = [(r, st) for r, st in blends if is_safe(r, raw_success, cfg.sr_margin)
-              and improves(r, level) and r["learned_return"] > best_full]
+              and improves(r, level) and aligned_score(r, measure) > best_full]
         if ok:
-            record, state = max(ok, key=lambda rs: (rs[0]["learned_return"], rs[0]["alpha"]))
+            record, state = max(ok, key=lambda rs: (aligned_score(rs[0], measure), rs[0]["alpha"]))
             return AlignedRun(state, int(record["epoch"]), history, raw_success,
                               alpha=record["alpha"], blends=records)
     if chosen == RAW_EPOCH:
@@ -377,20 +400,22 @@ def _choose(history: list[dict[str, float]], states: list[StateDict],
     return AlignedRun(states[chosen - 1], chosen, history, raw_success, blends=records)
 
 
-def best_over_lambdas(runs: list[AlignedRun], lams: tuple[float, ...]) -> AlignedRun:
+def best_over_lambdas(runs: list[AlignedRun], lams: tuple[float, ...],
+                      measure: str = "return") -> AlignedRun:
     """Of one reward model's runs at the lambdas ``lams``, the one whose choice has the highest
-    validation learned return (the smaller lambda on ties); RAW, with every lambda's reason,
+    validation ``measure`` (the smaller lambda on ties); RAW, with every lambda's reason,
     when each of them shipped RAW."""
     if len(runs) != len(lams):
         raise InvalidInputError(f"{len(runs)} runs for {len(lams)} lambdas")
     tagged = [replace(r, lam=x) for r, x in zip(runs, lams, strict=True)]
     moved = [r for r in tagged if r.best_epoch != RAW_EPOCH]
     if moved:
-        return max(moved, key=lambda r: (_chosen_return(r), -(r.lam or 0.0)))
+        return max(moved, key=lambda r: (chosen_score(r, measure), -(r.lam or 0.0)))
     reason = "; ".join(f"at lambda {r.lam:g}: {r.shipped_raw}" for r in tagged)
     return replace(tagged[0], shipped_raw=reason)
 
 
-def _chosen_return(run: AlignedRun) -> float:
+def chosen_score(run: AlignedRun, measure: str = "return") -> float:
+    """The validation ``measure`` of what the run ships (-inf when RAW ships)."""
     record = run.chosen()
-    return record["learned_return"] if record is not None else -np.inf
+    return aligned_score(record, measure) if record is not None else -np.inf

@@ -17,7 +17,7 @@ from enquery.agents.policy_io import POLICY_KIND, LoadedPolicy, load_policy, sav
 from enquery.agents.threads import resolve_threads
 from enquery.align.choice import RAW_EPOCH
 from enquery.align.relabel import check_compatible, relabel
-from enquery.align.trainer import AlignConfig, AlignedRun, align_policies, best_over_lambdas
+from enquery.align.trainer import AlignConfig, AlignedRun, align_policies, best_over_lambdas, chosen_score
 from enquery.checkpoints.card import ModelCard, render_card
 from enquery.checkpoints.folder import check_target
 from enquery.datasets.replay_buffer import load_transitions
@@ -41,9 +41,11 @@ def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, comman
     cfg = meta["align"]
     checked = cfg.get("improvement_level") is not None
     shown = any("improvement" in h for h in meta["history"])
+    gains = any("learned_gain" in h for h in meta["history"])
     history = "\n".join(f"| {h['epoch']} | {h['success_rate']:.2f} | {h['collision_rate']:.2f} | "
                         f"{h['timeout_rate']:.2f} | {h['min_human_distance']:.2f} | "
                         f"{h.get('learned_return', float('nan')):.1f} |"
+                        + (f" {_number(h.get('learned_gain'))} |" if gains else "")
                         + (f" {_probability(h.get('improvement'))} |" if shown else "")
                         for h in meta["history"])
     cost = cfg.get("step_cost_quantile")
@@ -52,7 +54,9 @@ def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, comman
     update = (f"TD3+BC updates (alpha {cfg['bc_alpha']:g})" if cfg.get("bc_alpha", 0) > 0
               else "TD3 updates")
     if cfg.get("epoch_rule", "success") == "reward":
-        rule = (f"highest mean learned return on {cfg['val_episodes']} validation scenes of seed "
+        measure = ("mean learned return" if cfg.get("choice_measure", "return") == "return" else
+                   "mean learned gain over RAW (on the scenes both reach the goal)")
+        rule = (f"highest {measure} on {cfg['val_episodes']} validation scenes of seed "
                 f"{cfg['val_seed']} among the epochs whose validation SR is >= RAW's - "
                 f"{100 * cfg.get('sr_margin', 0.03):g} points"
                 + (f" and that the reward model's weight posterior makes better than RAW there "
@@ -80,8 +84,9 @@ def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, comman
             + ".\n\n" + _confirmation_text(meta.get("confirmation"))
             + (f"**RAW shipped.** {meta['shipped_raw']}.\n\n" if meta.get("shipped_raw") else "")
             + "| epoch | val SR | val CR | val TR | val min d_h [m] | learned return |"
+            + (" learned gain over RAW |" if gains else "")
             + (" P[better than RAW] |" if shown else "") + "\n"
-            + "| --- " * (7 if shown else 6) + "|\n" + history),
+            + "| --- " * (6 + shown + gains) + "|\n" + history),
     }
     metrics: dict[str, float] = {}
     if evaluation is not None:
@@ -120,6 +125,10 @@ def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, comman
 
 def _probability(p: float | None) -> str:
     return "n/a (no posterior)" if p is None else f"{p:.2f}"
+
+
+def _number(x: float | None) -> str:
+    return "n/a (no scene both finish)" if x is None else f"{x:.1f}"
 
 
 def _confirmation_text(record: dict[str, Any] | None) -> str:
@@ -205,6 +214,8 @@ class AlignResult:
     alpha: float = 1.0  # < 1: RAW's weights blended with the epoch's (AlignConfig.blends)
     chosen_learned_return: float | None = None  # validation learned return of what ships
     lam: float | None = None  # the lambda chosen (AlignConfig.lam_choices; None: its lam)
+    # What ships, by the figure the rule ranks with (AlignConfig.choice_measure; None: RAW).
+    chosen_score: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The result as a JSON-able dict."""
@@ -271,7 +282,8 @@ def align_with_models(policy_dir: Path, buffer: str | Path,
             name, run.best_epoch, run.history, evaluation,
             [round(t.min_human_distance, 4) for t in trajectories], [t.outcome for t in trajectories],
             round(wall, 1), run.shipped_raw, evaluation["win_rates"], evaluation["predicted_win"],
-            run.alpha, None if (c := run.chosen()) is None else c["learned_return"], run.lam))
+            run.alpha, None if (c := run.chosen()) is None else c["learned_return"], run.lam,
+            None if c is None else chosen_score(run, cfg.choice_measure)))
     return results
 
 
@@ -289,7 +301,8 @@ def _align_open(raw: LoadedPolicy, arrays: Any, models: list[RewardModel], cfg: 
     if not cfg.lam_choices:
         return runs, wall
     n = len(lams)
-    return [best_over_lambdas(runs[i * n:(i + 1) * n], lams) for i in range(len(models))], wall
+    return [best_over_lambdas(runs[i * n:(i + 1) * n], lams, cfg.choice_measure)
+            for i in range(len(models))], wall
 
 
 def evidence_block(model: RewardModel, gate: float | None) -> str | None:

@@ -145,7 +145,7 @@ def align(run_dir: Path, raw_dir: Path, buffer: Path, names: list[str],
     for i, n in enumerate(names):
         runs = list(enumerate(results[i * cfg.runs:(i + 1) * cfg.runs]))
         aligned = [(k, r) for k, r in runs if r.shipped_raw is None]
-        k, chosen = (max(aligned, key=lambda kr: (kr[1].chosen_learned_return or 0.0, -kr[0]))
+        k, chosen = (max(aligned, key=lambda kr: (kr[1].chosen_score or 0.0, -kr[0]))
                      if aligned else runs[0])
         with atomic_folder(run_dir / f"models/aligned_{n}") as tmp:
             shutil.copytree(outs[i * cfg.runs + k], tmp, dirs_exist_ok=True)
