@@ -360,7 +360,7 @@ def test_each_reward_model_ships_its_best_lambda() -> None:
     """With ``lam_choices`` each model ships the candidate over lambdas of highest validation
     learned return among those that moved (the smaller lambda on ties), and RAW with every
     lambda's reason when none moved; the relabelled columns use each candidate's lambda."""
-    from enquery.align.trainer import AlignedRun, best_over_lambdas
+    from enquery.align.choice import AlignedRun, best_over_lambdas
 
     def run(epoch: int, ret: float, reason: str | None = None) -> AlignedRun:
         history = [{"epoch": 1, "success_rate": 1.0, "learned_return": ret}]

@@ -28,6 +28,7 @@ from enquery.align.choice import (
     EPOCH_RULES,
     MEASURES,
     RAW_EPOCH,
+    AlignedRun,
     aligned_score,
     choose_epoch,
     improves,
@@ -187,31 +188,6 @@ class AlignConfig:
         "lam": 0.06, "step_cost_quantile": None, "bc_alpha": 0.0, "epoch_rule": "success",
         "precision": "fp32", "optimizer": "adam", "evidence_gate": None,
         "improvement_level": None, "failure_value": "none"}}
-
-
-@dataclass(frozen=True)
-class AlignedRun:
-    """One alignment run's outcome: the chosen weights and epoch, the validation history, and why
-    RAW shipped (if it did)."""
-    state: StateDict  # SB3 policy state dict of the chosen epoch (RAW's with best_epoch 0)
-    best_epoch: int  # RAW_EPOCH: RAW's weights were shipped (see ``shipped_raw``)
-    history: list[dict[str, float]]  # per epoch: validation SR, CR, TR, min d_h, learned return
-    raw_success_rate: float | None = None  # RAW's validation SR (with the "reward" rule)
-    shipped_raw: str | None = None  # why RAW's weights were shipped instead of an epoch
-    alpha: float = 1.0  # < 1: the chosen weights are RAW + alpha (epoch - RAW) (``blends``)
-    blends: tuple[dict[str, float], ...] = ()  # validation of each blend (with its alpha)
-    # The confirmation of what the run chose (AlignConfig.confirm_episodes): seed, episodes,
-    # its SR and RAW's there, and whether it passed; None when off or nothing was chosen.
-    confirmation: dict[str, Any] | None = None
-    lam: float | None = None  # the lambda of this run's reward column (None: AlignConfig.lam)
-
-    def chosen(self) -> dict[str, float] | None:
-        """The validation record of what ships (None when RAW ships)."""
-        if self.best_epoch == RAW_EPOCH:
-            return None
-        if self.alpha < 1.0:
-            return next(b for b in self.blends if b["alpha"] == self.alpha)
-        return self.history[self.best_epoch - 1]
 
 
 def align_policies(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig,
@@ -399,23 +375,3 @@ def _choose(history: list[dict[str, float]], states: list[StateDict],
         return AlignedRun(raw_state, RAW_EPOCH, history, raw_success, reason, blends=records)
     return AlignedRun(states[chosen - 1], chosen, history, raw_success, blends=records)
 
-
-def best_over_lambdas(runs: list[AlignedRun], lams: tuple[float, ...],
-                      measure: str = "return") -> AlignedRun:
-    """Of one reward model's runs at the lambdas ``lams``, the one whose choice has the highest
-    validation ``measure`` (the smaller lambda on ties); RAW, with every lambda's reason,
-    when each of them shipped RAW."""
-    if len(runs) != len(lams):
-        raise InvalidInputError(f"{len(runs)} runs for {len(lams)} lambdas")
-    tagged = [replace(r, lam=x) for r, x in zip(runs, lams, strict=True)]
-    moved = [r for r in tagged if r.best_epoch != RAW_EPOCH]
-    if moved:
-        return max(moved, key=lambda r: (chosen_score(r, measure), -(r.lam or 0.0)))
-    reason = "; ".join(f"at lambda {r.lam:g}: {r.shipped_raw}" for r in tagged)
-    return replace(tagged[0], shipped_raw=reason)
-
-
-def chosen_score(run: AlignedRun, measure: str = "return") -> float:
-    """The validation ``measure`` of what the run ships (-inf when RAW ships)."""
-    record = run.chosen()
-    return aligned_score(record, measure) if record is not None else -np.inf

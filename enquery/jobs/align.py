@@ -15,9 +15,9 @@ from enquery import paths
 from enquery.agents.ensemble.ensemble_td3 import resolve_precision
 from enquery.agents.policy_io import POLICY_KIND, LoadedPolicy, load_policy, save_policy
 from enquery.agents.threads import resolve_threads
-from enquery.align.choice import RAW_EPOCH
+from enquery.align.choice import RAW_EPOCH, AlignedRun, best_over_lambdas, chosen_score
 from enquery.align.relabel import check_compatible, relabel
-from enquery.align.trainer import AlignConfig, AlignedRun, align_policies, best_over_lambdas, chosen_score
+from enquery.align.trainer import AlignConfig, align_policies
 from enquery.checkpoints.card import ModelCard, render_card
 from enquery.checkpoints.folder import check_target
 from enquery.datasets.replay_buffer import load_transitions
@@ -53,18 +53,7 @@ def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, comman
                if cost is not None else "R_hat(s, a)")
     update = (f"TD3+BC updates (alpha {cfg['bc_alpha']:g})" if cfg.get("bc_alpha", 0) > 0
               else "TD3 updates")
-    if cfg.get("epoch_rule", "success") == "reward":
-        measure = ("mean learned return" if cfg.get("choice_measure", "return") == "return" else
-                   "mean learned gain over RAW (on the scenes both reach the goal)")
-        rule = (f"highest {measure} on {cfg['val_episodes']} validation scenes of seed "
-                f"{cfg['val_seed']} among the epochs whose validation SR is >= RAW's - "
-                f"{100 * cfg.get('sr_margin', 0.03):g} points"
-                + (f" and that the reward model's weight posterior makes better than RAW there "
-                   f"with probability >= {cfg['improvement_level']:g}" if checked else "")
-                + ", RAW's weights when none is; ties to the later epoch")
-    else:
-        rule = (f"best success rate on {cfg['val_episodes']} validation scenes of seed "
-                f"{cfg['val_seed']}; ties to the later epoch")
+    rule = _rule_text(cfg, checked)
     lam = meta["lam_used"] if meta.get("lam_used") is not None else cfg["lam"]
     choices = cfg.get("lam_choices") or ()
     chosen_lam = (f" (lambda chosen per reward model among {sorted([cfg['lam'], *choices])} like "
@@ -121,6 +110,21 @@ def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, comman
                "```bash\nenquery evaluate THIS_FOLDER --teacher oracle   # SR, min d_h, win "
                "rate against pi_raw\n```"),
         sections=sections))
+
+
+def _rule_text(cfg: dict[str, Any], checked: bool) -> str:
+    """The card's sentence for the epoch rule of an alignment config."""
+    if cfg.get("epoch_rule", "success") == "reward":
+        measure = ("mean learned return" if cfg.get("choice_measure", "return") == "return" else
+                   "mean learned gain over RAW (on the scenes both reach the goal)")
+        return (f"highest {measure} on {cfg['val_episodes']} validation scenes of seed "
+                f"{cfg['val_seed']} among the epochs whose validation SR is >= RAW's - "
+                f"{100 * cfg.get('sr_margin', 0.03):g} points"
+                + (f" and that the reward model's weight posterior makes better than RAW there "
+                   f"with probability >= {cfg['improvement_level']:g}" if checked else "")
+                + ", RAW's weights when none is; ties to the later epoch")
+    return (f"best success rate on {cfg['val_episodes']} validation scenes of seed "
+            f"{cfg['val_seed']}; ties to the later epoch")
 
 
 def _probability(p: float | None) -> str:
