@@ -173,7 +173,7 @@ def test_align_command_writes_a_card_naming_its_inputs(tmp_path: Path) -> None:
     card = (out / "README.md").read_text()
     assert "datasets/pi_raw_replay_buffer@v0001" in card and "reward_enq_oracle" in card
     assert "0.25 * (R_hat - c), c the 0.9-quantile" in card and "TD3+BC updates (alpha 20)" in card
-    assert "Chosen epoch" in card and "highest mean learned return" in card
+    assert "Chosen epoch" in card and "highest mean learned gain over RAW" in card
     assert "each collision in the buffer charged" in card and "with probability >= 0.6" in card
     assert card.count("## Evaluation") == 1 and "## Usage" in card
     assert f"| threads_used | `{len(__import__('os').sched_getaffinity(0))}` |" in card
@@ -193,13 +193,13 @@ def test_align_command_writes_a_card_naming_its_inputs(tmp_path: Path) -> None:
     assert all("learned_gain" in h for h in policy.meta["history"])
     assert "learned gain over RAW |" in card
     assert json.loads((out / "evaluation.json").read_text())["episodes"] == 2
-    gain = CliRunner().invoke(app, [
+    by_return = CliRunner().invoke(app, [
         "align", "--reward-model", str(paths.CARDS / "reward_enq_oracle"), "--out",
-        str(tmp_path / "gain"), "--align.epochs", "1", "--align.updates-per-epoch", "5",
+        str(tmp_path / "return"), "--align.epochs", "1", "--align.updates-per-epoch", "5",
         "--align.val-episodes", "2", "--evaluation.episodes", "2",
-        "--align.choice-measure", "gain"])
-    assert gain.exit_code == 0, gain.output
-    assert "highest mean learned gain over RAW" in (tmp_path / "gain" / "README.md").read_text()
+        "--align.choice-measure", "return"])
+    assert by_return.exit_code == 0, by_return.output
+    assert "highest mean learned return" in (tmp_path / "return" / "README.md").read_text()
     literal = CliRunner().invoke(app, [
         "align", "--reward-model", str(paths.CARDS / "reward_enq_oracle"), "--out",
         str(tmp_path / "literal"), "--align.epochs", "1", "--align.updates-per-epoch", "5",
@@ -336,7 +336,7 @@ def test_a_blend_ships_where_no_full_epoch_keeps_the_sr_floor() -> None:
 
     def rec(epoch: int, sr: float, ret: float, alpha: float | None = None) -> dict:
         r = {"epoch": epoch, "success_rate": sr, "collision_rate": 0.0, "timeout_rate": 0.0,
-             "min_human_distance": 1.0, "learned_return": ret}
+             "min_human_distance": 1.0, "learned_return": ret, "learned_gain": ret}
         return r if alpha is None else {**r, "alpha": alpha}
 
     raw = {"w": torch.zeros(2)}

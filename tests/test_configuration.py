@@ -75,11 +75,11 @@ def test_a_field_added_later_enters_content_keys_only_when_set() -> None:
     added = {f.name for f in fields(AlignConfig) if f.metadata.get(KEY_WHEN_SET)}
     assert {"blends", "confirm_episodes", "confirm_seed", "confirm_confidence",
             "lam_choices", "improvement_level", "online_steps"} <= added
-    # Two defaults changed after their records: those enter the key at today's default.
-    changed = {"failure_value", "improvement_level"}
+    # Three defaults changed after their records: those enter the key at today's default.
+    changed = {"failure_value", "improvement_level", "choice_measure"}
     assert added & set(settings) == changed
     assert settings == {k: v for k, v in asdict(cfg).items() if k not in added - changed}
-    old = replace(cfg, failure_value="none", improvement_level=None)
+    old = replace(cfg, failure_value="none", improvement_level=None, choice_measure="return")
     assert not added & set(key_settings(old))
     assert key_settings(replace(cfg, blends=(0.5,)))["blends"] == [0.5]
     assert key_settings(replace(cfg, confirm_episodes=200))["confirm_episodes"] == 200

@@ -74,7 +74,7 @@ class AlignConfig:
     step_cost_quantile: float | None = 0.9  # per-step cost: this quantile of R_hat (relabel.py)
     bc_alpha: float = 20.0  # > 0: TD3+BC actor loss with this alpha (0: plain TD3, the paper's)
     # "success": the epoch of best validation SR (the paper's implied rule); "reward": the epoch
-    # of highest mean learned return on validation rollouts among those whose SR >= RAW's
+    # ranked highest (``choice_measure``) on validation rollouts among those whose SR >= RAW's
     # validation SR - sr_margin (uses no oracle knowledge; a lingering epoch fails the floor).
     # When no epoch clears it, RAW's weights are shipped and the card and report say so.
     epoch_rule: str = "reward"
@@ -134,7 +134,10 @@ class AlignConfig:
     # runs): enquery.align.choice.MEASURES. On the validation pilots an epoch's learned return
     # rose with its timeout rate (median correlation within a run +0.55 at 10 x 1,000, +0.71 at
     # 15 x 1,000): "return" favours the epochs that linger on a few scenes, "gain" does not.
-    choice_measure: str = added_field("return")
+    # "gain" since 2026-12-23 (later): on the validation pilot it kept every teacher's targets
+    # at 10 x 1,000 and took back 0-4.4 of the SR points the 15-epoch budget cost under
+    # "return" (cards/experiments/preference_panel/pilot_seed1001.md).
+    choice_measure: str = added_field("gain", recorded="return")
 
     def __post_init__(self) -> None:
         check_limits(self)
@@ -187,7 +190,7 @@ class AlignConfig:
     RECIPES: ClassVar[dict[str, dict[str, Any]]] = {"paper": {
         "lam": 0.06, "step_cost_quantile": None, "bc_alpha": 0.0, "epoch_rule": "success",
         "precision": "fp32", "optimizer": "adam", "evidence_gate": None,
-        "improvement_level": None, "failure_value": "none"}}
+        "improvement_level": None, "failure_value": "none", "choice_measure": "return"}}
 
 
 def align_policies(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig,

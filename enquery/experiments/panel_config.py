@@ -36,7 +36,10 @@ class PanelConfig:
     runs_per_task: int = 10
     # 10 epochs x 1,000 updates: the budget chosen on the validation pilot with crashes charged
     # (Table II's 10k updates, checked ten times; pilot_seed1001.md).
-    align: AlignConfig = section(AlignConfig, epochs=10, updates_per_epoch=1_000)
+    # The learned-return ranking of the recorded panel (2026-12-23), until the panel is rerun
+    # with the default's paired gain (AlignConfig.choice_measure): its cells stay valid.
+    align: AlignConfig = section(AlignConfig, epochs=10, updates_per_epoch=1_000,
+                                 choice_measure="return")
     reward: RewardTrainConfig = section(RewardTrainConfig)  # seed set per repeat
     eval_seed: int = 2026
     eval_episodes: int = 100

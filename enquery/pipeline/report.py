@@ -45,7 +45,9 @@ def _inputs_text(cfg: PipelineConfig, names: list[str], summaries: dict[str, Any
     crash = (", each collision charged the buffer's mean learned term for every step it cut short"
              if a.failure_value == "mean" else "")
     update = f"TD3+BC (alpha {a.bc_alpha:g})" if a.bc_alpha > 0 else "TD3"
-    rule = ("the epoch of highest learned return among those with validation SR >= RAW's - "
+    measure = ("learned return" if a.choice_measure == "return"
+               else "learned gain over RAW (on the scenes both finish)")
+    rule = (f"the epoch of highest {measure} among those with validation SR >= RAW's - "
             f"{100 * a.sr_margin:g} points"
             + (f" and better than RAW with probability >= {a.improvement_level:g} under the "
                "reward model's weight posterior" if a.improvement_level is not None else "")

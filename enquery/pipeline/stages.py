@@ -128,9 +128,9 @@ def _spread(values: list[float | None]) -> dict[str, float | None]:
 
 def align(run_dir: Path, raw_dir: Path, buffer: Path, names: list[str],
           cfg: PipelineConfig, preferences: str | None = None) -> dict[str, Any]:
-    """``cfg.runs`` stacked alignment runs per reward model; each method ships the run of
-    highest validation learned return among those that kept the SR floor (RAW when none did);
-    the summary holds every run's reported figures, their mean and spread."""
+    """``cfg.runs`` stacked alignment runs per reward model; each method ships the run whose
+    choice ranks highest (``AlignConfig.choice_measure``) among those that kept the SR floor
+    (RAW when none did); the summary holds every run's reported figures, their mean and spread."""
     from enquery.checkpoints.folder import atomic_folder
     from enquery.jobs.align import align_with_models
     from enquery.reward.model import RewardModel
