@@ -73,7 +73,7 @@ def test_a_field_added_later_enters_content_keys_only_when_set() -> None:
     cfg = AlignConfig()
     settings = key_settings(cfg)
     added = {f.name for f in fields(AlignConfig) if f.metadata.get(KEY_WHEN_SET)}
-    assert {"blends", "confirm_episodes", "confirm_seed", "confirm_confidence",
+    assert {"blends", "confirm_episodes", "confirm_seed", "confirm_confidence", "confirm_fallbacks",
             "lam_choices", "improvement_level", "online_steps"} <= added
     # Three defaults changed after their records: those enter the key at today's default.
     changed = {"failure_value", "improvement_level", "choice_measure"}
@@ -83,6 +83,7 @@ def test_a_field_added_later_enters_content_keys_only_when_set() -> None:
     assert not added & set(key_settings(old))
     assert key_settings(replace(cfg, blends=(0.5,)))["blends"] == [0.5]
     assert key_settings(replace(cfg, confirm_episodes=200))["confirm_episodes"] == 200
+    assert key_settings(replace(cfg, confirm_fallbacks=2))["confirm_fallbacks"] == 2
     assert key_settings(replace(cfg, lam_choices=(0.5,)))["lam_choices"] == [0.5]
     assert key_settings(replace(cfg, online_steps=100))["online_steps"] == 100
 

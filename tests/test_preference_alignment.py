@@ -138,7 +138,7 @@ def _tiny_align(tmp_path: Path, model: RewardModel, cfg_changes: dict) -> tuple[
     from enquery.evaluate.config import EvaluateConfig
     from enquery.jobs.align import align_with_models
 
-    cfg = AlignConfig(epochs=1, updates_per_epoch=5, val_episodes=3, **cfg_changes)
+    cfg = AlignConfig(**{"epochs": 1, "updates_per_epoch": 5, "val_episodes": 3, **cfg_changes})
     out = tmp_path / "aligned"
     result = align_with_models(paths.RAW_POLICY, paths.RAW_BUFFER_DATASET,
                                [("EnQ", model, "test")], [out], cfg,
@@ -186,7 +186,7 @@ def test_confirmation_on_fresh_scenes_ships_raw_when_the_choice_fails_it(
     scenes only are made to fail, RAW ships, and the result, card and terminal say why."""
     import dataclasses
 
-    import enquery.align.trainer as trainer
+    import enquery.align.confirm as confirm_module
 
     model, _ = train_reward_model(_draw(enq_segments, "oracle", 0)[0],
                                   RewardTrainConfig(permutations=0))
@@ -200,7 +200,7 @@ def test_confirmation_on_fresh_scenes_ships_raw_when_the_choice_fails_it(
     meta = json.loads((out / "config.json").read_text())["meta"]
     assert meta["confirmation"]["passed"] is True and meta["confirmation"]["episodes"] == 3
 
-    real = trainer.evaluate_stacked
+    real = confirm_module.evaluate_stacked
 
     def failing_on_fresh_scenes(act, members, config, seed, *args, **kwargs):
         out = real(act, members, config, seed, *args, **kwargs)
@@ -209,7 +209,7 @@ def test_confirmation_on_fresh_scenes_ships_raw_when_the_choice_fails_it(
         return [(result, [dataclasses.replace(t, outcome="collision") for t in trajectories])
                 for result, trajectories in out]
 
-    monkeypatch.setattr(trainer, "evaluate_stacked", failing_on_fresh_scenes)
+    monkeypatch.setattr(confirm_module, "evaluate_stacked", failing_on_fresh_scenes)
     failed, out = _tiny_align(tmp_path / "fail", model, confirm)
     assert failed.best_epoch == 0 and "fresh scenes of seed 1234" in failed.shipped_raw
     assert _same_weights(out, paths.RAW_POLICY)
@@ -218,6 +218,46 @@ def test_confirmation_on_fresh_scenes_ships_raw_when_the_choice_fails_it(
     assert "RAW's weights shipped" in capsys.readouterr().err
     with pytest.raises(InvalidInputError, match="confirm_seed"):
         AlignConfig(confirm_episodes=3, confirm_seed=1_000)
+
+
+def test_a_failed_confirmation_falls_back_to_the_next_eligible_epoch(
+        tmp_path: Path, enq_segments, monkeypatch) -> None:
+    """With confirm_fallbacks, a choice that fails on the fresh scenes is followed by the run's
+    next most aligned eligible epoch on the same scenes; it ships when it passes, and the
+    record and card keep both tries."""
+    import dataclasses
+
+    import enquery.align.confirm as confirm_module
+
+    model, _ = train_reward_model(_draw(enq_segments, "oracle", 0)[0],
+                                  RewardTrainConfig(permutations=0))
+    real = confirm_module.evaluate_stacked
+    fresh_calls: list[int] = []
+
+    def first_fresh_round_fails(act, members, config, seed, *args, **kwargs):
+        out = real(act, members, config, seed, *args, **kwargs)
+        if seed != 1_234:
+            return out
+        fresh_calls.append(seed)
+        if len(fresh_calls) > 1:
+            return out
+        return [(result, [dataclasses.replace(t, outcome="collision") for t in trajectories])
+                for result, trajectories in out]
+
+    monkeypatch.setattr(confirm_module, "evaluate_stacked", first_fresh_round_fails)
+    confirm = {"evidence_gate": None, "improvement_level": None, "confirm_episodes": 3,
+               "confirm_seed": 1_234, "confirm_fallbacks": 1, "epochs": 2}
+    result, out = _tiny_align(tmp_path, model, confirm)
+    meta = json.loads((out / "config.json").read_text())["meta"]
+    record = meta["confirmation"]
+    assert len(fresh_calls) == 2 and record["passed"] is True
+    assert [r["passed"] for r in record["earlier"]] == [False]
+    first, second = record["earlier"][0]["epoch"], record["epoch"]
+    assert {first, second} == {1, 2} and result.best_epoch == second
+    assert result.shipped_raw is None
+    assert f"Epoch {first} was tried there first" in (out / "README.md").read_text()
+    with pytest.raises(InvalidInputError, match="confirm_fallbacks"):
+        AlignConfig(confirm_fallbacks=-1)
 
 
 def test_lambda_choices_align_a_run_per_lambda_and_ship_one(tmp_path: Path, enq_segments) -> None:

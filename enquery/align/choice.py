@@ -48,15 +48,22 @@ def choose_epoch(history: list[dict[str, float]], rule: str, raw_success: float 
     if not history:
         raise InvalidInputError("no epochs to choose from")
     if rule == "reward":
-        eligible = [h for h in history if is_safe(h, raw_success, sr_margin)
-                    and improves(h, improvement_level)]
-        if not eligible:
-            return RAW_EPOCH
-        best = max(eligible, key=lambda h: (aligned_score(h, measure), h["epoch"]))
-        return int(best["epoch"])
+        ranked = ranked_epochs(history, raw_success, sr_margin, improvement_level, measure)
+        return ranked[0] if ranked else RAW_EPOCH
     if rule != "success":
         raise InvalidInputError(f"epoch_rule must be one of {EPOCH_RULES}, got {rule!r}")
     return int(max(history, key=lambda h: (h["success_rate"], h["epoch"]))["epoch"])
+
+
+def ranked_epochs(history: list[dict[str, float]], raw_success: float | None,
+                  sr_margin: float = 0.03, improvement_level: float | None = None,
+                  measure: str = "return") -> list[int]:
+    """The epochs (1-based) that keep the SR floor and pass the improvement check, most
+    aligned first (the later on ties): the "reward" rule's choice and what it falls back to."""
+    eligible = [h for h in history if is_safe(h, raw_success, sr_margin)
+                and improves(h, improvement_level)]
+    eligible.sort(key=lambda h: (aligned_score(h, measure), h["epoch"]), reverse=True)
+    return [int(h["epoch"]) for h in eligible]
 
 
 def is_safe(record: dict[str, Any], raw_success: float | None, sr_margin: float) -> bool:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 from contextlib import closing
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from typing import Any, ClassVar
 
 import numpy as np
@@ -36,12 +36,12 @@ from enquery.align.choice import (
     learned_gain,
     most_aligned,
 )
+from enquery.align.confirm import confirm_runs
 from enquery.align.online import Collector, GrowingBuffer, collect_schedule
 from enquery.align.relabel import FAILURE_VALUES, RelabelledBuffer
 from enquery.configuration import added_field
 from enquery.envs.batch import LIDAR_BACKENDS, NavBatch
 from enquery.errors import InvalidInputError
-from enquery.evaluate.metrics import success_loss
 from enquery.evaluate.runner import evaluate_policy, evaluate_stacked
 from enquery.limits import check_limits
 from enquery.reward.improvement import improvement
@@ -105,6 +105,10 @@ class AlignConfig:
     confirm_episodes: int = added_field(0)
     confirm_seed: int = added_field(1_002)
     confirm_confidence: float = added_field(0.9)
+    # When a run's choice fails the confirmation, up to this many of its further eligible
+    # epochs (the rule's order) are confirmed in turn on the same scenes before RAW ships
+    # (enquery.align.confirm). 0 = RAW at the first failure.
+    confirm_fallbacks: int = added_field(0)
     # Further lambdas tried beside ``lam`` for every reward model (stacked runs of their own):
     # each model ships the candidate, over lambdas and epochs, of highest validation learned
     # return among those that keep the SR floor (and its confirmation). How far to move is
@@ -166,6 +170,8 @@ class AlignConfig:
         if self.confirm_episodes and self.confirm_seed == self.val_seed:
             raise InvalidInputError(f"confirm_seed {self.confirm_seed} equals val_seed: the "
                                     "confirmation needs scenes the choice has not seen")
+        if self.confirm_fallbacks < 0:
+            raise InvalidInputError(f"confirm_fallbacks must be >= 0, got {self.confirm_fallbacks}")
         if not 0.5 <= self.confirm_confidence < 1.0:
             raise InvalidInputError(f"confirm_confidence must lie in [0.5, 1), got {self.confirm_confidence}")
         if any(not 0.0 <= x <= 1.0 for x in self.lam_choices) or self.lam in self.lam_choices:
@@ -252,7 +258,7 @@ def _align(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig, nav: N
     runs = [_choose(history[i], states[i], blends[i], raw_state, raw_success, cfg)
             for i in range(k)]
     if cfg.confirm_episodes and cfg.epoch_rule == "reward":
-        runs = _confirm(raw, ens, act, runs, raw_state, cfg, nav)
+        runs = confirm_runs(raw, ens, act, runs, states, raw_state, cfg, nav)
     return runs, time.perf_counter() - t0
 
 
@@ -285,42 +291,6 @@ def _record(result: Any, trajectories: list[Any], buffer: RelabelledBuffer, i: i
         record["improvement"] = None if found is None else found.probability
     return record
 
-
-
-def _confirm(raw: LoadedPolicy, ens: EnsembleTD3, act: Any, runs: list[AlignedRun],
-             raw_state: StateDict, cfg: AlignConfig, nav: NavBatch) -> list[AlignedRun]:
-    """Each run's choice against RAW on ``cfg.confirm_episodes`` fresh scenes: a choice ships
-    only when the upper confidence bound of its paired SR loss there is within
-    ``cfg.sr_margin``; otherwise RAW's weights replace it."""
-    if all(r.best_epoch == RAW_EPOCH for r in runs):
-        return runs
-    seed, n = cfg.confirm_seed, cfg.confirm_episodes
-    raw_result, raw_trajectories = evaluate_policy(raw.act, raw.env_config, seed, n, batch=nav)
-    ens.load_members([r.state for r in runs])
-    results = evaluate_stacked(act, len(runs), raw.env_config, seed, n, batch=nav)
-    out = []
-    for run, (result, trajectories) in zip(runs, results, strict=True):
-        if run.best_epoch == RAW_EPOCH:
-            out.append(run)
-            continue
-        loss = success_loss(trajectories, raw_trajectories, cfg.confirm_confidence)
-        passed = loss.upper_bound <= cfg.sr_margin + 1e-9
-        record = {"seed": seed, "episodes": n, "success_rate": result.success_rate,
-                  "raw_success_rate": raw_result.success_rate,
-                  "min_human_distance": result.min_human_distance, **loss.to_dict(),
-                  "passed": passed}
-        if passed:
-            out.append(replace(run, confirmation=record))
-            continue
-        what = f"epoch {run.best_epoch}" + (f" blended at alpha {run.alpha:g}" if run.alpha < 1 else "")
-        reason = (f"the chosen {what} kept the SR floor on the validation scenes but not on "
-                  f"{n} fresh scenes of seed {seed}: SR {result.success_rate:.3f} against RAW's "
-                  f"{raw_result.success_rate:.3f}, a loss of up to {100 * loss.upper_bound:.1f} "
-                  f"points at {100 * loss.confidence:g} % confidence (floor "
-                  f"{100 * cfg.sr_margin:g}): RAW's weights shipped")
-        out.append(replace(run, state=raw_state, best_epoch=RAW_EPOCH, shipped_raw=reason,
-                           alpha=1.0, confirmation=record))
-    return out
 
 
 def _validate_blends(act: Any, ens: EnsembleTD3, raw_state: StateDict,

@@ -142,8 +142,11 @@ def _confirmation_text(record: dict[str, Any] | None) -> str:
     bound = (f", a paired SR loss of {100 * record['loss']:.1f} points, at most "
              f"{100 * record['upper_bound']:.1f} at {100 * record['confidence']:g} % confidence"
              if "upper_bound" in record else "")
+    earlier = "".join(f" Epoch {r['epoch']} was tried there first: SR {r['success_rate']:.3f}, "
+                      "it did not keep the floor." for r in record.get("earlier", []))
+    tried = f"epoch {record['epoch']}" if "epoch" in record else "the chosen weights"
     return (f"Confirmation on {record['episodes']} fresh scenes of seed {record['seed']} (no "
-            f"choice saw them): the chosen weights' SR {record['success_rate']:.3f} against "
+            f"choice saw them):{earlier} The SR of {tried} {record['success_rate']:.3f} against "
             f"RAW's {record['raw_success_rate']:.3f}{bound}; it {verdict} the floor.\n\n")
 
 

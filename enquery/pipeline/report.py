@@ -55,7 +55,9 @@ def _inputs_text(cfg: PipelineConfig, names: list[str], summaries: dict[str, Any
             else "the epoch of best validation SR")
     confirm = (f", the choice confirmed against RAW on {a.confirm_episodes} fresh scenes of seed "
                f"{a.confirm_seed} (RAW's weights unless its SR loss there is within "
-               f"{100 * a.sr_margin:g} points at {100 * a.confirm_confidence:g} % confidence)"
+               f"{100 * a.sr_margin:g} points at {100 * a.confirm_confidence:g} % confidence"
+               + (f"; up to {a.confirm_fallbacks} further epochs tried there first"
+                  if a.confirm_fallbacks else "") + ")"
                if a.confirm_episodes and a.epoch_rule == "reward" else "")
     literal = (a.lam == 0.06 and a.step_cost_quantile is None and a.bc_alpha == 0
                and a.epoch_rule == "success" and r.inputs == "state-action" and r.steps == 0
