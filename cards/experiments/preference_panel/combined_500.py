@@ -32,6 +32,8 @@ for pilot in sys.argv[1:]:
             runs.append(((100 * e["win_rates"][t]["rate"] + 400 * f["win"]) / 500,
                          (100 * e["success_rate"] + 400 * f["sr"]) / 500,
                          (100 * e["min_human_distance"] + 400 * f["dh"]) / 500))
+        if not runs:  # a pilot of fewer teachers
+            continue
         w, sr, dh = np.mean(runs, axis=0)
         ok = sr >= raw - 0.03 - 1e-9 and w >= (0.6 if t == "shorter-path" else 0.75)
         met += ok
