@@ -56,7 +56,8 @@ def _inputs_text(cfg: PipelineConfig, names: list[str], summaries: dict[str, Any
     confirm = (f", the choice confirmed against RAW on {a.confirm_episodes} fresh scenes of seed "
                f"{a.confirm_seed} (RAW's weights unless its SR loss there is within "
                f"{100 * a.sr_margin:g} points at {100 * a.confirm_confidence:g} % confidence"
-               + (f"; up to {a.confirm_fallbacks} further epochs tried there first"
+               + (f"; a failed choice tries up to {a.confirm_fallbacks} further eligible epochs "
+                  "there before RAW"
                   if a.confirm_fallbacks else "") + ")"
                if a.confirm_episodes and a.epoch_rule == "reward" else "")
     literal = (a.lam == 0.06 and a.step_cost_quantile is None and a.bc_alpha == 0
