@@ -175,6 +175,7 @@ def test_align_command_writes_a_card_naming_its_inputs(tmp_path: Path) -> None:
     assert "0.25 * (R_hat - c), c the 0.9-quantile" in card and "TD3+BC updates (alpha 20)" in card
     assert "Chosen epoch" in card and "highest mean learned gain over RAW" in card
     assert "each collision in the buffer charged" in card and "with probability >= 0.6" in card
+    assert "without new environment interaction" in card
     assert card.count("## Evaluation") == 1 and "## Usage" in card
     assert f"| threads_used | `{len(__import__('os').sched_getaffinity(0))}` |" in card
     from huggingface_hub import ModelCard
@@ -197,9 +198,10 @@ def test_align_command_writes_a_card_naming_its_inputs(tmp_path: Path) -> None:
         "align", "--reward-model", str(paths.CARDS / "reward_enq_oracle"), "--out",
         str(tmp_path / "return"), "--align.epochs", "1", "--align.updates-per-epoch", "5",
         "--align.val-episodes", "2", "--evaluation.episodes", "2",
-        "--align.choice-measure", "return"])
+        "--align.choice-measure", "return", "--align.online-steps", "3"])
     assert by_return.exit_code == 0, by_return.output
-    assert "highest mean learned return" in (tmp_path / "return" / "README.md").read_text()
+    card = (tmp_path / "return" / "README.md").read_text()
+    assert "highest mean learned return" in card and "with new experience (3 steps per epoch" in card
     literal = CliRunner().invoke(app, [
         "align", "--reward-model", str(paths.CARDS / "reward_enq_oracle"), "--out",
         str(tmp_path / "literal"), "--align.epochs", "1", "--align.updates-per-epoch", "5",

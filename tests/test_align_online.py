@@ -87,3 +87,13 @@ def test_online_alignment_stores_new_experience_with_the_same_reward(
     with pytest.raises(InvalidInputError, match="online alignment needs"):
         trainer.align_policies(raw, RelabelledBuffer(arrays, buffer.rewards.numpy()), cfg,
                                progress=False)
+
+
+def test_table_ii_drives_one_step_per_update_and_the_paper_recipe_none() -> None:
+    from enquery.experiments.alignment_table import TableConfig
+    from enquery.recipes import with_recipe
+
+    cfg = TableConfig()
+    assert cfg.align.online_steps == cfg.align.updates_per_epoch == 1_000
+    assert with_recipe(cfg, "paper").align.online_steps == 0
+    assert AlignConfig().online_steps == 0  # enquery align and the pipeline stay offline

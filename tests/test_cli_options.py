@@ -137,6 +137,7 @@ def test_recipe_paper_gives_the_papers_settings_on_every_command_that_aligns() -
         assert out.exit_code == 0, out.output
         cfg = json.loads(out.output)
         assert cfg["align"]["lam"] == 0.06 and cfg["align"]["bc_alpha"] == 0.0, args
+        assert cfg["align"]["online_steps"] == 0, args  # the paper's alignment is offline
         if "reward" in cfg:
             assert cfg["reward"]["inputs"] == "state-action", args
 

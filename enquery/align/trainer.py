@@ -196,7 +196,8 @@ class AlignConfig:
     RECIPES: ClassVar[dict[str, dict[str, Any]]] = {"paper": {
         "lam": 0.06, "step_cost_quantile": None, "bc_alpha": 0.0, "epoch_rule": "success",
         "precision": "fp32", "optimizer": "adam", "evidence_gate": None,
-        "improvement_level": None, "failure_value": "none", "choice_measure": "return"}}
+        "improvement_level": None, "failure_value": "none", "choice_measure": "return",
+        "online_steps": 0}}
 
 
 def align_policies(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig,
@@ -290,7 +291,6 @@ def _record(result: Any, trajectories: list[Any], buffer: RelabelledBuffer, i: i
         found = improvement(scorer.model, trajectories, raw_val) if scorer else None
         record["improvement"] = None if found is None else found.probability
     return record
-
 
 
 def _validate_blends(act: Any, ens: EnsembleTD3, raw_state: StateDict,

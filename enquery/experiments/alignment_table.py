@@ -38,8 +38,11 @@ class TableConfig:
     # The paper's first epoch of 10k updates, validated every 1,000 (the preference panel's
     # budget, chosen on its validation pilot with crashes charged; 4 x 2,500 before
     # 2026-12-23); 100 validation scenes as in the sweep that chose these settings (at 50 the SR
-    # floor's standard error is ~4 points).
-    align: AlignConfig = section(AlignConfig, epochs=10, updates_per_epoch=1_000)
+    # floor's standard error is ~4 points). New experience, one env step per update (since
+    # 2026-12-24): on the validation pilot at this budget 4 of 7 teachers met issue 26's
+    # targets against 3 offline, the oracle RAW + 1.03 m against + 0.81 m
+    # (cards/experiments/preference_panel/pilot_seed1001.md); `--recipe paper` is offline.
+    align: AlignConfig = section(AlignConfig, epochs=10, updates_per_epoch=1_000, online_steps=1_000)
     reward: RewardTrainConfig = section(RewardTrainConfig)  # seed set per repeat
     eval_seed: int = 2026
     eval_episodes: int = 100

@@ -37,7 +37,8 @@ class PanelConfig:
     # 10 epochs x 1,000 updates: the budget chosen on the validation pilot with crashes charged
     # (Table II's 10k updates, checked ten times; pilot_seed1001.md).
     # The learned-return ranking of the recorded panel (2026-12-23), until the panel is rerun
-    # with the default's paired gain (AlignConfig.choice_measure): its cells stay valid.
+    # with the default's paired gain (AlignConfig.choice_measure): its cells stay valid. Offline
+    # for the same reason: Table II's new experience (TableConfig) is not in its cells.
     align: AlignConfig = section(AlignConfig, epochs=10, updates_per_epoch=1_000,
                                  choice_measure="return")
     reward: RewardTrainConfig = section(RewardTrainConfig)  # seed set per repeat

@@ -36,6 +36,14 @@ CRASH_CHARGE = ("; each collision in the buffer charged lambda x the buffer's me
                 "short (`failure_value` \"mean\")")
 
 
+def _interaction(cfg: dict[str, Any]) -> str:
+    steps = int(cfg.get("online_steps") or 0)
+    if not steps:
+        return "without new environment interaction"
+    return (f"with new experience ({steps} steps per epoch driven in its own env with TD3's "
+            "exploration noise, stored with the same r* beside the buffer)")
+
+
 def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, command: str) -> str:
     """The aligned policy's model card: lineage, the alignment, its epoch table and evaluation."""
     cfg = meta["align"]
@@ -60,7 +68,7 @@ def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, comman
                   "the epoch, below)" if choices else "")
     sections = {
         "Alignment": (
-            f"pi_raw ({meta['raw_policy']}) aligned without new environment interaction: its "
+            f"pi_raw ({meta['raw_policy']}) aligned {_interaction(cfg)}: its "
             f"replay buffer {meta['buffer']} relabelled with r* = {lam:g} * {learned} + "
             f"(1 - {lam:g}) * r{chosen_lam}, R_hat (re-normalised over the buffer) from "
             f"{meta['reward_model']}, then {cfg['epochs']} epochs of {cfg['updates_per_epoch']} "

@@ -39,7 +39,7 @@ for pilot in sys.argv[1:]:
         met += ok
         wins.append(w)
         srs.append(sr)
-        rows.append(f"  {t:20s} {w:.2f} / {100 * sr:.1f} / {dh:.2f} {'met' if ok else ''}")
+        rows.append(f"  {t:20s} {w:.3f} / {100 * sr:.2f} / {dh:.2f} {'met' if ok else ''}")
     print(f"{pilot}: met {met}, mean win {np.mean(wins):.3f}, mean SR {100 * np.mean(srs):.2f} "
           f"(RAW {100 * raw:.2f}, floor {100 * (raw - 0.03):.2f})")
     print("\n".join(rows))
