@@ -84,6 +84,8 @@ def test_online_alignment_stores_new_experience_with_the_same_reward(
     assert not np.allclose(grown.obs[0, :30], grown.obs[1, :30])  # each run its own scenes
     with pytest.raises(InvalidInputError, match="online_steps"):
         AlignConfig(online_steps=-1)
+    with pytest.raises(InvalidInputError, match="conservative_weight"):
+        AlignConfig(conservative_weight=-0.5)
     with pytest.raises(InvalidInputError, match="online alignment needs"):
         trainer.align_policies(raw, RelabelledBuffer(arrays, buffer.rewards.numpy()), cfg,
                                progress=False)

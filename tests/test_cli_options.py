@@ -138,6 +138,7 @@ def test_recipe_paper_gives_the_papers_settings_on_every_command_that_aligns() -
         cfg = json.loads(out.output)
         assert cfg["align"]["lam"] == 0.06 and cfg["align"]["bc_alpha"] == 0.0, args
         assert cfg["align"]["online_steps"] == 0, args  # the paper's alignment is offline
+        assert cfg["align"]["conservative_weight"] == 0.0, args  # and its critics plain TD3
         if "reward" in cfg:
             assert cfg["reward"]["inputs"] == "state-action", args
 

@@ -74,7 +74,8 @@ def test_a_field_added_later_enters_content_keys_only_when_set() -> None:
     settings = key_settings(cfg)
     added = {f.name for f in fields(AlignConfig) if f.metadata.get(KEY_WHEN_SET)}
     assert {"blends", "confirm_episodes", "confirm_seed", "confirm_confidence", "confirm_fallbacks",
-            "lam_choices", "improvement_level", "online_steps"} <= added
+            "lam_choices", "improvement_level", "online_steps",
+            "conservative_weight"} <= added
     # Three defaults changed after their records: those enter the key at today's default.
     changed = {"failure_value", "improvement_level", "choice_measure"}
     assert added & set(settings) == changed

@@ -124,6 +124,31 @@ def test_gmdr_pushes_members_apart():
     assert runs[10.0] > runs[0.0] * 1.5, runs
 
 
+def test_conservative_critics_value_the_actors_actions_below_the_buffers():
+    # The gap's gradient lowers Q(s, pi(s)) and raises Q(s, a): after the same batches and
+    # noise, the actor's actions are worth less than the buffer's, relative to plain TD3.
+    rng = np.random.default_rng(3)
+    state = build_model(CFG, TD3, seed=4).policy.state_dict()
+    batches = [_batch(rng, 2) for _ in range(60)]
+    gaps = {}
+    for weight in (0.0, 2.0):
+        ens = EnsembleTD3(2, CFG.obs_dim, CFG.polar_dim, TD3, GMDRConfig(kappa=0.0),
+                          CFG.distance_scale, conservative=weight)
+        ens.load_members([state] * 2)
+        torch.manual_seed(0)
+        for batch in batches:
+            ens.update(batch)
+        probe = batches[0]
+        with torch.no_grad():
+            own = ens.critic.q_values(probe.observations, ens.act(probe.observations))
+            data = ens.critic.q_values(probe.observations, probe.actions)
+        gaps[weight] = float((own - data).mean())
+    assert gaps[2.0] < gaps[0.0] - 0.05, gaps
+    with pytest.raises(ValueError, match="conservative weight must be >= 0"):
+        EnsembleTD3(1, CFG.obs_dim, CFG.polar_dim, TD3, GMDRConfig(), CFG.distance_scale,
+                    conservative=-1.0)
+
+
 def test_member_count_must_match():
     ens = EnsembleTD3(2, CFG.obs_dim, CFG.polar_dim, TD3, GMDRConfig(), CFG.distance_scale)
     with pytest.raises(ValueError, match="expected 2 member"):

@@ -142,6 +142,11 @@ class AlignConfig:
     # at 10 x 1,000 and took back 0-4.4 of the SR points the 15-epoch budget cost under
     # "return" (cards/experiments/preference_panel/pilot_seed1001.md).
     choice_measure: str = added_field("gain", recorded="return")
+    # > 0: conservative critics (EnsembleTD3's ``conservative``): each critic also lowers
+    # Q(s, pi(s)) against Q(s, a_buffer) with this weight. The timeouts that cost aligned
+    # policies their SR are states where the policy stands still, which RAW's buffer barely
+    # holds, though r* charges for them (pilot_seed1001.md). 0 = plain TD3 critics.
+    conservative_weight: float = added_field(0.0)
 
     def __post_init__(self) -> None:
         check_limits(self)
@@ -183,6 +188,9 @@ class AlignConfig:
             raise InvalidInputError(f"step_cost_quantile must lie in [0, 1]: {self.step_cost_quantile}")
         if self.choice_measure not in MEASURES:
             raise InvalidInputError(f"choice_measure must be one of {MEASURES}, got {self.choice_measure!r}")
+        if self.conservative_weight < 0:
+            raise InvalidInputError(f"conservative_weight must be >= 0 (0: off), got "
+                                    f"{self.conservative_weight}")
         if self.online_steps < 0:
             raise InvalidInputError(f"online_steps must be >= 0 (0: offline), got {self.online_steps}")
         if self.improvement_level is not None and not 0.5 <= self.improvement_level < 1.0:
@@ -197,7 +205,7 @@ class AlignConfig:
         "lam": 0.06, "step_cost_quantile": None, "bc_alpha": 0.0, "epoch_rule": "success",
         "precision": "fp32", "optimizer": "adam", "evidence_gate": None,
         "improvement_level": None, "failure_value": "none", "choice_measure": "return",
-        "online_steps": 0}}
+        "online_steps": 0, "conservative_weight": 0.0}}
 
 
 def align_policies(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig,
@@ -216,7 +224,7 @@ def _align(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig, nav: N
     k = buffer.runs
     ens = EnsembleTD3(k, env_cfg.obs_dim, env_cfg.polar_dim, td3, GMDRConfig(kappa=0.0),
                       env_cfg.distance_scale, bc_alpha=cfg.bc_alpha, precision=cfg.precision,
-                      optimizer=cfg.optimizer)
+                      optimizer=cfg.optimizer, conservative=cfg.conservative_weight)
     ens.load_members([dict(raw.model.policy.state_dict())] * k)
     raw_success, raw_val = None, None
     if cfg.epoch_rule == "reward":  # the SR floor is relative to RAW on the same scenes

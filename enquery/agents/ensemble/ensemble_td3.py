@@ -114,7 +114,8 @@ class EnsembleTD3:
 
     def __init__(self, members: int, obs_dim: int, polar_dim: int, td3: TD3Config,
                  gmdr: GMDRConfig, distance_scale: float, bc_alpha: float = 0.0,
-                 precision: str = "fp32", optimizer: str = "adam", bf16_kernels: bool = True) -> None:
+                 precision: str = "fp32", optimizer: str = "adam", bf16_kernels: bool = True,
+                 conservative: float = 0.0) -> None:
         if precision not in PRECISIONS or optimizer not in OPTIMIZERS:
             raise InvalidInputError(f"precision must be one of {PRECISIONS} and optimizer one of "
                                     f"{OPTIMIZERS}, got {precision!r}, {optimizer!r}")
@@ -124,6 +125,12 @@ class EnsembleTD3:
         # > 0: TD3+BC (Fujimoto & Gu 2021): the actor loss is -alpha Q / mean|Q| plus the squared
         # distance of its action to the batch's, which keeps offline updates near the data.
         self.bc_alpha = bc_alpha
+        if conservative < 0:
+            raise InvalidInputError(f"the conservative weight must be >= 0, got {conservative}")
+        # > 0: a conservative critic (CQL's gap with the actor's own action as the proposal):
+        # each critic's loss adds this weight times mean Q(s, pi(s)) - Q(s, a_buffer), which
+        # lowers the value of actions the buffer does not hold, where offline TD3 extrapolates.
+        self.conservative = conservative
         self.distance_scale = distance_scale  # obs[..., 0] * scale = goal distance in metres
         args = (members, obs_dim, polar_dim, td3.stream_width, td3.stream_layers, td3.net_arch)
         self.actor, self.actor_target = BatchedActor(*args), BatchedActor(*args)
@@ -245,11 +252,22 @@ class EnsembleTD3:
         return out
 
     def critic_loss(self, batch: Batch, target: torch.Tensor) -> torch.Tensor:
-        """Per member: the sum over the critics of the batch-mean squared TD error, as SB3's."""
-        _, critic = self._pass_nets()
-        current = critic.q_values(self._inputs(batch.observations),
-                                  self._inputs(batch.actions)).float()
-        return ((current - target.transpose(1, 2)) ** 2).mean(dim=2).sum(dim=1)
+        """Per member: the sum over the critics of the batch-mean squared TD error, as SB3's
+        (plus, with ``conservative``, the weighted gap between the actor's and the buffer's
+        actions' values, both in one pass over the doubled batch)."""
+        actor, critic = self._pass_nets()
+        obs, actions = self._inputs(batch.observations), self._inputs(batch.actions)
+        if self.conservative <= 0:
+            current = critic.q_values(obs, actions).float()
+            return ((current - target.transpose(1, 2)) ** 2).mean(dim=2).sum(dim=1)
+        with torch.no_grad():
+            own = actor(obs)
+        b = obs.shape[1]
+        both = critic.q_values(torch.cat([obs, obs], dim=1), torch.cat([actions, own], dim=1)).float()
+        current, proposed = both[..., :b], both[..., b:]
+        td = ((current - target.transpose(1, 2)) ** 2).mean(dim=2).sum(dim=1)
+        gap = (proposed - current).mean(dim=2).sum(dim=1)
+        return td + self.conservative * gap
 
     def _actor_step(self, batch: Batch) -> dict[str, float]:
         obs = batch.observations  # (E, B, D)
