@@ -35,14 +35,14 @@ class TableConfig:
     queries: tuple[int, ...] = (15, 60)
     repeats: int = 10
     runs_per_task: int = 5
-    # The paper's first epoch of 10k updates, validated every 1,000 (the preference panel's
-    # budget, chosen on its validation pilot with crashes charged; 4 x 2,500 before
-    # 2026-12-23); 100 validation scenes as in the sweep that chose these settings (at 50 the SR
-    # floor's standard error is ~4 points). New experience, one env step per update (since
-    # 2026-12-24): on the validation pilot at this budget 4 of 7 teachers met issue 26's
-    # targets against 3 offline, the oracle RAW + 1.03 m against + 0.81 m
+    # 15 epochs of 1,000 updates, validated after each (10 x 1,000 on 2026-12-23/24, 4 x 2,500
+    # before), with new experience, one env step per update (since 2026-12-24); 100 validation
+    # scenes as in the sweep that chose these settings (at 50 the SR floor's standard error is
+    # ~4 points). On the validation pilot (seven teachers, 500 scenes) online 15 x 1,000 met
+    # issue 26's targets for 4 of 7 teachers at mean win 0.798, online 10 x 1,000 for 4 at
+    # 0.790, offline 10 x 1,000 for 3; the oracle RAW + 1.25 m, + 1.03 m and + 0.81 m
     # (cards/experiments/preference_panel/pilot_seed1001.md); `--recipe paper` is offline.
-    align: AlignConfig = section(AlignConfig, epochs=10, updates_per_epoch=1_000, online_steps=1_000)
+    align: AlignConfig = section(AlignConfig, epochs=15, updates_per_epoch=1_000, online_steps=1_000)
     reward: RewardTrainConfig = section(RewardTrainConfig)  # seed set per repeat
     eval_seed: int = 2026
     eval_episodes: int = 100
