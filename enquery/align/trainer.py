@@ -145,7 +145,8 @@ class AlignConfig:
     # > 0: conservative critics (EnsembleTD3's ``conservative``): each critic also lowers
     # Q(s, pi(s)) against Q(s, a_buffer) with this weight. The timeouts that cost aligned
     # policies their SR are states where the policy stands still, which RAW's buffer barely
-    # holds, though r* charges for them (pilot_seed1001.md). 0 = plain TD3 critics.
+    # holds, though r* charges for them. At 1.0 on the validation pilot it lowered every
+    # teacher's win and SR (pilot_seed1001.md), so it is off. 0 = plain TD3 critics.
     conservative_weight: float = added_field(0.0)
 
     def __post_init__(self) -> None:
