@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from enquery.agents.ensemble.ensemble_td3 import bf16_is_fast
 from enquery.agents.policy_io import build_model, load_policy
 from enquery.agents.td3 import TD3Config
 from enquery.datasets.replay_buffer import (
@@ -202,8 +203,16 @@ def test_killed_and_resumed_training_equals_an_uninterrupted_run(tmp_path):
         assert [int(r["steps"]) for r in csv.DictReader(f)] == [96, 192, 288, 384]
 
 
+# The bf16 learning run takes ~4 min where the CPU emulates bf16 products (AVX2 only, ~40x
+# slower than fp32), a third of CI. There ``precision="auto"`` never picks bf16, and the bf16
+# path's arithmetic is checked bit for bit against PyTorch's by tests/test_ensemble.py; the
+# learning A/B runs wherever bf16 is native, the only CPUs the path is used on.
+_BF16_NATIVE = pytest.mark.skipif(not bf16_is_fast(), reason="bf16 is emulated on this CPU")
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("precision,optimizer", [("fp32", "adam"), ("bf16", "fused-adam")])
+@pytest.mark.parametrize("precision,optimizer", [
+    ("fp32", "adam"), pytest.param("bf16", "fused-adam", marks=_BF16_NATIVE)])
 def test_batched_update_path_learns_the_trivial_scene(precision, optimizer):
     """The same trivial-scene test for :class:`EnsembleTD3` (kappa 0: five independent TD3
     learners stacked, from the five seeds' fresh networks), once in fp32 with SB3's Adam and
