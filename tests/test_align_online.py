@@ -97,6 +97,6 @@ def test_table_ii_drives_one_step_per_update_and_the_paper_recipe_none() -> None
 
     cfg = TableConfig()
     assert cfg.align.online_steps == cfg.align.updates_per_epoch == 1_000
-    assert cfg.align.epochs == 15
+    assert cfg.align.epochs == 15 and cfg.align.val_episodes == 200
     assert with_recipe(cfg, "paper").align.online_steps == 0
     assert AlignConfig().online_steps == 0  # enquery align and the pipeline stay offline
