@@ -193,3 +193,39 @@ def test_input_normalisation_is_fitted_saved_and_checked(tmp_path):
     assert json.loads(manifest.read_text())["net"]["normalise_inputs"] is True
     with pytest.raises(CheckpointError, match="input normalisation"):
         RewardModel.load(tmp_path / "rm")
+
+
+def test_the_detour_path_feature_scores_saves_and_loads(tmp_path):
+    """Column 8 as "detour" is v (1 - cos b_g): zero while heading straight for the goal; a
+    saved model keeps the choice, and the content hash tells the two apart."""
+    from enquery.reward.features import feature_names, nav_features
+    from enquery.reward.model import RewardNet, RewardNetConfig
+
+    obs = torch.zeros(3, 34)
+    obs[:, 0] = 0.5
+    obs[:, 1] = torch.tensor([0.0, 0.5, 1.0])  # goal bearing / pi: ahead, left, behind
+    obs[:, 2], obs[:, 4:] = 0.3, 0.5
+    actions = torch.tensor([[1.0, 0.0]] * 3)  # full speed, 0.5 m/s
+    speed = nav_features(obs, actions)[:, 8]
+    detour = nav_features(obs, actions, path="detour")[:, 8]
+    assert torch.allclose(speed, torch.full((3,), 0.5))
+    assert torch.allclose(detour, torch.tensor([0.0, 0.5, 1.0]), atol=1e-6)
+    assert feature_names("detour")[8] == "detour" and feature_names()[8] == "speed"
+    with pytest.raises(ValueError, match="path feature"):
+        nav_features(obs, actions, path="length")
+
+    nets = {p: RewardNet(RewardNetConfig(inputs="features", path_feature=p))
+            for p in ("speed", "detour")}
+    for net in nets.values():
+        with torch.no_grad():
+            net.linear.weight[0, 8] = -1.0
+    models = {p: RewardModel([n], [0.0], [1.0], {}) for p, n in nets.items()}
+    assert models["speed"].content_hash() != models["detour"].content_hash()
+    models["detour"].save(tmp_path / "m", "card")
+    loaded = RewardModel.load(tmp_path / "m")
+    assert loaded.nets[0].config.path_feature == "detour"
+    assert np.allclose(loaded.rewards(obs.numpy(), actions.numpy()), [0.0, -0.5, -1.0], atol=1e-6)
+    models["speed"].save(tmp_path / "s", "card")
+    assert "path_feature" not in (tmp_path / "s" / "config.json").read_text()
+    with pytest.raises(Exception, match="path_feature"):
+        RewardTrainConfig(path_feature="length")

@@ -50,7 +50,8 @@ def draw(pairs: list[Any], cfg: PanelConfig, rng: np.random.Generator) -> list[i
     from enquery.reward.model import RewardNet, RewardNetConfig
 
     candidates = rng.choice(len(pairs), min(cfg.design_candidates, len(pairs)), replace=False)
-    net = RewardNet(RewardNetConfig(obs_dim=pairs[0][0].observations.shape[1], inputs="features"))
+    net = RewardNet(RewardNetConfig(obs_dim=pairs[0][0].observations.shape[1], inputs="features",
+                                    path_feature=cfg.reward.path_feature))
     differences = np.stack([net.feature_sum(pairs[i][0]) - net.feature_sum(pairs[i][1])
                             for i in candidates])
     return sorted(int(candidates[k]) for k in d_optimal(differences, cfg.queries))

@@ -21,7 +21,7 @@ from enquery.errors import InvalidInputError
 from enquery.queries.dataset import read_labels
 from enquery.recipes import section
 from enquery.reward.diagnostics import diagnose
-from enquery.reward.features import FEATURE_NAMES
+from enquery.reward.features import feature_names
 from enquery.reward.model import REWARD_KIND, RewardModel
 from enquery.reward.train import RewardTrainConfig, evaluate, split, train_reward_model
 from enquery.rollouts.trajectory import Trajectory
@@ -84,6 +84,7 @@ def _model_sections(model: RewardModel, cfg: RewardTrainConfig) -> tuple[str, di
     labels' evidence."""
     evidence = model.meta.get("evidence")
     sections: dict[str, str] = {}
+    names = feature_names(model.nets[0].config.path_feature)
     if cfg.inputs == "features":
         summary = ("Bradley-Terry reward model, linear over the navigation features "
                    "(enquery.reward.features), its L2 strength chosen by leave-one-out "
@@ -93,7 +94,7 @@ def _model_sections(model: RewardModel, cfg: RewardTrainConfig) -> tuple[str, di
         sections["Learnt weights"] = (
             "Per-step reward per unit of each feature (member 0, before the output "
             "normalisation):\n\n| feature | weight |\n| --- | --- |\n" + "\n".join(
-                f"| {name} | {w:+.4f} |" for name, w in zip(FEATURE_NAMES, weights.tolist(),
+                f"| {name} | {w:+.4f} |" for name, w in zip(names, weights.tolist(),
                                                             strict=True)))
     else:
         summary = ("Bradley-Terry reward model with the critic's architecture (two-stream "
@@ -105,7 +106,7 @@ def _model_sections(model: RewardModel, cfg: RewardTrainConfig) -> tuple[str, di
             f"Cross-validated on the {evidence['pairs']} training pairs: log-likelihood gain "
             f"over chance {evidence['cv_gain']:+.3f} nats per pair, accuracy "
             f"{'n/a' if acc is None else f'{acc:.2f}'}, L2 strength {evidence['alpha']:g}"
-            + (f", on the feature `{FEATURE_NAMES[int(evidence['column'])]}` alone (chosen "
+            + (f", on the feature `{names[int(evidence['column'])]}` alone (chosen "
                "among single-feature models and the all-feature one)"
                if evidence.get("column") is not None else "") + "; "
             f"permutation p-value **{evidence['p_value']:.3f}** over "

@@ -47,6 +47,21 @@ FEATURES: tuple[tuple[str, str], ...] = (
 )
 FEATURE_NAMES = tuple(name for name, _ in FEATURES)
 TIME_FEATURE = FEATURE_NAMES.index("time")
+# Column 8, the path's per-step measure: "speed" (v, whose sum is the path length) or "detour"
+# (v (1 - cos b_g), whose sum is the path length less the distance made towards the goal).
+# Both trajectories of an EnQ pair start together and, when both arrive, end at the same goal,
+# so the labels cannot tell the two apart (progress sums alike on both sides); as a per-step
+# reward, "speed" charges every metre, so a policy can pay less by driving slowly, while
+# "detour" charges only motion that does not head for the goal.
+PATH_FEATURES = ("speed", "detour")
+PATH_COLUMN = FEATURE_NAMES.index("speed")
+
+
+def feature_names(path: str = "speed") -> tuple[str, ...]:
+    """The feature vector's names with ``path`` (:data:`PATH_FEATURES`) as column 8."""
+    if path not in PATH_FEATURES:
+        raise ValueError(f"path feature must be one of {PATH_FEATURES}, got {path!r}")
+    return (*FEATURE_NAMES[:PATH_COLUMN], path, *FEATURE_NAMES[PATH_COLUMN + 1:])
 
 
 @dataclass(frozen=True)
@@ -61,8 +76,11 @@ class FeatureScales:
 
 
 def nav_features(obs: torch.Tensor, actions: torch.Tensor,
-                 scales: FeatureScales | None = None) -> torch.Tensor:
-    """phi(s, a) for a batch: (N, obs_dim), (N, 2) -> (N, len(FEATURES)), in physical units."""
+                 scales: FeatureScales | None = None, path: str = "speed") -> torch.Tensor:
+    """phi(s, a) for a batch: (N, obs_dim), (N, 2) -> (N, len(FEATURES)), in physical units;
+    ``path`` picks column 8 (:data:`PATH_FEATURES`)."""
+    if path not in PATH_FEATURES:
+        raise ValueError(f"path feature must be one of {PATH_FEATURES}, got {path!r}")
     c = scales or FeatureScales()
     d_g = obs[:, OBS_GOAL_DISTANCE] * c.distance_scale
     b_g = obs[:, OBS_GOAL_BEARING] * math.pi
@@ -76,7 +94,8 @@ def nav_features(obs: torch.Tensor, actions: torch.Tensor,
     columns = [
         d_h, torch.relu(1.0 - d_h), torch.relu(2.0 - d_h), d_h * cos_h, d_h * sin_h,
         v * d_h * sin_h, v * sin_h / d_h.clamp(min=0.3), v * cos_h,
-        v, omega.abs(), omega, v * torch.cos(b_g), d_g,
+        v if path == "speed" else v * (1.0 - torch.cos(b_g)), omega.abs(), omega,
+        v * torch.cos(b_g), d_g,
         clearance, torch.relu(0.75 - clearance), torch.ones_like(d_h),
     ]
     return torch.stack(columns, dim=1)

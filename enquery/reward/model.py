@@ -33,7 +33,7 @@ from enquery.checkpoints.folder import (
 )
 from enquery.errors import InvalidInputError
 from enquery.limits import check_limits
-from enquery.reward.features import FEATURE_NAMES, FeatureScales, nav_features
+from enquery.reward.features import FEATURE_NAMES, PATH_FEATURES, FeatureScales, nav_features
 from enquery.rollouts.trajectory import Trajectory
 
 REWARD_KIND = "reward-model"
@@ -67,16 +67,30 @@ class RewardNetConfig:
     lidar_range: float = 6.0
     max_linear_velocity: float = 0.5
     max_angular_velocity: float = math.pi
+    # The "features" inputs' column 8 (enquery.reward.features.PATH_FEATURES).
+    path_feature: str = "speed"
 
     def __post_init__(self) -> None:
         check_limits(self)
         if self.inputs not in INPUTS:
             raise InvalidInputError(f"reward-model inputs must be one of {INPUTS}, got {self.inputs!r}")
+        if self.path_feature not in PATH_FEATURES:
+            raise InvalidInputError(f"reward-model path_feature must be one of {PATH_FEATURES}, "
+                                    f"got {self.path_feature!r}")
 
     def feature_scales(self) -> FeatureScales:
         """Per-feature scales of the ``features`` inputs (the linear head's units)."""
         return FeatureScales(self.distance_scale, self.lidar_range, self.max_linear_velocity,
                              self.max_angular_velocity, self.polar_dim)
+
+
+def _net_record(cfg: RewardNetConfig) -> dict[str, Any]:
+    """The net's config as config.json holds it; the default path feature is left out, so the
+    checkpoints written before the option existed read back as they were written."""
+    out = {**asdict(cfg), "net_arch": list(cfg.net_arch)}
+    if cfg.path_feature == "speed":
+        del out["path_feature"]
+    return out
 
 
 def _head(sizes: list[int]) -> nn.Sequential:
@@ -126,7 +140,8 @@ class RewardNet(nn.Module):
 
     def scaled_features(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """phi(s, a) divided by the saved per-feature scale ("features" inputs)."""
-        return nav_features(obs, actions, self.config.feature_scales()) / self.feature_scale
+        return nav_features(obs, actions, self.config.feature_scales(),
+                            self.config.path_feature) / self.feature_scale
 
     def feature_sum(self, trajectory: Trajectory) -> np.ndarray:
         """The scaled features summed over a trajectory's steps, (K,) in float64: what a
@@ -250,6 +265,8 @@ class RewardModel:
     def content_hash(self) -> str:
         """SHA-256 of what scores: every member's weights and the normalisation."""
         h = hashlib.sha256(json.dumps([self.mean, self.std]).encode())
+        if self.nets[0].config.path_feature != "speed":  # it scores differently with the same weights
+            h.update(f"path_feature={self.nets[0].config.path_feature}".encode())
         for k, net in enumerate(self.nets):
             for name, t in sorted(net.state_dict().items()):
                 h.update(f"{k}.{name}".encode())
@@ -261,7 +278,7 @@ class RewardModel:
         ``path``, atomically (see :func:`enquery.checkpoints.folder.write_checkpoint`)."""
         cfg = self.nets[0].config
         config = {"kind": REWARD_KIND, "enquery_version": __version__,
-                  "net": {**asdict(cfg), "net_arch": list(cfg.net_arch)},
+                  "net": _net_record(cfg),
                   "members": len(self.nets), "observation_dim": cfg.obs_dim,
                   "normalisation": {"mean": self.mean, "std": self.std}, "meta": self.meta}
         weights = {f"member{k}.{name}": t for k, net in enumerate(self.nets)

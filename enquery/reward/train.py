@@ -20,7 +20,7 @@ from enquery.configuration import added_field
 from enquery.errors import InvalidInputError
 from enquery.limits import check_limits
 from enquery.reward.bradley_terry import bradley_terry_loss, preference_accuracy, segment_returns
-from enquery.reward.features import TIME_FEATURE
+from enquery.reward.features import PATH_FEATURES, TIME_FEATURE
 from enquery.reward.improvement import WEIGHT_COVARIANCE
 from enquery.reward.linear import L2_GRID, fit_weights, select_and_test, weight_covariance
 from enquery.reward.model import INPUTS, RewardModel, RewardNet, RewardNetConfig
@@ -61,6 +61,9 @@ class RewardTrainConfig:
     # worse for some (cards/experiments/preference_panel/pilot_seed1001.md). Records made
     # before the field existed used "off".
     single_features: str = added_field("test", recorded="off")
+    # "features" only: the path's per-step measure, column 8 (enquery.reward.features):
+    # "speed" or "detour" (motion that does not head for the goal).
+    path_feature: str = added_field("speed")
 
     def __post_init__(self) -> None:
         check_limits(self)
@@ -73,6 +76,9 @@ class RewardTrainConfig:
         if self.single_features not in SINGLE_FEATURES:
             raise InvalidInputError(f"single_features must be one of {SINGLE_FEATURES}, got "
                                     f"{self.single_features!r}")
+        if self.path_feature not in PATH_FEATURES:
+            raise InvalidInputError(f"path_feature must be one of {PATH_FEATURES}, got "
+                                    f"{self.path_feature!r}")
         if not self.l2_grid or min(self.l2_grid) <= 0 or self.permutations < 0:
             raise InvalidInputError(f"l2_grid must hold positive strengths and permutations be "
                                     f">= 0: {self.l2_grid}, {self.permutations}")
@@ -164,7 +170,8 @@ def train_reward_model(pairs: Sequence[LabelledPair], config: RewardTrainConfig 
         raise InvalidInputError("no labelled pairs: a reward model needs at least one preference")
     obs_dim = pairs[0][0].observations.shape[1]
     net_cfg = net_config or RewardNetConfig(obs_dim=obs_dim, inputs=cfg.inputs,
-                                            normalise_inputs=cfg.normalise_inputs)
+                                            normalise_inputs=cfg.normalise_inputs,
+                                            path_feature=cfg.path_feature)
     if net_cfg.obs_dim != obs_dim:
         raise InvalidInputError(f"preferences have observations of size {obs_dim}, the reward net "
                          f"expects {net_cfg.obs_dim}")
