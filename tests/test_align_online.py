@@ -91,12 +91,14 @@ def test_online_alignment_stores_new_experience_with_the_same_reward(
                                progress=False)
 
 
-def test_table_ii_drives_one_step_per_update_and_the_paper_recipe_none() -> None:
+def test_table_ii_drives_one_step_per_update_blends_and_the_paper_recipe_neither() -> None:
     from enquery.experiments.alignment_table import TableConfig
     from enquery.recipes import with_recipe
 
     cfg = TableConfig()
     assert cfg.align.online_steps == cfg.align.updates_per_epoch == 1_000
     assert cfg.align.epochs == 15 and cfg.align.val_episodes == 200
-    assert with_recipe(cfg, "paper").align.online_steps == 0
+    assert cfg.align.blends == (0.25, 0.5, 0.75)
+    paper = with_recipe(cfg, "paper").align
+    assert paper.online_steps == 0 and paper.blends == ()  # the paper ships a whole epoch
     assert AlignConfig().online_steps == 0  # enquery align and the pipeline stay offline

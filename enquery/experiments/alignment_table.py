@@ -43,8 +43,10 @@ class TableConfig:
     # teachers (mean win 0.786, SR 97.9 %), on 100 scenes for 4 (0.798, 97.3 %), online
     # 10 x 1,000 for 4, offline 10 x 1,000 for 3; the oracle's choices are the same on 100 or
     # 200 (cards/experiments/preference_panel/pilot_seed1001.md); `--recipe paper` is offline.
+    # Weight-space blends RAW + alpha (aligned - RAW) at 0.25, 0.5, 0.75 since 2026-12-24: on the
+    # pilot they met the targets for 6 of 7 teachers (5 without), mean win 0.810 (0.786).
     align: AlignConfig = section(AlignConfig, epochs=15, updates_per_epoch=1_000, online_steps=1_000,
-                                 val_episodes=200)
+                                 val_episodes=200, blends=(0.25, 0.5, 0.75))
     reward: RewardTrainConfig = section(RewardTrainConfig)  # seed set per repeat
     eval_seed: int = 2026
     eval_episodes: int = 100
