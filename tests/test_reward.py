@@ -229,3 +229,40 @@ def test_the_detour_path_feature_scores_saves_and_loads(tmp_path):
     assert "path_feature" not in (tmp_path / "s" / "config.json").read_text()
     with pytest.raises(Exception, match="path_feature"):
         RewardTrainConfig(path_feature="length")
+
+
+def test_the_clearance_radius_scores_saves_and_loads(tmp_path):
+    """Column 14 is max(0, r - nearest lidar reading) for the radius r; a saved model keeps r,
+    the default r is left out of config.json (older checkpoints read back as written), and the
+    content hash tells radii apart."""
+    from enquery.reward.features import CLEARANCE_RADIUS, feature_names, nav_features
+    from enquery.reward.model import RewardNet, RewardNetConfig
+
+    obs = torch.zeros(3, 34)
+    obs[:, 0], obs[:, 2] = 0.5, 0.3
+    obs[:, 4:] = 1.0
+    obs[:, 10] = torch.tensor([0.2, 0.6, 1.2]) / 6.0  # nearest readings 0.2, 0.6, 1.2 m
+    actions = torch.zeros(3, 2)
+    assert torch.allclose(nav_features(obs, actions)[:, 14], torch.tensor([0.55, 0.15, 0.0]))
+    assert torch.allclose(nav_features(obs, actions, clearance_radius=0.5)[:, 14],
+                          torch.tensor([0.3, 0.0, 0.0]))
+    assert feature_names(clearance_radius=0.5)[14] == "obstacle_within_0.5m"
+    assert feature_names()[14] == f"obstacle_within_{CLEARANCE_RADIUS:g}m"
+    with pytest.raises(ValueError, match="clearance radius"):
+        nav_features(obs, actions, clearance_radius=0.0)
+
+    models = {}
+    for r in (CLEARANCE_RADIUS, 0.5):
+        net = RewardNet(RewardNetConfig(inputs="features", clearance_radius=r))
+        with torch.no_grad():
+            net.linear.weight[0, 14] = -1.0
+        models[r] = RewardModel([net], [0.0], [1.0], {})
+    assert models[CLEARANCE_RADIUS].content_hash() != models[0.5].content_hash()
+    models[0.5].save(tmp_path / "m", "card")
+    loaded = RewardModel.load(tmp_path / "m")
+    assert loaded.nets[0].config.clearance_radius == 0.5
+    assert np.allclose(loaded.rewards(obs.numpy(), actions.numpy()), [-0.3, 0.0, 0.0], atol=1e-6)
+    models[CLEARANCE_RADIUS].save(tmp_path / "d", "card")
+    assert "clearance_radius" not in (tmp_path / "d" / "config.json").read_text()
+    with pytest.raises(Exception, match="clearance"):
+        RewardTrainConfig(clearance_radius=-1.0)

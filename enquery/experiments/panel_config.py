@@ -34,13 +34,14 @@ class PanelConfig:
     design_candidates: int = added_field(50)
     repeats: int = 10
     runs_per_task: int = 10
-    # 10 epochs x 1,000 updates: the budget chosen on the validation pilot with crashes charged
-    # (Table II's 10k updates, checked ten times; pilot_seed1001.md).
-    # The learned-return ranking of the recorded panel (2026-12-23), until the panel is rerun
-    # with the default's paired gain (AlignConfig.choice_measure): its cells stay valid. Offline
-    # for the same reason: Table II's new experience (TableConfig) is not in its cells.
-    align: AlignConfig = section(AlignConfig, epochs=10, updates_per_epoch=1_000,
-                                 choice_measure="return")
+    # Table II's recipe (TableConfig) since 2026-12-24: 15 epochs x 1,000 updates with new
+    # experience, 200 validation scenes, blends, the paired-gain ranking (all chosen on the
+    # validation pilot, pilot_seed1001.md). The cells of the recorded panel of 2026-12-23 (10 x
+    # 1,000 offline, ranked by learned return) are read with
+    # `--align.epochs 10 --align.online-steps 0 --align.val-episodes 100 --align.blends ''
+    # --align.choice-measure return`.
+    align: AlignConfig = section(AlignConfig, epochs=15, updates_per_epoch=1_000,
+                                 online_steps=1_000, val_episodes=200, blends=(0.25, 0.5, 0.75))
     reward: RewardTrainConfig = section(RewardTrainConfig)  # seed set per repeat
     eval_seed: int = 2026
     eval_episodes: int = 100

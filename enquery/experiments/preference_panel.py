@@ -51,7 +51,8 @@ def draw(pairs: list[Any], cfg: PanelConfig, rng: np.random.Generator) -> list[i
 
     candidates = rng.choice(len(pairs), min(cfg.design_candidates, len(pairs)), replace=False)
     net = RewardNet(RewardNetConfig(obs_dim=pairs[0][0].observations.shape[1], inputs="features",
-                                    path_feature=cfg.reward.path_feature))
+                                    path_feature=cfg.reward.path_feature,
+                                    clearance_radius=cfg.reward.clearance_radius))
     differences = np.stack([net.feature_sum(pairs[i][0]) - net.feature_sum(pairs[i][1])
                             for i in candidates])
     return sorted(int(candidates[k]) for k in d_optimal(differences, cfg.queries))

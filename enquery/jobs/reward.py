@@ -84,7 +84,7 @@ def _model_sections(model: RewardModel, cfg: RewardTrainConfig) -> tuple[str, di
     labels' evidence."""
     evidence = model.meta.get("evidence")
     sections: dict[str, str] = {}
-    names = feature_names(model.nets[0].config.path_feature)
+    names = feature_names(model.nets[0].config.path_feature, model.nets[0].config.clearance_radius)
     if cfg.inputs == "features":
         summary = ("Bradley-Terry reward model, linear over the navigation features "
                    "(enquery.reward.features), its L2 strength chosen by leave-one-out "

@@ -42,7 +42,7 @@ FEATURES: tuple[tuple[str, str], ...] = (
     ("progress", "v cos(b_g) [m/s]: speed towards the goal"),
     ("goal_distance", "d_g [m]"),
     ("obstacle_clearance", "the nearest lidar reading [m]"),
-    ("obstacle_within_0.75m", "max(0, 0.75 - clearance) [m]"),
+    ("obstacle_within_0.75m", "max(0, r - clearance) [m], r the clearance radius (0.75 m)"),
     ("time", "1 per step; its sum is the duration"),
 )
 FEATURE_NAMES = tuple(name for name, _ in FEATURES)
@@ -57,11 +57,30 @@ PATH_FEATURES = ("speed", "detour")
 PATH_COLUMN = FEATURE_NAMES.index("speed")
 
 
-def feature_names(path: str = "speed") -> tuple[str, ...]:
-    """The feature vector's names with ``path`` (:data:`PATH_FEATURES`) as column 8."""
+# Column 14, the obstacle intrusion max(0, r - clearance): its radius r [m]. The default radius
+# is the one recorded checkpoints were trained with.
+CLEARANCE_RADIUS = 0.75
+CLEARANCE_COLUMN = FEATURE_NAMES.index("obstacle_within_0.75m")
+
+
+def check_feature_options(path: str, clearance_radius: float) -> None:
+    """Raise ``ValueError`` naming a bad path feature or clearance radius."""
     if path not in PATH_FEATURES:
         raise ValueError(f"path feature must be one of {PATH_FEATURES}, got {path!r}")
-    return (*FEATURE_NAMES[:PATH_COLUMN], path, *FEATURE_NAMES[PATH_COLUMN + 1:])
+    if not 0.0 < clearance_radius <= 6.0:
+        raise ValueError(f"clearance radius must lie in (0, 6] m (the lidar's range), got "
+                         f"{clearance_radius!r}")
+
+
+def feature_names(path: str = "speed", clearance_radius: float = CLEARANCE_RADIUS
+                  ) -> tuple[str, ...]:
+    """The feature vector's names with ``path`` (:data:`PATH_FEATURES`) as column 8 and the
+    obstacle intrusion into ``clearance_radius`` as column 14."""
+    check_feature_options(path, clearance_radius)
+    names = list(FEATURE_NAMES)
+    names[PATH_COLUMN] = path
+    names[CLEARANCE_COLUMN] = f"obstacle_within_{clearance_radius:g}m"
+    return tuple(names)
 
 
 @dataclass(frozen=True)
@@ -76,11 +95,11 @@ class FeatureScales:
 
 
 def nav_features(obs: torch.Tensor, actions: torch.Tensor,
-                 scales: FeatureScales | None = None, path: str = "speed") -> torch.Tensor:
+                 scales: FeatureScales | None = None, path: str = "speed",
+                 clearance_radius: float = CLEARANCE_RADIUS) -> torch.Tensor:
     """phi(s, a) for a batch: (N, obs_dim), (N, 2) -> (N, len(FEATURES)), in physical units;
-    ``path`` picks column 8 (:data:`PATH_FEATURES`)."""
-    if path not in PATH_FEATURES:
-        raise ValueError(f"path feature must be one of {PATH_FEATURES}, got {path!r}")
+    ``path`` picks column 8 (:data:`PATH_FEATURES`), ``clearance_radius`` column 14's radius."""
+    check_feature_options(path, clearance_radius)
     c = scales or FeatureScales()
     d_g = obs[:, OBS_GOAL_DISTANCE] * c.distance_scale
     b_g = obs[:, OBS_GOAL_BEARING] * math.pi
@@ -96,6 +115,6 @@ def nav_features(obs: torch.Tensor, actions: torch.Tensor,
         v * d_h * sin_h, v * sin_h / d_h.clamp(min=0.3), v * cos_h,
         v if path == "speed" else v * (1.0 - torch.cos(b_g)), omega.abs(), omega,
         v * torch.cos(b_g), d_g,
-        clearance, torch.relu(0.75 - clearance), torch.ones_like(d_h),
+        clearance, torch.relu(clearance_radius - clearance), torch.ones_like(d_h),
     ]
     return torch.stack(columns, dim=1)

@@ -33,7 +33,13 @@ from enquery.checkpoints.folder import (
 )
 from enquery.errors import InvalidInputError
 from enquery.limits import check_limits
-from enquery.reward.features import FEATURE_NAMES, PATH_FEATURES, FeatureScales, nav_features
+from enquery.reward.features import (
+    CLEARANCE_RADIUS,
+    FEATURE_NAMES,
+    FeatureScales,
+    check_feature_options,
+    nav_features,
+)
 from enquery.rollouts.trajectory import Trajectory
 
 REWARD_KIND = "reward-model"
@@ -69,14 +75,17 @@ class RewardNetConfig:
     max_angular_velocity: float = math.pi
     # The "features" inputs' column 8 (enquery.reward.features.PATH_FEATURES).
     path_feature: str = "speed"
+    # Their column 14's radius [m] (enquery.reward.features.CLEARANCE_RADIUS).
+    clearance_radius: float = CLEARANCE_RADIUS
 
     def __post_init__(self) -> None:
         check_limits(self)
         if self.inputs not in INPUTS:
             raise InvalidInputError(f"reward-model inputs must be one of {INPUTS}, got {self.inputs!r}")
-        if self.path_feature not in PATH_FEATURES:
-            raise InvalidInputError(f"reward-model path_feature must be one of {PATH_FEATURES}, "
-                                    f"got {self.path_feature!r}")
+        try:
+            check_feature_options(self.path_feature, self.clearance_radius)
+        except ValueError as exc:
+            raise InvalidInputError(f"reward-model path_feature / clearance_radius: {exc}") from exc
 
     def feature_scales(self) -> FeatureScales:
         """Per-feature scales of the ``features`` inputs (the linear head's units)."""
@@ -85,11 +94,13 @@ class RewardNetConfig:
 
 
 def _net_record(cfg: RewardNetConfig) -> dict[str, Any]:
-    """The net's config as config.json holds it; the default path feature is left out, so the
-    checkpoints written before the option existed read back as they were written."""
+    """The net's config as config.json holds it; the default path feature and clearance radius
+    are left out, so the checkpoints written before the options existed read back as written."""
     out = {**asdict(cfg), "net_arch": list(cfg.net_arch)}
     if cfg.path_feature == "speed":
         del out["path_feature"]
+    if cfg.clearance_radius == CLEARANCE_RADIUS:
+        del out["clearance_radius"]
     return out
 
 
@@ -140,8 +151,8 @@ class RewardNet(nn.Module):
 
     def scaled_features(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """phi(s, a) divided by the saved per-feature scale ("features" inputs)."""
-        return nav_features(obs, actions, self.config.feature_scales(),
-                            self.config.path_feature) / self.feature_scale
+        return nav_features(obs, actions, self.config.feature_scales(), self.config.path_feature,
+                            self.config.clearance_radius) / self.feature_scale
 
     def feature_sum(self, trajectory: Trajectory) -> np.ndarray:
         """The scaled features summed over a trajectory's steps, (K,) in float64: what a
@@ -265,8 +276,11 @@ class RewardModel:
     def content_hash(self) -> str:
         """SHA-256 of what scores: every member's weights and the normalisation."""
         h = hashlib.sha256(json.dumps([self.mean, self.std]).encode())
-        if self.nets[0].config.path_feature != "speed":  # it scores differently with the same weights
-            h.update(f"path_feature={self.nets[0].config.path_feature}".encode())
+        opts = self.nets[0].config  # the feature options score differently with the same weights
+        if opts.path_feature != "speed":
+            h.update(f"path_feature={opts.path_feature}".encode())
+        if opts.clearance_radius != CLEARANCE_RADIUS:
+            h.update(f"clearance_radius={opts.clearance_radius!r}".encode())
         for k, net in enumerate(self.nets):
             for name, t in sorted(net.state_dict().items()):
                 h.update(f"{k}.{name}".encode())

@@ -20,7 +20,7 @@ from enquery.configuration import added_field
 from enquery.errors import InvalidInputError
 from enquery.limits import check_limits
 from enquery.reward.bradley_terry import bradley_terry_loss, preference_accuracy, segment_returns
-from enquery.reward.features import PATH_FEATURES, TIME_FEATURE
+from enquery.reward.features import CLEARANCE_RADIUS, TIME_FEATURE, check_feature_options
 from enquery.reward.improvement import WEIGHT_COVARIANCE
 from enquery.reward.linear import L2_GRID, fit_weights, select_and_test, weight_covariance
 from enquery.reward.model import INPUTS, RewardModel, RewardNet, RewardNetConfig
@@ -64,6 +64,8 @@ class RewardTrainConfig:
     # "features" only: the path's per-step measure, column 8 (enquery.reward.features):
     # "speed" or "detour" (motion that does not head for the goal).
     path_feature: str = added_field("speed")
+    # "features" only: the radius [m] of the obstacle intrusion max(0, r - clearance), column 14.
+    clearance_radius: float = added_field(CLEARANCE_RADIUS)
 
     def __post_init__(self) -> None:
         check_limits(self)
@@ -76,9 +78,10 @@ class RewardTrainConfig:
         if self.single_features not in SINGLE_FEATURES:
             raise InvalidInputError(f"single_features must be one of {SINGLE_FEATURES}, got "
                                     f"{self.single_features!r}")
-        if self.path_feature not in PATH_FEATURES:
-            raise InvalidInputError(f"path_feature must be one of {PATH_FEATURES}, got "
-                                    f"{self.path_feature!r}")
+        try:
+            check_feature_options(self.path_feature, self.clearance_radius)
+        except ValueError as exc:
+            raise InvalidInputError(f"path_feature / clearance_radius: {exc}") from exc
         if not self.l2_grid or min(self.l2_grid) <= 0 or self.permutations < 0:
             raise InvalidInputError(f"l2_grid must hold positive strengths and permutations be "
                                     f">= 0: {self.l2_grid}, {self.permutations}")
@@ -171,7 +174,8 @@ def train_reward_model(pairs: Sequence[LabelledPair], config: RewardTrainConfig 
     obs_dim = pairs[0][0].observations.shape[1]
     net_cfg = net_config or RewardNetConfig(obs_dim=obs_dim, inputs=cfg.inputs,
                                             normalise_inputs=cfg.normalise_inputs,
-                                            path_feature=cfg.path_feature)
+                                            path_feature=cfg.path_feature,
+                                            clearance_radius=cfg.clearance_radius)
     if net_cfg.obs_dim != obs_dim:
         raise InvalidInputError(f"preferences have observations of size {obs_dim}, the reward net "
                          f"expects {net_cfg.obs_dim}")
