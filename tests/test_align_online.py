@@ -99,6 +99,9 @@ def test_table_ii_drives_one_step_per_update_blends_and_the_paper_recipe_neither
     assert cfg.align.online_steps == cfg.align.updates_per_epoch == 1_000
     assert cfg.align.epochs == 15 and cfg.align.val_episodes == 200
     assert cfg.align.blends == (0.25, 0.5, 0.75)
+    from enquery.experiments.panel_config import PanelConfig
+
+    assert PanelConfig().align == cfg.align  # the panel measures Table II's recipe
     paper = with_recipe(cfg, "paper").align
     assert paper.online_steps == 0 and paper.blends == ()  # the paper ships a whole epoch
     assert AlignConfig().online_steps == 0  # enquery align and the pipeline stay offline
