@@ -92,6 +92,21 @@ def test_the_default_evidence_test_keeps_the_all_feature_reward(enq_segments) ->
     assert column is not None and np.flatnonzero(weights).tolist() == [column]
 
 
+def test_obstacle_probes_change_the_evidence_never_the_reward(enq_segments) -> None:
+    """probe_radii: the obstacle intrusion at a smaller radius enters the evidence test alone;
+    the reward's weights and scores stay those without it; the card records the radii."""
+    train, held_out = _draw(enq_segments, "obstacle-clearance", 0)
+    plain, probed = (train_reward_model(train, RewardTrainConfig(permutations=20, probe_radii=r))[0]
+                     for r in ((), (0.5, 0.35)))
+    assert np.array_equal(plain.score(held_out[0]), probed.score(held_out[0]))
+    assert probed.meta["evidence"]["probe_radii"] == [0.5, 0.35]
+    assert "probe_radii" not in plain.meta["evidence"]
+    assert probed.meta["evidence"]["p_value"] != plain.meta["evidence"]["p_value"]
+    with pytest.raises(InvalidInputError, match="probe_radii"):
+        RewardTrainConfig(probe_radii=(0.0,))
+    assert RewardTrainConfig().probe_radii == (0.5,)  # the default since 2026-12-24
+
+
 def test_win_rate_on_hand_made_pairs(enq_segments) -> None:
     """Scene i against scene i; only scenes both finish count; equal is one half; the same
     trajectory is equal whatever the judge says; a skip does not count."""

@@ -38,6 +38,22 @@ def test_single_feature_candidates_find_the_feature_the_labels_follow() -> None:
     assert max(single_p) < 0.05 and np.mean(single_p) < np.mean(dense_p), (single_p, dense_p)
 
 
+def test_a_probe_sharpens_the_test_and_never_becomes_the_model() -> None:
+    """Labels that follow a statistic outside the features: with it as a probe the p-value
+    drops, the model (all features, or one of them with "select") stays what it was."""
+    for seed in range(3):
+        D = _design(seed, k=4)
+        probe = np.random.default_rng(seed + 50).normal(size=(15, 1))
+        y = (probe[:, 0] > 0).astype(float)
+        rng = np.random.default_rng
+        plain = select_and_test(D, y, permutations=50, rng=rng(seed), singles=tuple(range(4)))
+        probed = select_and_test(D, y, permutations=50, rng=rng(seed), singles=tuple(range(4)),
+                                 probes=probe)
+        assert probed.p_value < 0.05 < plain.p_value, (probed.p_value, plain.p_value)
+        assert (probed.alpha, probed.column) == (plain.alpha, plain.column)
+        assert probed.cv_log_likelihood == plain.cv_log_likelihood  # the model's own figure
+
+
 @pytest.mark.slow
 def test_the_p_value_stays_calibrated_with_single_feature_candidates() -> None:
     """Coin-flip labels: with the 17 feature sets in the selection (and in every permutation)

@@ -111,7 +111,10 @@ def _model_sections(model: RewardModel, cfg: RewardTrainConfig) -> tuple[str, di
                if evidence.get("column") is not None else "") + "; "
             f"permutation p-value **{evidence['p_value']:.3f}** over "
             f"{evidence['permutations']} label permutations"
-            + (" (the test's selection included the one-feature models)"
+            + (" (the test's selection included the one-feature models"
+               + (", and as probes the obstacle intrusion within "
+                  + ", ".join(f"{r:g}" for r in evidence["probe_radii"]) + " m"
+                  if evidence.get("probe_radii") else "") + ")"
                if evidence.get("single_features") in ("test", "select") else "")
             + ". The alignment uses this model "
             "only when p is at most its `evidence_gate` (default 0.2); otherwise RAW ships.")

@@ -108,15 +108,19 @@ def fold_ids(n: int, rng: np.random.Generator, max_folds: int = 20) -> np.ndarra
 
 
 def _candidate_scores(Ds: np.ndarray, Y: np.ndarray, alphas: Sequence[float], folds: np.ndarray,
-                      singles: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+                      singles: Sequence[int], probes: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
     """Held-out logits (P, C, n) and log-likelihoods (P, C) of every candidate: all features at
-    each L2 strength, then each column of ``singles`` alone, scaled to unit RMS, at each."""
+    each L2 strength, then each column of ``singles`` alone, then each column of ``probes``
+    alone, scaled to unit RMS, at each."""
     logits, ll = cv_scores(Ds, Y, alphas, folds)
-    if not singles:
+    columns = [Ds[:, k:k + 1] for k in singles]
+    if probes is not None:
+        columns += [probes[:, k:k + 1] for k in range(probes.shape[1])]
+    if not columns:
         return logits, ll
     parts_z, parts_ll = [logits], [ll]
-    for k in singles:
-        col = Ds[:, k:k + 1]
+    for col in columns:
         z, l_ = cv_scores(col / scale_of(col), Y, alphas, folds)
         parts_z.append(z)
         parts_ll.append(l_)
@@ -131,13 +135,14 @@ def scale_of(D: np.ndarray) -> float:
 
 def select_and_test(D: np.ndarray, y: np.ndarray, alphas: Sequence[float] = L2_GRID,
                     permutations: int = 200, rng: np.random.Generator | None = None,
-                    chunk: int = 50, singles: Sequence[int] = (), choose_single: bool = True
-                    ) -> Evidence:
+                    chunk: int = 50, singles: Sequence[int] = (), choose_single: bool = True,
+                    probes: np.ndarray | None = None) -> Evidence:
     """Choose the L2 strength (and with ``singles`` the feature set: all, or one of those
     columns) by leave-one-out log-likelihood and test the labels against ``permutations``
     random permutations of them (the selection repeated on each). With ``choose_single``
     False the single-feature models enter the test only: the model is the best all-feature
-    one, the p-value that of the best candidate."""
+    one, the p-value that of the best candidate. ``probes`` (n, E): differences of statistics
+    that are not reward features; each enters the test alone, never the model."""
     n = len(y)
     if n < 3:  # too few pairs to hold one out and still learn
         return Evidence(float(max(alphas)), n, float(np.log(0.5)), 0.0, None, 1.0, 0)
@@ -146,10 +151,11 @@ def select_and_test(D: np.ndarray, y: np.ndarray, alphas: Sequence[float] = L2_G
     folds = fold_ids(n, rng)
     # Many pairs are strong evidence by themselves; fewer permutations bound the work.
     permutations = min(permutations, max(50, (200 * 15) // n)) if permutations else 0
-    logits, ll = _candidate_scores(Ds, y[None, :], alphas, folds, singles)
+    logits, ll = _candidate_scores(Ds, y[None, :], alphas, folds, singles, probes)
     A = len(alphas)
+    models = A * (1 + len(singles))  # the candidates that can be the model: not the probes
     # Ties: the first feature set (all features first), and within it the stronger L2.
-    top = np.flatnonzero(ll[0] >= ll[0].max() - 1e-12)
+    top = np.flatnonzero(ll[0, :models] >= ll[0, :models].max() - 1e-12)
     best = int(top[top // A == top[0] // A][-1])
     if not choose_single:
         best = int(np.flatnonzero(ll[0, :A] >= ll[0, :A].max() - 1e-12)[-1])
@@ -160,7 +166,7 @@ def select_and_test(D: np.ndarray, y: np.ndarray, alphas: Sequence[float] = L2_G
     null: list[np.ndarray] = []
     for lo in range(0, permutations, chunk):
         Yp = np.stack([rng.permutation(y) for _ in range(min(chunk, permutations - lo))])
-        null.append(_candidate_scores(Ds, Yp, alphas, folds, singles)[1].max(axis=1))
+        null.append(_candidate_scores(Ds, Yp, alphas, folds, singles, probes)[1].max(axis=1))
     reached = int(np.sum(np.concatenate(null) >= observed - 1e-12)) if null else 0
     p = (1 + reached) / (1 + permutations)
     chosen = float(ll[0, best])

@@ -20,7 +20,13 @@ from enquery.configuration import added_field
 from enquery.errors import InvalidInputError
 from enquery.limits import check_limits
 from enquery.reward.bradley_terry import bradley_terry_loss, preference_accuracy, segment_returns
-from enquery.reward.features import CLEARANCE_RADIUS, TIME_FEATURE, check_feature_options
+from enquery.reward.features import (
+    CLEARANCE_COLUMN,
+    CLEARANCE_RADIUS,
+    TIME_FEATURE,
+    check_feature_options,
+    nav_features,
+)
 from enquery.reward.improvement import WEIGHT_COVARIANCE
 from enquery.reward.linear import L2_GRID, fit_weights, select_and_test, weight_covariance
 from enquery.reward.model import INPUTS, RewardModel, RewardNet, RewardNetConfig
@@ -66,6 +72,15 @@ class RewardTrainConfig:
     path_feature: str = added_field("speed")
     # "features" only: the radius [m] of the obstacle intrusion max(0, r - clearance), column 14.
     clearance_radius: float = added_field(CLEARANCE_RADIUS)
+    # "features" with single_features on: radii [m] of obstacle-intrusion sums that enter the
+    # evidence test as one-feature candidates only, never the reward. A preference about the
+    # closest approach to anything (a minimum, not a sum) lives in a smaller radius than
+    # column 14's; the test's p-value stays exact (each permutation repeats them). 0.5 m let
+    # obstacle-clearance's labels through the gate in 10 of 10 held-out draws (5 of 10 without)
+    # and won the alignment pilot, 5 teachers met against 4
+    # (cards/experiments/preference_panel/pilot_seed1001.md, "Obstacle probes"). Records made
+    # before the field existed had none.
+    probe_radii: tuple[float, ...] = added_field((0.5,), recorded=())
 
     def __post_init__(self) -> None:
         check_limits(self)
@@ -82,6 +97,11 @@ class RewardTrainConfig:
             check_feature_options(self.path_feature, self.clearance_radius)
         except ValueError as exc:
             raise InvalidInputError(f"path_feature / clearance_radius: {exc}") from exc
+        for radius in self.probe_radii:
+            try:
+                check_feature_options(self.path_feature, radius)
+            except ValueError as exc:
+                raise InvalidInputError(f"probe_radii: {exc}") from exc
         if not self.l2_grid or min(self.l2_grid) <= 0 or self.permutations < 0:
             raise InvalidInputError(f"l2_grid must hold positive strengths and permutations be "
                                     f">= 0: {self.l2_grid}, {self.permutations}")
@@ -280,6 +300,22 @@ def _single_candidates(k: int) -> tuple[int, ...]:
     return tuple(i for i in range(k) if i != TIME_FEATURE)
 
 
+def _probe_sums(pairs: Sequence[LabelledPair], net_cfg: RewardNetConfig,
+                radii: Sequence[float]) -> np.ndarray | None:
+    """A - B differences of the obstacle intrusion summed at each probe radius, (n, E)."""
+    if not radii:
+        return None
+
+    def sums(t: Trajectory) -> np.ndarray:
+        obs = torch.as_tensor(np.array(t.observations[:-1]))
+        act = torch.as_tensor(np.array(t.actions))
+        with torch.no_grad():
+            return np.array([float(nav_features(obs, act, net_cfg.feature_scales(), clearance_radius=r)
+                                   [:, CLEARANCE_COLUMN].double().sum()) for r in radii])
+
+    return np.stack([sums(a) - sums(b) for a, b, _ in pairs])
+
+
 def _train_linear(pairs: list[LabelledPair], cfg: RewardTrainConfig, net_cfg: RewardNetConfig,
                   meta: dict[str, object] | None) -> tuple[RewardModel, list[dict[str, Any]]]:
     """The "features" recipe: scale each feature by its std over the training states, choose
@@ -300,7 +336,9 @@ def _train_linear(pairs: list[LabelledPair], cfg: RewardTrainConfig, net_cfg: Re
                                np.random.default_rng([cfg.seed, 0xE71D]),
                                singles=(() if cfg.single_features == "off"
                                         else _single_candidates(D.shape[1])),
-                               choose_single=cfg.single_features == "select")
+                               choose_single=cfg.single_features == "select",
+                               probes=(None if cfg.single_features == "off"
+                                       else _probe_sums(pairs, net_cfg, cfg.probe_radii)))
     nets, means, stds = [], [], []
     for member in range(cfg.ensemble):
         idx = (np.arange(len(y)) if member == 0 else
@@ -315,7 +353,8 @@ def _train_linear(pairs: list[LabelledPair], cfg: RewardTrainConfig, net_cfg: Re
         nets.append(net)
         means.append(float(raw.mean()))
         stds.append(max(float(raw.std()) if raw.numel() > 1 else 1.0, 1e-8))
-    record = {**evidence.to_dict(), "single_features": cfg.single_features}
+    record = {**evidence.to_dict(), "single_features": cfg.single_features,
+              **({"probe_radii": list(cfg.probe_radii)} if cfg.probe_radii else {})}
     # The posterior of member 0's weights: how sure the labels make the alignment that a
     # policy beats RAW (enquery.reward.improvement).
     covariance = weight_covariance(D, y, evidence.alpha, evidence.column)
