@@ -37,7 +37,13 @@ def _inputs_text(cfg: PipelineConfig, names: list[str], summaries: dict[str, Any
     if r.inputs == "features":
         budget = ("a linear reward over the navigation features, its L2 strength chosen from "
                   f"{list(r.l2_grid)} by leave-one-out cross-validation on the labels, their "
-                  f"evidence tested against {r.permutations} label permutations"
+                  "evidence"
+                  + (" (the best cross-validated fit among the all-feature model, each feature "
+                     "alone" + (" and the obstacle intrusion within "
+                                + ", ".join(f"{x:g}" for x in r.probe_radii) + " m"
+                                if r.probe_radii else "") + ")"
+                     if r.single_features != "off" else "")
+                  + f" tested against {r.permutations} label permutations"
                   + (f" (the learned term used only at p <= {a.evidence_gate:g}, else RAW ships)"
                      if a.evidence_gate is not None else ""))
     learned = ("R_hat" if a.step_cost_quantile is None
