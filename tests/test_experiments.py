@@ -92,6 +92,8 @@ def test_tiny_preference_panel_judges_every_policy_and_resumes(tmp_path: Path) -
     assert oracle["runs"] == 2
     assert oracle["control_win_rate"] == rows[("random", "EnQ")]["win_rates"]["oracle"]
     assert "| random | EnQ |" in (tmp_path / "panel.md").read_text()
+    # Which arithmetic trained the runs ("auto" follows the CPU) is part of the record.
+    assert summary["precision_used"] in (["bf16"], ["fp32"])
     stamp = {p: p.stat().st_mtime_ns for p in (tmp_path / "cells").glob("*.json")}
     assert run_panel(*args, workers=1, progress=False) == summary
     assert all(p.stat().st_mtime_ns == t for p, t in stamp.items())

@@ -121,8 +121,13 @@ def _task(method: str, n_queries: int, repeats: list[int], labels: str, raw_dir:
              "win_rate": res.win_rates["oracle"]["rate"],
              "episode_min_human_distance": res.episode_min_human_distance,
              "outcomes": res.outcomes} for r, res in zip(repeats, results, strict=True)]
+    from enquery.agents.ensemble.ensemble_td3 import resolve_precision
+
+    # The arithmetic the runs trained in ("auto" follows the CPU): cells from machines with
+    # and without bf16 hardware differ by it, so it is recorded beside the figures.
     return {"method": method, "queries": n_queries, "labels": label_ref, "control": control,
-            "wall_s": results[0].wall_s, "runs": rows}
+            "wall_s": results[0].wall_s, "precision_used": resolve_precision(cfg.align.precision),
+            "runs": rows}
 
 
 def raw_task(raw_dir: str, cfg_dict: dict[str, Any]) -> dict[str, Any]:

@@ -89,7 +89,11 @@ def _task(teacher: str, method: str, repeats: list[int], queries_dir: str, raw_d
              "win_rates": {k: v["rate"] for k, v in res.win_rates.items()},
              "predicted_win": res.predicted_win}
             for r, res, m in zip(repeats, results, models, strict=True)]
-    return {"teacher": teacher, "method": method, "wall_s": results[0].wall_s, "runs": rows}
+    from enquery.agents.ensemble.ensemble_td3 import resolve_precision
+
+    # The arithmetic the runs trained in ("auto" follows the CPU), beside the figures.
+    return {"teacher": teacher, "method": method, "wall_s": results[0].wall_s,
+            "precision_used": resolve_precision(cfg.align.precision), "runs": rows}
 
 
 def _raw_task(raw_dir: str, cfg_dict: dict[str, Any]) -> dict[str, Any]:

@@ -64,7 +64,10 @@ def summarise(cells: list[dict[str, Any]], cfg: PanelConfig) -> dict[str, Any]:
                 and abs(row["min_human_distance"] - raw["min_human_distance"]) <= CONTROL_DH
                 and all(abs(w - 0.5) <= CONTROL_WIN for w in wins))
         rows.append(row)
-    return {"config": _plain(cfg), "raw": raw, "rows": rows}
+    # Cells recorded before 2026-12-24 did not say which arithmetic they trained in.
+    precision = sorted({str(c.get("precision_used", "unrecorded")) for c in cells
+                        if c["teacher"] != "RAW"})
+    return {"config": _plain(cfg), "raw": raw, "rows": rows, "precision_used": precision}
 
 
 def _plain(cfg: PanelConfig) -> dict[str, Any]:
