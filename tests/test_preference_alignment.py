@@ -10,13 +10,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from scipy import stats
 
 from enquery import paths
 from enquery.align.trainer import AlignConfig
+from enquery.envs.config import OBS_GOAL_BEARING
 from enquery.errors import InvalidInputError
 from enquery.evaluate.preference import predicted_win_probability, win_rate
 from enquery.queries.dataset import read_queries, slice_trajectory
+from enquery.reward.features import PATH_COLUMN, PROGRESS_COLUMN
 from enquery.reward.model import RewardModel
 from enquery.reward.train import RewardTrainConfig, train_reward_model
 from enquery.rollouts.trajectory import Trajectory
@@ -40,14 +43,17 @@ def _draw(segments: list[tuple[Trajectory, Trajectory]], teacher: str, seed: int
 
 @pytest.mark.parametrize("teacher", ["shorter-path", "smoother-path", "personal-space"])
 def test_a_teacher_off_the_human_distance_is_learnt(enq_segments, teacher: str) -> None:
-    """15 labelled pairs, five draws: the learned return ranks held-out trajectories by the
-    teacher's own statistic (positive Spearman every time, clearly so on average)."""
+    """15 labelled pairs, five draws: the learned return difference ranks held-out pairs by
+    the difference of the teacher's own statistic (positive Spearman every time, clearly so on
+    average). Differences within a pair, as the labels compare: across scenes a return need
+    not rank (the detour model charges a path's excess over the distance to its goal)."""
     rhos = []
     for seed in range(5):
         train, held_out = _draw(enq_segments, teacher, seed)
         model, _ = train_reward_model(train, RewardTrainConfig(seed=seed, permutations=0))
-        predicted = [float(model.score(t).sum()) for t in held_out]
-        truth = [STATISTICS[teacher](t) for t in held_out]
+        pairs = list(zip(held_out[0::2], held_out[1::2], strict=True))
+        predicted = [float(model.score(x).sum() - model.score(y).sum()) for x, y in pairs]
+        truth = [STATISTICS[teacher](x) - STATISTICS[teacher](y) for x, y in pairs]
         rhos.append(stats.spearmanr(predicted, truth)[0])
     assert min(rhos) > 0.0 and float(np.mean(rhos)) > 0.4, rhos
 
@@ -105,6 +111,40 @@ def test_obstacle_probes_change_the_evidence_never_the_reward(enq_segments) -> N
     with pytest.raises(InvalidInputError, match="probe_radii"):
         RewardTrainConfig(probe_radii=(0.0,))
     assert RewardTrainConfig().probe_radii == (0.5,)  # the default since 2026-12-24
+
+
+def test_the_path_model_is_applied_as_the_detour_slowing_down_cannot_dodge(enq_segments
+                                                                             ) -> None:
+    """path_model = "detour", the default: shorter-path labels put the reward on the path's
+    measure alone in most draws, applied as the detour v (1 - cos b_g): no charge for heading
+    straight for the goal at any speed, where the model on speed alone charges slow driving
+    less. The fitted weight is the same either way; "off" keeps the all-feature reward."""
+    chosen = 0
+    for seed in range(4):
+        train, _ = _draw(enq_segments, "shorter-path", seed)
+        model, speed, off = (train_reward_model(train, RewardTrainConfig(
+            seed=seed, permutations=0, path_model=m))[0] for m in ("detour", "speed", "off"))
+        assert model.meta["evidence"]["path_model"] == "detour"
+        assert off.meta["evidence"].get("column") is None and "path_model" not in off.meta["evidence"]
+        if model.meta["evidence"].get("column") != PATH_COLUMN:
+            continue
+        chosen += 1
+        w_detour, w_speed = (m.nets[0].linear.weight.detach()[0] / m.nets[0].feature_scale
+                             for m in (model, speed))
+        assert float(w_speed[PATH_COLUMN]) < 0
+        assert float(w_detour[PATH_COLUMN]) == pytest.approx(float(w_speed[PATH_COLUMN]))
+        assert float(w_detour[PROGRESS_COLUMN]) == pytest.approx(-float(w_speed[PATH_COLUMN]))
+        obs = torch.as_tensor(np.array(train[0][0].observations[:1])).repeat(5, 1)
+        obs[:, OBS_GOAL_BEARING] = 0.0  # heading for the goal
+        actions = torch.stack([torch.linspace(-1.0, 1.0, 5), torch.zeros(5)], dim=1)
+        with torch.no_grad():
+            assert float(model.nets[0](obs, actions).abs().max()) < 1e-5  # any speed: no charge
+            assert bool((speed.nets[0](obs, actions).diff() < 0).all())  # slower: charged less
+            obs[:, OBS_GOAL_BEARING] = 0.5  # the goal 90 degrees to the left
+            assert bool((model.nets[0](obs, actions).diff() < 0).all())
+    assert chosen >= 3, chosen
+    with pytest.raises(InvalidInputError, match="path_model"):
+        RewardTrainConfig(path_model="length")
 
 
 def test_win_rate_on_hand_made_pairs(enq_segments) -> None:

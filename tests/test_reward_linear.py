@@ -54,6 +54,24 @@ def test_a_probe_sharpens_the_test_and_never_becomes_the_model() -> None:
         assert probed.cv_log_likelihood == plain.cv_log_likelihood  # the model's own figure
 
 
+def test_a_choosable_single_can_be_the_model_where_the_others_only_test() -> None:
+    """choose_single False with column 2 choosable: labels on column 2 choose it (the best of
+    all candidates), labels on column 3 keep the all-feature model (column 3 is not
+    choosable, and column 2 is not the best), the p-value is the same test's either way."""
+    for seed in range(3):
+        D = _design(seed, k=4)
+        rng = np.random.default_rng
+        for column, expected in ((2, 2), (3, None)):
+            y = (D[:, column] > 0).astype(float)
+            kw = dict(permutations=50, singles=tuple(range(4)), choose_single=False)
+            plain = select_and_test(D, y, rng=rng(seed), **kw)
+            ev = select_and_test(D, y, rng=rng(seed), choosable=(2,), **kw)
+            assert ev.column == expected and plain.column is None
+            assert ev.p_value == plain.p_value
+            if expected is None:
+                assert (ev.alpha, ev.cv_log_likelihood) == (plain.alpha, plain.cv_log_likelihood)
+
+
 @pytest.mark.slow
 def test_the_p_value_stays_calibrated_with_single_feature_candidates() -> None:
     """Coin-flip labels: with the 17 feature sets in the selection (and in every permutation)

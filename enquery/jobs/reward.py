@@ -21,7 +21,7 @@ from enquery.errors import InvalidInputError
 from enquery.queries.dataset import read_labels
 from enquery.recipes import section
 from enquery.reward.diagnostics import diagnose
-from enquery.reward.features import feature_names
+from enquery.reward.features import PATH_COLUMN, feature_names
 from enquery.reward.model import REWARD_KIND, RewardModel
 from enquery.reward.train import RewardTrainConfig, evaluate, split, train_reward_model
 from enquery.rollouts.trajectory import Trajectory
@@ -108,7 +108,10 @@ def _model_sections(model: RewardModel, cfg: RewardTrainConfig) -> tuple[str, di
             f"{'n/a' if acc is None else f'{acc:.2f}'}, L2 strength {evidence['alpha']:g}"
             + (f", on the feature `{names[int(evidence['column'])]}` alone (chosen "
                "among single-feature models and the all-feature one)"
-               if evidence.get("column") is not None else "") + "; "
+               if evidence.get("column") is not None else "")
+            + (" (the path model, applied as the detour v (1 - cos b_g))"
+               if evidence.get("column") == PATH_COLUMN and evidence.get("path_model") == "detour"
+               and names[PATH_COLUMN] == "speed" else "") + "; "
             f"permutation p-value **{evidence['p_value']:.3f}** over "
             f"{evidence['permutations']} label permutations"
             + (" (the test's selection included the one-feature models"

@@ -55,6 +55,7 @@ TIME_FEATURE = FEATURE_NAMES.index("time")
 # "detour" charges only motion that does not head for the goal.
 PATH_FEATURES = ("speed", "detour")
 PATH_COLUMN = FEATURE_NAMES.index("speed")
+PROGRESS_COLUMN = FEATURE_NAMES.index("progress")
 
 
 # Column 14, the obstacle intrusion max(0, r - clearance): its radius r [m]. The default radius

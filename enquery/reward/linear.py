@@ -19,6 +19,8 @@ on one feature alone competes in the same cross-validated selection. Many prefer
 state are about one quantity (the distance kept from the human, the side it is passed on, the
 turning), and a one-weight model is learnt from far fewer labels than a sixteen-weight one; the
 permutation test repeats the whole selection, candidates included, so its p-value stays exact.
+With ``choose_single`` False they enter the test only, except that a ``choosable`` one that
+the labels single out (the best of all candidates) is the model.
 """
 
 from __future__ import annotations
@@ -136,13 +138,14 @@ def scale_of(D: np.ndarray) -> float:
 def select_and_test(D: np.ndarray, y: np.ndarray, alphas: Sequence[float] = L2_GRID,
                     permutations: int = 200, rng: np.random.Generator | None = None,
                     chunk: int = 50, singles: Sequence[int] = (), choose_single: bool = True,
-                    probes: np.ndarray | None = None) -> Evidence:
+                    probes: np.ndarray | None = None, choosable: Sequence[int] = ()) -> Evidence:
     """Choose the L2 strength (and with ``singles`` the feature set: all, or one of those
     columns) by leave-one-out log-likelihood and test the labels against ``permutations``
     random permutations of them (the selection repeated on each). With ``choose_single``
     False the single-feature models enter the test only: the model is the best all-feature
-    one, the p-value that of the best candidate. ``probes`` (n, E): differences of statistics
-    that are not reward features; each enters the test alone, never the model."""
+    one, unless the best of all is a ``choosable`` column of ``singles``; the p-value is that of
+    the best candidate. ``probes`` (n, E): differences of statistics that are not reward
+    features; each enters the test alone, never the model."""
     n = len(y)
     if n < 3:  # too few pairs to hold one out and still learn
         return Evidence(float(max(alphas)), n, float(np.log(0.5)), 0.0, None, 1.0, 0)
@@ -157,7 +160,7 @@ def select_and_test(D: np.ndarray, y: np.ndarray, alphas: Sequence[float] = L2_G
     # Ties: the first feature set (all features first), and within it the stronger L2.
     top = np.flatnonzero(ll[0, :models] >= ll[0, :models].max() - 1e-12)
     best = int(top[top // A == top[0] // A][-1])
-    if not choose_single:
+    if not choose_single and (best < A or singles[best // A - 1] not in choosable):
         best = int(np.flatnonzero(ll[0, :A] >= ll[0, :A].max() - 1e-12)[-1])
     strict = (y == 0.0) | (y == 1.0)
     accuracy = (float(np.mean((logits[0, best, strict] > 0) == (y[strict] == 1.0)))

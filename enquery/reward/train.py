@@ -23,6 +23,8 @@ from enquery.reward.bradley_terry import bradley_terry_loss, preference_accuracy
 from enquery.reward.features import (
     CLEARANCE_COLUMN,
     CLEARANCE_RADIUS,
+    PATH_COLUMN,
+    PROGRESS_COLUMN,
     TIME_FEATURE,
     check_feature_options,
     nav_features,
@@ -34,6 +36,7 @@ from enquery.rollouts.trajectory import Trajectory
 
 LabelledPair = tuple[Trajectory, Trajectory, float]
 SINGLE_FEATURES = ("off", "test", "select")  # RewardTrainConfig.single_features
+PATH_MODELS = ("off", "speed", "detour")  # RewardTrainConfig.path_model
 
 
 @dataclass(frozen=True)
@@ -81,6 +84,14 @@ class RewardTrainConfig:
     # (cards/experiments/preference_panel/pilot_seed1001.md, "Obstacle probes"). Records made
     # before the field existed had none.
     probe_radii: tuple[float, ...] = added_field((0.5,), recorded=())
+    # "features" with single_features on: the model on the path's measure alone (column 8) can
+    # be the reward even where the other one-feature models only test ("speed": as it is;
+    # "detour": shaped by the progress towards the goal, v - v cos b_g, whose sum on arrival
+    # differs from the path length by the start's distance to the goal alone, and which a
+    # policy cannot pay less of by driving slowly). "off": column 8 as the other singles.
+    # See cards/experiments/preference_panel/pilot_seed1001.md, "The path model". Records
+    # made before the field existed used "off".
+    path_model: str = added_field("detour", recorded="off")
 
     def __post_init__(self) -> None:
         check_limits(self)
@@ -102,6 +113,9 @@ class RewardTrainConfig:
                 check_feature_options(self.path_feature, radius)
             except ValueError as exc:
                 raise InvalidInputError(f"probe_radii: {exc}") from exc
+        if self.path_model not in PATH_MODELS:
+            raise InvalidInputError(f"path_model must be one of {PATH_MODELS}, got "
+                                    f"{self.path_model!r}")
         if not self.l2_grid or min(self.l2_grid) <= 0 or self.permutations < 0:
             raise InvalidInputError(f"l2_grid must hold positive strengths and permutations be "
                                     f">= 0: {self.l2_grid}, {self.permutations}")
@@ -316,6 +330,17 @@ def _probe_sums(pairs: Sequence[LabelledPair], net_cfg: RewardNetConfig,
     return np.stack([sums(a) - sums(b) for a, b, _ in pairs])
 
 
+def _detour_shaping(scale: np.ndarray, column: int | None, cfg: RewardTrainConfig,
+                    net_cfg: RewardNetConfig) -> np.ndarray | None:
+    """The map from the fitted weights to the reward's for a "detour" path model, w v to
+    w (v - v cos b_g) in the scaled features' units; None where the two are the same."""
+    if column != PATH_COLUMN or cfg.path_model != "detour" or net_cfg.path_feature != "speed":
+        return None
+    shaping = np.eye(len(scale))
+    shaping[PROGRESS_COLUMN, PATH_COLUMN] = -scale[PROGRESS_COLUMN] / scale[PATH_COLUMN]
+    return shaping
+
+
 def _train_linear(pairs: list[LabelledPair], cfg: RewardTrainConfig, net_cfg: RewardNetConfig,
                   meta: dict[str, object] | None) -> tuple[RewardModel, list[dict[str, Any]]]:
     """The "features" recipe: scale each feature by its std over the training states, choose
@@ -332,18 +357,20 @@ def _train_linear(pairs: list[LabelledPair], cfg: RewardTrainConfig, net_cfg: Re
     sum_a, sum_b = _segment_sums(template, pairs)
     D = sum_a - sum_b
     y = np.array([float(p[2]) for p in pairs])
+    singles = () if cfg.single_features == "off" else _single_candidates(D.shape[1])
     evidence = select_and_test(D, y, cfg.l2_grid, cfg.permutations,
-                               np.random.default_rng([cfg.seed, 0xE71D]),
-                               singles=(() if cfg.single_features == "off"
-                                        else _single_candidates(D.shape[1])),
+                               np.random.default_rng([cfg.seed, 0xE71D]), singles=singles,
                                choose_single=cfg.single_features == "select",
                                probes=(None if cfg.single_features == "off"
-                                       else _probe_sums(pairs, net_cfg, cfg.probe_radii)))
+                                       else _probe_sums(pairs, net_cfg, cfg.probe_radii)),
+                               choosable=(PATH_COLUMN,) if cfg.path_model != "off" else ())
+    shaping = _detour_shaping(scale.double().numpy(), evidence.column, cfg, net_cfg)
     nets, means, stds = [], [], []
     for member in range(cfg.ensemble):
         idx = (np.arange(len(y)) if member == 0 else
                np.random.default_rng([cfg.seed, member]).integers(0, len(y), len(y)))
         w = fit_weights(D[idx], y[idx], evidence.alpha, evidence.column)
+        w = w if shaping is None else shaping @ w
         net = RewardNet(net_cfg)
         with torch.no_grad():
             net.feature_scale.copy_(scale)
@@ -354,10 +381,13 @@ def _train_linear(pairs: list[LabelledPair], cfg: RewardTrainConfig, net_cfg: Re
         means.append(float(raw.mean()))
         stds.append(max(float(raw.std()) if raw.numel() > 1 else 1.0, 1e-8))
     record = {**evidence.to_dict(), "single_features": cfg.single_features,
-              **({"probe_radii": list(cfg.probe_radii)} if cfg.probe_radii else {})}
+              **({"probe_radii": list(cfg.probe_radii)} if cfg.probe_radii else {}),
+              **({"path_model": cfg.path_model} if cfg.path_model != "off" else {})}
     # The posterior of member 0's weights: how sure the labels make the alignment that a
     # policy beats RAW (enquery.reward.improvement).
     covariance = weight_covariance(D, y, evidence.alpha, evidence.column)
+    if shaping is not None:
+        covariance = shaping @ covariance @ shaping.T
     info = {"best_epoch": 0, "train_pairs": len(pairs), "val_pairs": 0, "evidence": record,
             WEIGHT_COVARIANCE: covariance.tolist(), **(meta or {})}
     return RewardModel(nets, means, stds, info), [{"evidence": record}]

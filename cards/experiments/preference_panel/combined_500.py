@@ -2,6 +2,9 @@
 and seed 1003's 400 (``fresh_scenes.py``, planar), weighted by scenes; targets as issue 26's.
 
     python cards/experiments/preference_panel/combined_500.py pilot_gain pilot_e15_confirm ...
+
+``BASE+NEW``: each teacher's runs from the last of the pilots that has them (a pilot that reran
+only the cells a setting changes, over the pilot it changes).
 """
 import glob
 import json
@@ -26,9 +29,11 @@ for pilot in sys.argv[1:]:
     met, wins, srs, rows = 0, [], [], []
     for t in TEACHERS:
         runs = []
-        for p in sorted(glob.glob(f"runs/{pilot}/policies/{t}_EnQ_r*/config.json")):
+        found = [sorted(glob.glob(f"runs/{part}/policies/{t}_EnQ_r*/config.json"))
+                 for part in pilot.split("+")]
+        for p in next((f for f in reversed(found) if f), []):
             e = _load(p)["meta"]["evaluation"]
-            f = fresh[f"runs/{pilot}/{Path(p).parent.name}"]
+            f = fresh[str(Path(p).parent.parent.parent / Path(p).parent.name)]
             runs.append(((100 * e["win_rates"][t]["rate"] + 400 * f["win"]) / 500,
                          (100 * e["success_rate"] + 400 * f["sr"]) / 500,
                          (100 * e["min_human_distance"] + 400 * f["dh"]) / 500))
