@@ -1,3 +1,5 @@
+import math
+
 import numpy as np
 import pytest
 
@@ -96,7 +98,7 @@ def test_query_and_label_datasets_reference_each_other(tmp_path, rng):
 def test_every_named_teacher_labels_by_its_own_feature(rng):
     """Each name in TEACHERS builds a teacher that answers a clear pair the way its feature says
     (closer / farther from the human, shorter, smoother, side of passing)."""
-    from enquery.teachers.simulated import TEACHERS, make_teacher
+    from enquery.teachers.simulated import HELD_OUT_TEACHERS, TEACHERS, make_teacher
 
     base = Scene((0.0, 0.0, 0.0), (6.0, 0.0), (3.0, 0.0))
     near, far = base.with_start(0.0, 0.8, 0.0), base.with_start(0.0, 2.5, 0.0)
@@ -107,7 +109,7 @@ def test_every_named_teacher_labels_by_its_own_feature(rng):
     smooth, wavy = rollout(straight, [far], max_steps=20)[0], rollout(weave, [far], max_steps=20)[0]
     # Labels: 1 prefers A, 0 prefers B, 0.5 equal, None skip.
     expected_far = {"oracle", "bpref-oracle", "bpref-myopic", "bpref-equal", "bpref-mistake"}
-    for name in TEACHERS:
+    for name in sorted(set(TEACHERS) - set(HELD_OUT_TEACHERS)):  # those: the test below
         teacher = make_teacher(name)
         answer = teacher(a, b, np.random.default_rng(0))
         if name in expected_far:
@@ -123,3 +125,33 @@ def test_every_named_teacher_labels_by_its_own_feature(rng):
             assert answer in (0.0, 1.0), name
     with pytest.raises(ValueError, match="unknown teacher 'nobody'"):
         make_teacher("nobody")
+
+
+def test_the_held_out_teachers_label_hand_made_pairs_by_their_own_statistic(rng):
+    """The preferences held out of the panel: sooner arrival (any arrival above any failure),
+    gentle speed (no stop-and-go), not driving at the human, and the 2 m berth against path."""
+    from enquery.teachers.simulated import HELD_OUT_TEACHERS, TEACHERS, make_teacher
+
+    assert set(HELD_OUT_TEACHERS) <= set(TEACHERS)
+    scene = Scene((0.0, 0.0, 0.0), (3.0, 0.0), (0.0, 3.0))
+    steady = lambda o: np.tile([1.0, 0.0], (len(o), 1))  # noqa: E731
+    calls = iter(range(10_000))
+    stop_go = lambda o: np.tile([1.0 if next(calls) % 2 else -1.0, 0.0], (len(o), 1))  # noqa: E731
+    fast, = rollout(steady, [scene], max_steps=60)
+    jerky, = rollout(stop_go, [scene], max_steps=60)
+    assert fast.outcome == "success" and len(fast) < len(jerky)
+    sooner, gentle = make_teacher("sooner-arrival"), make_teacher("gentle-speed")
+    assert sooner(fast, jerky, rng) == 1.0 and sooner(jerky, fast, rng) == 0.0
+    short_fail, = rollout(steady, [scene], max_steps=3)  # stops short: ranks below any arrival
+    assert short_fail.outcome != "success" and sooner(short_fail, jerky, rng) == 0.0
+    assert gentle(fast, jerky, rng) == 1.0 and gentle(jerky, fast, rng) == 0.0
+    # Towards the human at (0, 2.2) against away from it.
+    towards, = rollout(steady, [Scene((0.0, 0.0, math.pi / 2), (3.0, 0.0), (0.0, 2.2))], max_steps=6)
+    away, = rollout(steady, [Scene((0.0, 0.0, -math.pi / 2), (3.0, 0.0), (0.0, 2.2))], max_steps=6)
+    assert make_teacher("not-towards-human")(away, towards, rng) == 1.0
+    polite = make_teacher("polite-and-efficient")
+    assert polite(away, towards, rng) == 1.0  # same path, farther from the human
+    # Beyond a 2 m berth only the path counts: the shorter of two arrivals far from the human.
+    short_way, = rollout(steady, [Scene((0.0, 0.0, 0.0), (3.0, 0.0), (0.0, -10.0))], max_steps=60)
+    long_way, = rollout(steady, [Scene((0.0, 0.0, 0.0), (6.0, 0.0), (0.0, -10.0))], max_steps=60)
+    assert polite(short_way, long_way, rng) == 1.0 and polite(long_way, short_way, rng) == 0.0

@@ -59,6 +59,32 @@ def _speed_near_human(t: Trajectory) -> float:
     return float(step[near].mean())
 
 
+# Preferences held out of the panel: written down on 2026-12-24 before any run with them and
+# never used to choose a setting, so that they test whether the recipe is general.
+FAILED_ARRIVAL = 10_000.0  # steps: any arrival ranks above any failure
+
+
+def _arrival_time(t: Trajectory) -> float:
+    """Steps to the goal; a segment that does not arrive counts FAILED_ARRIVAL more."""
+    return float(len(t)) + (0.0 if t.outcome == "success" else FAILED_ARRIVAL)
+
+
+def _speed_changes(t: Trajectory) -> float:
+    """Total change of forward speed [m/s] between consecutive steps (jerky driving is large)."""
+    speed = np.linalg.norm(np.diff(t.poses[:, :2], axis=0), axis=1) / 0.2
+    return float(np.abs(np.diff(speed)).sum())
+
+
+def _closing_on_human(t: Trajectory) -> float:
+    """Metres the robot closed on the human, summed over the steps that approach it."""
+    return float(np.clip(-np.diff(t.human_distance), 0.0, None).sum())
+
+
+def _polite_and_efficient(t: Trajectory) -> float:
+    """A trade-off: a berth of up to 2 m from the human is worth 4 m of extra path."""
+    return min(t.min_human_distance, 2.0) - 0.25 * t.path_length
+
+
 STATISTICS: dict[str, Callable[[Trajectory], float]] = {
     "min-human-distance": lambda t: t.min_human_distance,
     "shorter-path": lambda t: -t.path_length,
@@ -70,6 +96,11 @@ STATISTICS: dict[str, Callable[[Trajectory], float]] = {
     "personal-space": lambda t: -_time_in_personal_space(t),
     "obstacle-clearance": _min_clearance,
     "slow-near-human": lambda t: -_speed_near_human(t),
+    # Held out (HELD_OUT_TEACHERS).
+    "sooner-arrival": lambda t: -_arrival_time(t),
+    "gentle-speed": lambda t: -_speed_changes(t),
+    "not-towards-human": lambda t: -_closing_on_human(t),
+    "polite-and-efficient": _polite_and_efficient,
 }
 
 
@@ -133,6 +164,10 @@ class BPrefTeacher:
         return label
 
 
+# Never used to choose a setting (see their statistics): the recipe's check on preferences
+# outside the panel.
+HELD_OUT_TEACHERS = ("sooner-arrival", "gentle-speed", "not-towards-human", "polite-and-efficient")
+
 TEACHERS: dict[str, Callable[[], Callable[[Trajectory, Trajectory, np.random.Generator], Preference]]] = {
     "oracle": Oracle,
     "shorter-path": lambda: ScriptedTeacher("shorter-path"),
@@ -142,6 +177,7 @@ TEACHERS: dict[str, Callable[[], Callable[[Trajectory, Trajectory, np.random.Gen
     "personal-space": lambda: ScriptedTeacher("personal-space"),
     "obstacle-clearance": lambda: ScriptedTeacher("obstacle-clearance"),
     "slow-near-human": lambda: ScriptedTeacher("slow-near-human"),
+    **{name: (lambda name=name: ScriptedTeacher(name)) for name in HELD_OUT_TEACHERS},
     "random": RandomTeacher,
     "bpref-oracle": BPrefTeacher,
     "bpref-stoc": lambda: BPrefTeacher(beta=1.0),
