@@ -49,14 +49,12 @@ class PanelConfig:
 
     def __post_init__(self) -> None:
         check_limits(self)
-        from enquery.teachers.simulated import TEACHERS
+        from enquery.teachers.simulated import make_teacher
 
-        unknown = sorted(set(self.teachers) - set(TEACHERS))
-        if unknown or not self.teachers:
-            raise InvalidInputError(f"panel teachers {unknown} unknown; known: {sorted(TEACHERS)}")
-        unknown = sorted(set(self.judges) - set(TEACHERS))
-        if unknown:
-            raise InvalidInputError(f"panel judges {unknown} unknown; known: {sorted(TEACHERS)}")
+        if not self.teachers:
+            raise InvalidInputError("the panel needs at least one teacher")
+        for name in (*self.teachers, *self.judges):
+            make_teacher(name)  # an unknown name, or a user's that fails to load, is refused here
         if sorted(set(self.methods) - set(QUERIES)):
             raise InvalidInputError(f"methods must be among {sorted(QUERIES)}: {self.methods}")
         from enquery.active.design import DESIGNS

@@ -189,8 +189,14 @@ TEACHERS: dict[str, Callable[[], Callable[[Trajectory, Trajectory, np.random.Gen
 
 
 def make_teacher(name: str) -> Callable[[Trajectory, Trajectory, np.random.Generator], Preference]:
-    """A simulated teacher by name (see ``TEACHERS``); an unknown name is refused with the known
+    """A simulated teacher by name (see ``TEACHERS``), or a user's as ``FILE.py:NAME`` or
+    ``module:NAME`` (:mod:`enquery.teachers.custom`); an unknown name is refused with the known
     ones."""
+    from enquery.teachers.custom import is_custom, load_custom_teacher
+
+    if is_custom(name):
+        return load_custom_teacher(name)
     if name not in TEACHERS:
-        raise InvalidInputError(f"unknown teacher {name!r}; known: {sorted(TEACHERS)} (and 'human')")
+        raise InvalidInputError(f"unknown teacher {name!r}; known: {sorted(TEACHERS)}, 'human', "
+                                "or one of your own as FILE.py:NAME or module:NAME")
     return TEACHERS[name]()
