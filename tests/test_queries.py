@@ -130,9 +130,10 @@ def test_every_named_teacher_labels_by_its_own_feature(rng):
 def test_the_held_out_teachers_label_hand_made_pairs_by_their_own_statistic(rng):
     """The preferences held out of the panel: sooner arrival (any arrival above any failure),
     gentle speed (no stop-and-go), not driving at the human, and the 2 m berth against path."""
+    from enquery.experiments.panel_config import PANEL
     from enquery.teachers.simulated import HELD_OUT_TEACHERS, TEACHERS, make_teacher
 
-    assert set(HELD_OUT_TEACHERS) <= set(TEACHERS)
+    assert set(HELD_OUT_TEACHERS) <= set(TEACHERS) and not set(HELD_OUT_TEACHERS) & set(PANEL)
     scene = Scene((0.0, 0.0, 0.0), (3.0, 0.0), (0.0, 3.0))
     steady = lambda o: np.tile([1.0, 0.0], (len(o), 1))  # noqa: E731
     calls = iter(range(10_000))

@@ -18,10 +18,11 @@ for folder in sys.argv[1:]:
         summary = json.loads(f.read_text())["summary"]
         if summary["teacher"] != "random":
             cells[f"{summary['teacher']} {summary['method']}"] = summary
-print("| teacher | method | aligned runs | predicted win | teacher's win | predicted - true | runs predicted > 0.6 that lose (true < 0.5) |")
+print("| teacher | method | aligned runs | predicted win | teacher's win | predicted - true | "
+      "runs predicted > 0.6 that lose (true < 0.5) |")
 print("| --- | --- | --- | --- | --- | --- | --- |")
 gaps = []
-for key, s in sorted(cells.items()):
+for _, s in sorted(cells.items()):
     aligned = [r for r in s["runs"] if not r.get("shipped_raw")]
     if not aligned:
         continue
