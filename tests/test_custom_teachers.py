@@ -1,5 +1,7 @@
 """A teacher of the user's own, named FILE.py:NAME or module:NAME, wherever a teacher is named."""
 
+import hashlib
+import json
 from pathlib import Path
 
 import numpy as np
@@ -63,6 +65,9 @@ def test_the_label_command_labels_with_a_users_teacher(prefs: Path, tmp_path: Pa
     assert result.exit_code == 0, result.output
     labels = read_labels(out)
     assert len(labels.preferences) > 0 and set(labels.preferences.values()) == {1.0}
+    # The teacher is known by name; the record says which file content it was.
+    manifest = json.loads(next(out.rglob("manifest.json")).read_text())
+    assert hashlib.sha256(prefs.read_bytes()).hexdigest() in json.dumps(manifest)
 
 
 def test_the_panel_takes_a_users_teachers_and_refuses_a_bad_one(prefs: Path) -> None:

@@ -78,6 +78,25 @@ def _module(spec: str, name: str) -> Any:
         raise InvalidInputError(f"teacher {name!r}: cannot import module {spec!r}: {err}") from err
 
 
+def source_digest(name: str) -> str | None:
+    """The SHA-256 of the file that defines the user's teacher ``name`` (None when it has no
+    readable source file): label datasets record it, since their teacher is known by name."""
+    if not is_custom(name):
+        return None
+    spec = name.rpartition(":")[0]
+    if spec.endswith(".py"):
+        path: Path | None = Path(spec).expanduser().resolve()
+    else:
+        try:
+            found = importlib.util.find_spec(spec)
+        except (ImportError, ValueError):
+            return None
+        path = Path(found.origin) if found is not None and found.origin else None
+    if path is None or not path.is_file():
+        return None
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
 def load_custom_teacher(name: str) -> Teacher:
     """The teacher ``name`` names; a missing file, module or attribute, or one that is not
     callable, is refused naming it."""

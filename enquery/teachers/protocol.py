@@ -55,8 +55,12 @@ class SimulatedQueryTeacher:
                 for i in ids]
 
     def metadata(self) -> dict[str, Any]:
-        """The seed of a stochastic teacher."""
-        return {"seed": self.seed}
+        """The seed of a stochastic teacher, and for a user's own teacher the SHA-256 of the
+        file that defines it."""
+        from enquery.teachers.custom import source_digest
+
+        digest = source_digest(self.name)
+        return {"seed": self.seed, **({"teacher_source_sha256": digest} if digest else {})}
 
     def close(self) -> None:
         """Nothing to release."""
