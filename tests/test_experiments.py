@@ -74,7 +74,7 @@ def test_panel_summary_of_no_cells_is_a_clear_error(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_tiny_preference_panel_judges_every_policy_and_resumes(tmp_path: Path) -> None:
+def test_tiny_preference_panel_judges_every_policy_and_resumes(tmp_path: Path, capsys) -> None:
     from enquery.align.trainer import AlignConfig
     from enquery.experiments.preference_panel import PanelConfig, run_panel
 
@@ -97,6 +97,8 @@ def test_tiny_preference_panel_judges_every_policy_and_resumes(tmp_path: Path) -
     stamp = {p: p.stat().st_mtime_ns for p in (tmp_path / "cells").glob("*.json")}
     assert run_panel(*args, workers=1, progress=False) == summary
     assert all(p.stat().st_mtime_ns == t for p, t in stamp.items())
-    # A cell does not depend on the other methods: a panel of EnQ and BL finds the EnQ cells.
+    # A cell does not depend on the other methods: a panel of EnQ and BL finds the EnQ cells,
+    # and the summary says which it did not find.
     both = run_panel(tmp_path, replace(cfg, methods=("EnQ", "BL")), *args[2:], summary_only=True)
     assert both["rows"] == summary["rows"]
+    assert "3 of 7 cells of this config are not in" in capsys.readouterr().err

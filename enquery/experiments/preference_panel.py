@@ -13,6 +13,7 @@ Cells are recorded as resumable stages like Table II's.
 from __future__ import annotations
 
 import json
+import sys
 from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
@@ -149,6 +150,14 @@ def run_panel(out: Path, cfg: PanelConfig, raw_dir: Path, buffer: str, datasets_
         raise InvalidInputError(f"{out / 'cells'}: no finished RAW cell for this config, so "
                                 "there is nothing to summarise; run the panel without "
                                 "--summary-only first (or copy its cells there)")
+    missing = plan.missing() if summary_only else []
+    if missing:
+        # A cell is found only under the settings that made it, the judges among them (an
+        # empty --judges means the labelling teachers, so another --teachers list changes it).
+        sys.stderr.write(f"warning: {len(missing)} of {len(plan.stages)} cells of this config "
+                         f"are not in {out / 'cells'} and left out of the summary: "
+                         f"{', '.join(missing[:6])}{' ...' if len(missing) > 6 else ''}; cells "
+                         "recorded under other settings (--judges included) are not found\n")
     summary = summarise(cells, cfg)
     (out / "panel.json").write_text(json.dumps(summary, indent=2) + "\n")
     (out / "panel.md").write_text(render_markdown(summary) + "\n")

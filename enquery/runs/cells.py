@@ -85,6 +85,11 @@ class CellPlan:
         """Cell ``name``'s recorded result (None while it is missing)."""
         return self.runner.done(*self.stages[name])
 
+    def missing(self) -> list[str]:
+        """The planned cells with no record on disk, in plan order."""
+        return [name for name, (stage, key) in self.stages.items()
+                if self.runner.done(stage, key) is None]
+
     def finished(self) -> list[dict[str, Any]]:
         """Every finished cell's result, in plan order (the missing ones left out)."""
         return [r for stage, key in self.stages.values()
