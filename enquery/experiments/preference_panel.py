@@ -13,7 +13,6 @@ Cells are recorded as resumable stages like Table II's.
 from __future__ import annotations
 
 import json
-import sys
 from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
@@ -154,10 +153,12 @@ def run_panel(out: Path, cfg: PanelConfig, raw_dir: Path, buffer: str, datasets_
     if missing:
         # A cell is found only under the settings that made it, the judges among them (an
         # empty --judges means the labelling teachers, so another --teachers list changes it).
-        sys.stderr.write(f"warning: {len(missing)} of {len(plan.stages)} cells of this config "
-                         f"are not in {out / 'cells'} and left out of the summary: "
-                         f"{', '.join(missing[:6])}{' ...' if len(missing) > 6 else ''}; cells "
-                         "recorded under other settings (--judges included) are not found\n")
+        from enquery.jobs.align import warn
+
+        warn(f"warning: {len(missing)} of {len(plan.stages)} cells of this config are not in "
+             f"{out / 'cells'} and left out of the summary: {', '.join(missing[:6])}"
+             f"{' ...' if len(missing) > 6 else ''}; cells recorded under other settings "
+             "(--judges included) are not found")
     summary = summarise(cells, cfg)
     (out / "panel.json").write_text(json.dumps(summary, indent=2) + "\n")
     (out / "panel.md").write_text(render_markdown(summary) + "\n")

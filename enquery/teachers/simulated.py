@@ -21,8 +21,7 @@ import numpy as np
 
 from enquery.errors import InvalidInputError
 from enquery.rollouts.trajectory import Trajectory
-
-Preference = float | None
+from enquery.teachers.custom import Preference, Teacher, UtilityTeacher, is_custom, load_custom_teacher
 
 
 def _human_on_right(t: Trajectory) -> float:
@@ -120,10 +119,7 @@ class ScriptedTeacher:
     equal_margin: float = 1e-6
 
     def __call__(self, a: Trajectory, b: Trajectory, rng: np.random.Generator) -> Preference:
-        fa, fb = STATISTICS[self.statistic](a), STATISTICS[self.statistic](b)
-        if abs(fa - fb) <= self.equal_margin:
-            return 0.5
-        return 1.0 if fa > fb else 0.0
+        return UtilityTeacher(STATISTICS[self.statistic], self.equal_margin)(a, b, rng)
 
 
 def Oracle() -> ScriptedTeacher:  # noqa: N802  (reads as the paper's name for it)
@@ -168,7 +164,7 @@ class BPrefTeacher:
 # outside the panel.
 HELD_OUT_TEACHERS = ("sooner-arrival", "gentle-speed", "not-towards-human", "polite-and-efficient")
 
-TEACHERS: dict[str, Callable[[], Callable[[Trajectory, Trajectory, np.random.Generator], Preference]]] = {
+TEACHERS: dict[str, Callable[[], Teacher]] = {
     "oracle": Oracle,
     "shorter-path": lambda: ScriptedTeacher("shorter-path"),
     "smoother-path": lambda: ScriptedTeacher("smoother-path"),
@@ -188,12 +184,10 @@ TEACHERS: dict[str, Callable[[], Callable[[Trajectory, Trajectory, np.random.Gen
 }
 
 
-def make_teacher(name: str) -> Callable[[Trajectory, Trajectory, np.random.Generator], Preference]:
+def make_teacher(name: str) -> Teacher:
     """A simulated teacher by name (see ``TEACHERS``), or a user's as ``FILE.py:NAME`` or
     ``module:NAME`` (:mod:`enquery.teachers.custom`); an unknown name is refused with the known
     ones."""
-    from enquery.teachers.custom import is_custom, load_custom_teacher
-
     if is_custom(name):
         return load_custom_teacher(name)
     if name not in TEACHERS:
