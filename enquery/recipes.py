@@ -67,6 +67,27 @@ def section(cls: type[T], **overrides: Any) -> Any:
                              metadata={OVERRIDES_KEY: dict(overrides)})
 
 
+def scale_fields(cls: type) -> frozenset[str]:
+    """The fields of ``cls`` that set a run's scale (threads, seeds), not its outcome: the only
+    ones a command may set in a section beside the recipe (``cls.SCALE_FIELDS``)."""
+    return frozenset(getattr(cls, "SCALE_FIELDS", ()))
+
+
+def recipe_deviations(cls: type) -> dict[str, dict[str, Any]]:
+    """Each section of the composed config ``cls`` -> its declared overrides of outcome fields
+    (those beyond :func:`scale_fields`): what makes it run another recipe than the shared one."""
+    out: dict[str, dict[str, Any]] = {}
+    for f in dataclasses.fields(cls):
+        if f.default_factory is dataclasses.MISSING:
+            continue
+        value = f.default_factory()
+        if dataclasses.is_dataclass(value):
+            scale = scale_fields(type(value))
+            out[f.name] = {k: v for k, v in f.metadata.get(OVERRIDES_KEY, {}).items()
+                           if k not in scale}
+    return out
+
+
 def declared_overrides(cls: type) -> dict[str, dict[str, Any]]:
     """Each section field of the composed config ``cls`` -> the values it sets beyond the
     section's recipe (empty for a section left at its recipe)."""

@@ -251,9 +251,29 @@ def test_member_selection_keeps_each_members_best_snapshot():
         assert result.success_rate == record["best_validation_success"][i]
 
 
+def _autocast_q_with_fp32_head(critic, obs, actions):
+    """The critic under torch.autocast, but its output layer outside it: in fp32, on its
+    bf16-rounded weights (what the bf16 path's ``_q_head`` computes)."""
+    from enquery.agents.ensemble.batched_nets import _linear
+
+    e, n = obs.shape[:2]
+    last = len(critic.weights) - 1
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        x = torch.cat([critic.features(obs.transpose(1, 2)), actions.transpose(1, 2)], dim=1)
+        x = torch.relu(_linear(critic.weights[0], critic.biases[0], x))
+        x = x.reshape(e * critic.n_critics, critic.hidden, n)
+        for i in range(1, last):
+            x = torch.relu(_linear(critic.weights[i], critic.biases[i], x))
+    w, b = critic.weights[last], critic.biases[last]
+    x = _linear(w.bfloat16().float(), b.bfloat16().float(), x.float())
+    return x.reshape(e, critic.n_critics, n)
+
+
 def test_bf16_copies_give_autocasts_values_bit_for_bit():
     # The bf16 path runs on bf16 copies refreshed after each step, instead of torch.autocast on
-    # the fp32 masters: the same casts in another place, so the same values and gradients.
+    # the fp32 masters: the same casts in another place, so the same values and gradients
+    # (the critic's output layer in fp32 on both sides: a bf16 Q value is too coarse for the
+    # actor's gradient).
     models = [build_model(CFG, TD3, seed=s) for s in (1, 2)]
     fast = EnsembleTD3(2, CFG.obs_dim, CFG.polar_dim, TD3, GMDRConfig(kappa=0.0),
                        CFG.distance_scale, precision="bf16", optimizer="fused-adam",
@@ -266,8 +286,7 @@ def test_bf16_copies_give_autocasts_values_bit_for_bit():
     fast.critic_loss(batch, target).sum().backward()
     assert fast._bf16 is not None
     fast._bf16[1].grads_to_master()
-    with torch.autocast("cpu", dtype=torch.bfloat16):
-        q = ref.critic.q_values(batch.observations, batch.actions).float()
+    q = _autocast_q_with_fp32_head(ref.critic, batch.observations, batch.actions)
     ((q - target.transpose(1, 2)) ** 2).mean(dim=2).sum(dim=1).sum().backward()
     for mine, theirs in zip(fast.critic.parameters(), ref.critic.parameters(), strict=True):
         assert theirs.grad is not None and torch.equal(mine.grad, theirs.grad)

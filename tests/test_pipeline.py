@@ -23,20 +23,41 @@ def uninterrupted(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.mark.slow
 def test_tiny_pipeline_writes_every_artefact(uninterrupted: Path) -> None:
     report = (uninterrupted / "report.md").read_text()
-    for row in ("| RAW |", "| EnQ |", "| BL |"):
+    for row in ("| RAW |", "| EnQ", "| BL", "| control (EnQ pairs, coin-flip labels)"):
         assert row in report
+    # It opens with the verdict, defines every column and gives the recipe as a table.
+    head = report.split("\n| policy |")[0]
+    assert "- **EnQ" in head and "- **BL" in head and "- **control" in head
+    for column in ("**win vs RAW**", "**P[> RAW]**", "**min(d_h) [m]**", "**SR / CR / TR [%]**"):
+        assert column in report
+    assert "## Recipe" in report and "| the teacher's check | 4 pairs" in report
     # The recipe's text names the crash charge and the improvement check it ran with.
-    assert "each collision charged the buffer's mean learned term" in report
+    assert "a collision charged the buffer's mean learned term" in report
     assert "better than RAW with probability >= 0.6" in report
+    assert "smoke run" in report  # tiny says that it does not run the recipe
     for name in ("streamplots.png", "trajectories.png", "recording.rrd"):
         assert (uninterrupted / name).stat().st_size > 1000, name
     evaluation = json.loads((uninterrupted / "evaluation.json").read_text())
-    assert set(evaluation["policies"]) == {"RAW", "EnQ", "BL"} and evaluation["episodes"] == 6
-    for name in ("enq_pool", "enq_queries", "enq_labels", "bl_pool", "bl_queries", "bl_labels"):
+    assert set(evaluation["policies"]) == {"RAW", "EnQ", "BL", "control"}
+    assert evaluation["episodes"] == 6
+    for name in ("enq_pool", "enq_queries", "enq_labels", "bl_pool", "bl_queries", "bl_labels",
+                 "control_labels"):
         assert (uninterrupted / "datasets" / name / "LATEST").read_text().strip() == "v0001"
-    for name in ("reward_EnQ", "reward_BL", "aligned_EnQ", "aligned_BL"):
+    for name in ("reward_EnQ", "reward_BL", "reward_control", "policy_EnQ", "policy_BL",
+                 "policy_control"):
         assert (uninterrupted / "models" / name / "model.safetensors").is_file()
         assert (uninterrupted / "models" / name / "README.md").read_text().startswith("---")
+    assert not list((uninterrupted / "models").glob("aligned_*"))
+    # A method that ships pi_raw's weights says so in its row, its card and its folder's meta.
+    align = json.loads((uninterrupted / "stages/align.json").read_text())["summary"]
+    for name in ("EnQ", "BL", "control"):
+        card = (uninterrupted / "models" / f"policy_{name}" / "README.md").read_text()
+        if align[name]["shipped_raw"]:
+            assert f"| {name if name != 'control' else 'control (EnQ pairs, coin-flip labels)'}" \
+                   ": RAW (not aligned: " in report
+            assert "RAW (not aligned)" in card and "**Not aligned**" in card
+        else:
+            assert "RAW (not aligned)" not in card
 
 
 @pytest.mark.slow

@@ -76,7 +76,7 @@ def test_resume_after_a_settings_change_equals_a_fresh_run(
 def test_a_damaged_output_is_redone(base: Path, tmp_path: Path) -> None:
     run = tmp_path / "run"
     shutil.copytree(base, run)
-    weights = run / "models/aligned_EnQ/model.safetensors"
+    weights = run / "models/policy_EnQ/model.safetensors"
     weights.write_bytes(weights.read_bytes()[:1000])  # truncated, as a full disk would leave it
     result = run_pipeline(run, resolve("tiny"), progress=False)
     assert result["ran"][0] == "align"  # redone, and nothing above it

@@ -112,6 +112,9 @@ class AlignedRun:
     # its SR and RAW's there, and whether it passed; None when off or nothing was chosen.
     confirmation: dict[str, Any] | None = None
     lam: float | None = None  # the lambda of this run's reward column (None: AlignConfig.lam)
+    # The teacher's check of what the run chose (AlignConfig.teacher_check): its verdicts, the
+    # p-value and whether it passed (a failed check ships RAW); None when off or nothing moved.
+    teacher_check: dict[str, Any] | None = None
 
     def chosen(self) -> dict[str, float] | None:
         """The validation record of what ships (None when RAW ships)."""

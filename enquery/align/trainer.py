@@ -49,17 +49,26 @@ from enquery.reward.improvement import improvement
 
 @dataclass(frozen=True)
 class AlignConfig:
-    # Defaults: chosen on validation scenes (cards/experiments/alignment_sweep); the paper's
-    # literal recipe is ``with_recipe(AlignConfig(), "paper")`` (lambda 0.06, plain TD3, no step
-    # cost, best-SR epoch, fp32 with SB3's Adam, no evidence gate, improvement check or crash
-    # charge).
+    # The defaults are THE recipe: every command (`enquery align`, the pipeline presets,
+    # alignment-table, preference-panel, the active-queries cells) runs them and changes only
+    # its scale (``SCALE_FIELDS``; tests/test_recipe.py). Chosen on validation scenes (seeds 1000,
+    # 1001, 1003; cards/experiments/preference_panel/pilot_seed1001.md) and validated by the
+    # panel and Table II. The paper's literal recipe is ``with_recipe(AlignConfig(), "paper")``
+    # (lambda 0.06, 3 x 10,000 offline plain TD3 updates, no step cost, best-SR epoch, fp32
+    # with SB3's Adam, no evidence gate, improvement check or crash charge).
     """How pi_raw is aligned: lambda, the learned reward's normalisation and step cost, the TD3+BC
     updates and epochs, the epoch rule and its safety margin, the evidence gate, precision."""
     lam: float = 0.25  # lambda, the reward weighting factor (the paper's: 0.06)
     normalisation: str = "buffer"  # of R_hat before mixing: "buffer" or "preferences"
-    epochs: int = 3
-    updates_per_epoch: int = 10_000  # the paper's epoch
-    val_episodes: int = 100
+    # 15 epochs of 1,000 updates, each validated (the paper: 3 x 10,000, which over-aligns
+    # here: cards/experiments/alignment_table_paper_budget). On the validation pilot 15 x 1,000
+    # with new experience met the targets for as many teachers as 10 x 1,000 at a higher mean
+    # win, and moved the oracle's runs RAW + 1.25 m against + 1.03 m.
+    epochs: int = 15
+    updates_per_epoch: int = 1_000
+    # 200 validation scenes: 15 epochs (and 3 blends) are 18 candidates, and on 100 scenes the
+    # SR floor admitted epochs that lost SR elsewhere (pilot: 5 of 7 teachers met against 4).
+    val_episodes: int = 200
     val_seed: int = 1_000  # validation scenes for the epoch choice; reports use another seed
     # The validation rollouts' lidar: "planar" (exact 2D casting, all runs in one batch, 10x
     # faster; agrees with pybullet within sampling error, enquery.bench.lidar) or "pybullet"
@@ -95,13 +104,22 @@ class AlignConfig:
     # Weight-space blends RAW + alpha (aligned - RAW) of each run's most aligned epoch (highest
     # validation learned return), validated like the epochs and chosen by the same rule: a
     # partly aligned policy that keeps the SR floor where no full epoch does. () = off.
-    blends: tuple[float, ...] = added_field(())
+    # On the validation pilot the blends 0.25 / 0.5 / 0.75 met the targets for 6 of 7 teachers
+    # against 5 (pass-left 0.68 -> 0.89 at the same SR).
+    blends: tuple[float, ...] = added_field((0.25, 0.5, 0.75), recorded=())
     # A second look before shipping: what a run chose (its epoch or blend, the most aligned of
     # those that kept the floor) is rolled out again on this many fresh scenes of
     # ``confirm_seed`` beside RAW, and ships only if its SR loss against RAW there is within
     # ``sr_margin`` at ``confirm_confidence`` (a one-sided paired bound), else RAW ships.
     # Choosing among epochs, blends and runs on one set of scenes favours candidates that
-    # passed the floor by luck; scenes no choice has seen do not. 0 = off.
+    # passed the floor by luck; scenes no choice has seen do not. 0 = off, in every command:
+    # on the validation pilot with new experience (500 scenes, 7 teachers) it bought 0.7 points
+    # of mean SR for 0.04 of mean win, the same 4 teachers met the targets either way, and by
+    # the rule fixed before the pilot (most teachers met, then mean win) it lost; as a 90 %
+    # bound on 200 scenes it shipped RAW nearly always (pilot_seed1001.md, "New experience with
+    # the confirmation's fallbacks", "10 x 1,000 with the confirmation"). The recipe's safety
+    # rule is the SR floor on 200 validation scenes (with the improvement check and the
+    # evidence gate); the confirmation stays available for a user who wants a second look.
     confirm_episodes: int = added_field(0)
     confirm_seed: int = added_field(1_002)
     confirm_confidence: float = added_field(0.9)
@@ -125,7 +143,9 @@ class AlignConfig:
     # New experience (enquery.align.online): each run also drives this many steps per epoch in
     # its own pybullet env (TD3's exploration noise), spread evenly over the epoch's updates;
     # what it collects joins its buffer with the same r*. 0 = offline, the paper's alignment.
-    online_steps: int = added_field(0)
+    # 1,000 (one env step per update): on the validation pilot it cut the timeouts that cost
+    # long offline alignments their SR (4 of 7 teachers met against 3).
+    online_steps: int = added_field(1_000, recorded=0)
     # What a collision is worth in the learned term (enquery.align.relabel.FAILURE_VALUES):
     # "none" (the paper's r*) or "mean" (the buffer's mean learned term for every step the crash
     # cut short, in the critic's targets and in the epoch rule's learned return). With the step
@@ -148,6 +168,17 @@ class AlignConfig:
     # holds, though r* charges for them. At 1.0 on the validation pilot it lowered every
     # teacher's win and SR (pilot_seed1001.md), so it is off. 0 = plain TD3 critics.
     conservative_weight: float = added_field(0.0)
+    # The teacher's own last word: the SR floor guards safety, not the preference. With K > 0,
+    # what a run chose is rolled out beside RAW on K fresh scenes of ``teacher_check_seed`` and
+    # the K pairs go to the teacher that gave the labels (enquery.align.teacher_check); the run
+    # ships only if the teacher prefers it beyond chance: among the pairs it decides, a
+    # one-sided binomial p-value of its wins against a fair coin of at most
+    # 1 - ``teacher_check_confidence``, else RAW ships. The K queries count in the budget.
+    # 0 = off: the recipe's default, since Table II and the panel compare fixed N_Q; the main
+    # job turns it on.
+    teacher_check: int = added_field(0)
+    teacher_check_seed: int = added_field(1_004)
+    teacher_check_confidence: float = added_field(0.9)
 
     def __post_init__(self) -> None:
         check_limits(self)
@@ -194,6 +225,14 @@ class AlignConfig:
                                     f"{self.conservative_weight}")
         if self.online_steps < 0:
             raise InvalidInputError(f"online_steps must be >= 0 (0: offline), got {self.online_steps}")
+        if self.teacher_check < 0:
+            raise InvalidInputError(f"teacher_check must be >= 0 (0: off), got {self.teacher_check}")
+        if self.teacher_check and self.teacher_check_seed in (self.val_seed, self.confirm_seed):
+            raise InvalidInputError(f"teacher_check_seed {self.teacher_check_seed} is a validation "
+                                    "or confirmation seed: the check needs scenes no choice has seen")
+        if not 0.5 <= self.teacher_check_confidence < 1.0:
+            raise InvalidInputError(f"teacher_check_confidence must lie in [0.5, 1), got "
+                                    f"{self.teacher_check_confidence}")
         if self.improvement_level is not None and not 0.5 <= self.improvement_level < 1.0:
             raise InvalidInputError(f"improvement_level must lie in [0.5, 1) or be None: "
                                     f"{self.improvement_level}")
@@ -202,7 +241,11 @@ class AlignConfig:
         """The config as a JSON-able dict (what aligned cards record)."""
         return asdict(self)
 
+    # What a command may set beside the recipe: how it runs, not what it chooses.
+    SCALE_FIELDS: ClassVar[tuple[str, ...]] = ("threads", "seed")
+
     RECIPES: ClassVar[dict[str, dict[str, Any]]] = {"paper": {
+        "epochs": 3, "updates_per_epoch": 10_000, "val_episodes": 100,
         "lam": 0.06, "step_cost_quantile": None, "bc_alpha": 0.0, "epoch_rule": "success",
         "precision": "fp32", "optimizer": "adam", "evidence_gate": None,
         "improvement_level": None, "failure_value": "none", "choice_measure": "return",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -50,7 +51,17 @@ def pipeline(
         typer.echo(f"  {out / name}")
     typer.echo(f"  models in {out / 'models'}, datasets in {out / 'datasets'}")
     typer.echo(f"  browse the rollouts: rerun {out / 'recording.rrd'}")
+    evaluation = result["stages"].get("evaluate") or {}
+    raw = evaluation.get("RAW", {})
     for name, summary in (result["stages"].get("align") or {}).items():
-        if isinstance(summary, dict) and summary.get("shipped_raw"):
-            typer.echo(f"warning: {name} shipped RAW's weights, no aligned policy: "
-                       f"{summary['shipped_raw']} (report.md says so too)", err=True)
+        if not isinstance(summary, dict) or name not in evaluation:
+            continue
+        r = evaluation[name]
+        shown = f"{name}: RAW (not aligned; report.md says why)" if summary.get("shipped_raw") else name
+        rates: dict[str, Any] = r.get("win_rates", {})
+        first: dict[str, Any] = next(iter(rates.values()), {})
+        win = first.get("rate")
+        typer.echo(f"  {shown}: min(d_h) {r['min_human_distance']:.2f} m (RAW "
+                   f"{raw.get('min_human_distance', float('nan')):.2f}), SR "
+                   f"{100 * r['success_rate']:.0f} % (RAW {100 * raw.get('success_rate', float('nan')):.0f})"
+                   + (f", win vs RAW {win:.2f}" if win is not None else ""))

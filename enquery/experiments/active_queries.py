@@ -58,9 +58,10 @@ class ActiveExperimentConfig:
     reward: RewardTrainConfig = section(RewardTrainConfig)
     align_cells: tuple[str, ...] = ()  # e.g. ("enq-disagreement", "bl-uniform")
     align_queries: int = 15
-    # Table II's budget until 2026-12-24 (10 x 1,000, offline; it now runs 15 x 1,000 with new
-    # experience); kept so this experiment's recorded cells stay valid.
-    align: AlignConfig = section(AlignConfig, epochs=10, updates_per_epoch=1_000)
+    # The recipe (AlignConfig's defaults). The recorded cells of cards/experiments/active_queries
+    # ran 10 x 1,000 offline: read them with `--align.epochs 10 --align.online-steps 0
+    # --align.val-episodes 100 --align.blends ''`.
+    align: AlignConfig = section(AlignConfig)
     eval_seed: int = 2026
     eval_episodes: int = 100
 

@@ -35,18 +35,9 @@ class TableConfig:
     queries: tuple[int, ...] = (15, 60)
     repeats: int = 10
     runs_per_task: int = 5
-    # 15 epochs of 1,000 updates, validated after each (10 x 1,000 on 2026-12-23/24, 4 x 2,500
-    # before), with new experience, one env step per update (since 2026-12-24). 200 validation
-    # scenes since 2026-12-24 (100 before): 15 epochs are 15 candidates, and on 100 scenes the
-    # SR floor admitted epochs that lost it elsewhere. On the validation pilot (seven teachers,
-    # 500 scenes) online 15 x 1,000 on 200 validation scenes met issue 26's targets for 5 of 7
-    # teachers (mean win 0.786, SR 97.9 %), on 100 scenes for 4 (0.798, 97.3 %), online
-    # 10 x 1,000 for 4, offline 10 x 1,000 for 3; the oracle's choices are the same on 100 or
-    # 200 (cards/experiments/preference_panel/pilot_seed1001.md); `--recipe paper` is offline.
-    # Weight-space blends RAW + alpha (aligned - RAW) at 0.25, 0.5, 0.75 since 2026-12-24: on the
-    # pilot they met the targets for 6 of 7 teachers (5 without), mean win 0.810 (0.786).
-    align: AlignConfig = section(AlignConfig, epochs=15, updates_per_epoch=1_000, online_steps=1_000,
-                                 val_episodes=200, blends=(0.25, 0.5, 0.75))
+    # The recipe (AlignConfig's defaults, validated by this table and the panel); `--recipe
+    # paper` runs the paper's literal one.
+    align: AlignConfig = section(AlignConfig)
     reward: RewardTrainConfig = section(RewardTrainConfig)  # seed set per repeat
     eval_seed: int = 2026
     eval_episodes: int = 100

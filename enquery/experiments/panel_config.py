@@ -34,14 +34,11 @@ class PanelConfig:
     design_candidates: int = added_field(50)
     repeats: int = 10
     runs_per_task: int = 10
-    # Table II's recipe (TableConfig) since 2026-12-24: 15 epochs x 1,000 updates with new
-    # experience, 200 validation scenes, blends, the paired-gain ranking (all chosen on the
-    # validation pilot, pilot_seed1001.md). The cells of the recorded panel of 2026-12-23 (10 x
+    # The recipe (AlignConfig's defaults). The cells of the recorded panel of 2026-12-23 (10 x
     # 1,000 offline, ranked by learned return) are read with
     # `--align.epochs 10 --align.online-steps 0 --align.val-episodes 100 --align.blends ''
     # --align.choice-measure return`.
-    align: AlignConfig = section(AlignConfig, epochs=15, updates_per_epoch=1_000,
-                                 online_steps=1_000, val_episodes=200, blends=(0.25, 0.5, 0.75))
+    align: AlignConfig = section(AlignConfig)
     reward: RewardTrainConfig = section(RewardTrainConfig)  # seed set per repeat
     eval_seed: int = 2026
     eval_episodes: int = 100

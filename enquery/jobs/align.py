@@ -79,6 +79,7 @@ def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, comman
                            "alpha (epoch - RAW), the most aligned blend that kept the SR floor"
                            if meta.get("alpha", 1.0) < 1.0 else "")
             + ".\n\n" + _confirmation_text(meta.get("confirmation"))
+            + _teacher_check_text(meta.get("teacher_check"))
             + (f"**RAW shipped.** {meta['shipped_raw']}.\n\n" if meta.get("shipped_raw") else "")
             + "| epoch | val SR | val CR | val TR | val min d_h [m] | learned return |"
             + (" learned gain over RAW |" if gains else "")
@@ -105,8 +106,11 @@ def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, comman
                "preferences_content_hash": trained_on.get("content_hash"),
                "replay_buffer": meta["buffer"], "buffer_sha256": meta.get("buffer_sha256")}
     return render_card(ModelCard(
-        title="EnQuery preference-aligned TD3 policy",
-        summary=("pi_raw aligned to a learned Bradley-Terry reward by replay-buffer relabelling "
+        title=("RAW (not aligned): pi_raw's weights, unchanged" if meta.get("shipped_raw")
+               else "EnQuery preference-aligned TD3 policy"),
+        summary=(f"**Not aligned**: this folder holds pi_raw's weights, because {meta['shipped_raw']}."
+                 if meta.get("shipped_raw") else
+                 "pi_raw aligned to a learned Bradley-Terry reward by replay-buffer relabelling "
                  "(de Heuvel et al., RO-MAN 2024, section Policy Alignment)."),
         tags=["td3", "aligned", "preference-alignment"], base_model=meta["raw_policy"],
         datasets=[meta["buffer"], *([preferences] if preferences else [])], metrics=metrics,
@@ -158,6 +162,17 @@ def _confirmation_text(record: dict[str, Any] | None) -> str:
             f"RAW's {record['raw_success_rate']:.3f}{bound}; it {verdict} the floor.\n\n")
 
 
+def _teacher_check_text(record: dict[str, Any] | None) -> str:
+    if not record:
+        return ""
+    verdict = "passed" if record["passed"] else "did **not** pass"
+    return (f"The teacher's check on {record['scenes']} fresh scenes of seed {record['seed']}: "
+            f"preferred to RAW in {record['wins']} of {record['wins'] + record['losses']} decided "
+            f"pairs ({record['equal']} equal, {record['abstained']} abstained), one-sided "
+            f"binomial p = {record['p_value']:.3f} (at most {1 - record['confidence']:.2g} to "
+            f"ship); it {verdict}.\n\n")
+
+
 def _verdict_text(evaluation: dict[str, Any]) -> str:
     parts = [f"{name} {w['rate']:.2f} ({w['scenes']} scenes)"
              for name, w in evaluation.get("win_rates", {}).items() if w.get("rate") is not None]
@@ -175,6 +190,7 @@ def save_aligned(raw: LoadedPolicy, run: AlignedRun, out: Path, meta: dict[str, 
     raw.model.policy.load_state_dict(run.state)
     meta = {**meta, "best_epoch": run.best_epoch, "alpha": run.alpha, "history": run.history,
             "blends": list(run.blends), "confirmation": run.confirmation, "lam_used": run.lam,
+            "teacher_check": run.teacher_check,
             "evaluation": evaluation}
     extra = ({"evaluation.json": (json.dumps(evaluation, indent=2) + "\n").encode()}
              if evaluation is not None else None)
@@ -231,6 +247,7 @@ class AlignResult:
     lam: float | None = None  # the lambda chosen (AlignConfig.lam_choices; None: its lam)
     # What ships, by the figure the rule ranks with (AlignConfig.choice_measure; None: RAW).
     chosen_score: float | None = None
+    teacher_check: dict[str, Any] | None = None  # AlignedRun.teacher_check
 
     def to_dict(self) -> dict[str, Any]:
         """The result as a JSON-able dict."""
@@ -241,13 +258,15 @@ def align_with_models(policy_dir: Path, buffer: str | Path,
                       models: list[tuple[str, RewardModel, str]], outs: list[Path],
                       cfg: AlignConfig, scenes: EvaluateConfig | None = None,
                       command: str = "", progress: bool = True,
-                      judges: Mapping[str, Judge] | None = None) -> list[AlignResult]:
+                      judges: Mapping[str, Judge] | None = None,
+                      teacher: Judge | None = None) -> list[AlignResult]:
     """The align job for K reward models at once: relabel pi_raw's buffer with each model
     (``models``: name, model, where it came from), align K stacked runs, evaluate each chosen
     epoch on the reported ``scenes`` (default: ``EvaluateConfig()``, seed 2026) and save it to
     its folder in ``outs``. With
     ``judges`` (name -> teacher), each run's win rate against RAW on those scenes under every
-    judge, and under its own reward model, is part of its result and card."""
+    judge, and under its own reward model, is part of its result and card. ``teacher`` (the one
+    that gave the labels) has the last word when ``cfg.teacher_check`` is on."""
     # Everything that can be wrong with the inputs is checked before the first update.
     scenes = scenes or EvaluateConfig()
     if cfg.val_seed == scenes.seed:
@@ -256,6 +275,12 @@ def align_with_models(policy_dir: Path, buffer: str | Path,
         raise InvalidInputError(f"confirmation seed {cfg.confirm_seed} equals the evaluation seed")
     if len(models) != len(outs):
         raise InvalidInputError(f"{len(models)} reward models for {len(outs)} output folders")
+    if cfg.teacher_check and cfg.teacher_check_seed == scenes.seed:
+        raise InvalidInputError(f"teacher-check seed {cfg.teacher_check_seed} equals the "
+                                "evaluation seed")
+    if cfg.teacher_check and teacher is None:
+        raise InvalidInputError("teacher_check needs the teacher that gave the labels (a "
+                                "simulated or user teacher); set --align.teacher-check 0")
     raw = load_policy(policy_dir)
     arrays = load_transitions(buffer)  # resolved and hash-checked once
     file, label = Path(arrays.file or buffer), arrays.label
@@ -275,6 +300,8 @@ def align_with_models(policy_dir: Path, buffer: str | Path,
     raw_trajectories = raw_rollouts[1]
     it = iter(aligned)
     runs = [next(it) if g is None else AlignedRun(raw_state, RAW_EPOCH, [], None, g) for g in gated]
+    if cfg.teacher_check and teacher is not None:
+        runs = teacher_checks(raw, runs, raw_state, cfg, scenes.lidar, teacher)
     for (name, _, _), run in zip(models, runs, strict=True):
         if run.shipped_raw:
             warn(f"warning: {name}: {run.shipped_raw}")
@@ -298,8 +325,42 @@ def align_with_models(policy_dir: Path, buffer: str | Path,
             [round(t.min_human_distance, 4) for t in trajectories], [t.outcome for t in trajectories],
             round(wall, 1), run.shipped_raw, evaluation["win_rates"], evaluation["predicted_win"],
             run.alpha, None if (c := run.chosen()) is None else c["learned_return"], run.lam,
-            None if c is None else chosen_score(run, cfg.choice_measure)))
+            None if c is None else chosen_score(run, cfg.choice_measure), run.teacher_check))
     return results
+
+
+def teacher_checks(raw: LoadedPolicy, runs: list[AlignedRun], raw_state: dict[str, Any],
+                   cfg: AlignConfig, lidar: str, teacher: Judge) -> list[AlignedRun]:
+    """Each moving run's choice beside RAW on ``cfg.teacher_check`` fresh scenes, judged by
+    ``teacher``; a run that fails ships RAW with the reason (the check is kept either way)."""
+    from dataclasses import replace
+
+    from enquery.align.teacher_check import check_with_teacher
+
+    if not any(r.best_epoch != RAW_EPOCH for r in runs):
+        return runs
+    seed, n = cfg.teacher_check_seed, cfg.teacher_check
+    raw.model.policy.load_state_dict(raw_state)
+    raw_trajectories = evaluate_policy(raw.act, raw.env_config, seed, n, lidar=lidar)[1]
+    out = []
+    for k, run in enumerate(runs):
+        if run.best_epoch == RAW_EPOCH:
+            out.append(run)
+            continue
+        raw.model.policy.load_state_dict(run.state)
+        trajectories = evaluate_policy(raw.act, raw.env_config, seed, n, lidar=lidar)[1]
+        check = check_with_teacher(teacher, trajectories, raw_trajectories, seed,
+                                   cfg.teacher_check_confidence, np.random.default_rng([seed, k]))
+        record = check.to_dict()
+        out.append(replace(run, teacher_check=record) if check.passed else
+                   replace(run, state=raw_state, best_epoch=RAW_EPOCH, alpha=1.0,
+                           shipped_raw=f"epoch {run.best_epoch}" + (
+                               f" (blend {run.alpha:g})" if run.alpha < 1.0 else "")
+                           + f" was chosen, but {check.reason()}",
+                           teacher_check={**record, "epoch": run.best_epoch,
+                                          "alpha": run.alpha}))
+    raw.model.policy.load_state_dict(raw_state)
+    return out
 
 
 def _align_open(raw: LoadedPolicy, arrays: Any, models: list[RewardModel], cfg: AlignConfig,
@@ -334,9 +395,11 @@ def evidence_block(model: RewardModel, gate: float | None) -> str | None:
 
 
 def warn(message: str) -> None:
-    """A line on the terminal for something the user must know (the card says it too)."""
-    sys.stderr.write(message + "\n")
-    sys.stderr.flush()
+    """A line on the terminal for something the user must know (the card says it too),
+    written above any progress bar rather than through it."""
+    from tqdm import tqdm
+
+    tqdm.write(message, file=sys.stderr)
 
 
 @dataclass(frozen=True)
@@ -344,9 +407,8 @@ class AlignJob:
     """The config of ``enquery align``: how pi_raw is aligned, and the reported scenes the
     aligned policy is evaluated on."""
 
-    # One alignment run on its own uses every core (0); the card records the count. What it
-    # chose is confirmed on 200 fresh scenes before it ships (docs/alignment.md).
-    align: AlignConfig = section(AlignConfig, threads=0, confirm_episodes=200)
+    # The recipe; one alignment run on its own uses every core (0; the card records the count).
+    align: AlignConfig = section(AlignConfig, threads=0)
     evaluation: EvaluateConfig = section(EvaluateConfig)
 
 

@@ -66,18 +66,25 @@ class PipelineConfig:
     bl: SegmentQueryConfig = section(SegmentQueryConfig, queries=15)
     labels: LabelConfig = section(LabelConfig)
     reward: RewardTrainConfig = section(RewardTrainConfig)
-    # Three runs per method at 3 x 1,000 updates (the preference panel's budget) on two threads:
-    # the main job stays within a few minutes on two cores. What each run chose is confirmed on
-    # 200 fresh scenes before it ships (a choice among 9 candidates on one set of scenes let a
-    # policy 7 SR points below RAW through).
-    align: AlignConfig = section(AlignConfig, epochs=3, updates_per_epoch=1_000, threads=2,
-                                 confirm_episodes=200)
+    # The recipe (AlignConfig's defaults), one thread per alignment process (``workers``), and
+    # the teacher's own last word: the one outcome field the main job sets beside the recipe
+    # (issue 54: on in the main job, off where the paper's fixed-N_Q comparisons need it off).
+    align: AlignConfig = section(AlignConfig, threads=1, teacher_check=20)
     evaluation: EvaluateConfig = section(EvaluateConfig)
     streamplot: StreamPlotConfig = section(StreamPlotConfig)
     record_episodes: int = 4
     # Alignment runs per method (stacked, differing by their batches): the report gives their
-    # mean and spread, and the run chosen on validation scenes ships.
-    runs: int = 3
+    # mean and spread, and the run chosen on validation scenes ships. One: at the recipe a
+    # single EnQ-15 run is reliable (Table II, 10 runs: 1.90 +- 0.14 m, none shipped RAW).
+    runs: int = 1
+    # Alignment processes of one torch thread each (one per method): on 2 cores 1.39x the
+    # updates of one process on two threads (cards/benchmarks.md), and the rollouts of the
+    # validation and the new experience run side by side.
+    workers: int = 2
+    # The random-label control row: the EnQ pairs with coin-flip labels, aligned and judged like
+    # the others (what the recipe does with no preference; the evidence gate usually ships RAW
+    # before any update, so it costs little).
+    control: bool = True
     table: TableSection = section(TableSection)
     active: ActiveSection = section(ActiveSection)
     # With --from-scratch: pi_raw and the ensemble (with GMDR) are trained first.
@@ -91,6 +98,8 @@ class PipelineConfig:
             raise InvalidInputError(f"record_episodes must be >= 1, got {self.record_episodes}")
         if not 1 <= self.runs <= 64:
             raise InvalidInputError(f"runs must lie in [1, 64], got {self.runs}")
+        if not 1 <= self.workers <= 64:
+            raise InvalidInputError(f"workers must lie in [1, 64], got {self.workers}")
 
     def to_dict(self) -> dict[str, Any]:
         """The config as a JSON-able dict."""
@@ -98,17 +107,20 @@ class PipelineConfig:
 
 
 # The presets are scales of the same recipe: overrides of ``PipelineConfig()`` (the quick
-# main job), nothing more. ``--recipe`` picks the recipe they apply to.
+# main job), nothing more. ``--recipe`` picks the recipe they apply to. Only ``tiny`` shrinks
+# outcome fields (``TINY_OUTCOME_FIELDS``, listed in tests/test_recipe.py): it is the test
+# suite's smoke run, and its report says that it does not run the recipe.
+TINY_OUTCOME_FIELDS = ("align.epochs", "align.updates_per_epoch", "align.val_episodes",
+                       "align.online_steps", "align.teacher_check", "raw.steps", "ensemble.steps")
 PRESETS: dict[str, dict[str, Any]] = {
     "tiny": {"enq.queries": 4, "bl.queries": 4, "bl.episodes": 8, "align.epochs": 1,
-             "align.updates_per_epoch": 20, "align.val_episodes": 3, "align.threads": 1,
-             "align.confirm_episodes": 4,
+             "align.updates_per_epoch": 20, "align.val_episodes": 3, "align.online_steps": 20,
+             "align.teacher_check": 4, "workers": 1,
              "evaluation.episodes": 6, "streamplot.resolution": 1.0, "streamplot.size": 4.0,
              "streamplot.max_steps": 40, "record_episodes": 1, "runs": 2, "raw.steps": 200,
              "ensemble.steps": 64},
     "quick": {},
-    "paper": {"enq.queries": 200, "bl.queries": 200, "align.updates_per_epoch": 10_000,
-              "align.threads": 1, "table.enabled": True},
+    "paper": {"enq.queries": 200, "bl.queries": 200, "table.enabled": True},
 }
 
 

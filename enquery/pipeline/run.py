@@ -26,6 +26,7 @@ from enquery.pipeline.config import PipelineConfig
 from enquery.runs.stages import Stage, StageRunner, declared_stage
 
 PIPELINE_KIND = "pipeline-run"
+CONTROL = "control"  # the row of the EnQ pairs with coin-flip labels
 
 
 class Interrupted(KeyboardInterrupt):
@@ -149,7 +150,14 @@ def _query_stages(p: _Plan) -> tuple[dict[str, str], list[StageFactory]]:
         out.append(lambda _, m=m: p.stage(
             f"{m}_labels", ("labels",), (f"datasets/{m}_labels",),
             lambda c: s.labels(run_dir, m, c), inputs=(d / f"{m}_queries", d / f"{m}_pool")))
-    return {"EnQ": str(d / "enq_labels"), "BL": str(d / "bl_labels")}, out
+    labels = {"EnQ": str(d / "enq_labels"), "BL": str(d / "bl_labels")}
+    if cfg.control:  # the EnQ pairs again, with coin-flip labels
+        out.append(lambda _: p.stage(
+            "control_labels", ("labels", "control"), ("datasets/control_labels",),
+            lambda c: s.control_labels(run_dir, c),
+            inputs=(d / "enq_queries", d / "enq_pool")))
+        labels[CONTROL] = str(d / "control_labels")
+    return labels, out
 
 
 def _label_files(p: _Plan, labels: dict[str, str]) -> dict[str, Any]:
@@ -174,26 +182,29 @@ def _final_stages(p: _Plan, labels: dict[str, str]) -> list[StageFactory]:
     run_dir, cfg, files = p.run_dir, p.cfg, _label_files(p, labels)
     names = sorted(labels)
     rewards = tuple(run_dir / f"models/reward_{n}" for n in names)
-    policies = (p.raw_dir, *(run_dir / f"models/aligned_{n}" for n in names))
+    policies = (p.raw_dir, *(run_dir / f"models/{s.POLICY_PREFIX}{n}" for n in names))
     judged = {"rewards": names, "judges": sorted(s.judges(cfg, p.preferences))}
+    plotted = [n for n in names if n != CONTROL]  # the control's stream plot is RAW's, mostly
     out: list[StageFactory] = []
     if cfg.table.enabled and not p.preferences:
+        methods = {n: v for n, v in labels.items() if n != CONTROL}
         out.append(lambda _: p.stage(
             "table", ("table", "align", "reward", "evaluation", "seed"), ("table",),
-            lambda c: s.table(run_dir, p.raw_dir, p.buffer, labels, c),
-            inputs=(p.raw_dir, p.buffer, *(f for n in names for f in files[n]()))))
+            lambda c: s.table(run_dir, p.raw_dir, p.buffer, methods, c),
+            inputs=(p.raw_dir, p.buffer, *(f for n in methods for f in files[n]()))))
     return [*out,
         lambda _: p.stage("align", ("align", "evaluation", "runs", "labels", "name"),
-                          (*(f"models/aligned_{n}" for n in names), "models/align_runs"),
-                          lambda c: s.align(run_dir, p.raw_dir, p.buffer, names, c, p.preferences),
+                          (*(f"models/{s.POLICY_PREFIX}{n}" for n in names), "models/align_runs"),
+                          lambda c: s.align(run_dir, p.raw_dir, p.buffer, names, c, p.preferences,
+                                            cfg.workers),
                           inputs=(p.raw_dir, p.buffer, *rewards), extra=judged),
         lambda _: p.stage("evaluate", ("evaluation", "labels"), ("evaluation.json",
                                                                  "trajectories.png"),
                           lambda c: s.evaluate(run_dir, p.raw_dir, names, c, p.preferences),
                           inputs=(*policies, *rewards), extra=judged),
         lambda _: p.stage("streamplots", ("streamplot", "evaluation"), ("streamplots.png",),
-                          lambda c: s.streamplots(run_dir, p.raw_dir, names, c),
-                          inputs=policies, extra={"policies": names}),
+                          lambda c: s.streamplots(run_dir, p.raw_dir, plotted, c),
+                          inputs=policies, extra={"policies": plotted}),
         lambda _: p.stage("recording", ("record_episodes", "evaluation"), ("recording.rrd",),
                           lambda c: s.recording(run_dir, p.raw_dir, names, c),
                           inputs=policies, extra={"policies": names}),

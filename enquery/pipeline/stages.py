@@ -5,7 +5,8 @@ from __future__ import annotations
 import json
 import shutil
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Hashable
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,8 @@ from enquery.fileio import atomic_write
 from enquery.pipeline.config import PipelineConfig
 
 COMMAND = "enquery pipeline"
+# models/policy_<method>: what each method ships, aligned or (its card and the report say so) RAW.
+POLICY_PREFIX = "policy_"
 
 
 def label_inputs(run_dir: Path, spec: str) -> Callable[[], tuple[Path, ...]]:
@@ -98,6 +101,17 @@ def labels(run_dir: Path, method: str, cfg: PipelineConfig) -> dict[str, Any]:
             "teacher": cfg.labels.teacher}
 
 
+def control_labels(run_dir: Path, cfg: PipelineConfig) -> dict[str, Any]:
+    """The EnQ queries labelled by a fair coin (the ``random`` teacher): the control row."""
+    from enquery.jobs.queries import LabelConfig, label_queries
+
+    v = label_queries(run_dir / "datasets/enq_queries", LabelConfig("random", cfg.labels.seed),
+                      run_dir / "datasets/control_labels", command=COMMAND)
+    assert v is not None  # a simulated teacher answers every query
+    return {"labels": f"datasets/control_labels@{v.name}", "count": v.manifest["labels"],
+            "teacher": "random"}
+
+
 def reward(run_dir: Path, name: str, labels: str, others: list[str],
            cfg: PipelineConfig) -> dict[str, Any]:
     from enquery.jobs.reward import run_train_reward
@@ -126,40 +140,83 @@ def _spread(values: list[float | None]) -> dict[str, float | None]:
             "std": float(np.std(kept)) if kept else None}
 
 
-def align(run_dir: Path, raw_dir: Path, buffer: Path, names: list[str],
-          cfg: PipelineConfig, preferences: str | None = None) -> dict[str, Any]:
-    """``cfg.runs`` stacked alignment runs per reward model; each method ships the run whose
-    choice ranks highest (``AlignConfig.choice_measure``) among those that kept the SR floor
-    (RAW when none did); the summary holds every run's reported figures, their mean and spread."""
-    from enquery.checkpoints.folder import atomic_folder
+def teacher_name(cfg: PipelineConfig, preferences: str | None) -> str | None:
+    """The teacher that gave the labels, for the teacher check (None: a person, or given
+    preferences, whose check on the labelling page is not built yet)."""
+    return None if preferences or cfg.labels.teacher == "human" else cfg.labels.teacher
+
+
+def align_method(run_dir: str, raw_dir: str, buffer: str, name: str, runs: int,
+                 sections: dict[str, Any], teacher: str | None, labeller: str | None,
+                 command: str, progress: bool) -> list[dict[str, Any]]:
+    """One method's ``runs`` stacked alignment runs (a task of the align stage's pool, so
+    every argument is plain data): each run's result as a dict. ``teacher`` judges the runs on
+    the reported scenes; with ``align.teacher_check`` the ``labeller`` (who gave this method's
+    labels: the teacher, or the coin of the control) has the last word."""
+    from enquery.align.trainer import AlignConfig
+    from enquery.configuration import from_dict
+    from enquery.evaluate.config import EvaluateConfig
     from enquery.jobs.align import align_with_models
     from enquery.reward.model import RewardModel
+    from enquery.teachers.simulated import make_teacher
 
-    models = [(f"{n}_r{k}", RewardModel.load(run_dir / f"models/reward_{n}"), f"models/reward_{n}")
-              for n in names for k in range(cfg.runs)]
-    outs = [run_dir / "models/align_runs" / m[0] for m in models]
-    results = align_with_models(raw_dir, buffer, models, outs, cfg.align, cfg.evaluation,
-                                command=f"{COMMAND} --preset {cfg.name}",
-                                judges=judges(cfg, preferences))
-    summary: dict[str, Any] = {}
-    for i, n in enumerate(names):
-        runs = list(enumerate(results[i * cfg.runs:(i + 1) * cfg.runs]))
+    align = from_dict(AlignConfig, sections["align"])
+    if labeller is None:
+        align = replace(align, teacher_check=0)
+    root = Path(run_dir)
+    models = [(f"{name}_r{k}", RewardModel.load(root / f"models/reward_{name}"),
+               f"models/reward_{name}") for k in range(runs)]
+    outs = [root / "models/align_runs" / m[0] for m in models]
+    judges = {teacher: make_teacher(teacher)} if teacher else {}
+    results = align_with_models(Path(raw_dir), buffer, models, outs, align,
+                                from_dict(EvaluateConfig, sections["evaluation"]),
+                                command=command, progress=progress, judges=judges,
+                                teacher=make_teacher(labeller) if labeller and align.teacher_check
+                                else None)
+    return [r.to_dict() for r in results]
+
+
+def align(run_dir: Path, raw_dir: Path, buffer: Path, names: list[str],
+          cfg: PipelineConfig, preferences: str | None = None, workers: int = 1) -> dict[str, Any]:
+    """``cfg.runs`` stacked alignment runs per reward model, one method per process of a pool
+    of ``workers``; each method ships the run whose choice ranks highest
+    (``AlignConfig.choice_measure``) among those that kept the SR floor (RAW when none did);
+    the summary holds every run's reported figures, their mean and spread."""
+    from enquery.checkpoints.folder import atomic_folder
+    from enquery.jobs.align import AlignResult
+    from enquery.runs.tasks import run_tasks
+
+    sections = {"align": asdict(cfg.align), "evaluation": asdict(cfg.evaluation)}
+    workers = min(workers, len(names))
+    teacher = teacher_name(cfg, preferences)
+    tasks: dict[Hashable, tuple[Any, ...]] = {
+        n: (str(run_dir), str(raw_dir), str(buffer), n, cfg.runs, sections, teacher,
+            "random" if n == "control" and teacher else teacher,
+            f"{COMMAND} --preset {cfg.name}", workers == 1) for n in names}
+    done = dict(run_tasks(align_method, tasks, workers=workers))
+    by_name = {n: [AlignResult(**r) for r in done[n]] for n in names}
+    from enquery.agents.ensemble.ensemble_td3 import resolve_precision
+
+    summary: dict[str, Any] = {"precision_used": resolve_precision(cfg.align.precision)}
+    for n in names:
+        runs = list(enumerate(by_name[n]))
         aligned = [(k, r) for k, r in runs if r.shipped_raw is None]
         k, chosen = (max(aligned, key=lambda kr: (kr[1].chosen_score or 0.0, -kr[0]))
                      if aligned else runs[0])
-        with atomic_folder(run_dir / f"models/aligned_{n}") as tmp:
-            shutil.copytree(outs[i * cfg.runs + k], tmp, dirs_exist_ok=True)
+        with atomic_folder(run_dir / f"models/{POLICY_PREFIX}{n}") as tmp:
+            shutil.copytree(run_dir / "models/align_runs" / f"{n}_r{k}", tmp, dirs_exist_ok=True)
         empty: dict[str, Any] = {}
         wins = [next(iter(r.win_rates.values()), empty).get("rate") for _, r in runs]
         summary[n] = {
-            "chosen_run": k, "best_epoch": chosen.best_epoch,
+            "chosen_run": k, "best_epoch": chosen.best_epoch, "alpha": chosen.alpha,
+            "teacher_check": chosen.teacher_check,
             "shipped_raw": (None if aligned else f"every one of the {cfg.runs} runs shipped "
                             "RAW's weights: " + "; ".join(f"run {j}: {r.shipped_raw}"
                                                          for j, r in runs)),
             "success_rate": chosen.evaluation["success_rate"],
             "min_human_distance": chosen.evaluation["min_human_distance"],
             "runs": [{"run": j, "best_epoch": r.best_epoch, "shipped_raw": r.shipped_raw,
-                      "lam": r.lam,
+                      "lam": r.lam, "alpha": r.alpha, "teacher_check": r.teacher_check,
                       "success_rate": r.evaluation["success_rate"],
                       "min_human_distance": r.evaluation["min_human_distance"],
                       "win_rate": w, "predicted_win": r.predicted_win}
@@ -178,14 +235,15 @@ def table(run_dir: Path, raw_dir: Path, buffer: Path, labels: dict[str, str],
     table_cfg = TableConfig(queries=cfg.table.queries, repeats=cfg.table.repeats, seed=cfg.seed,
                             controls=(min(cfg.table.queries),),
                             eval_seed=cfg.evaluation.seed, eval_episodes=cfg.evaluation.episodes,
-                            align=cfg.align, reward=cfg.reward)
+                            # Table II compares fixed N_Q: no teacher's check there.
+                            align=replace(cfg.align, teacher_check=0), reward=cfg.reward)
     result = run_table(run_dir / "table", table_cfg, raw_dir, str(buffer), labels)
     return {r["name"]: {k: r[k] for k in ("min_human_distance", "success_rate")}
             for r in result["rows"]}
 
 
 def _policies(run_dir: Path, raw_dir: Path, names: list[str]) -> dict[str, Path]:
-    return {"RAW": raw_dir, **{n: run_dir / f"models/aligned_{n}" for n in names}}
+    return {"RAW": raw_dir, **{n: run_dir / f"models/{POLICY_PREFIX}{n}" for n in names}}
 
 
 def evaluate(run_dir: Path, raw_dir: Path, names: list[str], cfg: PipelineConfig,

@@ -127,6 +127,9 @@ class RewardTrainConfig:
         return replace(self, inputs="human", normalise_inputs=True, steps=50,
                        learning_rate=3e-4, weight_decay=1e-4)
 
+    # What a command may set beside the recipe: how it runs, not what it learns.
+    SCALE_FIELDS: ClassVar[tuple[str, ...]] = ("seed",)
+
     RECIPES: ClassVar[dict[str, dict[str, Any]]] = {"paper": {
         "epochs": 10, "learning_rate": 1e-4, "batch_pairs": 16, "val_fraction": 0.2, "steps": 0,
         "weight_decay": 0.0, "inputs": "state-action", "normalise_inputs": False}}

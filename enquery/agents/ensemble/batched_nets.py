@@ -36,6 +36,16 @@ def _linear(weight: torch.Tensor, bias: torch.Tensor, x: torch.Tensor) -> torch.
     return torch.baddbmm(bias.unsqueeze(-1), weight, x)
 
 
+def _q_head(weight: torch.Tensor, bias: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """A critic's output layer, always in fp32 (bf16 weights and inputs are cast up; ~0.1 % of
+    the critic's products). A bf16 Q value of ~13 is rounded to steps of 1/16, half the spread
+    of Q over a 0.1 change of action that the actor climbs: in bf16 the actor's gradient was
+    half noise (cards/benchmarks.md, "bf16 and the Q head"). In fp32 this is ``_linear``."""
+    if x.dtype == torch.float32:
+        return _linear(weight, bias, x)
+    return _linear(weight.float(), bias.float(), x.float())
+
+
 class _GradientMask:
     """Keeps a block-diagonal weight block-diagonal: zero gradient off the blocks."""
 
@@ -137,6 +147,7 @@ class BatchedCritic(nn.Module):
                  net_arch: Sequence[int], action_dim: int = 2, n_critics: int = 2) -> None:
         super().__init__()
         self.members, self.n_critics = members, n_critics
+        self.fp32_head = True  # False: the output layer in its copy's dtype (the bench's A/B)
         self.features = BatchedTwoStream(members, obs_dim, polar_dim, width, layers)
         sizes = [2 * width + action_dim, *net_arch, 1]
         self.hidden = sizes[1]
@@ -156,7 +167,8 @@ class BatchedCritic(nn.Module):
         x = x.reshape(e * self.n_critics, self.hidden, n)
         last = len(self.weights) - 1
         for i in range(1, last + 1):
-            x = _linear(self.weights[i], self.biases[i], x)
+            head = i == last and self.fp32_head
+            x = (_q_head if head else _linear)(self.weights[i], self.biases[i], x)
             if i < last:
                 x = torch.relu_(x)
         return x.reshape(e, self.n_critics, n)
@@ -178,7 +190,9 @@ class BatchedCritic(nn.Module):
         last = len(self.weights) - 1
         for i in range(1, last + 1):
             c = self.n_critics
-            x = _linear(self.weights[i].detach()[::c], self.biases[i].detach()[::c], x)
+            head = i == last and self.fp32_head
+            x = (_q_head if head else _linear)(self.weights[i].detach()[::c],
+                                               self.biases[i].detach()[::c], x)
             if i < last:
                 x = torch.relu_(x)
         return x.transpose(1, 2)
