@@ -4,6 +4,7 @@ import pytest
 from enquery.envs.geometry import (
     disc_box_distance,
     path_touches_itself,
+    path_touches_itself_numpy,
     segment_distance,
     unicycle_step,
     wrap_angle,
@@ -55,3 +56,24 @@ def test_path_touches_itself_only_for_old_segments():
     line = np.zeros((1, 20, 2))
     line[0, :, 0] = np.arange(20) * 0.1
     assert not path_touches_itself(line, np.array([20]), 4, 0.01, 0.1)[0]
+
+
+def test_the_compiled_loop_test_equals_its_numpy_reference():
+    # Random walks, tight circles (every old segment near the tip) and straight lines, with
+    # ragged lengths: the kernel's verdict is the vectorised reference's on every row and step.
+    rng = np.random.default_rng(5)
+    b, t = 48, 160
+    heading = np.cumsum(rng.normal(0, 0.6, (b, t)), axis=1)
+    heading[:16] = np.linspace(0, 14 * np.pi, t)[None, :] + rng.normal(0, 0.05, (16, t))
+    heading[16:24] = 0.3
+    step = rng.uniform(0.0, 0.1, (b, t, 1))
+    path = np.cumsum(np.concatenate([np.cos(heading)[..., None], np.sin(heading)[..., None]], 2)
+                     * step, axis=1)
+    hits = 0
+    for n in range(2, t + 1, 3):
+        length = np.minimum(rng.integers(2, t + 1, b), n)
+        for tol in (0.0, 0.01, 0.05):
+            expected = path_touches_itself_numpy(path, length, 4, tol, 0.1)
+            assert np.array_equal(path_touches_itself(path, length, 4, tol, 0.1), expected)
+            hits += int(expected.sum())
+    assert hits > 100  # the cases include many loops, not only open paths

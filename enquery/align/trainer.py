@@ -253,15 +253,16 @@ class AlignConfig:
 
 
 def align_policies(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig,
-                   progress: bool = True, desc: str = "align") -> tuple[list[AlignedRun], float]:
+                   progress: bool = True, desc: str = "align", position: int = 0
+                   ) -> tuple[list[AlignedRun], float]:
     """Align ``buffer.runs`` copies of ``raw``, one per reward column; returns runs and wall s."""
     # One batch (and, with pybullet, one set of rooms) for every validation rollout of the call.
     with torch_threads(cfg.threads), closing(NavBatch(raw.env_config, lidar=cfg.val_lidar)) as nav:
-        return _align(raw, buffer, cfg, nav, progress, desc)
+        return _align(raw, buffer, cfg, nav, progress, desc, position)
 
 
 def _align(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig, nav: NavBatch,
-           progress: bool, desc: str) -> tuple[list[AlignedRun], float]:
+           progress: bool, desc: str, position: int = 0) -> tuple[list[AlignedRun], float]:
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng([cfg.seed, 0xA11])
     env_cfg, td3 = raw.env_config, raw.td3_config
@@ -282,8 +283,9 @@ def _align(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig, nav: N
     states: list[list[StateDict]] = [[] for _ in range(k)]
     history: list[list[dict[str, float]]] = [[] for _ in range(k)]
     t0 = time.perf_counter()
+    # ``position`` > 0: one bar per process of a pool, each on its own line.
     bar = tqdm(total=cfg.epochs * cfg.updates_per_epoch, desc=desc, disable=not progress,
-               mininterval=2, unit="upd")
+               mininterval=2, unit="upd", position=position, leave=position == 0)
     collector = _collector(buffer, cfg, env_cfg, td3.exploration_noise)
     source = collector.buffer if collector is not None else buffer
     schedule = collect_schedule(cfg.updates_per_epoch, cfg.online_steps)
@@ -295,6 +297,7 @@ def _align(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig, nav: N
                         collector.step(act)
                 ens.update(source.sample(rng, td3.batch_size))
                 bar.update(1)
+            bar.set_postfix_str(f"validating epoch {epoch} on {cfg.val_episodes} scenes")
             validation = evaluate_stacked(act, k, env_cfg, cfg.val_seed, cfg.val_episodes,
                                           batch=nav)
             for i, (result, trajectories) in enumerate(validation):
@@ -302,12 +305,14 @@ def _align(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig, nav: N
                                                              raw_val, cfg)})
                 states[i].append({name: t.clone() for name, t in ens.member_state(i).items()})
             bar.set_postfix(val_sr=round(float(np.mean([h[-1]["success_rate"] for h in history])), 3))
+        raw_state = {name: t.clone() for name, t in raw.model.policy.state_dict().items()}
+        if cfg.blends:
+            bar.set_postfix_str(f"validating {len(cfg.blends)} blends")
+        blends = _validate_blends(act, ens, raw_state, states, history, buffer, cfg, nav, raw_val)
     finally:
         bar.close()
         if collector is not None:
             collector.close()
-    raw_state = {name: t.clone() for name, t in raw.model.policy.state_dict().items()}
-    blends = _validate_blends(act, ens, raw_state, states, history, buffer, cfg, nav, raw_val)
     runs = [_choose(history[i], states[i], blends[i], raw_state, raw_success, cfg)
             for i in range(k)]
     if cfg.confirm_episodes and cfg.epoch_rule == "reward":

@@ -95,7 +95,23 @@ def path_touches_itself(
 
     ``path`` is (B, T, 2) with ``length[b]`` valid points per row (length >= 2 for a newest
     segment to exist); ``max_step`` bounds a segment's length and prunes far segments cheaply.
+    Runs as one compiled loop (:mod:`enquery.envs.loop_kernel`): the test is O(T) per robot
+    and step, and a robot that lingers for 500 steps made the vectorised form
+    (:func:`path_touches_itself_numpy`, the reference it equals) 70 % of a validation rollout.
     """
+    from enquery.envs.loop_kernel import touches
+
+    out = np.zeros(path.shape[0], dtype=bool)
+    reach = (2 * max_step + tolerance + 1e-9) * (1 + 1e-9)
+    touches(np.ascontiguousarray(path, dtype=np.float64), np.asarray(length, dtype=np.int64),
+            int(min_age), float(tolerance), reach * reach, out)
+    return out
+
+
+def path_touches_itself_numpy(
+    path: FloatArray, length: FloatArray, min_age: int, tolerance: float, max_step: float
+) -> FloatArray:
+    """:func:`path_touches_itself` in vectorised numpy (the reference of its kernel)."""
     batch, horizon, _ = path.shape
     out = np.zeros(batch, dtype=bool)
     # Newest segment k = length-2 runs from point length-2 to length-1; old segments j run from

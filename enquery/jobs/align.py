@@ -259,7 +259,7 @@ def align_with_models(policy_dir: Path, buffer: str | Path,
                       cfg: AlignConfig, scenes: EvaluateConfig | None = None,
                       command: str = "", progress: bool = True,
                       judges: Mapping[str, Judge] | None = None,
-                      teacher: Judge | None = None) -> list[AlignResult]:
+                      teacher: Judge | None = None, position: int = 0) -> list[AlignResult]:
     """The align job for K reward models at once: relabel pi_raw's buffer with each model
     (``models``: name, model, where it came from), align K stacked runs, evaluate each chosen
     epoch on the reported ``scenes`` (default: ``EvaluateConfig()``, seed 2026) and save it to
@@ -293,7 +293,7 @@ def align_with_models(policy_dir: Path, buffer: str | Path,
     gated = [evidence_block(model, cfg.evidence_gate) for _, model, _ in models]
     open_models = [m for (_, m, _), g in zip(models, gated, strict=True) if g is None]
     aligned, wall = _align_open(raw, arrays, open_models, cfg, progress, "align " + "+".join(
-        n for (n, _, _), g in zip(models, gated, strict=True) if g is None))
+        n for (n, _, _), g in zip(models, gated, strict=True) if g is None), position)
     raw_state = {k: t.clone() for k, t in raw.model.policy.state_dict().items()}
     raw_rollouts = evaluate_policy(raw.act, raw.env_config, scenes.seed, scenes.episodes,
                                    lidar=scenes.lidar)
@@ -364,7 +364,7 @@ def teacher_checks(raw: LoadedPolicy, runs: list[AlignedRun], raw_state: dict[st
 
 
 def _align_open(raw: LoadedPolicy, arrays: Any, models: list[RewardModel], cfg: AlignConfig,
-                progress: bool, desc: str) -> tuple[list[AlignedRun], float]:
+                progress: bool, desc: str, position: int = 0) -> tuple[list[AlignedRun], float]:
     """One run per model, or with ``cfg.lam_choices`` one per model and lambda (all stacked),
     each model keeping its best candidate (:func:`best_over_lambdas`)."""
     if not models:
@@ -373,7 +373,8 @@ def _align_open(raw: LoadedPolicy, arrays: Any, models: list[RewardModel], cfg: 
     relabelled = relabel(arrays, [m for m in models for _ in lams],
                          [x for _ in models for x in lams], cfg.normalisation,
                          cfg.step_cost_quantile, cfg.failure_value, raw.td3_config.gamma)
-    runs, wall = align_policies(raw, relabelled, cfg, progress=progress, desc=desc)
+    runs, wall = align_policies(raw, relabelled, cfg, progress=progress, desc=desc,
+                                position=position)
     if not cfg.lam_choices:
         return runs, wall
     n = len(lams)

@@ -148,7 +148,7 @@ def teacher_name(cfg: PipelineConfig, preferences: str | None) -> str | None:
 
 def align_method(run_dir: str, raw_dir: str, buffer: str, name: str, runs: int,
                  sections: dict[str, Any], teacher: str | None, labeller: str | None,
-                 command: str, progress: bool) -> list[dict[str, Any]]:
+                 command: str, position: int) -> list[dict[str, Any]]:
     """One method's ``runs`` stacked alignment runs (a task of the align stage's pool, so
     every argument is plain data): each run's result as a dict. ``teacher`` judges the runs on
     the reported scenes; with ``align.teacher_check`` the ``labeller`` (who gave this method's
@@ -170,7 +170,7 @@ def align_method(run_dir: str, raw_dir: str, buffer: str, name: str, runs: int,
     judges = {teacher: make_teacher(teacher)} if teacher else {}
     results = align_with_models(Path(raw_dir), buffer, models, outs, align,
                                 from_dict(EvaluateConfig, sections["evaluation"]),
-                                command=command, progress=progress, judges=judges,
+                                command=command, judges=judges, position=position,
                                 teacher=make_teacher(labeller) if labeller and align.teacher_check
                                 else None)
     return [r.to_dict() for r in results]
@@ -192,7 +192,8 @@ def align(run_dir: Path, raw_dir: Path, buffer: Path, names: list[str],
     tasks: dict[Hashable, tuple[Any, ...]] = {
         n: (str(run_dir), str(raw_dir), str(buffer), n, cfg.runs, sections, teacher,
             "random" if n == "control" and teacher else teacher,
-            f"{COMMAND} --preset {cfg.name}", workers == 1) for n in names}
+            f"{COMMAND} --preset {cfg.name}", 0 if workers == 1 else 1 + k)
+        for k, n in enumerate(names)}
     done = dict(run_tasks(align_method, tasks, workers=workers))
     by_name = {n: [AlignResult(**r) for r in done[n]] for n in names}
     from enquery.agents.ensemble.ensemble_td3 import resolve_precision
