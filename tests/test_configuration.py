@@ -3,6 +3,7 @@ field, round trips through the stored (asdict) form."""
 
 from __future__ import annotations
 
+import json
 from dataclasses import asdict
 
 import pytest
@@ -76,11 +77,13 @@ def test_a_field_added_later_enters_content_keys_only_when_set() -> None:
     assert {"blends", "confirm_episodes", "confirm_seed", "confirm_confidence", "confirm_fallbacks",
             "lam_choices", "improvement_level", "online_steps",
             "conservative_weight"} <= added
-    # Three defaults changed after their records: those enter the key at today's default.
-    changed = {"failure_value", "improvement_level", "choice_measure"}
+    # Five defaults changed after their records: those enter the key at today's default.
+    changed = {"failure_value", "improvement_level", "choice_measure", "blends", "online_steps"}
     assert added & set(settings) == changed
-    assert settings == {k: v for k, v in asdict(cfg).items() if k not in added - changed}
-    old = replace(cfg, failure_value="none", improvement_level=None, choice_measure="return")
+    assert settings == {k: json.loads(json.dumps(v)) for k, v in asdict(cfg).items()
+                        if k not in added - changed}
+    old = replace(cfg, failure_value="none", improvement_level=None, choice_measure="return",
+                  blends=(), online_steps=0)
     assert not added & set(key_settings(old))
     assert key_settings(replace(cfg, blends=(0.5,)))["blends"] == [0.5]
     assert key_settings(replace(cfg, confirm_episodes=200))["confirm_episodes"] == 200

@@ -169,16 +169,16 @@ class AlignConfig:
     # teacher's win and SR (pilot_seed1001.md), so it is off. 0 = plain TD3 critics.
     conservative_weight: float = added_field(0.0)
     # The teacher's own last word: the SR floor guards safety, not the preference. With K > 0,
-    # what a run chose is rolled out beside RAW on K fresh scenes of ``teacher_check_seed`` and
+    # what a run chose is rolled out beside RAW on K fresh scenes of ``teacher_seed`` and
     # the K pairs go to the teacher that gave the labels (enquery.align.teacher_check); the run
     # ships only if the teacher prefers it beyond chance: among the pairs it decides, a
     # one-sided binomial p-value of its wins against a fair coin of at most
-    # 1 - ``teacher_check_confidence``, else RAW ships. The K queries count in the budget.
+    # 1 - ``teacher_confidence``, else RAW ships. The K queries count in the budget.
     # 0 = off: the recipe's default, since Table II and the panel compare fixed N_Q; the main
     # job turns it on.
     teacher_check: int = added_field(0)
-    teacher_check_seed: int = added_field(1_004)
-    teacher_check_confidence: float = added_field(0.9)
+    teacher_seed: int = added_field(1_004)
+    teacher_confidence: float = added_field(0.9)
 
     def __post_init__(self) -> None:
         check_limits(self)
@@ -227,12 +227,12 @@ class AlignConfig:
             raise InvalidInputError(f"online_steps must be >= 0 (0: offline), got {self.online_steps}")
         if self.teacher_check < 0:
             raise InvalidInputError(f"teacher_check must be >= 0 (0: off), got {self.teacher_check}")
-        if self.teacher_check and self.teacher_check_seed in (self.val_seed, self.confirm_seed):
-            raise InvalidInputError(f"teacher_check_seed {self.teacher_check_seed} is a validation "
+        if self.teacher_check and self.teacher_seed in (self.val_seed, self.confirm_seed):
+            raise InvalidInputError(f"teacher_seed {self.teacher_seed} is a validation "
                                     "or confirmation seed: the check needs scenes no choice has seen")
-        if not 0.5 <= self.teacher_check_confidence < 1.0:
-            raise InvalidInputError(f"teacher_check_confidence must lie in [0.5, 1), got "
-                                    f"{self.teacher_check_confidence}")
+        if not 0.5 <= self.teacher_confidence < 1.0:
+            raise InvalidInputError(f"teacher_confidence must lie in [0.5, 1), got "
+                                    f"{self.teacher_confidence}")
         if self.improvement_level is not None and not 0.5 <= self.improvement_level < 1.0:
             raise InvalidInputError(f"improvement_level must lie in [0.5, 1) or be None: "
                                     f"{self.improvement_level}")
@@ -309,14 +309,15 @@ def _align(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig, nav: N
         if cfg.blends:
             bar.set_postfix_str(f"validating {len(cfg.blends)} blends")
         blends = _validate_blends(act, ens, raw_state, states, history, buffer, cfg, nav, raw_val)
+        runs = [_choose(history[i], states[i], blends[i], raw_state, raw_success, cfg)
+                for i in range(k)]
+        if cfg.confirm_episodes and cfg.epoch_rule == "reward":
+            bar.set_postfix_str(f"confirming on {cfg.confirm_episodes} fresh scenes")
+            runs = confirm_runs(raw, ens, act, runs, states, raw_state, cfg, nav)
     finally:
         bar.close()
         if collector is not None:
             collector.close()
-    runs = [_choose(history[i], states[i], blends[i], raw_state, raw_success, cfg)
-            for i in range(k)]
-    if cfg.confirm_episodes and cfg.epoch_rule == "reward":
-        runs = confirm_runs(raw, ens, act, runs, states, raw_state, cfg, nav)
     return runs, time.perf_counter() - t0
 
 

@@ -275,8 +275,8 @@ def align_with_models(policy_dir: Path, buffer: str | Path,
         raise InvalidInputError(f"confirmation seed {cfg.confirm_seed} equals the evaluation seed")
     if len(models) != len(outs):
         raise InvalidInputError(f"{len(models)} reward models for {len(outs)} output folders")
-    if cfg.teacher_check and cfg.teacher_check_seed == scenes.seed:
-        raise InvalidInputError(f"teacher-check seed {cfg.teacher_check_seed} equals the "
+    if cfg.teacher_check and cfg.teacher_seed == scenes.seed:
+        raise InvalidInputError(f"teacher-check seed {cfg.teacher_seed} equals the "
                                 "evaluation seed")
     if cfg.teacher_check and teacher is None:
         raise InvalidInputError("teacher_check needs the teacher that gave the labels (a "
@@ -339,7 +339,7 @@ def teacher_checks(raw: LoadedPolicy, runs: list[AlignedRun], raw_state: dict[st
 
     if not any(r.best_epoch != RAW_EPOCH for r in runs):
         return runs
-    seed, n = cfg.teacher_check_seed, cfg.teacher_check
+    seed, n = cfg.teacher_seed, cfg.teacher_check
     raw.model.policy.load_state_dict(raw_state)
     raw_trajectories = evaluate_policy(raw.act, raw.env_config, seed, n, lidar=lidar)[1]
     out = []
@@ -350,7 +350,7 @@ def teacher_checks(raw: LoadedPolicy, runs: list[AlignedRun], raw_state: dict[st
         raw.model.policy.load_state_dict(run.state)
         trajectories = evaluate_policy(raw.act, raw.env_config, seed, n, lidar=lidar)[1]
         check = check_with_teacher(teacher, trajectories, raw_trajectories, seed,
-                                   cfg.teacher_check_confidence, np.random.default_rng([seed, k]))
+                                   cfg.teacher_confidence, np.random.default_rng([seed, k]))
         record = check.to_dict()
         out.append(replace(run, teacher_check=record) if check.passed else
                    replace(run, state=raw_state, best_epoch=RAW_EPOCH, alpha=1.0,

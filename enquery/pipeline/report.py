@@ -68,8 +68,8 @@ def recipe_table(cfg: PipelineConfig, names: list[str], summaries: dict[str, Any
               else f"the epoch of best SR on {a.val_episodes} validation scenes")
     checked = bool(a.teacher_check and not preferences and cfg.labels.teacher != "human")
     check = (f"{a.teacher_check} pairs of the choice and RAW on fresh scenes (seed "
-             f"{a.teacher_check_seed}) go to the teacher; it ships only if preferred at one-sided "
-             f"binomial p <= {1 - a.teacher_check_confidence:.2g}" if checked else
+             f"{a.teacher_seed}) go to the teacher; it ships only if preferred at one-sided "
+             f"binomial p <= {1 - a.teacher_confidence:.2g}" if checked else
              "off" if not a.teacher_check else
              "off (it needs a simulated teacher; a person's check is not built yet)")
     confirm = (f"{a.confirm_episodes} fresh scenes of seed {a.confirm_seed}, SR loss within "
