@@ -3,6 +3,8 @@ and each run's own, new transitions get the same r*, and a tiny online alignment
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -104,4 +106,4 @@ def test_table_ii_drives_one_step_per_update_blends_and_the_paper_recipe_neither
     assert PanelConfig().align == cfg.align  # the panel measures Table II's recipe
     paper = with_recipe(cfg, "paper").align
     assert paper.online_steps == 0 and paper.blends == ()  # the paper ships a whole epoch
-    assert AlignConfig().online_steps == 0  # enquery align and the pipeline stay offline
+    assert AlignConfig() == replace(cfg.align, threads=AlignConfig().threads)  # one recipe

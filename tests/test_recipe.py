@@ -104,6 +104,9 @@ def test_the_papers_literal_recipe_stays_runnable(recipe):
     if recipe == "paper":  # 3 x 10,000 offline plain TD3 updates at lambda 0.06, no blends
         assert (cfg.epochs, cfg.updates_per_epoch, cfg.lam, cfg.bc_alpha) == (3, 10_000, 0.06, 0.0)
         assert (cfg.online_steps, cfg.blends, cfg.epoch_rule) == (0, (), "success")
+        from enquery.pipeline.config import preset_config
+
+        assert preset_config("quick", "paper").align.teacher_check == 0  # the paper has none
     else:
         assert (cfg.epochs, cfg.updates_per_epoch, cfg.online_steps, cfg.val_episodes) == \
             (15, 1_000, 1_000, 200)

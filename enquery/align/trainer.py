@@ -249,7 +249,7 @@ class AlignConfig:
         "lam": 0.06, "step_cost_quantile": None, "bc_alpha": 0.0, "epoch_rule": "success",
         "precision": "fp32", "optimizer": "adam", "evidence_gate": None,
         "improvement_level": None, "failure_value": "none", "choice_measure": "return",
-        "online_steps": 0, "conservative_weight": 0.0, "blends": ()}}
+        "online_steps": 0, "conservative_weight": 0.0, "blends": (), "teacher_check": 0}}
 
 
 def align_policies(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig,
