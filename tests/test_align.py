@@ -83,7 +83,8 @@ def test_lambda_zero_changes_nothing_material() -> None:
     scenes = 30
     before, _ = evaluate_policy(raw.act, raw.env_config, 2026, scenes)
     rewards = mix_rewards(arrays.reward, np.zeros(len(arrays)), 0.0)
-    cfg = AlignConfig(lam=0.0, epochs=1, updates_per_epoch=300, val_episodes=5)
+    cfg = AlignConfig(lam=0.0, epochs=1, updates_per_epoch=300, val_episodes=5, online_steps=0,
+                      blends=())  # offline: this buffer has no reward models to score with
     runs, _ = align_policies(raw, RelabelledBuffer(arrays, rewards[None]), cfg, progress=False)
     raw.model.policy.load_state_dict(runs[0].state)
     after, _ = evaluate_policy(raw.act, raw.env_config, 2026, scenes)
@@ -168,14 +169,14 @@ def test_align_command_writes_a_card_naming_its_inputs(tmp_path: Path) -> None:
     result = CliRunner().invoke(app, [
         "align", "--reward-model", str(paths.CARDS / "reward_enq_oracle"), "--out", str(out),
         "--align.epochs", "2", "--align.updates-per-epoch", "5", "--align.val-episodes", "2",
-        "--evaluation.episodes", "2"])
+        "--align.online-steps", "5", "--evaluation.episodes", "2"])
     assert result.exit_code == 0, result.output
     card = (out / "README.md").read_text()
     assert "datasets/pi_raw_replay_buffer@v0001" in card and "reward_enq_oracle" in card
     assert "0.25 * (R_hat - c), c the 0.9-quantile" in card and "TD3+BC updates (alpha 20)" in card
     assert "Chosen epoch" in card and "highest mean learned gain over RAW" in card
     assert "each collision in the buffer charged" in card and "with probability >= 0.6" in card
-    assert "without new environment interaction" in card
+    assert "with new experience (5 steps per epoch" in card  # the recipe's, at a test's scale
     assert card.count("## Evaluation") == 1 and "## Usage" in card
     assert f"| threads_used | `{len(__import__('os').sched_getaffinity(0))}` |" in card
     from huggingface_hub import ModelCard

@@ -193,7 +193,9 @@ def _tiny_align(tmp_path: Path, model: RewardModel, cfg_changes: dict) -> tuple[
     from enquery.evaluate.config import EvaluateConfig
     from enquery.jobs.align import align_with_models
 
-    cfg = AlignConfig(**{"epochs": 1, "updates_per_epoch": 5, "val_episodes": 3, **cfg_changes})
+    # The epoch rule's mechanics at a test's scale: offline, whole epochs only.
+    cfg = AlignConfig(**{"epochs": 1, "updates_per_epoch": 5, "val_episodes": 3,
+                         "online_steps": 0, "blends": (), **cfg_changes})
     out = tmp_path / "aligned"
     result = align_with_models(paths.RAW_POLICY, paths.RAW_BUFFER_DATASET,
                                [("EnQ", model, "test")], [out], cfg,

@@ -26,6 +26,9 @@ from enquery.limits import check_limits
 from enquery.recipes import section, with_recipe
 from enquery.reward.train import RewardTrainConfig
 
+# models/policy_<method>: what each method ships, aligned or (its card and the report say so) RAW.
+POLICY_PREFIX = "policy_"
+
 
 @dataclass(frozen=True)
 class TableSection:

@@ -8,8 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from enquery.fileio import atomic_write
-from enquery.pipeline.config import PipelineConfig
-from enquery.pipeline.stages import POLICY_PREFIX
+from enquery.pipeline.config import POLICY_PREFIX, PipelineConfig
 
 
 def _preferences_text(cfg: PipelineConfig, summaries: dict[str, Any], preferences: str | None
@@ -122,11 +121,22 @@ def _shown(name: str, summaries: dict[str, Any]) -> str:
             if a.get("shipped_raw") else _label(name))
 
 
+# A reason's tell-tale words -> the few words a table row names it by (the full reason is
+# under "Why RAW shipped").
+SHORT_REASONS = (("labels show no preference", "no preference in the labels"),
+                 ("the teacher preferred it to RAW in", "the teacher's check"),
+                 ("but not on", "the confirmation"),
+                 ("better than RAW with probability", "the improvement check"),
+                 ("kept the validation SR", "no epoch kept the SR floor"))
+
+
 def _short(reason: str) -> str:
-    """The first clause of a run's reason for shipping RAW."""
-    text = reason.split("runs shipped RAW's weights: ", 1)[-1]
-    text = text.split("run 0: ", 1)[-1].split(": RAW's weights shipped")[0]
-    return text if len(text) <= 160 else text[:157] + "..."
+    """A run's reason for shipping RAW, in a few words."""
+    short = next((s for key, s in SHORT_REASONS if key in reason), None)
+    if short:
+        return short
+    text = reason.split("run 0: ", 1)[-1].split(": RAW's weights shipped")[0]
+    return text if len(text) <= 80 else text[:77] + "..."
 
 
 def _win(r: dict[str, Any]) -> float | None:

@@ -15,11 +15,9 @@ import numpy as np
 from enquery.datasets.versions import parse_ref
 from enquery.errors import InvalidInputError
 from enquery.fileio import atomic_write
-from enquery.pipeline.config import PipelineConfig
+from enquery.pipeline.config import POLICY_PREFIX, PipelineConfig
 
 COMMAND = "enquery pipeline"
-# models/policy_<method>: what each method ships, aligned or (its card and the report say so) RAW.
-POLICY_PREFIX = "policy_"
 
 
 def label_inputs(run_dir: Path, spec: str) -> Callable[[], tuple[Path, ...]]:
@@ -211,9 +209,9 @@ def align(run_dir: Path, raw_dir: Path, buffer: Path, names: list[str],
         summary[n] = {
             "chosen_run": k, "best_epoch": chosen.best_epoch, "alpha": chosen.alpha,
             "teacher_check": chosen.teacher_check,
-            "shipped_raw": (None if aligned else f"every one of the {cfg.runs} runs shipped "
-                            "RAW's weights: " + "; ".join(f"run {j}: {r.shipped_raw}"
-                                                         for j, r in runs)),
+            "shipped_raw": (None if aligned else str(runs[0][1].shipped_raw) if len(runs) == 1
+                            else f"every one of the {cfg.runs} runs shipped RAW's weights: "
+                            + "; ".join(f"run {j}: {r.shipped_raw}" for j, r in runs)),
             "success_rate": chosen.evaluation["success_rate"],
             "min_human_distance": chosen.evaluation["min_human_distance"],
             "runs": [{"run": j, "best_epoch": r.best_epoch, "shipped_raw": r.shipped_raw,

@@ -41,7 +41,7 @@ def _q_head(weight: torch.Tensor, bias: torch.Tensor, x: torch.Tensor) -> torch.
     the critic's products). A bf16 Q value of ~13 is rounded to steps of 1/16, half the spread
     of Q over a 0.1 change of action that the actor climbs: in bf16 the actor's gradient was
     half noise (cards/benchmarks.md, "bf16 and the Q head"). In fp32 this is ``_linear``."""
-    if x.dtype == torch.float32:
+    if x.dtype != torch.bfloat16:
         return _linear(weight, bias, x)
     return _linear(weight.float(), bias.float(), x.float())
 
