@@ -112,3 +112,20 @@ def test_saved_rollouts_are_scored_and_loaded(tmp_path):
     model = enquery.load_reward_model("reward_enq_oracle")
     assert [round(model.trajectory_return(t), 3) for t in trajectories] == pytest.approx(
         [e["return"] for e in episodes], abs=1e-2)
+
+
+@pytest.mark.parametrize("args", [["align", "--help"], ["--help"]])
+def test_a_closed_pipe_ends_help_quietly(args):
+    """``enquery align --help | head -1``: the reader has gone before the help is written (here
+    before the interpreter has even started); enquery exits 0 and writes nothing to stderr
+    (the convention of head and less)."""
+    import subprocess
+    import sys
+
+    code = f"import sys; sys.argv = ['enquery', *{args!r}]; from enquery.cli import main; main()"
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, bufsize=0)
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 0 and err == "", err

@@ -107,16 +107,22 @@ def main() -> None:
     except BrokenPipeError:  # `enquery --help | head`
         os._exit(0)
     if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:  # started with Ctrl-C ignored (nohup &)
-        load_app()()
-        return
-    previous = signal.signal(signal.SIGINT, _interrupted_while_starting)
-    try:
         app = load_app()
-    finally:
-        # From here Ctrl-C is a KeyboardInterrupt again: the error boundary turns it into one
-        # line and exit code 130 after the command's own clean-up ran.
-        signal.signal(signal.SIGINT, previous if callable(previous) else signal.default_int_handler)
-    app()
+    else:
+        previous = signal.signal(signal.SIGINT, _interrupted_while_starting)
+        try:
+            app = load_app()
+        finally:
+            # From here Ctrl-C is a KeyboardInterrupt again: the error boundary turns it into
+            # one line and exit code 130 after the command's own clean-up ran.
+            signal.signal(signal.SIGINT,
+                          previous if callable(previous) else signal.default_int_handler)
+    try:
+        app()
+    except BrokenPipeError:  # raised outside a command (Typer's own help and usage output)
+        from enquery.cli.common import quiet_broken_pipe
+
+        quiet_broken_pipe()
 
 
 def __getattr__(name: str) -> Any:

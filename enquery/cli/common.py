@@ -11,7 +11,7 @@ import shlex
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import typer
 from typer.core import TyperGroup
@@ -185,6 +185,8 @@ class _ErrorBoundary(TyperGroup):
             return super().invoke(ctx)
         except (TyperException, typer.Exit, typer.Abort, SystemExit):
             raise
+        except BrokenPipeError:  # `enquery align --help | head`: the reader has all it wants
+            quiet_broken_pipe()
         except KeyboardInterrupt:
             if _debug(ctx):
                 raise
@@ -202,6 +204,27 @@ class _ErrorBoundary(TyperGroup):
                        f"{type(exc).__name__}: {exc}\nrerun with `enquery --debug ...` for the "
                        "traceback", err=True)
             raise typer.Exit(1) from exc
+
+
+def quiet_broken_pipe() -> NoReturn:
+    """Exit 0 without a word when stdout's reader has gone (the convention of ``head`` and
+    ``less``); stdout points at /dev/null first, so the interpreter's own flush at exit
+    cannot raise again."""
+    sys.stderr.flush()
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os._exit(0)
+
+
+def _install_quiet_broken_pipe() -> None:
+    """Typer prints help through rich, whose consoles end a broken pipe with exit code 1; rich
+    documents ``Console.on_broken_pipe`` as the hook to change that."""
+    import rich.console
+
+    rich.console.Console.on_broken_pipe = lambda self: quiet_broken_pipe()  # type: ignore[method-assign]
+
+
+_install_quiet_broken_pipe()
 
 
 def _debug(ctx: Any) -> bool:
