@@ -40,18 +40,30 @@ LIMITS: dict[str, int] = {
 NO_LIMITS_ENV = "ENQUERY_NO_LIMITS"
 
 
+def limits_lifted() -> bool:
+    """Whether ``ENQUERY_NO_LIMITS`` lifts every bound: only for 1, true or yes; unset, empty,
+    0, false or no keep them; anything else is refused (a typo must not lift them)."""
+    value = os.environ.get(NO_LIMITS_ENV)
+    if value is None or value.lower() in ("", "0", "false", "no"):
+        return False
+    if value.lower() in ("1", "true", "yes"):
+        return True
+    raise InvalidInputError(f"{NO_LIMITS_ENV}={value!r}: use 1, true or yes to lift the bounds "
+                            "on work sizes (0, false, no or unset keeps them)")
+
+
 def limit(name: str) -> int | None:
     """The bound on fields called ``name`` (None: unbounded)."""
-    if os.environ.get(NO_LIMITS_ENV, "") not in ("", "0"):
+    if limits_lifted():
         return None
-    override = os.environ.get(f"ENQUERY_LIMIT_{name.upper()}")
-    if override:
-        try:
-            return int(override)
-        except ValueError:
-            raise InvalidInputError(f"ENQUERY_LIMIT_{name.upper()}={override!r}: not an "
-                                    "integer") from None
-    return LIMITS.get(name)
+    variable = f"ENQUERY_LIMIT_{name.upper()}"
+    override = os.environ.get(variable)
+    if override is None or override == "":
+        return LIMITS.get(name)
+    if not (override.isascii() and override.isdigit()) or int(override) < 1:  # no sign, exponent, nan, inf
+        raise InvalidInputError(f"{variable}={override!r}: the bound must be a positive "
+                                "integer (digits only)")
+    return int(override)
 
 
 def check_limits(cfg: Any) -> None:

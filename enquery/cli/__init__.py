@@ -98,6 +98,18 @@ def _fast_path(args: list[str]) -> bool:
     return False
 
 
+def _load_or_exit() -> Any:
+    """The app; a user error met while building it (the commands' options are made from default
+    configs, which check ``ENQUERY_LIMIT_*`` and ``ENQUERY_NO_LIMITS``) is one line, exit 2."""
+    from enquery.errors import EnqueryError
+
+    try:
+        return load_app()
+    except EnqueryError as exc:
+        sys.stderr.write(f"error: {exc}\n")
+        sys.exit(2)
+
+
 def main() -> None:
     """The ``enquery`` entry point: the fast answers, else the Ctrl-C handler, the commands and the
     app."""
@@ -107,11 +119,11 @@ def main() -> None:
     except BrokenPipeError:  # `enquery --help | head`
         os._exit(0)
     if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:  # started with Ctrl-C ignored (nohup &)
-        app = load_app()
+        app = _load_or_exit()
     else:
         previous = signal.signal(signal.SIGINT, _interrupted_while_starting)
         try:
-            app = load_app()
+            app = _load_or_exit()
         finally:
             # From here Ctrl-C is a KeyboardInterrupt again: the error boundary turns it into
             # one line and exit code 130 after the command's own clean-up ran.
