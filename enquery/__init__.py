@@ -12,8 +12,8 @@ from typing import Any
 
 __version__ = "0.1.0"
 
-_API = ("PreferencePair", "Preferences", "load_preferences", "load_reward_model",
-        "load_trajectories", "record_episode", "resolve_dataset", "train_reward_model")
+_API = ("PreferencePair", "Preferences", "load_policy", "load_preferences", "load_reward_model",
+        "load_trajectories", "record", "record_episode", "resolve_dataset", "train_reward_model")
 
 
 def __getattr__(name: str) -> Any:

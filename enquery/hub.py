@@ -5,11 +5,13 @@
 - :func:`load_reward_model`: a saved R_hat, to score trajectories and pairs;
 - :func:`record_episode`: a gymnasium episode of ``enquery/SocialNav-v0`` as a
   :class:`~enquery.rollouts.trajectory.Trajectory`, to score or compare;
-- :func:`train_reward_model`: R_hat from a pinned snapshot of labels.
+- :func:`train_reward_model`: R_hat from a pinned snapshot of labels;
+- :func:`load_policy` and :func:`record`: a saved policy, and a rerun recording of rollouts,
+  pairs or a pool.
 
-Datasets and models are named as on the command line: a shipped name (``"enq_labels_oracle"``,
-``"reward_enq_oracle"``, found in the enquery home, see :mod:`enquery.paths`), a path, and for
-datasets an optional ``@vNNNN`` pin.
+Datasets and models are named as on the command line, by one rule (:func:`enquery.paths.resolve`):
+a shipped name (``"enq_labels_oracle"``, ``"reward_enq_oracle"``, ``"pi_raw"``, found in the
+enquery home), a path, and for datasets an optional ``@vNNNN`` pin.
 """
 
 from __future__ import annotations
@@ -23,23 +25,45 @@ import numpy as np
 from torch.utils.data import Dataset
 
 from enquery import paths
+from enquery.agents.policy_io import LoadedPolicy
 from enquery.datasets.versions import parse_ref
 from enquery.errors import InvalidInputError
 from enquery.queries.dataset import PreferenceSet, read_labels
 from enquery.reward.model import RewardModel
 from enquery.rollouts.trajectory import Trajectory
 
-__all__ = ["PreferencePair", "Preferences", "load_preferences", "load_reward_model",
-           "load_trajectories", "record_episode", "resolve_dataset", "train_reward_model"]
+__all__ = ["PreferencePair", "Preferences", "load_policy", "load_preferences",
+           "load_reward_model", "load_trajectories", "record", "record_episode",
+           "resolve_dataset", "train_reward_model"]
 
 
 def resolve_dataset(spec: str | Path) -> tuple[Path, str | None]:
     """``"name"``, ``"name@v0001"``, ``"path"`` or ``"path@v0001"`` -> (folder, version or
-    None for the latest). A bare name that is not a folder here is a shipped dataset."""
-    path, version = parse_ref(spec)
-    if not path.exists() and len(path.parts) == 1:
-        path = paths.DATASETS / path
-    return path, version
+    None for the latest), by the rule every command follows (:func:`enquery.paths.resolve`)."""
+    return parse_ref(paths.resolve(spec))
+
+
+def load_policy(spec: str | Path) -> LoadedPolicy:
+    """A saved TD3 policy by shipped name (``"pi_raw"``, ``"pi_aligned_enq15"``) or folder:
+    ``policy.act(obs)`` maps observations (N, obs_dim) to actions (N, 2). Never unpickles."""
+    from enquery.agents.policy_io import load_policy as read_policy
+
+    return read_policy(paths.resolve_path(spec))
+
+
+def record(source: str | Path, out: str | Path = "recording.rrd", episodes: int = 10,
+           seed: int = 2026, reward_model: str | Path | None = None,
+           overwrite: bool = False) -> Path:
+    """A rerun recording (``.rrd``) of ``source``: a policy or ensemble (``episodes`` rollouts on
+    the scenes of ``seed``), or a trajectory pool, query or label dataset (``"name@vNNNN"``,
+    a path); with ``reward_model``, R_hat per step beside the reward. Open it with ``rerun
+    OUT``. What ``enquery record`` writes."""
+    from enquery.jobs.record import run_record
+
+    model = paths.resolve_path(reward_model) if reward_model is not None else None
+    result = run_record(paths.resolve(source), Path(out), episodes=episodes, seed=seed,
+                        reward_model=model, overwrite=overwrite)
+    return Path(result["out"])
 
 
 @dataclass(frozen=True)

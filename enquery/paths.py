@@ -34,7 +34,8 @@ def home() -> Path:
         return _CHECKOUT
     raise ArtefactsNotFoundError(
         "the shipped artefacts (cards/, datasets/) were not found beside the installed package; "
-        "set ENQUERY_HOME to a checkout of the enquery repository, or pass the inputs explicitly")
+        "copy them with `enquery artefacts --from CHECKOUT_OR_SDIST --to DIR` and set "
+        "ENQUERY_HOME=DIR (or pass the inputs as paths)")
 
 
 _NAMES = {
@@ -49,6 +50,34 @@ _NAMES = {
                           "replay_buffer.parquet"),
     "ENSEMBLE": ("cards", "enquery_ensemble"),
 }
+
+
+def resolve(spec: str | Path) -> str:
+    """The one naming rule for every input that names an artefact (a policy, an ensemble, a
+    reward model or a dataset), on the command line and in the Python API: ``SPEC`` or
+    ``SPEC@vNNNN``, where SPEC is a path that exists here, else a shipped name (one path part)
+    looked up in the enquery home's ``cards/``, then its ``datasets/``. The pin is kept; what
+    matches nothing comes back unchanged, for its reader to report as missing."""
+    text = str(spec)
+    base, at, version = text.partition("@")
+    local = Path(base)
+    if (local.exists() or local.is_symlink() or len(local.parts) != 1
+            or base in ("", ".", "..")):
+        return text
+    try:
+        root = home()
+    except ArtefactsNotFoundError:
+        return text
+    for folder in ("cards", "datasets"):
+        shipped = root / folder / base
+        if shipped.is_dir():
+            return f"{shipped}{at}{version}"
+    return text
+
+
+def resolve_path(spec: str | Path) -> Path:
+    """:func:`resolve` for inputs that take no ``@vNNNN`` pin (checkpoint folders)."""
+    return Path(resolve(spec))
 
 
 def __getattr__(name: str) -> Path:

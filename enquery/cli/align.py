@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from enquery.cli.common import OVERWRITE_HELP, app, command_line
+from enquery.cli.common import OVERWRITE_HELP, app, command_line, named
 from enquery.cli.options import ConfigArgs, config_command
 from enquery.experiments.alignment_table import TableConfig
 from enquery.experiments.preference_panel import PanelConfig
@@ -21,9 +21,10 @@ SHOW_HELP = "Print the resolved config and exit."
 @config_command(app, "align", AlignJob())
 def align(
     out: Path = typer.Option(..., help="Folder of the aligned policy checkpoint."),
-    reward_model: Path = typer.Option(..., "--reward-model", help="Reward-model folder."),
-    policy: Path = typer.Option(None, help="Policy to align (default: the shipped pi_raw)."),
-    buffer: str = typer.Option(None, help="Replay buffer: DATASET\\[@vNNNN] or a parquet file "
+    reward_model: Path = typer.Option(..., "--reward-model", callback=named, help="Reward-model folder."),
+    policy: Path = typer.Option(None, callback=named, help="Policy to align (default: the shipped pi_raw)."),
+    buffer: str = typer.Option(None, callback=named,
+                               help="Replay buffer: DATASET\\[@vNNNN] or a parquet file "
                                           "(default: pi_raw's shipped buffer)."),
     overwrite: bool = typer.Option(False, help=OVERWRITE_HELP),
     show_config: bool = typer.Option(False, help=SHOW_HELP),

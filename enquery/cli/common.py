@@ -206,6 +206,20 @@ class _ErrorBoundary(TyperGroup):
             raise typer.Exit(1) from exc
 
 
+def named(value: Any) -> Any:
+    """Typer callback of every option or argument that names an input artefact: the one naming
+    rule (:func:`enquery.paths.resolve`: a path here, else a shipped name, either with an
+    optional ``@vNNNN``), so that ``enquery evaluate pi_raw`` works from any folder."""
+    from enquery import paths
+
+    if value is None:
+        return None
+    if isinstance(value, list | tuple):
+        return type(value)(named(v) for v in value)
+    resolved = paths.resolve(value)
+    return Path(resolved) if isinstance(value, Path) else resolved
+
+
 def quiet_broken_pipe() -> NoReturn:
     """Exit 0 without a word when stdout's reader has gone (the convention of ``head`` and
     ``less``); stdout points at /dev/null first, so the interpreter's own flush at exit

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from enquery.cli.common import GuardedTyper, app
+from enquery.cli.common import GuardedTyper, app, named
 from enquery.cli.common import command_line as _command_line
 from enquery.cli.options import ConfigArgs, config_command
 from enquery.jobs.active_queries import ActiveQueryJob
@@ -18,7 +18,8 @@ from enquery.jobs.queries import EnsembleQueryJob, LabelJob, SegmentQueryJob
 @config_command(app, "demo", DemoJob())
 def demo(
     out: Path = typer.Option(Path("runs/demo"), help="Folder for the plot and the metrics."),
-    policy: Path | None = typer.Option(None, help="Policy checkpoint (default: shipped pi_raw)."),
+    policy: Path | None = typer.Option(None, callback=named,
+                                       help="Policy checkpoint (default: shipped pi_raw)."),
     *, config: ConfigArgs,
 ) -> None:
     """Roll out pi_raw (or --policy) on seeded scenes and write a trajectory plot."""
@@ -36,7 +37,7 @@ app.add_typer(datasets_app, name="datasets")
 
 
 @datasets_app.command("list")
-def datasets_list(path: Path = typer.Argument(..., help="Dataset folder.")) -> None:
+def datasets_list(path: Path = typer.Argument(..., callback=named, help="Dataset folder.")) -> None:
     """The versions of a dataset, oldest first (* marks the one LATEST names)."""
     from enquery.datasets.versions import latest_name, open_version, version_names
 
@@ -61,7 +62,7 @@ def datasets_show(path: Path = typer.Argument(...),
 
 
 @datasets_app.command("verify")
-def datasets_verify(path: Path = typer.Argument(...)) -> None:
+def datasets_verify(path: Path = typer.Argument(..., callback=named)) -> None:
     """Check LATEST and every file of every version against its manifest (exit 1 on a
     problem), and remove staging folders a killed write left behind."""
     from enquery.datasets.version_write import remove_stale_staging
@@ -83,7 +84,7 @@ app.add_typer(query_app, name="query")
 
 @config_command(query_app, "ensemble", EnsembleQueryJob())
 def query_ensemble(
-    ensemble: Path = typer.Option(None, help="Ensemble folder (default: the shipped one)."),
+    ensemble: Path = typer.Option(None, callback=named, help="Ensemble folder (default: the shipped one)."),
     out: Path = typer.Option(..., help="Query dataset folder."),
     pool: Path | None = typer.Option(None, help="Trajectory pool folder (default: OUT-pool)."),
     *, config: ConfigArgs,
@@ -100,7 +101,7 @@ def query_ensemble(
 
 @config_command(query_app, "segments", SegmentQueryJob())
 def query_segments(
-    policy: Path = typer.Option(None, help="pi_raw checkpoint (default: the shipped one)."),
+    policy: Path = typer.Option(None, callback=named, help="pi_raw checkpoint (default: the shipped one)."),
     out: Path = typer.Option(..., help="Query dataset folder."),
     pool: Path | None = typer.Option(None, help="Trajectory pool folder (default: OUT-pool)."),
     *, config: ConfigArgs,
@@ -121,9 +122,10 @@ PORT_HELP = "With --labels.teacher human: port on 127.0.0.1 (0 = any)."
 @config_command(query_app, "active", ActiveQueryJob())
 def query_active(
     port: int = typer.Option(8765, help=PORT_HELP),
-    ensemble: Path | None = typer.Option(None, help="With --queries.method enq: the ensemble "
+    ensemble: Path | None = typer.Option(None, callback=named, help="With --queries.method enq: the ensemble "
                                          "(default: the shipped one)."),
-    policy: Path | None = typer.Option(None, help="With --queries.method bl: pi_raw (default: "
+    policy: Path | None = typer.Option(None, callback=named,
+                                       help="With --queries.method bl: pi_raw (default: "
                                        "the shipped one)."),
     out: Path = typer.Option(..., help="Query dataset folder (one version per round)."),
     pool: Path | None = typer.Option(None, help="Candidate pool folder (default: OUT-pool)."),
@@ -154,7 +156,7 @@ def query_active(
 
 @config_command(app, "label", LabelJob())
 def label(
-    queries: Path = typer.Option(..., help="Query dataset folder."),
+    queries: Path = typer.Option(..., callback=named, help="Query dataset folder."),
     out: Path = typer.Option(..., help="Label dataset folder."),
     port: int = typer.Option(8765, help=PORT_HELP),
     journal: Path | None = typer.Option(None, help="With --labels.teacher human: the answer "

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from enquery.cli.common import OVERWRITE_FILE_HELP, app
+from enquery.cli.common import OVERWRITE_FILE_HELP, app, named
 from enquery.cli.options import ConfigArgs, config_command
 from enquery.jobs.record import RecordJob
 from enquery.jobs.streamplot import StreamPlotJob
@@ -50,7 +50,7 @@ def streamplot(
     folders = {}
     for item in specs:
         name, _, folder = item.rpartition("=")
-        folders[name or Path(folder).name] = Path(folder)
+        folders[name or Path(folder).name] = paths.resolve_path(folder)
     cfg = config.build(StreamPlotJob()).streamplot
     room = _scene(scene, load_policy(next(iter(folders.values()))).env_config)
     inputs = (*folders.values(), *([Path(scene)] if Path(scene).is_file() else []))
@@ -61,10 +61,11 @@ def streamplot(
 
 @config_command(app, "record", RecordJob())
 def record(
-    source: str = typer.Argument(..., help="Policy or ensemble folder, or DATASET\\[@vNNNN] "
+    source: str = typer.Argument(..., callback=named, help="Policy or ensemble folder, or DATASET\\[@vNNNN] "
                                            "(trajectory pool, query pairs or labels)."),
     out: Path = typer.Option(Path("recording.rrd"), help="The .rrd file to write."),
-    reward_model: Path = typer.Option(None, "--reward-model", help="Also log R_hat per step."),
+    reward_model: Path = typer.Option(None, "--reward-model", callback=named,
+                                      help="Also log R_hat per step."),
     spawn: bool = typer.Option(False, help="Open the rerun viewer on the file."),
     overwrite: bool = typer.Option(False, help=OVERWRITE_FILE_HELP),
     *, config: ConfigArgs,

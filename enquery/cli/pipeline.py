@@ -7,7 +7,7 @@ from typing import Any
 
 import typer
 
-from enquery.cli.common import app
+from enquery.cli.common import app, named
 from enquery.cli.options import ConfigArgs, config_command
 from enquery.pipeline.config import PipelineConfig
 
@@ -17,7 +17,7 @@ def pipeline(
     out: Path = typer.Option(Path("runs/quick"), help="Run folder (resumable)."),
     preset: str = typer.Option("quick", help="tiny | quick | paper (a scale: overrides of the "
                                "quick job, whose values the settings below show)"),
-    preferences: str = typer.Option(None, help="Start from a published preference dataset "
+    preferences: str = typer.Option(None, callback=named, help="Start from a published preference dataset "
                                                "DATASET@VERSION instead of generating queries."),
     from_scratch: bool = typer.Option(False, help="Train pi_raw and the ensemble first."),
     show_config: bool = typer.Option(False, help="Print the resolved config and exit."),

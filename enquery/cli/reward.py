@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from enquery.cli.common import OVERWRITE_FILE_HELP, OVERWRITE_HELP, app, check_json_out
+from enquery.cli.common import OVERWRITE_FILE_HELP, OVERWRITE_HELP, app, check_json_out, named
 from enquery.cli.common import command_line as _command_line
 from enquery.cli.options import ConfigArgs, config_command
 from enquery.experiments.active_queries import ActiveExperimentConfig
@@ -18,9 +18,11 @@ from enquery.jobs.reward import RewardJob
 
 @config_command(app, "train-reward", RewardJob())
 def train_reward_command(
-    preferences: str = typer.Option(..., help="Label dataset, optionally pinned: DATASET@v0001."),
+    preferences: str = typer.Option(..., callback=named,
+                                    help="Label dataset, optionally pinned: DATASET@v0001."),
     out: Path = typer.Option(..., help="Reward-model checkpoint folder."),
-    test_preferences: str | None = typer.Option(None, help="Test on this label dataset instead "
+    test_preferences: str | None = typer.Option(None, callback=named,
+                                                help="Test on this label dataset instead "
                                                 "of a held-out 20 %."),
     overwrite: bool = typer.Option(False, help=OVERWRITE_HELP),
     diagnostics: bool = typer.Option(True, help="Diagnose what the model learnt on replay-"
@@ -39,8 +41,9 @@ def train_reward_command(
 
 @app.command()
 def score(
-    reward_model: Path = typer.Argument(..., help="Reward-model checkpoint folder."),
-    trajectories: str = typer.Argument(..., help="Trajectory pool (DATASET or DATASET@v0001) or "
+    reward_model: Path = typer.Argument(..., callback=named, help="Reward-model checkpoint folder."),
+    trajectories: str = typer.Argument(..., callback=named,
+                                       help="Trajectory pool (DATASET or DATASET@v0001) or "
                                        "a single .parquet file of frames."),
     json_out: Path | None = typer.Option(None, "--json", help="Write per-step rewards here."),
     overwrite: bool = typer.Option(False, help=OVERWRITE_FILE_HELP),
@@ -62,8 +65,8 @@ def score(
 @config_command(app, "query-efficiency", EfficiencyConfig())
 def query_efficiency_command(
     out: Path = typer.Option(..., help="Folder for query_efficiency.json and the plot."),
-    enq: Path = typer.Option(None, help="EnQ label dataset (default: the published one)."),
-    bl: Path = typer.Option(None, help="BL label dataset (default: the published one)."),
+    enq: Path = typer.Option(None, callback=named, help="EnQ label dataset (default: the published one)."),
+    bl: Path = typer.Option(None, callback=named, help="BL label dataset (default: the published one)."),
     workers: int = typer.Option(0, help="Processes (0 = one per core)."),
     ray: str = typer.Option(None, help="Ray cluster address (needs the 'ray' extra)."),
     *, config: ConfigArgs,

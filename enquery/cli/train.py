@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from enquery.cli.common import OVERWRITE_FILE_HELP, OVERWRITE_HELP, app, check_json_out
+from enquery.cli.common import OVERWRITE_FILE_HELP, OVERWRITE_HELP, app, check_json_out, named
 from enquery.cli.common import command_line as _command_line
 from enquery.cli.options import ConfigArgs, config_command
 from enquery.experiments.ensemble_grid import GridConfig
@@ -34,8 +34,9 @@ def train_raw_command(
 
 @config_command(app, "train-ensemble", TrainEnsembleJob())
 def train_ensemble_command(
-    policy: Path = typer.Option(None, help="pi_raw checkpoint (default: the shipped one)."),
-    buffer: str = typer.Option(None, help="pi_raw's replay buffer: DATASET\\[@vNNNN] or a parquet "
+    policy: Path = typer.Option(None, callback=named, help="pi_raw checkpoint (default: the shipped one)."),
+    buffer: str = typer.Option(None, callback=named,
+                               help="pi_raw's replay buffer: DATASET\\[@vNNNN] or a parquet "
                                           "file (default: the shipped one)."),
     out: Path = typer.Option(..., help="Ensemble folder to write."),
     overwrite: bool = typer.Option(False, help=OVERWRITE_HELP),
@@ -73,15 +74,17 @@ def ensemble_grid_command(
 
 @config_command(app, "evaluate", EvaluateJob())
 def evaluate(
-    policy: Path = typer.Argument(..., help="Policy checkpoint folder."),
+    policy: Path = typer.Argument(..., callback=named, help="Policy checkpoint folder."),
     json_out: Path | None = typer.Option(None, "--json", help="Write the metrics here."),
     overwrite: bool = typer.Option(False, help=OVERWRITE_FILE_HELP),
     card: bool = typer.Option(False, help="Also write the results into the pi_raw model card."),
     teacher: list[str] = typer.Option([], help="Judge against --against: this teacher's win "
                                       "rate on the same scenes (repeatable)."),
-    reward_model: Path | None = typer.Option(None, help="Judge against --against: P\\[policy > "
+    reward_model: Path | None = typer.Option(None, callback=named,
+                                             help="Judge against --against: P\\[policy > "
                                              "it] under this reward model."),
-    against: Path | None = typer.Option(None, help="The policy to judge against (default: the "
+    against: Path | None = typer.Option(None, callback=named,
+                                        help="The policy to judge against (default: the "
                                         "shipped pi_raw)."),
     save_rollouts: Path | None = typer.Option(None, help="Save the rollouts as a trajectory pool "
                                               "dataset here (a new version; `enquery score` "

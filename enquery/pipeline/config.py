@@ -80,10 +80,12 @@ class PipelineConfig:
     # mean and spread, and the run chosen on validation scenes ships. One: at the recipe a
     # single EnQ-15 run is reliable (Table II, 10 runs: 1.90 +- 0.14 m, none shipped RAW).
     runs: int = 1
-    # Alignment processes of one torch thread each (one per method): on 2 cores 1.39x the
-    # updates of one process on two threads (cards/benchmarks.md), and the rollouts of the
-    # validation and the new experience run side by side.
-    workers: int = 2
+    # Alignment processes of one torch thread each, one per method with the control's: on 2
+    # cores two such processes make 1.39x the updates of one process on two threads
+    # (cards/benchmarks.md). Three, not two: when the control's coin flips pass the evidence
+    # gate it aligns beside the methods (1.5x one alignment's time on 2 cores) instead of after
+    # them (2x); when they fail it, its process ends in seconds and frees its core.
+    workers: int = 3
     # The random-label control row: the EnQ pairs with coin-flip labels, aligned and judged like
     # the others (what the recipe does with no preference; the evidence gate usually ships RAW
     # before any update, so it costs little).

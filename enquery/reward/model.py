@@ -268,10 +268,7 @@ class RewardModel:
         the enquery home) or any checkpoint folder."""
         from enquery import paths
 
-        path = Path(spec)
-        if not path.exists() and len(path.parts) == 1:
-            path = paths.CARDS / str(spec)
-        return cls.load(path)
+        return cls.load(paths.resolve_path(spec))
 
     def content_hash(self) -> str:
         """SHA-256 of what scores: every member's weights and the normalisation."""
