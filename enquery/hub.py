@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 from torch.utils.data import Dataset
 
 from enquery import paths
@@ -107,6 +108,32 @@ class Preferences(Dataset[PreferencePair]):
     def collate(batch: list[PreferencePair]) -> list[PreferencePair]:
         """A ``DataLoader`` ``collate_fn`` that keeps a batch as a list of pairs."""
         return batch
+
+    @staticmethod
+    def collate_padded(batch: list[PreferencePair]) -> dict[str, torch.Tensor]:
+        """A ``DataLoader`` ``collate_fn`` for training on tensors: each side's steps as
+        ``obs_a`` (B, L, obs_dim) and ``act_a`` (B, L, 2), zero-padded to the batch's longest
+        segment L, with ``mask_a`` (B, L) True on real steps (the same for ``b``), and
+        ``label`` (B,): 1.0 = a preferred, 0.0 = b, 0.5 = equal. A segment's return under a
+        per-step reward r is ``(r(obs_a, act_a) * mask_a).sum(1)``."""
+        if not batch:
+            raise InvalidInputError("collate_padded needs at least one pair")
+        longest = max(len(t.actions) for p in batch for t in (p.a, p.b))
+        out: dict[str, torch.Tensor] = {}
+        for side in ("a", "b"):
+            segments = [getattr(p, side) for p in batch]
+            dim = segments[0].observations.shape[1]
+            obs = torch.zeros(len(batch), longest, dim)
+            act = torch.zeros(len(batch), longest, segments[0].actions.shape[1])
+            mask = torch.zeros(len(batch), longest, dtype=torch.bool)
+            for i, t in enumerate(segments):
+                n = len(t.actions)  # steps: (obs_t, act_t) for t < n
+                obs[i, :n] = torch.as_tensor(np.asarray(t.observations[:n], dtype=np.float32))
+                act[i, :n] = torch.as_tensor(np.asarray(t.actions, dtype=np.float32))
+                mask[i, :n] = True
+            out[f"obs_{side}"], out[f"act_{side}"], out[f"mask_{side}"] = obs, act, mask
+        out["label"] = torch.tensor([p.label for p in batch], dtype=torch.float32)
+        return out
 
     def labels(self) -> np.ndarray:
         """The labels as a float array, in pair order."""

@@ -59,3 +59,27 @@ def test_the_api_loads_a_policy_and_records_by_name(tmp_path, monkeypatch):
     assert out.is_file() and out.stat().st_size > 0
     rollouts = enquery.record("pi_raw", tmp_path / "rollouts.rrd", episodes=1)
     assert rollouts.stat().st_size > 0
+
+
+def test_padded_pairs_score_as_the_trajectories_do():
+    """collate_padded's tensors hold each segment's steps, masked: a reward model's masked sum
+    over them is its per-step score of the segment itself."""
+    import numpy as np
+    from torch.utils.data import DataLoader
+
+    import enquery
+
+    pairs = enquery.load_preferences("enq_labels_oracle@v0001")
+    rm = enquery.load_reward_model("reward_enq_oracle")
+    batch = next(iter(DataLoader(pairs, batch_size=5, collate_fn=pairs.collate_padded)))
+    b, longest, dim = batch["obs_a"].shape
+    assert b == 5 and dim == rm.obs_dim and batch["act_b"].shape == (5, longest, 2)
+    for i in range(5):
+        a, other, label = pairs[i]
+        assert int(batch["mask_a"][i].sum()) == len(a.actions)
+        assert int(batch["mask_b"][i].sum()) == len(other.actions)
+        assert float(batch["label"][i]) == label
+        steps = batch["mask_a"][i].numpy()
+        padded = rm.rewards(batch["obs_a"][i].numpy()[steps], batch["act_a"][i].numpy()[steps])
+        np.testing.assert_allclose(padded, rm.score(a), rtol=1e-5, atol=1e-6)
+    assert not batch["mask_a"].all() or not batch["mask_b"].all()  # segments differ in length
