@@ -46,9 +46,12 @@ def test_round_trip_gives_identical_actions(policy_dir):
 
 
 def test_card_has_front_matter(policy_dir):
+    from huggingface_hub import ModelCard
+
     text = (policy_dir / "README.md").read_text()
-    assert text.startswith("---\nlibrary_name: \"enquery\"")
-    assert "model-index:" in text and "success_rate" in text
+    assert text.startswith("---\n") and "model-index:" in text and "success_rate" in text
+    data = ModelCard.load(policy_dir / "README.md").data
+    assert data.library_name == "enquery" and data.eval_results[0].metric_value == 0.5
 
 
 def test_truncated_weights_name_the_file(policy_dir):

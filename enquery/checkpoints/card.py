@@ -1,41 +1,9 @@
-"""Model cards: README.md with Hugging Face style YAML front matter."""
+"""Model cards: README.md with Hugging Face front matter (written by ``huggingface_hub``)."""
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from typing import Any
-
-
-def _yaml_scalar(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int | float):
-        return repr(value)
-    return json.dumps(str(value))  # JSON strings are valid YAML scalars
-
-
-def _yaml(data: Any, indent: int = 0) -> list[str]:
-    pad = "  " * indent
-    lines: list[str] = []
-    if isinstance(data, dict):
-        for key, value in data.items():
-            if isinstance(value, dict | list) and value:
-                lines.append(f"{pad}{key}:")
-                lines.extend(_yaml(value, indent + 1))
-            elif isinstance(value, dict | list):
-                lines.append(f"{pad}{key}: {'{}' if isinstance(value, dict) else '[]'}")
-            else:
-                lines.append(f"{pad}{key}: {_yaml_scalar(value)}")
-    elif isinstance(data, list):
-        for item in data:
-            if isinstance(item, dict):
-                sub = _yaml(item, indent + 1)
-                lines.append(f"{pad}- {sub[0].strip()}")
-                lines.extend(sub[1:])
-            else:
-                lines.append(f"{pad}- {_yaml_scalar(item)}")
-    return lines
 
 
 @dataclass
@@ -59,31 +27,22 @@ class ModelCard:
 
 
 def render_card(card: ModelCard) -> str:
-    """The card's markdown: Hugging Face front matter (``huggingface_hub.ModelCard`` reads it:
-    ``base_model``, ``datasets`` with their versions, model-index metrics, and enquery's
-    lineage) and the sections."""
-    front: dict[str, Any] = {
-        "library_name": card.library,
-        "license": "mit",
-        "tags": ["enquery", "robot-navigation", "rlhf", *card.tags],
-    }
-    if card.base_model:
-        front["base_model"] = card.base_model
-    if card.datasets:
-        front["datasets"] = card.datasets
-    if card.lineage:
-        front["enquery"] = card.lineage
-    if card.metrics:
-        front["model-index"] = [{
-            "name": card.title,
-            "results": [{
-                "task": {"type": "reinforcement-learning", "name": "social navigation"},
-                "dataset": {"type": "enquery/SocialNav-v0", "name": card.metrics_dataset},
-                "metrics": [{"type": k, "name": k, "value": round(float(v), 4)}
-                            for k, v in card.metrics.items()],
-            }],
-        }]
-    lines = ["---", *_yaml(front), "---", "", f"# {card.title}", "", card.summary, ""]
+    """The card's markdown: Hugging Face front matter written by ``huggingface_hub``'s
+    ``ModelCardData`` (``library_name``, ``base_model``, ``datasets`` with their versions,
+    model-index metrics, and enquery's lineage under ``enquery:``) and the sections."""
+    from huggingface_hub import EvalResult, ModelCardData
+
+    results = [EvalResult(task_type="reinforcement-learning", task_name="social navigation",
+                          dataset_type="enquery/SocialNav-v0", dataset_name=card.metrics_dataset,
+                          metric_type=k, metric_name=k, metric_value=round(float(v), 4))
+               for k, v in card.metrics.items()]
+    extra: dict[str, Any] = {"enquery": card.lineage} if card.lineage else {}
+    data = ModelCardData(library_name=card.library, license="mit",
+                         tags=["enquery", "robot-navigation", "rlhf", *card.tags],
+                         base_model=card.base_model or None, datasets=card.datasets or None,
+                         model_name=card.title if results else None,
+                         eval_results=results or None, **extra)
+    lines = ["---", data.to_yaml().strip(), "---", "", f"# {card.title}", "", card.summary, ""]
     if card.command:
         lines += ["## How it was made", "", "```bash", card.command, "```", ""]
     if card.hyperparameters:

@@ -1,4 +1,5 @@
-"""Dataset cards: README.md with Hugging Face YAML front matter beside each versioned dataset."""
+"""Dataset cards: README.md with Hugging Face front matter (written by ``huggingface_hub``) beside
+each versioned dataset."""
 
 from __future__ import annotations
 
@@ -63,10 +64,14 @@ def write_dataset_card(root: Path, title: str = "") -> Path:
     main = MAIN_FILE.get(kind, "")
     tags = ["enquery", "robot-navigation", kind, *(["LeRobot"] if kind == "trajectory-pool"
                                                    else ["preference-learning"])]
-    front = ["---", "license: mit", "task_categories:", "  - robotics",
-             "  - reinforcement-learning", "tags:", *(f"  - {t}" for t in tags),
-             "configs:", "  - config_name: default",
-             f"    data_files: versions/{latest.name}/{main}", "---", ""]
+    from huggingface_hub import DatasetCardData
+
+    data = DatasetCardData(license="mit", task_categories=["robotics", "reinforcement-learning"],
+                           tags=tags, configs=[{"config_name": "default",
+                                                "data_files": f"versions/{latest.name}/{main}"}],
+                           enquery={"kind": kind, "version": latest.name,
+                                    "content_hash": latest.content_hash})
+    front = ["---", data.to_yaml().strip(), "---", ""]
     columns = ["", "## Columns", "", "| column | type | meaning |", "| --- | --- | --- |",
                *(f"| `{c}` | {t} | {d} |" for c, t, d in COLUMNS.get(kind, ()))]
     lines = [f"# {title or root.name}", "", DESCRIPTION.get(kind, ""), *columns, "",
