@@ -93,6 +93,31 @@ def test_foreign_requests_are_refused(server, queries, headers, host):
     assert _request(port, "GET", "/api/next", headers=headers, host=host)[0] == 403
 
 
+@pytest.mark.parametrize("repeated", ["Host", "Origin", "Content-Length", "Transfer-Encoding"])
+def test_a_header_that_must_be_single_is_refused_when_repeated(server, queries, repeated):
+    """The good value first, a second copy after it: the request is refused, not read by
+    whichever copy a parser happens to keep."""
+    port, token, journal = server
+    body = json.dumps({"query_id": queries.pairs[0].query_id, "answer": "A"}).encode()
+    good = {"Host": f"127.0.0.1:{port}", "Origin": f"http://127.0.0.1:{port}",
+            "Content-Length": str(len(body)), "Transfer-Encoding": "identity"}
+    conn = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
+    conn.putrequest("POST", "/api/answer", skip_host=True, skip_accept_encoding=True)
+    for name in ("Host", "Origin", "Content-Length"):
+        conn.putheader(name, good[name])
+    if repeated == "Transfer-Encoding":
+        conn.putheader(repeated, "identity")
+    conn.putheader(repeated, "evil.example:80" if repeated == "Host" else
+                   "http://evil.example" if repeated == "Origin" else good[repeated])
+    conn.putheader("Content-Type", "application/json")
+    conn.putheader("X-Enquery-Token", token)
+    conn.endheaders(body)
+    response = conn.getresponse()
+    assert response.status == 400 and repeated in response.read().decode()
+    conn.close()
+    assert journal.answers == {}
+
+
 @pytest.mark.parametrize("body", [
     '{"query_id": 1.9, "answer": "A"}', '{"query_id": true, "answer": "A"}',
     '{"query_id": 99999, "answer": "A"}', '{"query_id": 0, "answer": "maybe"}',

@@ -22,6 +22,9 @@ from enquery.teachers.human.journal import DuplicateAnswerError, Journal
 PAGE = Path(__file__).with_name("label_page.html")
 MAX_BODY = 4096  # bytes; an answer is ~40
 READ_TIMEOUT_S = 10  # a client may pause this long between two reads...
+# Headers a request may carry once: a second Host or Origin could pass one check and mean the
+# other, a second Content-Length or Transfer-Encoding makes the body's end ambiguous.
+SINGLE_HEADERS = ("Host", "Origin", "Content-Length", "Transfer-Encoding")
 REQUEST_DEADLINE_S = 20  # ...and take this long for its whole request (headers and body)
 
 
@@ -69,6 +72,10 @@ class _PageHandler(BaseHTTPRequestHandler):
         """Answer 403 to a request from anywhere but the page; True when refused."""
         bound = self.server.server_address[1]
         hosts = {f"127.0.0.1:{bound}", f"localhost:{bound}"}
+        repeated = [h for h in SINGLE_HEADERS if len(self.headers.get_all(h) or ()) > 1]
+        if repeated:  # which copy counts differs between parsers and proxies: none does
+            self._json(400, {"error": f"one {repeated[0]} header at most"})
+            return True
         origin = self.headers.get("Origin")
         if self.headers.get("Host") not in hosts or (
                 origin is not None and origin not in {f"http://{h}" for h in hosts}):
