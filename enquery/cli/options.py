@@ -124,11 +124,17 @@ def _parameters(options: list[ConfigOption], panel: str) -> list[inspect.Paramet
         "recipe", inspect.Parameter.KEYWORD_ONLY, annotation=str,
         default=typer.Option("default", "--recipe", help=RECIPE_HELP, rich_help_panel=panel,
                              metavar="|".join(RECIPE_NAMES)))]
+    # One help panel per config section (``--align.*``, ``--reward.*``, ...) after the job's
+    # own top-level fields, so that a long help reads by section.
+    options = sorted(options, key=lambda o: "." in o.path)
     for opt in options:
+        section = opt.path.split(".")[0] if "." in opt.path else None
         params.append(inspect.Parameter(
             opt.param, inspect.Parameter.KEYWORD_ONLY, annotation=typing.Optional[str],  # noqa: UP045
             default=typer.Option(None, opt.name, help=_help_text(opt), metavar=opt.type_text,
-                                 show_default=False, rich_help_panel=panel)))
+                                 show_default=False,
+                                 rich_help_panel=f"Settings: {option_name(section)}.*"
+                                 if section else panel)))
     return params
 
 
