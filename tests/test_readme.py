@@ -35,3 +35,20 @@ def test_readme_python_block_runs_outside_the_checkout(index: int, tmp_path: Pat
     result = subprocess.run([sys.executable, "-c", BLOCKS[index]], cwd=tmp_path,
                             capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, f"README block {index}:\n{BLOCKS[index]}\n{result.stderr}"
+
+
+def _table_cells(text: str) -> list[str]:
+    return [cell.strip() for line in text.splitlines() if line.startswith("|")
+            for cell in line.strip().strip("|").split("|")]
+
+
+def test_the_readme_is_a_front_page() -> None:
+    """A front page, not a lab notebook: short, one figure per cell, and no history in its
+    results (that goes to docs/results.md and the cards)."""
+    text = README.read_text()
+    assert len(text) <= 12_000, f"README.md is {len(text)} characters"
+    cells = _table_cells(text)
+    assert cells and max(len(c) for c in cells) <= 300, max(cells, key=len)
+    history = re.compile(r"\b(20\d\d-\d\d-\d\d|issue \d+|session|today|so far|earlier)\b", re.I)
+    stale = [c for c in cells if history.search(c)]
+    assert not stale, stale
