@@ -42,7 +42,7 @@ def raw_policy_card(run: dict[str, Any], env_cfg: EnvConfig, td3_cfg: TD3Config,
             "timeout, -2 loop). Progress shaping weight "
             f"{env_cfg.rewards.progress_shaping} (gamma {env_cfg.rewards.shaping_gamma})"
             + (" is a deviation from the paper, which trains on sparse rewards only; see the"
-               " project README for why." if env_cfg.rewards.progress_shaping else ".")),
+               " simulator page (docs/simulator.md) for why." if env_cfg.rewards.progress_shaping else ".")),
     }
     if evaluation is not None:
         metrics = {k: evaluation[k] for k in ("success_rate", "collision_rate", "timeout_rate",
