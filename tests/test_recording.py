@@ -115,3 +115,33 @@ def test_a_label_recording_marks_the_preferred_side(tmp_path: Path) -> None:
     assert dump.count("A: preferred by oracle") == prefs.count(1.0)
     assert dump.count("B: preferred by oracle") == prefs.count(0.0)
     assert dump.count(": equal by oracle") == 2 * prefs.count(0.5)
+
+
+def _entities_under(rows: dict[str, int], path: str) -> bool:
+    return any(e == path or e.startswith(path.rstrip("/") + "/") for e in rows)
+
+
+def test_every_view_holds_data_the_label_is_queryable_and_the_source_is_named(tmp_path: Path) -> None:
+    """The recordings `enquery record` writes, read back with rerun's own reader: every view of
+    the blueprint shows logged entities (no empty R_hat view without a reward model), each
+    labelled pair has its label as components, and the recording's properties name the
+    dataset's version and content hash."""
+    from enquery import paths
+    from enquery.jobs.record import run_record
+    from enquery.queries.dataset import read_labels
+
+    labels = read_labels(paths.DATASETS / "enq_labels_oracle", "v0001")
+    for source, model in ((f"{paths.DATASETS / 'enq_labels_oracle'}@v0001", None),
+                          (str(paths.DATASETS / "enq_pool"), paths.CARDS / "reward_enq_oracle"),
+                          (str(paths.RAW_POLICY), None)):
+        out = tmp_path / f"{Path(source).name}.rrd"
+        result = run_record(source, out, episodes=2, reward_model=model)
+        rows = rows_per_entity(out)
+        assert ("R_hat per step" in result["views"]) == (model is not None)
+        for view, entities in result["views"].items():
+            assert entities and all(_entities_under(rows, e) for e in entities), (source, view)
+        assert "/__properties/source" in rows
+    verbose = rrd("print", "-vvv", str(tmp_path / "enq_labels_oracle@v0001.rrd"))
+    assert labels.version.content_hash in verbose and "v0001" in verbose
+    for pair in list(labels.queries.pairs)[:2]:
+        assert rows_per_entity(tmp_path / "enq_labels_oracle@v0001.rrd")[f"/query_{pair.query_id}/label"] == 1

@@ -66,6 +66,7 @@ def run_record(source: str, out: Path, episodes: int = 10, seed: int = 2026,
         log_rollouts,
         recording,
         send_layout,
+        send_source,
     )
 
     path, version = parse_ref(source)
@@ -88,6 +89,10 @@ def run_record(source: str, out: Path, episodes: int = 10, seed: int = 2026,
 
             members = (load_ensemble(path)[0] if kind == "td3-ensemble" else [load_policy(path)])
             config = members[0].env_config
+            from enquery.hashing import tree_hash
+
+            send_source(rec, kind, name=path.name, path=str(path), content_hash=tree_hash(path),
+                        seed=seed, episodes=episodes)
             scenes = evaluation_scenes(seed, episodes, config)
             if len(members) > 1:  # members side by side on each scene, one colour each
                 names = [f"member_{m}" for m in range(len(members))]
@@ -110,6 +115,8 @@ def run_record(source: str, out: Path, episodes: int = 10, seed: int = 2026,
         elif kind == POOL_KIND:
             pool, pool_version = read_pool(path, version or None)
             config = _pool_config(pool, pool_version.manifest)
+            send_source(rec, kind, name=path.name, version=pool_version.name,
+                        content_hash=pool_version.content_hash)
             roots = log_rollouts(rec, pool[:episodes], config, score)
             logged += roots
             series += roots
@@ -119,6 +126,9 @@ def run_record(source: str, out: Path, episodes: int = 10, seed: int = 2026,
             preferences = labels.preferences if labels is not None else {}
             teacher = str(labels.version.manifest.get("teacher", "")) if labels else ""
             config = _pool_config(queries.pool, queries.pool_version.manifest)
+            shown = labels.version if labels is not None else queries.version
+            send_source(rec, kind, name=path.name, version=shown.name,
+                        content_hash=shown.content_hash, teacher=teacher)
             pairs = ([p for p in queries.pairs if p.query_id in preferences] if labels
                      else list(queries.pairs))
             for pair in pairs[:episodes]:
@@ -130,9 +140,9 @@ def run_record(source: str, out: Path, episodes: int = 10, seed: int = 2026,
         else:
             raise DatasetError(f"{path}: cannot record a {kind!r}")
         views = [e for e in logged if e != "streamplot"]
-        send_layout(rec, views + (["streamplot"] if "streamplot" in logged else []),
-                    series=series)
-    return {"out": str(out), "kind": kind, "entities": logged}
+        layout = send_layout(rec, views + (["streamplot"] if "streamplot" in logged else []),
+                             series=series, scored=score is not None)
+    return {"out": str(out), "kind": kind, "entities": logged, "views": layout}
 
 
 def _pool_config(pool: list[Any], manifest: dict[str, Any]) -> Any:

@@ -292,8 +292,9 @@ def streamplots(run_dir: Path, raw_dir: Path, names: list[str], cfg: PipelineCon
 def recording(run_dir: Path, raw_dir: Path, names: list[str], cfg: PipelineConfig) -> dict[str, Any]:
     from enquery.agents.policy_io import load_policy
     from enquery.envs.scene import evaluation_scenes
+    from enquery.hashing import tree_hash
     from enquery.rollouts.rollout import rollout
-    from enquery.viz.recording import log_policies_by_scene, recording, send_layout
+    from enquery.viz.recording import log_policies_by_scene, recording, send_layout, send_source
 
     policies = {n: load_policy(p) for n, p in _policies(run_dir, raw_dir, names).items()}
     config = policies["RAW"].env_config
@@ -302,6 +303,8 @@ def recording(run_dir: Path, raw_dir: Path, names: list[str], cfg: PipelineConfi
         roots = log_policies_by_scene(
             rec, {name: rollout(p.act, scenes, config) for name, p in policies.items()}, config)
         send_layout(rec, roots, series=[f"{r}/{n}" for r in roots for n in policies])
+        send_source(rec, "pipeline-policies", seed=cfg.evaluation.seed,
+                    **{n: tree_hash(p) for n, p in _policies(run_dir, raw_dir, names).items()})
         # one view per scene, RAW / EnQ / BL in their own colours
     return {"file": "recording.rrd"}
 

@@ -64,10 +64,13 @@ PREFERRED = (255, 215, 0)
 
 
 def send_layout(rec: object, roots: Sequence[str] = (), time_series: bool = True,
-                max_views: int = 24, series: Sequence[str] | None = None) -> None:
+                max_views: int = 24, series: Sequence[str] | None = None,
+                scored: bool = False) -> dict[str, list[str]]:
     """One 2D view per entry of ``roots`` (an episode, a query pair, a scene), in a grid,
-    above two plots: the env's reward and R_hat of every trajectory root in ``series``
-    (default ``roots``), each on its own axis (the +20 goal reward would flatten R_hat)."""
+    above the env's reward of every trajectory root in ``series`` (default ``roots``) and,
+    when R_hat was logged (``scored``), R_hat on its own axis (the +20 goal reward would
+    flatten it). Returns each view's name and the entity roots or paths it shows, so that a
+    test can check that every view holds data."""
     import rerun as rr
     import rerun.blueprint as rrb
 
@@ -75,17 +78,30 @@ def send_layout(rec: object, roots: Sequence[str] = (), time_series: bool = True
     shown = list(roots)[:max_views] or ["/"]
     spatial = [rrb.Spatial2DView(origin=f"/{r.strip('/')}", name=r.strip("/") or "scene")
                for r in shown]
+    contents: dict[str, list[str]] = {r.strip("/") or "scene": [f"/{r.strip('/')}"] for r in shown}
     views: list[rrb.Container | rrb.View] = [rrb.Grid(*spatial) if len(spatial) > 1
                                             else spatial[0]]
-    if time_series:
-        lines = [s.strip("/") for s in (roots if series is None else series)]
-        views.append(rrb.Horizontal(
-            rrb.TimeSeriesView(origin="/", contents=[f"+ /{s}/reward" for s in lines],
-                               name="reward per step"),
-            rrb.TimeSeriesView(origin="/", contents=[f"+ /{s}/reward_model" for s in lines],
-                               name="R_hat per step")))
+    lines = [s.strip("/") for s in (roots if series is None else series)]
+    if time_series and lines:
+        plots = {"reward per step": [f"/{s}/reward" for s in lines]}
+        if scored:
+            plots["R_hat per step"] = [f"/{s}/reward_model" for s in lines]
+        contents.update(plots)
+        views.append(rrb.Horizontal(*(
+            rrb.TimeSeriesView(origin="/", contents=[f"+ {e}" for e in entities], name=name)
+            for name, entities in plots.items())))
     rec.send_blueprint(rrb.Blueprint(rrb.Vertical(*views, row_shares=[3, 1][: len(views)]),
                                      collapse_panels=True))
+    return contents
+
+
+def send_source(rec: object, kind: str, **values: Any) -> None:
+    """What the recording shows, as a recording property (``/__properties/source`` for rerun's
+    readers): the artefact's kind, name, version and content hash."""
+    import rerun as rr
+
+    assert isinstance(rec, rr.RecordingStream)
+    rec.send_property("source", rr.AnyValues(kind=kind, **values))
 
 
 def log_scene(rec: object, root: str, scene: Scene, config: EnvConfig,
@@ -206,6 +222,9 @@ def log_query_pair(rec: object, query_id: int, a: Trajectory, b: Trajectory, con
         rec.log(f"{root}/{side}/frame", rr.Boxes2D(
             mins=[low], sizes=[high - low], labels=[text], radii=0.05 if wins else 0.02,
             colors=[PREFERRED if wins else colour]), static=True)
+    if preference is not None:  # queryable, not only frame text: 1 = a, 0 = b, 0.5 = equal
+        rec.log(f"{root}/label", rr.AnyValues(query_id=query_id, preference=float(preference),
+                                              teacher=teacher), static=True)
     return root
 
 
