@@ -314,11 +314,18 @@ def test_verify_names_every_problem(w):
 
 def test_verify_removes_what_a_killed_write_left(w, tmp_path):
     shutil.copytree(w["good"] / "pool", tmp_path / "pool")
-    stale = tmp_path / "pool" / "versions" / ".staging-999999999-abc"
+    versions = tmp_path / "pool" / "versions"
+    stale = versions / ".staging-999999999-abc12_yz"  # what mkdtemp names, its writer gone
     stale.mkdir()
     (stale / "half.parquet").write_bytes(b"half")
+    users = versions / ".staging-notes"  # a name enquery never makes: the user's
+    users.mkdir()
+    (users / "notes.txt").write_text("mine")
+    (versions / ".staging-1-abcdefgh").symlink_to(users)  # a link is never followed
     result = runner.invoke(app, ["datasets", "verify", str(tmp_path / "pool")])
     assert result.exit_code == 0 and "removed" in result.output and not stale.exists()
+    assert (users / "notes.txt").read_text() == "mine"
+    assert (versions / ".staging-1-abcdefgh").is_symlink()
 
 
 def test_internal_errors_say_they_are_bugs(monkeypatch):

@@ -18,6 +18,7 @@ from safetensors.torch import load_file, save_file
 
 from enquery.errors import InvalidInputError
 from enquery.fileio import atomic_write, unwritable
+from enquery.hashing import file_sha256
 
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
@@ -59,7 +60,7 @@ def folder_kind(folder: Path) -> str | None:
     return "training-state" if (folder / STATE_FILE).is_file() else None
 
 
-WRITTEN_FILE = ".enquery-files.json"  # every file atomic_folder placed: what --overwrite may replace
+WRITTEN_FILE = ".enquery-files.json"  # every file atomic_folder placed, with its SHA-256
 _STANDARD_FILES = frozenset({CONFIG_FILE, WEIGHTS_FILE, CARD_FILE, WRITTEN_FILE})
 
 
@@ -68,22 +69,46 @@ def _files(folder: Path) -> set[str]:
             if p.is_file() or p.is_symlink()}
 
 
-def foreign_files(folder: Path, also_ours: set[str] | frozenset[str] = frozenset()) -> list[str]:
-    """Files in an artefact folder that enquery did not write there (a user's notes, a figure
-    dropped in), which ``--overwrite`` must not delete. What enquery wrote is listed in
-    ``.enquery-files.json``; for folders written before that list existed, the standard files
-    and ``also_ours`` (what the new artefact writes) count as enquery's."""
-    folder = Path(folder)
+def _written(folder: Path) -> dict[str, str]:
+    """What ``.enquery-files.json`` says enquery placed, path -> SHA-256 ({} for the old list
+    form without hashes, a missing or a linked list): a hint, never permission by itself."""
+    listing = folder / WRITTEN_FILE
+    if listing.is_symlink() or not listing.is_file():
+        return {}
     try:
-        listed = json.loads((folder / WRITTEN_FILE).read_text())
-        ours = set(listed) if isinstance(listed, list) else set()
+        data = json.loads(listing.read_text())
     except (OSError, ValueError):
-        ours = set()
-    ours |= _STANDARD_FILES | set(also_ours)
-    members = {n.split("/", 1)[0] for n in ours if "/" in n}  # an ensemble's member folders
-    found = _files(folder) if folder.is_dir() else set()
-    return sorted(n for n in found if n not in ours and n.split("/", 1)[0] not in members
-                  and not n.startswith("."))
+        return {}
+    files = data.get("files") if isinstance(data, dict) else None
+    return {k: v for k, v in files.items() if isinstance(k, str) and isinstance(v, str)} \
+        if isinstance(files, dict) else {}
+
+
+def foreign_files(folder: Path, also_ours: set[str] | frozenset[str] = frozenset()) -> list[str]:
+    """Files in an artefact folder that are not provably enquery's, which ``--overwrite`` must
+    not delete (a user's notes, a ``.git`` folder, a figure dropped in). Provably enquery's:
+    the standard names (``config.json``, ``model.safetensors``, ``README.md``, at the top or in
+    a member folder), ``also_ours`` (what the new artefact writes in their place), and a file
+    that ``.enquery-files.json`` lists with the very content enquery wrote (its SHA-256). A
+    link is never enquery's, and nor is any other dot file."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    written = _written(folder)
+    foreign = []
+    for name in sorted(_files(folder)):
+        path = folder / name
+        if path.is_symlink() or any(part.is_symlink() for part in path.parents
+                                    if folder in part.parents):
+            foreign.append(name)
+            continue
+        base, depth = name.rsplit("/", 1)[-1], name.count("/")
+        if name in also_ours or (base in _STANDARD_FILES and depth <= 1):
+            continue
+        if name in written and not base.startswith(".") and file_sha256(path) == written[name]:
+            continue
+        foreign.append(name)
+    return foreign
 
 
 def _refuse_user_files(folder: Path, also_ours: set[str] | frozenset[str] = frozenset()) -> None:
@@ -95,6 +120,14 @@ def _refuse_user_files(folder: Path, also_ours: set[str] | frozenset[str] = froz
                               "another folder")
 
 
+def _refuse_link(target: Path) -> None:
+    """An output that is a symbolic link is refused: replacing it would write, or delete,
+    wherever the link points."""
+    if Path(target).is_symlink():
+        raise CheckpointError(f"{target}: is a symbolic link; enquery writes an artefact only "
+                              "to a real folder: choose another output path")
+
+
 def _is_empty_dir(folder: Path) -> bool:
     return folder.is_dir() and not any(folder.iterdir())
 
@@ -103,6 +136,7 @@ def _refuse_foreign(folder: Path, kind: str, what_for: str) -> bool:
     """True when ``folder`` holds an artefact of ``kind``; False when it is missing or empty;
     otherwise (a file, a user's folder, another kind, a place that cannot be written) an
     error naming it."""
+    _refuse_link(folder)
     problem = unwritable(folder)
     if problem:
         raise CheckpointError(problem)
@@ -181,6 +215,7 @@ def atomic_folder(target: Path, kind: str | None = None) -> Iterator[Path]:
     (``foreign_files``). The files placed are listed in ``.enquery-files.json``.
     """
     target = Path(target)
+    _refuse_link(target)
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
     try:
@@ -191,13 +226,15 @@ def atomic_folder(target: Path, kind: str | None = None) -> Iterator[Path]:
                 raise CheckpointError(f"{target}: holds files enquery did not write (or another "
                                       f"kind of artefact than {expected!r}); not replaced")
             _refuse_user_files(target, _files(tmp))
-        (tmp / WRITTEN_FILE).write_text(json.dumps(sorted(_files(tmp) | {WRITTEN_FILE})) + "\n")
+        placed = {n: file_sha256(tmp / n) for n in sorted(_files(tmp)) if n != WRITTEN_FILE}
+        (tmp / WRITTEN_FILE).write_text(json.dumps({"files": placed}, indent=0) + "\n")
         tmp.chmod(0o755)  # mkdtemp makes it private; a published checkpoint is readable
         _fsync_tree(tmp)
         if target.exists():
-            old = target.with_name(f".{target.name}.old")
-            if old.exists():
-                shutil.rmtree(old)
+            # The old folder moves to a fresh name of enquery's own (made empty by mkdtemp, so
+            # the rename replaces nothing of anyone's) and is removed from there.
+            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".old",
+                                        dir=target.parent))
             target.rename(old)
             tmp.rename(target)
             shutil.rmtree(old)

@@ -11,6 +11,7 @@ import contextlib
 import datetime as dt
 import json
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Callable, Iterator
@@ -33,11 +34,17 @@ from enquery.datasets.versions import (
 )
 from enquery.fileio import atomic_write, unwritable
 
+# What tempfile.mkdtemp(prefix=".staging-PID-") names: nothing else is taken for a staging
+# folder (a user's ``.staging-notes`` is theirs).
+_STAGING = re.compile(r"\.staging-\d+-[a-z0-9_]{8}")
+
 
 def remove_stale_staging(root: Path) -> list[Path]:
-    """Delete staging folders a killed write left behind (never a version); returns them."""
+    """Delete staging folders a killed write left behind (never a version, never a link, never
+    a name enquery did not make); returns them."""
     folder = Path(root) / VERSIONS
-    stale = [p for p in sorted(folder.glob(".staging-*")) if not _writer_alive(p.name)]
+    stale = [p for p in sorted(folder.glob(".staging-*")) if _STAGING.fullmatch(p.name)
+             and p.is_dir() and not p.is_symlink() and not _writer_alive(p.name)]
     for p in stale:
         shutil.rmtree(p, ignore_errors=True)
     return stale
