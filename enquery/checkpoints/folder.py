@@ -19,6 +19,7 @@ from safetensors.torch import load_file, save_file
 from enquery.errors import InvalidInputError
 from enquery.fileio import atomic_write, unwritable
 from enquery.hashing import file_sha256
+from enquery.locks import LOCK_FILE, hold_folder
 
 CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
@@ -129,7 +130,10 @@ def _refuse_link(target: Path) -> None:
 
 
 def _is_empty_dir(folder: Path) -> bool:
-    return folder.is_dir() and not any(folder.iterdir())
+    """Empty, or holding nothing but enquery's lock file (a run that took its lock and stopped
+    before writing anything)."""
+    return folder.is_dir() and all(p.name == LOCK_FILE and p.is_file() and not p.is_symlink()
+                                   for p in folder.iterdir())
 
 
 def _refuse_foreign(folder: Path, kind: str, what_for: str) -> bool:
@@ -182,6 +186,9 @@ def claim_run_folder(folder: Path, kind: str, settings: dict[str, Any] | None = 
     replaces what a finished run wrote."""
     folder = Path(folder)
     record: dict[str, Any] = {"kind": kind}
+    _refuse_foreign(folder, kind, f"a {kind!r} run folder")  # before anything is created
+    folder.mkdir(parents=True, exist_ok=True)
+    hold_folder(folder)  # one writer: a second command on this folder is refused here
     if _refuse_foreign(folder, kind, f"a {kind!r} run folder"):
         try:
             record = json.loads((folder / RUN_MARKER).read_text())

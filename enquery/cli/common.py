@@ -117,6 +117,7 @@ def _remove(created: list[tuple[Path, Path]]) -> None:
     import shutil
 
     from enquery.datasets.versions import foreign_versions
+    from enquery.locks import held_elsewhere, release_orphans
 
     for path, top in created:
         path = path.absolute()
@@ -124,11 +125,14 @@ def _remove(created: list[tuple[Path, Path]]) -> None:
             continue  # a concurrent writer's finished version is inside: keep it all
         if _holds_answers(path):
             continue  # a person's labelling journal with answers in it is never removed
+        if held_elsewhere(path):
+            continue  # a concurrent command holds this folder or journal: it is theirs now
         try:
             if path.is_dir() and not path.is_symlink():
                 shutil.rmtree(path, ignore_errors=True)
             elif path.exists() or path.is_symlink():
                 path.unlink()
+            release_orphans()  # the lock files of what was just removed
             for folder in path.parents:
                 if not folder.is_relative_to(top) or any(folder.iterdir()):
                     break

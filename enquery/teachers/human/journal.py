@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from enquery.errors import InvalidInputError
+from enquery.locks import hold_journal
 
 JOURNAL_FORMAT = 1
 ANSWERS = {"A": 1.0, "B": 0.0, "equal": 0.5, "skip": None}  # -> the preference of A
@@ -25,6 +26,7 @@ class Journal:
 
     def __init__(self, path: Path, queries: str, content_hash: str) -> None:
         self.path = Path(path)
+        hold_journal(self.path)  # one labelling session per journal: a second is refused
         self.answers: dict[int, str] = {}
         self.replaced = 0
         self._lock = threading.Lock()
