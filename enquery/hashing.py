@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -42,3 +43,17 @@ def json_hash(value: Any) -> str:
     """SHA-256 of a JSON-able value in canonical form (sorted keys)."""
     blob = json.dumps(value, sort_keys=True, separators=(",", ":"), default=str).encode()
     return hashlib.sha256(blob).hexdigest()
+
+
+_PLAIN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*(\.[A-Za-z0-9_-]+)*")
+
+
+def slug(text: str, limit: int = 40) -> str:
+    """A file-name part made from ``text`` (a teacher spec, a user's name): a plain name
+    (letters, digits, ``_``, ``-``, inner dots) stays as it is; anything else (a path, a
+    ``file.py:function``, ``..``) becomes its safe characters plus 8 hex digits of its hash,
+    so it can never leave the folder it is joined to."""
+    if _PLAIN.fullmatch(text) and len(text) <= limit:
+        return text
+    safe = re.sub(r"[^A-Za-z0-9_-]+", "-", text).strip("-")[-limit:].strip("-") or "x"
+    return f"{safe}-{hashlib.sha256(text.encode()).hexdigest()[:8]}"

@@ -102,3 +102,36 @@ def test_tiny_preference_panel_judges_every_policy_and_resumes(tmp_path: Path, c
     both = run_panel(tmp_path, replace(cfg, methods=("EnQ", "BL")), *args[2:], summary_only=True)
     assert both["rows"] == summary["rows"]
     assert "3 of 7 cells of this config are not in" in capsys.readouterr().err
+
+
+def test_a_teacher_given_as_a_file_keeps_the_panels_cells_inside_its_folder(tmp_path: Path) -> None:
+    """A user teacher spec (/abs/path/my_prefs.py:fn) names its cells and policies by a slug:
+    everything the panel writes lies under --out, and nothing is written beside the file."""
+    from enquery.align.trainer import AlignConfig
+    from enquery.experiments.preference_panel import PanelConfig, run_panel
+    from enquery.hashing import slug
+
+    prefs = tmp_path / "mine" / "my_prefs.py"
+    prefs.parent.mkdir()
+    prefs.write_text("def far(a, b, rng):\n"
+                     "    return 1.0 if a.min_human_distance > b.min_human_distance else 0.0\n")
+    spec = f"{prefs}:far"
+    assert "/" not in slug(spec) and ".." not in slug(spec) and slug("oracle") == "oracle"
+    cfg = PanelConfig(teachers=(spec,), methods=("EnQ",), queries=6, judges=("oracle",),
+                      repeats=1, runs_per_task=1, eval_episodes=2, control=False,
+                      align=AlignConfig(epochs=1, updates_per_epoch=5, val_episodes=2))
+    out = tmp_path / "panel"
+    run_panel(out, cfg, paths.RAW_POLICY, str(paths.RAW_BUFFER_DATASET), paths.DATASETS,
+              workers=1, progress=False)
+    assert sorted(p.name for p in prefs.parent.iterdir()) == ["my_prefs.py"]
+    assert (out / "cells" / f"{slug(spec)}_EnQ_r0-0.json").is_file()
+
+
+def test_a_stage_or_cell_name_that_would_leave_the_run_folder_is_refused(tmp_path: Path) -> None:
+    from enquery.errors import InvalidInputError
+    from enquery.runs.stages import StageRunner
+
+    runner = StageRunner(tmp_path)
+    for bad in ("../outside", "/abs/x", "a/b", ".hidden"):
+        with pytest.raises(InvalidInputError, match="not a plain stage or cell name"):
+            runner.marker(bad)

@@ -31,7 +31,8 @@ def test_a_second_writer_of_a_run_folder_is_refused_naming_the_holder(tmp_path):
     run = tmp_path / "run"
     holder = _holder("hold_folder", run)
     try:
-        with pytest.raises(InvalidInputError, match=rf"in use by another enquery command \(PID {holder.pid}\)"):
+        refusal = rf"in use by another enquery command \(PID {holder.pid}\)"
+        with pytest.raises(InvalidInputError, match=refusal):
             claim_run_folder(run, "pipeline-run")
         assert not (run / "enquery-run.json").exists()  # nothing written by the refused one
     finally:

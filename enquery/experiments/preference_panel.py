@@ -22,6 +22,7 @@ import numpy as np
 from enquery.configuration import from_dict, key_settings
 from enquery.errors import InvalidInputError
 from enquery.experiments.panel_config import CONTROL, PANEL, QUERIES, PanelConfig
+from enquery.hashing import slug
 
 __all__ = ["CONTROL", "PANEL", "QUERIES", "PanelConfig", "label_pairs", "run_panel"]
 
@@ -75,7 +76,7 @@ def _task(teacher: str, method: str, repeats: list[int], queries_dir: str, raw_d
         rng = np.random.default_rng([cfg.seed, r, cfg.queries, sorted(QUERIES).index(method)])
         subset = [pairs[i] for i in draw(pairs, cfg, rng)]
         model = train_reward_model(subset, replace(cfg.reward, seed=cfg.seed * 1000 + r))[0]
-        models.append((f"{teacher}_{method}_r{r}", model,
+        models.append((f"{slug(teacher)}_{method}_r{r}", model,
                        f"{cfg.queries} pairs of {queries_dir} labelled by {teacher}, repeat {r}"))
     judges = {t: make_teacher(t) for t in cfg.judging()}
     results = align_with_models(Path(raw_dir), buffer, models,
@@ -136,7 +137,7 @@ def run_panel(out: Path, cfg: PanelConfig, raw_dir: Path, buffer: str, datasets_
         for method in cfg.methods:
             for start in range(0, cfg.repeats, cfg.runs_per_task):
                 repeats = list(range(start, min(start + cfg.runs_per_task, cfg.repeats)))
-                plan.add(f"{teacher}_{method}_r{repeats[0]}-{repeats[-1]}",
+                plan.add(f"{slug(teacher)}_{method}_r{repeats[0]}-{repeats[-1]}",
                          {**settings, "judges": list(cfg.judging()), "teacher": teacher,
                           "method": method, "repeats": repeats},
                          (raw_dir, buffer_file, inputs[method]),

@@ -19,6 +19,7 @@ import numpy as np
 
 from enquery.errors import InvalidInputError
 from enquery.fileio import atomic_write
+from enquery.hashing import slug
 from enquery.limits import check_limits
 from enquery.runs.cells import CellPlan
 
@@ -87,7 +88,7 @@ def run(out: Path, cfg: RewardInputsConfig | None = None, workers: int | None = 
     plan = CellPlan(out, "reward-inputs", cfg)
     for method in QUERIES:
         for teacher in cfg.teachers:
-            plan.add(f"{method}-{teacher}", {**asdict(cfg), "method": method, "teacher": teacher},
+            plan.add(f"{method}-{slug(teacher)}", {**asdict(cfg), "method": method, "teacher": teacher},
                      (paths.DATASETS / QUERIES[method],), (method, teacher, asdict(cfg)))
     results = {c.pop("key"): c for c in plan.run(_cell, workers, ray_address, desc="teachers")}
     atomic_write(plan.out / "reward_inputs.json", json.dumps(

@@ -29,8 +29,9 @@ from pathlib import Path
 from typing import Any
 
 from enquery.configuration import key_settings
+from enquery.errors import InvalidInputError
 from enquery.fileio import atomic_write
-from enquery.hashing import json_hash, tree_hash
+from enquery.hashing import json_hash, slug, tree_hash
 
 Summary = dict[str, Any]
 
@@ -89,6 +90,8 @@ class StageRunner:
         self.ran: list[str] = []
 
     def marker(self, name: str) -> Path:
+        if slug(name, limit=200) != name:  # a record always lies inside the run folder
+            raise InvalidInputError(f"{name!r}: not a plain stage or cell name")
         return self.markers / f"{name}.json"
 
     def key(self, stage: Stage) -> str:
