@@ -237,3 +237,41 @@ def test_a_busy_port_is_one_clear_error(queries, tmp_path):
         journal = Journal(tmp_path / "j.jsonl", "q@v0001", queries.version.content_hash)
         with pytest.raises(InvalidInputError, match=f"127.0.0.1:{port}: the port is in use"):
             make_server(LabelApp(queries, journal), port)
+
+
+@pytest.mark.parametrize("method", ["POST", "GET"])
+def test_a_burst_of_200_requests_gets_a_reply_each_and_loses_no_answer(server, queries, method):
+    """200 clients at once: every one gets an HTTP reply (200, 409 for a query answered already,
+    or 503 with Retry-After while the server is busy), and every accepted answer is in the
+    journal exactly once."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    port, token, journal = server
+    ids = [p.query_id for p in queries.pairs]
+
+    def one(i: int) -> tuple[int, str]:
+        conn = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
+        try:
+            if method == "POST":
+                body = json.dumps({"query_id": ids[i % len(ids)], "answer": "A"}).encode()
+                conn.request("POST", "/api/answer", body, {
+                    "Host": f"127.0.0.1:{port}", "Content-Type": "application/json",
+                    "X-Enquery-Token": token})
+            else:
+                conn.request("GET", "/api/next", headers={"Host": f"127.0.0.1:{port}",
+                                                         "X-Enquery-Token": token})
+            response = conn.getresponse()
+            response.read()
+            return response.status, response.getheader("Retry-After") or ""
+        finally:
+            conn.close()
+
+    with ThreadPoolExecutor(200) as pool:
+        replies = list(pool.map(one, range(200)))
+    statuses = [s for s, _ in replies]
+    assert set(statuses) <= {200, 409, 503}, sorted(set(statuses))
+    assert all(retry == "1" for s, retry in replies if s == 503)
+    if method == "POST":
+        lines = [json.loads(x) for x in journal.path.read_text().splitlines()[1:]]
+        assert statuses.count(200) == len(lines) == len({row["query_id"] for row in lines})
+        assert set(journal.answers) == {row["query_id"] for row in lines}

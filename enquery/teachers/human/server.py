@@ -26,6 +26,10 @@ READ_TIMEOUT_S = 10  # a client may pause this long between two reads...
 # other, a second Content-Length or Transfer-Encoding makes the body's end ambiguous.
 SINGLE_HEADERS = ("Host", "Origin", "Content-Length", "Transfer-Encoding")
 REQUEST_DEADLINE_S = 20  # ...and take this long for its whole request (headers and body)
+# Requests answered at once: a burst beyond it gets 503 with Retry-After straight away (a reply,
+# never a silent drop), and the kernel queues this many connections before accept.
+MAX_IN_FLIGHT = 16
+LISTEN_BACKLOG = 1024
 
 
 class _PageHandler(BaseHTTPRequestHandler):
@@ -87,6 +91,29 @@ class _PageHandler(BaseHTTPRequestHandler):
             self._json(403, {"error": "missing or wrong session token; reload the page"})
             return True
         return False
+
+    def handle_one_request(self) -> None:
+        """One request, or 503 at once while ``MAX_IN_FLIGHT`` others are being answered."""
+        slots = self.server.slots
+        if not slots.acquire(blocking=False):
+            self.raw_requestline = self.rfile.readline(65537)
+            if not self.raw_requestline or not self.parse_request():
+                self.close_connection = True
+                return
+            self.send_response(503)
+            self.send_header("Retry-After", "1")
+            body = json.dumps({"error": "busy; retry in a second"}).encode()
+            self.send_header("Content-Type", "application/json")
+            self.send_header("Content-Length", str(len(body)))
+            self.send_header("Connection", "close")
+            self.end_headers()
+            self.wfile.write(body)
+            self.close_connection = True
+            return
+        try:
+            super().handle_one_request()
+        finally:
+            slots.release()
 
     def do_GET(self) -> None:
         if self._refused(api=self.path.startswith("/api/")):
@@ -162,9 +189,13 @@ def make_server(app: LabelApp, port: int = 0, token: str | None = None) -> Threa
 class _LabelServer(ThreadingHTTPServer):
     """The server of one labelling session: its app, session token and page."""
 
+    request_queue_size = LISTEN_BACKLOG
+    daemon_threads = True
+
     def __init__(self, address: tuple[str, int], app: LabelApp, session: str,
                  page: bytes) -> None:
         self.app, self.session, self.page = app, session, page
+        self.slots = threading.BoundedSemaphore(MAX_IN_FLIGHT)
         super().__init__(address, _PageHandler)
 
     def handle_error(self, request: Any, client_address: Any) -> None:  # one line, no traceback
