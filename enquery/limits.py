@@ -36,6 +36,8 @@ LIMITS: dict[str, int] = {
     "batch_pairs": 100_000, "buffer_size": 100_000_000, "threads": 256,
     # the simulated world
     "lidar_raw_rays": 100_000, "lidar_rays": 10_000, "num_obstacles": 1_000,
+    # what `enquery artefacts` unpacks or copies (the shipped ones: ~65 MB in ~500 files)
+    "archive_bytes": 512 << 20, "archive_members": 100_000,
 }
 NO_LIMITS_ENV = "ENQUERY_NO_LIMITS"
 
