@@ -16,6 +16,8 @@ enquery home), a path, and for datasets an optional ``@vNNNN`` pin.
 
 from __future__ import annotations
 
+import dataclasses
+import numbers
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -186,6 +188,10 @@ def record_episode(env: Any, policy: Policy, seed: int | None = None,
     """Run one episode of a gymnasium ``enquery/SocialNav-v0`` env (wrappers allowed) with
     ``policy`` and return it as a :class:`Trajectory` (what reward models score, pools store
     and teachers compare). ``seed`` and ``options`` go to ``env.reset``."""
+    if seed is not None and (not isinstance(seed, numbers.Integral) or isinstance(seed, bool)
+                             or seed < 0):
+        raise InvalidInputError(f"record_episode: seed must be an integer >= 0 or None, got "
+                                f"{seed!r}")
     obs, info = env.reset(seed=seed, options=options)
     scene = getattr(env.unwrapped, "scene", None) or info.get("scene")
     if scene is None:
@@ -196,7 +202,12 @@ def record_episode(env: Any, policy: Policy, seed: int | None = None,
     human, goal = [info["human_distance"]], [info["goal_distance"]]
     outcome = "unfinished"
     while True:
-        action = np.clip(np.asarray(policy(obs), dtype=np.float32), -1.0, 1.0)
+        returned = policy(obs)
+        try:
+            action = np.clip(np.asarray(returned, dtype=np.float32).reshape(2), -1.0, 1.0)
+        except (TypeError, ValueError):
+            raise InvalidInputError(f"record_episode: the policy returned {returned!r:.80}; "
+                                    "expected an action of 2 numbers (v, omega) in [-1, 1]") from None
         obs, reward, terminated, truncated, info = env.step(action)
         observations.append(np.asarray(obs))
         actions.append(action)
@@ -226,5 +237,10 @@ def train_reward_model(preferences: str | Path, out: str | Path, overwrite: bool
 
     path, version = resolve_dataset(preferences)
     spec = f"{path}@{version}" if version else str(path)
+    known = {f.name for f in dataclasses.fields(RewardTrainConfig)}
+    unknown = sorted(set(settings) - known)
+    if unknown:
+        raise InvalidInputError(f"train_reward_model: unknown setting(s) {unknown}; the "
+                                f"settings are RewardTrainConfig's fields: {sorted(known)}")
     run_train_reward(spec, Path(out), RewardTrainConfig(**settings), overwrite=overwrite)
     return RewardModel.load(Path(out))

@@ -38,6 +38,8 @@ LIMITS: dict[str, int] = {
     "lidar_raw_rays": 100_000, "lidar_rays": 10_000, "num_obstacles": 1_000,
     # what `enquery artefacts` unpacks or copies (the shipped ones: ~65 MB in ~500 files)
     "archive_bytes": 512 << 20, "archive_members": 100_000,
+    # the stream plot's grid cells, one rollout each (the default grid: 2,304)
+    "streamplot_cells": 40_000,
 }
 NO_LIMITS_ENV = "ENQUERY_NO_LIMITS"
 

@@ -464,6 +464,32 @@ def test_a_bound_below_the_defaults_is_one_line_not_a_traceback():
         assert out.stderr.startswith("error: ") and expected in out.stderr, out.stderr
 
 
+def test_the_python_api_raises_enquerys_errors_naming_the_argument(tmp_path):
+    import gymnasium as gym
+
+    import enquery
+    import enquery.envs  # registers the env id
+    from enquery.errors import InvalidInputError
+
+    env = gym.make("enquery/SocialNav-v0")
+    with pytest.raises(InvalidInputError, match="seed must be an integer >= 0"):
+        enquery.record_episode(env, lambda obs: [1.0, 0.0], seed=-1)
+    with pytest.raises(InvalidInputError, match="the policy returned 'abc'"):
+        enquery.record_episode(env, lambda obs: "abc", seed=0)
+    with pytest.raises(InvalidInputError, match=r"unknown setting\(s\) \['bogus'\]"):
+        enquery.train_reward_model("enq_labels_oracle@v0001", out=tmp_path / "rm", bogus=1)
+    assert not (tmp_path / "rm").exists()
+
+
+def test_a_stream_plot_grid_is_bounded_before_any_rollout():
+    from enquery.errors import InvalidInputError
+    from enquery.jobs.streamplot import StreamPlotConfig
+
+    with pytest.raises(InvalidInputError, match="ENQUERY_LIMIT_STREAMPLOT_CELLS"):
+        StreamPlotConfig(size=100.0, resolution=0.05)
+    assert StreamPlotConfig().grid().size == 12.0
+
+
 def test_a_busy_labelling_port_leaves_no_journal(w, tmp_path):
     import socket
 

@@ -12,7 +12,7 @@ from enquery.envs.scene import Scene, evaluation_scenes
 from enquery.errors import InvalidInputError
 from enquery.explain.flow_field import GridSpec, flow_field
 from enquery.fileio import check_output_file
-from enquery.limits import check_limits
+from enquery.limits import check_limits, limit
 from enquery.recipes import section
 
 
@@ -31,6 +31,13 @@ class StreamPlotConfig:
                                     f"needed: {self}")
         if self.lidar not in ("planar", "pybullet"):
             raise InvalidInputError(f"lidar must be 'planar' or 'pybullet', got {self.lidar!r}")
+        # One rollout per cell: the grid's cell count is the work (12 m at 0.25 m: 2,304).
+        cells, bound = round(self.size / self.resolution) ** 2, limit("streamplot_cells")
+        if bound is not None and cells > bound:
+            raise InvalidInputError(
+                f"streamplot.size / streamplot.resolution = {cells:,} grid cells (one rollout "
+                f"each), above the bound {bound:,}; coarsen the grid or set "
+                "ENQUERY_LIMIT_STREAMPLOT_CELLS to allow more")
 
     def grid(self) -> GridSpec:
         """The grid as the flow field takes it."""
