@@ -263,3 +263,23 @@ def test_an_experiment_records_its_resolved_config(tmp_path) -> None:
     cfg = EfficiencyConfig(counts=(3,), repeats=1)
     plan = CellPlan(tmp_path / "x", "query-efficiency", cfg)
     assert json.loads((plan.out / "config.json").read_text())["counts"] == [3]
+
+
+@pytest.mark.parametrize("args, new", [
+    (["query", "active", "--rounds", "2", "--out", "x"], "--queries.active.rounds"),
+    (["query", "active", "--select", "uniform", "--out", "x"], "--queries.active.select"),
+    (["streamplot", "--size", "4"], "--streamplot.size"),
+    (["align", "--lambda", "0.5", "--reward-model", "x", "--out", "y"], "--align.lam"),
+    (["train-raw", "--shaping", "1", "--out", "x"], "--raw.progress-shaping"),
+    (["train-ensemble", "--raw", "x", "--out", "y"], "--policy"),
+    (["train-raw", "--steps", "10", "--out", "x"], "--raw.steps"),
+])
+def test_an_old_spelling_is_told_its_new_name(args, new):
+    from typer.testing import CliRunner
+
+    from enquery.cli import app
+
+    result = CliRunner().invoke(app, args)
+    old = next(a for a in args if a.startswith("--"))
+    assert result.exit_code == 2 and f"No such option: {old}" in result.output
+    assert f"Possible options: {new})" in result.output, result.output

@@ -187,7 +187,11 @@ class _ErrorBoundary(TyperGroup):
     def invoke(self, ctx: Any) -> Any:
         try:
             return super().invoke(ctx)
-        except (TyperException, typer.Exit, typer.Abort, SystemExit):
+        except (TyperException, typer.Exit, typer.Abort, SystemExit) as exc:
+            if type(exc).__name__ == "NoSuchOption":  # an old spelling: name what it became
+                found = renamed_option(getattr(exc, "option_name", ""), getattr(exc, "ctx", None))
+                if found:
+                    vars(exc)["possibilities"] = found
             raise
         except BrokenPipeError:  # `enquery align --help | head`: the reader has all it wants
             quiet_broken_pipe()
@@ -243,6 +247,25 @@ def _install_quiet_broken_pipe() -> None:
 
 
 _install_quiet_broken_pipe()
+
+
+# Options renamed when the commands took their config fields as options, whose new name is
+# not the old one under a section (that case is found by its last part: --rounds ->
+# --queries.active.rounds, --size -> --streamplot.size).
+RENAMED = {"--lambda": "--align.lam", "--shaping": "--raw.progress-shaping", "--raw": "--policy",
+           "--kappa": "--gmdr.kappa"}
+
+
+def renamed_option(name: str, ctx: Any) -> list[str]:
+    """What an unknown option ``name`` is called on this command now: the explicit renames,
+    else every option whose last dotted part is ``name``'s (``--steps`` -> ``--raw.steps``)."""
+    if ctx is None or not name.startswith("--"):
+        return []
+    options = [o for p in ctx.command.params for o in getattr(p, "opts", ()) if o.startswith("--")]
+    if name in RENAMED and RENAMED[name] in options:
+        return [RENAMED[name]]
+    tail = name[2:].replace("_", "-")
+    return [o for o in options if o.rsplit(".", 1)[-1] == tail and o != name]
 
 
 def _debug(ctx: Any) -> bool:
