@@ -41,10 +41,16 @@ def hold(lock_path: Path, subject: Path, what: str) -> None:
         raise InvalidInputError(
             f"{subject}: {what} is in use by another enquery command (PID {holder}); wait "
             "for it to finish, or choose another output") from None
-    handle.seek(0)
-    handle.truncate()
-    handle.write(f"{os.getpid()}\n")
-    handle.flush()
+    try:
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"{os.getpid()}\n")
+        handle.flush()
+    except OSError:  # a full disk: give the lock back, leave no lock file, say why
+        fcntl.flock(handle.fileno(), fcntl.LOCK_UN)
+        handle.close()
+        lock_path.unlink(missing_ok=True)
+        raise
     _HELD[key] = (handle, Path(subject))
 
 

@@ -516,7 +516,8 @@ def _full_disk(tmp_path: Path):
     return mount
 
 
-@pytest.mark.parametrize("case", ["label", "score", "train-reward", "query-segments"])
+@pytest.mark.parametrize("case", ["label", "score", "train-reward", "query-segments",
+                                  "train-raw"])
 def test_a_full_disk_is_one_clear_error_and_leaves_nothing(w, tmp_path, monkeypatch, request, case):
     """ENOSPC (a real full tmpfs where the test may mount one, else a simulated one) is one
     ``error:`` line naming the output, exit code 2, and nothing is left there."""
@@ -547,7 +548,10 @@ def test_a_full_disk_is_one_clear_error_and_leaves_nothing(w, tmp_path, monkeypa
                "train-reward": ["train-reward", "--preferences", str(w["good"] / "labels"),
                                 "--out", str(where / "o"), "--reward.steps", "5"],
                "query-segments": ["query", "segments", "--bl.episodes", "2", "--bl.queries", "2",
-                                  "--out", str(where / "o")]}
+                                  "--out", str(where / "o")],
+               "train-raw": ["train-raw", "--raw.steps", "64", "--raw.eval-every", "64",
+                             "--raw.eval-episodes", "1", "--td3.learning-starts", "32",
+                             "--out", str(where / "o")]}
     before = sorted(p.name for p in where.iterdir())
     result = runner.invoke(app, outputs[case])
     text = _flat(result.output)

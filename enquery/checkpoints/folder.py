@@ -6,6 +6,7 @@ import contextlib
 import json
 import math
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Iterator
@@ -247,6 +248,13 @@ def atomic_folder(target: Path, kind: str | None = None) -> Iterator[Path]:
             shutil.rmtree(old)
         else:
             tmp.rename(target)
+    except SafetensorError as exc:  # its IO errors carry the OS's code in their text only
+        shutil.rmtree(tmp, ignore_errors=True)
+        code = re.search(r"(?:code: |os error )(\d+)", str(exc))
+        if code:
+            raise OSError(int(code.group(1)), os.strerror(int(code.group(1))),
+                          str(target)) from exc
+        raise
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
