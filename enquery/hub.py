@@ -144,12 +144,15 @@ class Preferences(Dataset[PreferencePair]):
     def to_imitation(self) -> tuple[list[tuple[Any, Any]], np.ndarray]:
         """``(pairs, preferences)`` in the format of the ``imitation`` library's preference
         comparisons (pairs of ``TrajectoryWithRew``, preferences as P[first preferred]).
-        Needs ``pip install imitation``."""
+        Needs ``pip install imitation --no-deps``: imitation 1.0.1 pins gymnasium 0.29 and
+        stable-baselines3 2.2, so a plain install would downgrade both below enquery's; its
+        data types need nothing beyond what enquery has (tested with imitation 1.0.1)."""
         try:
             from imitation.data.types import TrajectoryWithRew
         except ImportError as exc:
-            raise InvalidInputError("to_imitation needs the imitation library: "
-                                    "pip install imitation") from exc
+            raise InvalidInputError("to_imitation needs the imitation library: pip install "
+                                    "imitation --no-deps (a plain install downgrades "
+                                    "gymnasium and stable-baselines3)") from exc
 
         def convert(t: Trajectory) -> Any:
             return TrajectoryWithRew(obs=np.asarray(t.observations), acts=np.asarray(t.actions),

@@ -59,10 +59,9 @@ def run_record(source: str, out: Path, episodes: int = 10, seed: int = 2026,
                progress: Callable[[str], None] = lambda _: None) -> dict[str, Any]:
     """Write ``out`` (.rrd) from SOURCE = policy / ensemble folder or DATASET[@vNNNN]."""
     from enquery.datasets.pool import POOL_KIND, read_pool
-    from enquery.queries.dataset import LABEL_KIND, QUERY_KIND, read_labels, read_queries
+    from enquery.queries.dataset import LABEL_KIND, QUERY_KIND
     from enquery.viz.recording import (
         log_flow_field,
-        log_query_pair,
         log_rollouts,
         recording,
         send_layout,
@@ -121,28 +120,38 @@ def run_record(source: str, out: Path, episodes: int = 10, seed: int = 2026,
             logged += roots
             series += roots
         elif kind in (QUERY_KIND, LABEL_KIND):
-            labels = read_labels(path, version or None) if kind == LABEL_KIND else None
-            queries = labels.queries if labels is not None else read_queries(path, version or None)
-            preferences = labels.preferences if labels is not None else {}
-            teacher = str(labels.version.manifest.get("teacher", "")) if labels else ""
-            config = _pool_config(queries.pool, queries.pool_version.manifest)
-            shown = labels.version if labels is not None else queries.version
-            send_source(rec, kind, name=path.name, version=shown.name,
-                        content_hash=shown.content_hash, teacher=teacher)
-            pairs = ([p for p in queries.pairs if p.query_id in preferences] if labels
-                     else list(queries.pairs))
-            for pair in pairs[:episodes]:
-                root = log_query_pair(
-                    rec, pair.query_id, queries.segment(pair.a), queries.segment(pair.b), config,
-                    score, preference=preferences.get(pair.query_id), teacher=teacher)
-                logged.append(root)
-                series += [f"{root}/a", f"{root}/b"]
+            roots = _log_pairs(rec, path, version, kind, episodes, score)
+            logged += roots
+            series += [f"{root}/{side}" for root in roots for side in ("a", "b")]
         else:
             raise DatasetError(f"{path}: cannot record a {kind!r}")
         views = [e for e in logged if e != "streamplot"]
         layout = send_layout(rec, views + (["streamplot"] if "streamplot" in logged else []),
                              series=series, scored=score is not None)
     return {"out": str(out), "kind": kind, "entities": logged, "views": layout}
+
+
+def _log_pairs(rec: Any, path: Path, version: str | None, kind: str, episodes: int,
+               score: Any) -> list[str]:
+    """The first ``episodes`` pairs of a query or label dataset, each side by side with its
+    label (labels only); the source's name, version and hash as a property. Their roots."""
+    from enquery.queries.dataset import LABEL_KIND, read_labels, read_queries
+    from enquery.viz.recording import log_query_pair, send_source
+
+    labels = read_labels(path, version or None) if kind == LABEL_KIND else None
+    queries = labels.queries if labels is not None else read_queries(path, version or None)
+    preferences = labels.preferences if labels is not None else {}
+    teacher = str(labels.version.manifest.get("teacher", "")) if labels else ""
+    config = _pool_config(queries.pool, queries.pool_version.manifest)
+    shown = labels.version if labels is not None else queries.version
+    send_source(rec, kind, name=path.name, version=shown.name, content_hash=shown.content_hash,
+                teacher=teacher)
+    pairs = ([p for p in queries.pairs if p.query_id in preferences] if labels
+             else list(queries.pairs))
+    return [log_query_pair(rec, pair.query_id, queries.segment(pair.a), queries.segment(pair.b),
+                           config, score, preference=preferences.get(pair.query_id),
+                           teacher=teacher)
+            for pair in pairs[:episodes]]
 
 
 def _pool_config(pool: list[Any], manifest: dict[str, Any]) -> Any:
