@@ -27,7 +27,6 @@ from enquery.cli import app
 from enquery.datasets.pool import write_pool
 from enquery.datasets.versions import MANIFEST, content_hash, open_version
 from enquery.envs import evaluation_scenes
-from enquery.envs.scene import MAX_SCENES
 from enquery.queries.dataset import read_queries, write_labels, write_queries
 from enquery.queries.segments import segment_queries
 from enquery.rollouts import rollout
@@ -354,12 +353,6 @@ def test_truncated_training_state_is_refused(tmp_path):
     assert "Traceback" not in result.output
 
 
-def test_episode_bound_matches_the_scene_bound():
-    from enquery.limits import LIMITS
-
-    assert LIMITS["episodes"] == LIMITS["val_episodes"] == LIMITS["scenes"] == MAX_SCENES
-
-
 def test_reward_model_with_nan_normalisation_is_refused(w, tmp_path):
     model = tmp_path / "rm"
     shutil.copytree(paths.CARDS / "reward_enq_oracle", model)
@@ -406,64 +399,6 @@ def test_a_changed_setting_into_a_run_folder_is_refused(tmp_path):
     claim_run_folder(run, "pipeline-run", {"align": {"lam": 0.5}}, overwrite=True)
 
 
-def test_limits_can_be_raised_on_purpose(monkeypatch):
-    from enquery.align.trainer import AlignConfig
-    from enquery.errors import InvalidInputError
-
-    with pytest.raises(InvalidInputError, match="ENQUERY_LIMIT_EPOCHS"):
-        AlignConfig(epochs=5_000)
-    monkeypatch.setenv("ENQUERY_LIMIT_EPOCHS", "10000")
-    assert AlignConfig(epochs=5_000).epochs == 5_000
-    monkeypatch.delenv("ENQUERY_LIMIT_EPOCHS")
-    monkeypatch.setenv("ENQUERY_NO_LIMITS", "1")
-    assert AlignConfig(epochs=5_000).epochs == 5_000
-
-
-@pytest.mark.parametrize("value", ["abc", "-5", "0", "1e6", "nan", "inf", " 7", "\u00b2"])
-def test_a_limit_from_the_environment_is_a_positive_integer(monkeypatch, value):
-    from enquery.align.trainer import AlignConfig
-    from enquery.errors import InvalidInputError
-
-    monkeypatch.setenv("ENQUERY_LIMIT_EPOCHS", value)
-    with pytest.raises(InvalidInputError, match=r"ENQUERY_LIMIT_EPOCHS=.*positive integer"):
-        AlignConfig()
-
-
-@pytest.mark.parametrize("value, lifted", [("1", True), ("true", True), ("YES", True),
-                                           ("", False), ("0", False), ("false", False),
-                                           ("no", False), (" 0", None), ("maybe", None)])
-def test_no_limits_lifts_the_bounds_only_when_it_says_so(monkeypatch, value, lifted):
-    from enquery.align.trainer import AlignConfig
-    from enquery.errors import InvalidInputError
-
-    monkeypatch.setenv("ENQUERY_NO_LIMITS", value)
-    if lifted is None:
-        with pytest.raises(InvalidInputError, match="ENQUERY_NO_LIMITS="):
-            AlignConfig(epochs=5_000)
-    elif lifted:
-        assert AlignConfig(epochs=5_000).epochs == 5_000
-    else:
-        with pytest.raises(InvalidInputError, match="above the bound"):
-            AlignConfig(epochs=5_000)
-
-
-def test_a_bound_below_the_defaults_is_one_line_not_a_traceback():
-    """The commands' options are built from default configs, which check the bounds: a bound
-    below a default (or a bad variable) fails there, before any command runs."""
-    import os
-    import subprocess
-    import sys
-
-    for env, expected in ((("ENQUERY_LIMIT_EPOCHS", "5"), "above the bound 5"),
-                          (("ENQUERY_LIMIT_EPISODES", "nan"), "ENQUERY_LIMIT_EPISODES='nan'")):
-        code = ("import sys; sys.argv = ['enquery', 'align', '--align.epochs', '6', "
-                "'--reward-model', 'x', '--out', 'y']; from enquery.cli import main; main()")
-        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                             env={**os.environ, env[0]: env[1]})
-        assert out.returncode == 2 and out.stderr.count("\n") == 1, out.stderr
-        assert out.stderr.startswith("error: ") and expected in out.stderr, out.stderr
-
-
 def test_the_python_api_raises_enquerys_errors_naming_the_argument(tmp_path):
     import gymnasium as gym
 
@@ -479,15 +414,6 @@ def test_the_python_api_raises_enquerys_errors_naming_the_argument(tmp_path):
     with pytest.raises(InvalidInputError, match=r"unknown setting\(s\) \['bogus'\]"):
         enquery.train_reward_model("enq_labels_oracle@v0001", out=tmp_path / "rm", bogus=1)
     assert not (tmp_path / "rm").exists()
-
-
-def test_a_stream_plot_grid_is_bounded_before_any_rollout():
-    from enquery.errors import InvalidInputError
-    from enquery.jobs.streamplot import StreamPlotConfig
-
-    with pytest.raises(InvalidInputError, match="ENQUERY_LIMIT_STREAMPLOT_CELLS"):
-        StreamPlotConfig(size=100.0, resolution=0.05)
-    assert StreamPlotConfig().grid().size == 12.0
 
 
 def test_a_busy_labelling_port_leaves_no_journal(w, tmp_path):

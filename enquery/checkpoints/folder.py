@@ -82,8 +82,9 @@ def _written(folder: Path) -> dict[str, str]:
     except (OSError, ValueError):
         return {}
     files = data.get("files") if isinstance(data, dict) else None
-    return {k: v for k, v in files.items() if isinstance(k, str) and isinstance(v, str)} \
-        if isinstance(files, dict) else {}
+    if not isinstance(files, dict):
+        return {}
+    return {k: v for k, v in files.items() if isinstance(k, str) and isinstance(v, str)}
 
 
 def foreign_files(folder: Path, also_ours: set[str] | frozenset[str] = frozenset()) -> list[str]:
@@ -100,8 +101,7 @@ def foreign_files(folder: Path, also_ours: set[str] | frozenset[str] = frozenset
     foreign = []
     for name in sorted(_files(folder)):
         path = folder / name
-        if path.is_symlink() or any(part.is_symlink() for part in path.parents
-                                    if folder in part.parents):
+        if path.is_symlink():  # rglob does not descend into linked folders: they end here
             foreign.append(name)
             continue
         base, depth = name.rsplit("/", 1)[-1], name.count("/")

@@ -296,7 +296,8 @@ def recording(run_dir: Path, raw_dir: Path, names: list[str], cfg: PipelineConfi
     from enquery.rollouts.rollout import rollout
     from enquery.viz.recording import log_policies_by_scene, recording, send_layout, send_source
 
-    policies = {n: load_policy(p) for n, p in _policies(run_dir, raw_dir, names).items()}
+    folders = _policies(run_dir, raw_dir, names)
+    policies = {n: load_policy(p) for n, p in folders.items()}
     config = policies["RAW"].env_config
     scenes = evaluation_scenes(cfg.evaluation.seed, cfg.record_episodes, config)
     with recording(run_dir / "recording.rrd", name="enquery pipeline") as rec:
@@ -304,7 +305,7 @@ def recording(run_dir: Path, raw_dir: Path, names: list[str], cfg: PipelineConfi
             rec, {name: rollout(p.act, scenes, config) for name, p in policies.items()}, config)
         send_layout(rec, roots, series=[f"{r}/{n}" for r in roots for n in policies])
         send_source(rec, "pipeline-policies", seed=cfg.evaluation.seed,
-                    **{n: tree_hash(p) for n, p in _policies(run_dir, raw_dir, names).items()})
+                    **{n: tree_hash(p) for n, p in folders.items()})
         # one view per scene, RAW / EnQ / BL in their own colours
     return {"file": "recording.rrd"}
 
