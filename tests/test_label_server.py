@@ -189,7 +189,7 @@ def _raw_connection(port):
 
 
 def test_a_body_shorter_than_its_length_gets_a_reply(queries, tmp_path, monkeypatch):
-    import enquery.teachers.human.server as human
+    import enquery.teachers.human.guarded_http as human
 
     monkeypatch.setattr(human, "READ_TIMEOUT_S", 1)
     with _serving(queries, tmp_path) as (port, token, journal):
@@ -207,7 +207,7 @@ def test_a_slow_client_is_cut_off_at_the_deadline(queries, tmp_path, monkeypatch
     """One header line every 0.4 s never trips the per-read timeout; the total deadline does."""
     import time
 
-    import enquery.teachers.human.server as human
+    import enquery.teachers.human.guarded_http as human
 
     monkeypatch.setattr(human, "REQUEST_DEADLINE_S", 1.0)
     with _serving(queries, tmp_path) as (port, _, _):

@@ -14,7 +14,7 @@ import signal
 import sys
 from typing import Any
 
-COMMAND_MODULES = ("align", "core", "explain", "pipeline", "reward", "train")
+COMMAND_MODULES = ("align", "core", "explain", "pipeline", "reward", "study", "train")
 
 
 def _interrupted_while_starting(signum: int, frame: Any) -> None:
@@ -70,6 +70,7 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("evaluate", "Evaluate a deterministic policy (or every member of an ensemble, with its..."),
     ("datasets", "Inspect versioned datasets."),
     ("query", "Generate query datasets."),
+    ("study", "A preference study with several people: serve, report, align."),
 )
 
 

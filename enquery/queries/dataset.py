@@ -137,9 +137,11 @@ def read_queries(root: Path, version: str | None = None) -> QuerySet:
 
 
 def write_labels(root: Path, queries: QuerySet, labels: dict[int, float], teacher: str,
-                 command: str = "", metadata: dict[str, Any] | None = None) -> Version:
+                 command: str = "", metadata: dict[str, Any] | None = None,
+                 columns: dict[str, dict[int, Any]] | None = None) -> Version:
     """Write ``labels`` (query id -> 1 / 0 / 0.5) for ``queries`` as a new version of the label
-    dataset at ``root``."""
+    dataset at ``root``. ``columns``: more per-label columns (name -> query id -> value), e.g.
+    a study's participant, position and response time; readers of labels ignore them."""
     if not labels:
         raise DatasetError(f"{root}: no labels to write")
     known = {p.query_id for p in queries.pairs}
@@ -152,8 +154,14 @@ def write_labels(root: Path, queries: QuerySet, labels: dict[int, float], teache
         raise DatasetError(f"{root}: preferences of queries {odd[:5]} are not one of "
                            f"{list(PREFERENCES)}")
     ids = sorted(labels)
+    extra = columns or {}
+    clash = sorted(set(extra) & {"query_id", "preference", "teacher"})
+    if clash or any(set(v) != set(ids) for v in extra.values()):
+        raise DatasetError(f"{root}: extra label columns must not be named {clash} and must "
+                           "hold a value for every label")
     table = pa.table({"query_id": ids, "preference": [float(labels[i]) for i in ids],
-                      "teacher": [teacher] * len(ids)})
+                      "teacher": [teacher] * len(ids),
+                      **{name: [values[i] for i in ids] for name, values in extra.items()}})
 
     def build(folder: Path) -> dict[str, Any]:
         pq.write_table(table, folder / "labels.parquet", compression="zstd")

@@ -16,7 +16,8 @@ MAX_JSON_DEPTH = 2  # an answer is one flat object; deeper nesting is refused un
 __all__ = ["ANSWERS", "DuplicateAnswerError", "LabelApp", "parse_answer"]
 
 
-def _segment_json(t: Trajectory) -> dict[str, Any]:
+def segment_json(t: Trajectory) -> dict[str, Any]:
+    """A segment as the pages draw it: its path, length, outcome and scene."""
     scene = t.scene
     return {"xy": t.poses[:, :2].round(3).tolist(), "steps": len(t), "outcome": t.outcome,
             "scene": {"goal": scene.goal, "human": scene.human,
@@ -74,7 +75,7 @@ class LabelApp:
             return {
                 "done": False, "query_id": p.query_id, "position": total - len(todo) + 1,
                 "total": total, "answered": total - len(todo),
-                "a": _segment_json(a), "b": _segment_json(b), **extra,
+                "a": segment_json(a), "b": segment_json(b), **extra,
             }
 
 
@@ -84,7 +85,7 @@ def parse_answer(body: bytes, known: set[int]) -> tuple[int, str, bool]:
     def no_constants(name: str) -> None:
         raise ValueError(f"{name} is not JSON")
 
-    if _nesting(body) > MAX_JSON_DEPTH:
+    if json_nesting(body) > MAX_JSON_DEPTH:
         raise InvalidInputError(f"the body nests deeper than {MAX_JSON_DEPTH} levels; an answer "
                                 "is one flat JSON object")
     try:
@@ -104,7 +105,7 @@ def parse_answer(body: bytes, known: set[int]) -> tuple[int, str, bool]:
     return query_id, answer, replace
 
 
-def _nesting(body: bytes) -> int:
+def json_nesting(body: bytes) -> int:
     """The deepest bracket nesting of a JSON text, strings skipped (no parsing, no recursion)."""
     depth = deepest = 0
     in_string = escaped = False

@@ -32,9 +32,9 @@ class Journal:
         self._lock = threading.Lock()
         header = {"journal": JOURNAL_FORMAT, "queries": queries, "content_hash": content_hash}
         if not self.path.exists() or self.path.stat().st_size == 0:
-            self._append(header)
+            append_line(self.path, header)
             return
-        lines = self._repaired_lines()
+        lines = repaired_lines(self.path)
         try:
             found = json.loads(lines[0]) if lines else None
         except json.JSONDecodeError:
@@ -57,26 +57,6 @@ class Journal:
                 raise InvalidInputError(f"{self.path}:{n}: not a journal line: {line!r}") from None
             self.answers[query_id] = answer
 
-    def _repaired_lines(self) -> list[str]:
-        data = self.path.read_bytes()
-        end = data.rfind(b"\n") + 1
-        if end < len(data):  # a torn last line: it was never acknowledged, drop it
-            with self.path.open("r+b") as f:
-                f.truncate(end)
-                os.fsync(f.fileno())
-            data = data[:end]
-        try:
-            return [line for line in data.decode().splitlines() if line.strip()]
-        except UnicodeDecodeError as exc:
-            raise InvalidInputError(f"{self.path}: not a text journal ({exc})") from exc
-
-    def _append(self, row: dict[str, Any]) -> None:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        with self.path.open("a") as f:
-            f.write(json.dumps(row) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-
     def record(self, query_id: int, answer: str, replace: bool = False) -> None:
         """Append an answer. A second answer to a query is refused unless ``replace``; the
         replacement is a journal line of its own (the old answer stays on record)."""
@@ -91,7 +71,7 @@ class Journal:
             if query_id in self.answers:
                 row["replaces"] = self.answers[query_id]
                 self.replaced += 1
-            self._append(row)
+            append_line(self.path, row)
             self.answers[query_id] = answer
 
     def preferences(self) -> dict[int, float]:
@@ -106,3 +86,28 @@ class Journal:
 
 class DuplicateAnswerError(InvalidInputError):
     """An answer to a query that already has one, without ``replace``."""
+
+
+def repaired_lines(path: Path) -> list[str]:
+    """The journal's non-empty lines, after cutting off a torn last line (a kill mid-write:
+    never acknowledged, so nothing accepted is lost)."""
+    data = path.read_bytes()
+    end = data.rfind(b"\n") + 1
+    if end < len(data):
+        with path.open("r+b") as f:
+            f.truncate(end)
+            os.fsync(f.fileno())
+        data = data[:end]
+    try:
+        return [line for line in data.decode().splitlines() if line.strip()]
+    except UnicodeDecodeError as exc:
+        raise InvalidInputError(f"{path}: not a text journal ({exc})") from exc
+
+
+def append_line(path: Path, row: dict[str, Any]) -> None:
+    """One JSON line, flushed and fsynced before the caller acknowledges it."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("a") as f:
+        f.write(json.dumps(row) + "\n")
+        f.flush()
+        os.fsync(f.fileno())

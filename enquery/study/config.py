@@ -1,0 +1,41 @@
+"""The configs of ``enquery study report`` and ``enquery study align``: the shared recipe's
+reward and align sections, and the analysis's own scale (bootstrap resamples, folds, seed)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from enquery.align.trainer import AlignConfig
+from enquery.errors import InvalidInputError
+from enquery.evaluate.config import EvaluateConfig
+from enquery.recipes import section
+from enquery.reward.train import RewardTrainConfig
+
+
+@dataclass(frozen=True)
+class StudyReportJob:
+    """How the report is computed: the reward models' recipe and the analysis's scale."""
+    reward: RewardTrainConfig = section(RewardTrainConfig)
+    resamples: int = 1000  # bootstrap draws of the queries for alpha's interval
+    folds: int = 5  # leave-pairs-out folds of each reward model's held-out accuracy
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.resamples < 0 or self.folds < 2 or self.seed < 0:
+            raise InvalidInputError(f"resamples >= 0, folds >= 2 and seed >= 0: {self}")
+
+
+@dataclass(frozen=True)
+class StudyAlignJob:
+    """Alignment per person: the recipe (as ``enquery align``), the reported scenes, the
+    reward models' recipe (for models the report has not trained yet) and the seed of the
+    control's coin."""
+    # One alignment run of all the study's models uses every core (0), as `enquery align`.
+    align: AlignConfig = section(AlignConfig, threads=0)
+    evaluation: EvaluateConfig = section(EvaluateConfig)
+    reward: RewardTrainConfig = section(RewardTrainConfig)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.seed < 0:
+            raise InvalidInputError(f"seed must be >= 0, got {self.seed}")
