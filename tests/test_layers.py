@@ -13,7 +13,7 @@ LAYERS = [
      "paths", "locks"},
     {"envs"}, {"rollouts"}, {"evaluate"}, {"checkpoints"}, {"datasets"}, {"agents"},
     {"queries"}, {"teachers"}, {"reward"}, {"active"}, {"align"}, {"explain"}, {"viz"}, {"jobs"},
-    {"hub"}, {"runs"}, {"experiments"}, {"pipeline"}, {"cli"}, {"bench"},
+    {"hub"}, {"runs"}, {"study"}, {"experiments"}, {"pipeline"}, {"cli"}, {"bench"},
 ]
 RANK = {name: i for i, layer in enumerate(LAYERS) for name in layer}
 ROOT = Path(enquery.__file__).parent

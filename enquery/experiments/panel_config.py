@@ -11,10 +11,8 @@ from enquery.errors import InvalidInputError
 from enquery.limits import check_limits
 from enquery.recipes import section
 from enquery.reward.train import RewardTrainConfig
+from enquery.teachers.simulated import PANEL
 
-PANEL = ("oracle", "shorter-path", "smoother-path", "pass-left", "pass-right", "personal-space",
-         "obstacle-clearance", "slow-near-human", "bpref-oracle", "bpref-stoc", "bpref-mistake",
-         "bpref-myopic", "bpref-skip", "bpref-equal")
 CONTROL = "random"
 QUERIES = {"EnQ": "enq_queries", "BL": "bl_queries"}
 

@@ -21,7 +21,6 @@ from pathlib import Path
 
 import numpy as np
 
-from enquery.experiments.panel_config import PANEL
 from enquery.jobs.align import AlignJob
 from enquery.study.align import align_study
 from enquery.study.analysis import analyse
@@ -31,7 +30,7 @@ from enquery.study.journal import StudyJournal
 from enquery.study.report import write_report
 from enquery.study.simulate import SimulatedParticipant, answer_all
 from enquery.study.store import StudySettings, create_study
-from enquery.teachers.simulated import make_teacher
+from enquery.teachers.simulated import PANEL, make_teacher
 
 SCRIPTED = PANEL[:8]
 DRAW_SEED = 58

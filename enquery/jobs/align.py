@@ -104,7 +104,6 @@ def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, comman
                "reward_model_sha256": meta.get("reward_model_sha256"),
                "preferences": preferences,
                "preferences_content_hash": trained_on.get("content_hash"),
-               # a study participant's id (enquery.study), so the card says whose policy it is
                "participant": (meta.get("reward_model_meta") or {}).get("participant"),
                "replay_buffer": meta["buffer"], "buffer_sha256": meta.get("buffer_sha256")}
     return render_card(ModelCard(
@@ -114,8 +113,7 @@ def aligned_card(meta: dict[str, Any], evaluation: dict[str, Any] | None, comman
                  if meta.get("shipped_raw") else
                  "pi_raw aligned to a learned Bradley-Terry reward by replay-buffer relabelling "
                  "(de Heuvel et al., RO-MAN 2024, section Policy Alignment)."
-                 + (f" The labels are study participant `{lineage['participant']}`'s "
-                    f"(`{preferences}`)." if lineage.get("participant") else "")),
+                 + (f" Labels: participant `{lineage['participant']}`'s." * bool(lineage['participant']))),
         tags=["td3", "aligned", "preference-alignment"], base_model=meta["raw_policy"],
         datasets=[meta["buffer"], *([preferences] if preferences else [])], metrics=metrics,
         command=command, hyperparameters={**cfg, "threads_used": meta.get("threads_used"),

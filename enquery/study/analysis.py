@@ -10,14 +10,13 @@ from typing import Any
 
 import numpy as np
 
-from enquery.experiments.panel_config import PANEL
 from enquery.reward.train import RewardTrainConfig
 from enquery.study.agreement import AlphaEstimate, bootstrap_alpha, percent_agreement
 from enquery.study.export import POOLED, Export, label_dir
 from enquery.study.models import FOLDS, ModelResult, train_study_model
 from enquery.study.outcomes import Outcome
 from enquery.study.store import Study
-from enquery.teachers.simulated import make_teacher
+from enquery.teachers.simulated import PANEL, make_teacher
 
 
 @dataclass(frozen=True)

@@ -164,6 +164,13 @@ class BPrefTeacher:
 # outside the panel.
 HELD_OUT_TEACHERS = ("sooner-arrival", "gentle-speed", "not-towards-human", "polite-and-efficient")
 
+# The preference panel's teachers: eight scripted preferences and the oracle's preference under
+# B-Pref's six noise models (the panel experiment, and the teachers a study's participants are
+# compared with).
+PANEL = ("oracle", "shorter-path", "smoother-path", "pass-left", "pass-right", "personal-space",
+         "obstacle-clearance", "slow-near-human", "bpref-oracle", "bpref-stoc", "bpref-mistake",
+         "bpref-myopic", "bpref-skip", "bpref-equal")
+
 TEACHERS: dict[str, Callable[[], Teacher]] = {
     "oracle": Oracle,
     "shorter-path": lambda: ScriptedTeacher("shorter-path"),
