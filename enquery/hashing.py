@@ -39,6 +39,25 @@ def tree_hash(path: Path) -> str:
     return h.hexdigest()
 
 
+CARD = "README.md"
+
+
+def artefact_hash(path: Path) -> str:
+    """What a lineage record names: :func:`tree_hash` of an artefact folder without its cards
+    (every ``README.md``, an ensemble's members' included), so that re-rendering a card
+    (documentation) leaves the hashes of the records made from the artefact true; a file: its
+    SHA-256."""
+    path = Path(path)
+    if not path.is_dir():
+        return tree_hash(path)
+    h = hashlib.sha256()
+    for p in sorted(path.rglob("*")):
+        rel = p.relative_to(path).as_posix()
+        if p.is_file() and p.name != CARD and not (p.name.startswith(".") and p.name.endswith(_IGNORED)):
+            h.update(f"{rel}\0{file_sha256(p)}\n".encode())
+    return h.hexdigest()
+
+
 def json_hash(value: Any) -> str:
     """SHA-256 of a JSON-able value in canonical form (sorted keys)."""
     blob = json.dumps(value, sort_keys=True, separators=(",", ":"), default=str).encode()

@@ -205,6 +205,7 @@ CASES = [
     ("query active --queries.method nope --out {out}", "method must be one of"),
     ("active-queries --out {out} --selections foo", "selections must be some of"),
     ("active-queries --out {out} --counts 6,3", "counts must increase"),
+    ("active-queries --out {out} --counts 100000 --show-config", "BL draws only bl_pairs"),
     ("active-queries --out {out} --align_cells enq-nope", "align cell 'enq-nope'"),
     # outputs that cannot be written
     ("train-raw --out {file}/run --raw.steps 64", "{file} is a file"),

@@ -196,6 +196,21 @@ def test_member_of_another_observation_size_is_named(tmp_path):
         load_ensemble(folder)
 
 
+def test_an_ensemble_that_lists_a_member_twice_is_refused(tmp_path):
+    import json
+
+    from enquery.agents.ensemble.io import load_ensemble
+    from enquery.checkpoints import CheckpointError
+
+    folder, _ = _tiny_ensemble(tmp_path)
+    config = json.loads((folder / "config.json").read_text())
+    config["members"] = [config["members"][0]] * 2
+    (folder / "config.json").write_text(json.dumps(config))
+    with pytest.raises(CheckpointError, match=r"config\.json: 'members' lists \['member_0'\] more "
+                                              "than once"):
+        load_ensemble(folder)
+
+
 def _tiny_raw_and_buffer(n):
     from enquery.agents.policy_io import LoadedPolicy
 

@@ -63,7 +63,8 @@ def alignment_table(
         typer.echo(to_json(cfg), nl=False)
         return
     table = run_table(out, cfg, paths.RAW_POLICY, str(paths.RAW_BUFFER_DATASET),
-                      published_labels(paths.DATASETS), workers=workers or None, ray_address=ray)
+                      published_labels(paths.DATASETS), workers=workers or None, ray_address=ray,
+                      command=command_line())
     typer.echo(render_markdown(table))
 
 

@@ -79,6 +79,10 @@ class ActiveExperimentConfig:
             m, _, s = cell.partition("-")
             if m not in self.methods or s not in self.selections:
                 raise InvalidInputError(f"align cell {cell!r} is not METHOD-SELECTION of this run")
+        if "bl" in self.methods and max(self.counts) > self.bl_pairs:  # known before any work
+            raise InvalidInputError(f"counts reach N_Q = {max(self.counts)}, but BL draws only "
+                                    f"bl_pairs = {self.bl_pairs} candidate pairs; raise "
+                                    "--bl-pairs or lower --counts")
         if self.align_cells and self.align_queries not in self.counts:
             raise InvalidInputError(f"align_queries {self.align_queries} must be one of the counts")
 

@@ -78,7 +78,8 @@ def sample_pairs(pairs: list[Any], n: int, seed: int, method: str, repeat: int) 
 
 
 def _task(method: str, n_queries: int, repeats: list[int], labels: str, raw_dir: str,
-          buffer: str, cfg_dict: dict[str, Any], out: str, control: bool = False) -> dict[str, Any]:
+          buffer: str, cfg_dict: dict[str, Any], out: str, control: bool = False,
+          command: str = "") -> dict[str, Any]:
     """One process: train ``len(repeats)`` reward models, align that many runs together."""
     from enquery.datasets.versions import parse_ref
     from enquery.evaluate.config import EvaluateConfig
@@ -96,7 +97,12 @@ def _task(method: str, n_queries: int, repeats: list[int], labels: str, raw_dir:
         subset = sample_pairs(pairs, n_queries, cfg.seed, method, r)
         if control:
             subset = coin_flips(subset, cfg.seed, method, r)
-        model = train_reward_model(subset, replace(cfg.reward, seed=cfg.seed * 1000 + r))[0]
+        trained_on = {"dataset": paths.shown(prefs.version.root), "version": prefs.version.name,
+                      "content_hash": prefs.version.content_hash,
+                      "subset": f"{n_queries} pairs, repeat {r}" + (", coin-flip labels"
+                                                                    if control else "")}
+        model = train_reward_model(subset, replace(cfg.reward, seed=cfg.seed * 1000 + r),
+                                   meta={"trained_on": trained_on})[0]
         models.append((f"{name}_r{r}", model,
                        f"a reward model trained on {n_queries} pairs of {label_ref}, repeat {r}"))
     from enquery.teachers.simulated import make_teacher
@@ -104,7 +110,8 @@ def _task(method: str, n_queries: int, repeats: list[int], labels: str, raw_dir:
     results = align_with_models(Path(raw_dir), buffer, models,
                                 [Path(out) / "policies" / m[0] for m in models], cfg.align,
                                 EvaluateConfig(cfg.eval_seed, cfg.eval_episodes),
-                                command="enquery alignment-table (see the table card)",
+                                command=(f"{command}   # this policy: {name}_r<repeat>" if command
+                                         else "enquery alignment-table (see the table card)"),
                                 progress=False, judges={"oracle": make_teacher("oracle")})
     rows = [{"repeat": r, "best_epoch": res.best_epoch, "alpha": res.alpha, "history": res.history,
              **({"lam": res.lam} if res.lam is not None else {}),
@@ -155,7 +162,7 @@ def _label_inputs(spec: str, most: int) -> tuple[Path, ...]:
 
 def run_table(out: Path, cfg: TableConfig, raw_dir: Path, buffer: str, labels: dict[str, str],
               workers: int | None = None, ray_address: str | None = None,
-              progress: bool = True, figures: bool = True) -> dict[str, Any]:
+              progress: bool = True, figures: bool = True, command: str = "") -> dict[str, Any]:
     from enquery.datasets.replay_buffer import resolve_buffer
     from enquery.runs.cells import CellPlan
 
@@ -184,7 +191,7 @@ def run_table(out: Path, cfg: TableConfig, raw_dir: Path, buffer: str, labels: d
                             **({"control": True} if control else {})},
                      (raw_dir, buffer_file, *label_inputs[method]),
                      (method, n, repeats, labels[method], str(raw_dir), buffer, cfg_dict,
-                      str(out), control), dropped=("methods", "queries"))
+                      str(out), control, command), dropped=("methods", "queries"))
     finished = plan.run(_dispatch, workers, ray_address, progress, desc="table tasks")
     table = summarise(finished, cfg)
     (out / "table.json").write_text(json.dumps(table, indent=2) + "\n")

@@ -27,7 +27,7 @@ from enquery.datasets.versions import Version, open_version, version_names
 from enquery.envs.config import EnvConfig
 from enquery.envs.scene import sample_scene
 from enquery.errors import InvalidInputError
-from enquery.hashing import tree_hash
+from enquery.hashing import artefact_hash
 from enquery.jobs.queries import LabelConfig, query_teacher
 from enquery.limits import check_limits
 from enquery.queries.dataset import (
@@ -108,7 +108,7 @@ def candidates(source: Path, cfg: ActiveQueryConfig, seed: int
 
 def run_key(source: Path, cfg: ActiveQueryConfig, teacher: LabelConfig) -> str:
     text = json.dumps({"config": asdict(cfg), "teacher": asdict(teacher),
-                       "source_sha256": tree_hash(source)}, sort_keys=True)
+                       "source_sha256": artefact_hash(source)}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -155,7 +155,7 @@ def make_active_queries(source: Path, cfg: ActiveQueryConfig, out: Path, pool_di
     if pool_version is None:
         pool, pairs, env = candidates(source, cfg, seed)
         pool_version = write_pool(pool_dir, pool, command=command, metadata={
-            "active_key": key, "source": paths.shown(source), "source_sha256": tree_hash(source),
+            "active_key": key, "source": paths.shown(source), "source_sha256": artefact_hash(source),
             "seed": seed, "env": env.to_dict(),
             "candidates": [[p.a.episode, p.a.start, p.a.stop, p.b.episode, p.b.start, p.b.stop]
                            for p in pairs]})

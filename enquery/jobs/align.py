@@ -26,7 +26,7 @@ from enquery.evaluate.config import EvaluateConfig
 from enquery.evaluate.metrics import EvaluationResult
 from enquery.evaluate.preference import Judge, predicted_win_probability, win_rate
 from enquery.evaluate.runner import evaluate_policy
-from enquery.hashing import file_sha256, tree_hash
+from enquery.hashing import artefact_hash, file_sha256
 from enquery.recipes import section
 from enquery.reward.model import RewardModel
 from enquery.rollouts.trajectory import Trajectory
@@ -309,7 +309,7 @@ def align_with_models(policy_dir: Path, buffer: str | Path,
             warn(f"warning: {name}: {run.shipped_raw}")
     results = []
     # What was read, by content: the policy's and buffer's files, each reward model's weights.
-    read = {"raw_policy_sha256": tree_hash(policy_dir), "buffer_sha256": file_sha256(file)}
+    read = {"raw_policy_sha256": artefact_hash(policy_dir), "buffer_sha256": file_sha256(file)}
     for (name, model, source), run, out in zip(models, runs, outs, strict=True):
         meta = {"raw_policy": paths.shown(policy_dir), "buffer": label, "reward_model": source,
                 "reward_model_sha256": model.content_hash(), **read,

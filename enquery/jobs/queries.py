@@ -18,7 +18,7 @@ from enquery.datasets.versions import Version
 from enquery.envs.config import EnvConfig
 from enquery.envs.scene import sample_scene
 from enquery.errors import InvalidInputError
-from enquery.hashing import tree_hash
+from enquery.hashing import artefact_hash
 from enquery.limits import check_limits
 from enquery.queries.dataset import (
     LABEL_KIND,
@@ -141,7 +141,7 @@ def make_ensemble_queries(ensemble_dir: Path, cfg: EnsembleQueryConfig, out: Pat
     pool, pairs = _queried_only(pool, pairs)
     pool_version = write_pool(pool_dir, pool, command=command,
                               metadata={"source": paths.shown(ensemble_dir), "seed": seed,
-                                        "source_sha256": tree_hash(ensemble_dir),
+                                        "source_sha256": artefact_hash(ensemble_dir),
                                         "env": config.to_dict()})
     return pool_version, write_queries(out, pool_version, pairs, method="enq", command=command,
                                        metadata={"seed": seed})
@@ -178,7 +178,7 @@ def make_segment_queries(policy_dir: Path, cfg: SegmentQueryConfig, out: Path, p
     pairs = segment_queries(pool, count, length, rng)  # before any write: no orphan pool
     pool_version = write_pool(pool_dir, pool, command=command,
                               metadata={"source": paths.shown(policy_dir), "seed": seed,
-                                        "source_sha256": tree_hash(policy_dir),
+                                        "source_sha256": artefact_hash(policy_dir),
                                         "env": policy.env_config.to_dict()})
     return pool_version, write_queries(out, pool_version, pairs, method="bl", command=command,
                                        metadata={"seed": seed, "segment_length": length})

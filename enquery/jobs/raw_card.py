@@ -26,8 +26,11 @@ def _trainer_text(run: dict[str, Any]) -> str:
 
 
 def raw_policy_card(run: dict[str, Any], env_cfg: EnvConfig, td3_cfg: TD3Config,
-                    evaluation: dict[str, Any] | None = None) -> str:
-    """The card of a pi_raw checkpoint: training record, task, and (given) its evaluation."""
+                    evaluation: dict[str, Any] | None = None, command: str | None = None,
+                    extra: dict[str, str] | None = None) -> str:
+    """The card of a pi_raw checkpoint: training record, task, and (given) its evaluation;
+    ``command`` replaces the recorded command line (today's spelling of an old run's), and
+    ``extra`` adds sections (a re-rendered card's recorded notes)."""
     metrics = {}
     sections = {
         "Training": (
@@ -52,13 +55,15 @@ def raw_policy_card(run: dict[str, Any], env_cfg: EnvConfig, td3_cfg: TD3Config,
             f"{evaluation['seed']} (not used in training or model selection):\n"
             f"`enquery evaluate <this folder> --evaluation.episodes {evaluation['episodes']} "
             f"--evaluation.seed {evaluation['seed']}`.")
+    sections.update(extra or {})
     card = ModelCard(
         title="pi_raw: TD3 social-navigation policy",
         summary=("The raw policy of EnQuery (de Heuvel et al., RO-MAN 2024): SB3 TD3 with the "
                  "two-stream feature extractor (polar goal/human and 30-bin lidar, 2 x 64 each), "
                  "actor and critics 400 x 300. Ensembles start from it and alignment relabels "
                  "its replay buffer."),
-        tags=["td3", "pybullet"], metrics=metrics, command=run.get("command", ""),
+        tags=["td3", "pybullet"], metrics=metrics,
+        command=run.get("command", "") if command is None else command,
         hyperparameters={**td3_cfg.to_dict(), "steps": run["steps"], "seed": run["seed"]},
         sections=sections,
     )

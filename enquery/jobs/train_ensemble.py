@@ -61,7 +61,19 @@ def evaluate_members(members: list[LoadedPolicy], seed: int, episodes: int,
     return results, mean
 
 
-def ensemble_card(settings: dict[str, Any], evaluation: dict[str, Any], command: str) -> str:
+def buffer_ref(shown: str) -> str:
+    """``DATASET@vNNNN`` for a buffer file shown as ``DATASET/versions/vNNNN/FILE`` (else as
+    shown): how cards name the dataset version."""
+    parts = Path(shown).parts
+    if len(parts) >= 3 and parts[-3] == "versions":
+        return f"{Path(*parts[:-3]).as_posix()}@{parts[-2]}"
+    return shown
+
+
+def ensemble_card(settings: dict[str, Any], evaluation: dict[str, Any], command: str,
+                  extra: dict[str, str] | None = None) -> str:
+    """The ensemble's card from its settings and evaluation; ``extra``: more sections (a
+    card's recorded notes and figures when it is re-rendered)."""
     per_member = "\n".join(
         f"| {i} | {r['success_rate']:.2f} | {r['collision_rate']:.2f} | {r['timeout_rate']:.2f} | "
         f"{r['min_human_distance']:.2f} |" for i, r in enumerate(evaluation["members"]))
@@ -71,7 +83,8 @@ def ensemble_card(settings: dict[str, Any], evaluation: dict[str, Any], command:
         summary=("TD3 policy ensemble trained with the goal-modulated diversity regulariser "
                  "(GMDR) of EnQuery (de Heuvel et al., RO-MAN 2024). Every member starts from "
                  "pi_raw's weights and replay buffer and collects in its own env instance."),
-        tags=["td3", "ensemble", "gmdr"],
+        tags=["td3", "ensemble", "gmdr"], base_model=settings.get("raw_policy"),
+        datasets=[buffer_ref(str(settings["buffer"]))] if settings.get("buffer") else [],
         metrics={"mean_success_rate": evaluation["mean"]["success_rate"],
                  "mean_collision_rate": evaluation["mean"]["collision_rate"],
                  "action_diversity": evaluation["diversity"]},
@@ -88,6 +101,7 @@ def ensemble_card(settings: dict[str, Any], evaluation: dict[str, Any], command:
             "Model selection": _selection_text(settings["training"].get("selection")),
             "Trajectories": "![members from three starts](trajectories.png)",
             "Training episodes": str(settings["training"]["episodes"]),
+            **(extra or {}),
         },
     )
     return render_card(card)

@@ -68,6 +68,9 @@ def load_ensemble(folder: Path) -> tuple[list[LoadedPolicy], dict[str, Any]]:
     names = config.get("members")
     if not isinstance(names, list) or len(names) < 2:
         raise CheckpointError(f"{where}: 'members' must list at least two member folders")
+    twice = sorted({n for n in names if isinstance(n, str) and names.count(n) > 1})
+    if twice:  # the same member twice makes queries of two identical trajectories
+        raise CheckpointError(f"{where}: 'members' lists {twice} more than once")
     try:
         env_config = EnvConfig.from_dict(config["env"])
     except (KeyError, TypeError, ValueError) as exc:
