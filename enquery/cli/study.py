@@ -9,7 +9,7 @@ import typer
 
 from enquery.cli.common import GuardedTyper, app, command_line, named
 from enquery.cli.options import ConfigArgs, config_command
-from enquery.study.config import StudyAlignJob, StudyReportJob
+from enquery.study.config import SimulateJob, StudyAlignJob, StudyReportJob
 from enquery.study.store import StudySettings
 
 study_app = GuardedTyper(no_args_is_help=True,
@@ -103,14 +103,12 @@ def _say_export(out: Path, exported: object) -> None:
     typer.echo(f"study card: {out / 'README.md'}")
 
 
-@study_app.command("simulate")
+@config_command(study_app, "simulate", SimulateJob())
 def simulate(
     study_dir: Path = typer.Argument(..., help=STUDY_HELP),
     who: str = typer.Option(..., "--as", help="Simulated participants: p01=oracle,p02=random "
                             "(a panel teacher, or random)."),
-    noise: float = typer.Option(0.1, help="Probability that a simulated participant flips a "
-                                "label."),
-    seed: int = typer.Option(0, help="Seed of the noise and the coin."),
+    *, config: ConfigArgs,
 ) -> None:
     """Answer a study as simulated participants (try a design before people take it)."""
     import numpy as np
@@ -123,8 +121,8 @@ def simulate(
     from enquery.study.store import serve_study
     from enquery.teachers.simulated import make_teacher
 
-    if not 0 <= noise <= 1:
-        raise InvalidInputError(f"--noise must be in [0, 1], got {noise}")
+    job = config.build(SimulateJob())
+    noise, seed = job.noise, job.seed
     study, _ = serve_study(study_dir, None, None)
     journal = StudyJournal(study.journal_path, study.plan_sha256,
                            {p: len(plan.items) for p, plan in study.plans.items()})

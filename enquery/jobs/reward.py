@@ -124,6 +124,32 @@ def _model_sections(model: RewardModel, cfg: RewardTrainConfig) -> tuple[str, di
     return summary, sections
 
 
+def reward_card(model: RewardModel, cfg: RewardTrainConfig, source: dict[str, Any],
+                accuracy: float | None, train_pairs: int, tested_on: str, command: str,
+                diagnosis: str, history: str) -> str:
+    """The reward model's card: its form and evidence, diagnostics, training history."""
+    summary, sections = _model_sections(model, cfg)
+    return render_card(ModelCard(
+        title="EnQuery reward model R_hat(s, a)", library="enquery",
+        summary=summary,
+        tags=["reward-model", "bradley-terry"],
+        datasets=[f"{source['dataset']}@{source['version']}"], lineage={"trained_on": source},
+        usage=("```python\nimport enquery\n\nrm = enquery.load_reward_model(\"THIS_FOLDER\")\n"
+               "rm.score(trajectory)               # R_hat per step\n"
+               "rm.preference_probability(a, b)   # Bradley-Terry P[a preferred]\n```"),
+        metrics={} if accuracy is None else {"test_accuracy": accuracy},
+        metrics_dataset=tested_on, command=command,
+        hyperparameters={**asdict(cfg), "best_epoch": model.meta["best_epoch"],
+                         "train_pairs": train_pairs},
+        sections={
+            **sections,
+            "Diagnostics": ("What the model learnt, on states it was not trained on (see "
+                            "`enquery.reward.diagnostics`): a large speed effect with a small "
+                            "d_h correlation is the speed shortcut.\n\n" + diagnosis),
+            "Training history": history},
+    ))
+
+
 def run_train_reward(preferences: str, out: Path, cfg: RewardTrainConfig | None = None,
                      test_preferences: str | None = None, test_fraction: float = 0.2,
                      command: str = "", overwrite: bool = False,
@@ -166,28 +192,10 @@ def run_train_reward(preferences: str, out: Path, cfg: RewardTrainConfig | None 
         found, diagnosis = report.to_dict(), report.markdown()
     model.meta.update(test_accuracy=accuracy, test_pairs=len(test),
                       diagnostics=found or None)
-    summary, sections = _model_sections(model, cfg)
-    card = render_card(ModelCard(
-        title="EnQuery reward model R_hat(s, a)", library="enquery",
-        summary=summary,
-        tags=["reward-model", "bradley-terry"],
-        datasets=[f"{paths.shown(path)}@{prefs.version.name}"], lineage={"trained_on": source},
-        usage=("```python\nimport enquery\n\nrm = enquery.load_reward_model(\"THIS_FOLDER\")\n"
-               "rm.score(trajectory)               # R_hat per step\n"
-               "rm.preference_probability(a, b)   # Bradley-Terry P[a preferred]\n```"),
-        metrics={} if accuracy is None else {"test_accuracy": accuracy},
-        metrics_dataset=(paths.shown(Path(test_preferences)) if test_preferences
-                         else f"held-out {100 * test_fraction:.0f} %"),
-        command=command,
-        hyperparameters={**asdict(cfg), "best_epoch": model.meta["best_epoch"],
-                         "train_pairs": len(train)},
-        sections={
-            **sections,
-            "Diagnostics": ("What the model learnt, on states it was not trained on (see "
-                            "`enquery.reward.diagnostics`): a large speed effect with a small "
-                            "d_h correlation is the speed shortcut.\n\n" + diagnosis),
-            "Training history": "```json\n" + json.dumps(history, indent=1) + "\n```"},
-    ))
+    card = reward_card(model, cfg, source, accuracy, len(train),
+                       paths.shown(Path(test_preferences)) if test_preferences
+                       else f"held-out {100 * test_fraction:.0f} %", command, diagnosis,
+                       "```json\n" + json.dumps(history, indent=1) + "\n```")
     model.save(out, card)
     return RewardResult(accuracy, len(test), model.meta["best_epoch"], source,
                         found)

@@ -39,3 +39,14 @@ class StudyAlignJob:
     def __post_init__(self) -> None:
         if self.seed < 0:
             raise InvalidInputError(f"seed must be >= 0, got {self.seed}")
+
+
+@dataclass(frozen=True)
+class SimulateJob:
+    """How simulated participants answer (``enquery study simulate``)."""
+    noise: float = 0.1  # probability that a simulated participant flips a label
+    seed: int = 0  # of the noise and the coin
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.noise <= 1.0 or self.seed < 0:
+            raise InvalidInputError(f"noise must be in [0, 1] and seed >= 0: {self}")
