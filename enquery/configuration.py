@@ -13,13 +13,13 @@ from __future__ import annotations
 import ast
 import dataclasses
 import functools
-import inspect
 import json
 import math
-import textwrap
+import sys
 import types
 import typing
 from collections.abc import Iterable, Mapping
+from pathlib import Path
 from typing import Any, TypeVar
 
 from enquery.errors import InvalidInputError
@@ -210,32 +210,45 @@ def parse_override_args(args: list[str]) -> dict[str, str]:
 
 
 @functools.cache
+def _parsed_source(filename: str) -> tuple[list[str], ast.Module] | None:
+    """A source file's lines and syntax tree, read once however many classes it holds (the
+    command line reads the help of some fifty config classes: ``inspect.getsource`` would parse
+    each class's module again for every class)."""
+    try:
+        text = Path(filename).read_text()
+    except OSError:
+        return None
+    return text.splitlines(), ast.parse(text)
+
+
+@functools.cache
 def field_help(cls: type) -> dict[str, str]:
     """Each field of the config class ``cls`` -> the comment that documents it in the source:
     the comment lines right above the field and the comment at the end of its line (the help
     text of its command-line option). Fields without a comment are absent."""
-    try:
-        source = textwrap.dedent(inspect.getsource(cls))
-    except (OSError, TypeError):
+    filename = getattr(sys.modules.get(cls.__module__), "__file__", None)
+    parsed = _parsed_source(filename) if filename else None
+    if parsed is None:
         return {}
-    lines = source.splitlines()
-    tree = ast.parse(source)
+    lines, tree = parsed
+    node = next((n for n in ast.walk(tree) if isinstance(n, ast.ClassDef)
+                 and n.name == cls.__name__), None)
     out: dict[str, str] = {}
-    body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
-    for node in body:
-        if not (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)):
+    for field_node in node.body if node is not None else []:
+        if not (isinstance(field_node, ast.AnnAssign) and isinstance(field_node.target, ast.Name)):
             continue
         above: list[str] = []
-        row = node.lineno - 2
+        row = field_node.lineno - 2
         while row >= 0 and lines[row].strip().startswith("#"):
             text = lines[row].strip().lstrip("#").strip()
             if not text.endswith(":"):  # "# Beyond the paper:" heads a group of fields
                 above.insert(0, text)
             row -= 1
-        trailing = [_comment(lines[r]) for r in range(node.lineno - 1, node.end_lineno or 0)]
+        trailing = [_comment(lines[r])
+                    for r in range(field_node.lineno - 1, field_node.end_lineno or 0)]
         text = " ".join(part for part in (*above, *trailing) if part)
         if text:
-            out[node.target.id] = text
+            out[field_node.target.id] = text
     return out
 
 

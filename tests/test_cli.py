@@ -84,6 +84,35 @@ def test_fast_top_level_help_lists_the_real_commands():
     assert all(name in top_level_help() for name, _ in real)
 
 
+def test_each_command_is_found_in_the_module_named_for_it():
+    """``enquery COMMAND`` imports only ``MODULE_OF[COMMAND]``: the map must name every command's
+    real module."""
+    from enquery.cli import COMMANDS, MODULE_OF, load_app
+
+    app = load_app()
+    real = {c.name or c.callback.__name__.replace("_", "-"): c.callback.__module__
+            for c in app.registered_commands}
+    real |= {g.name: g.typer_instance.registered_commands[0].callback.__module__
+             for g in app.registered_groups}
+    assert {name: f"enquery.cli.{module}" for name, module in MODULE_OF.items()} == real
+    assert set(MODULE_OF) == {name for name, _ in COMMANDS}
+
+
+def test_a_commands_help_loads_no_torch_pybullet_or_gymnasium():
+    """Options are built from :mod:`enquery.configs`, which imports no simulator or torch."""
+    import subprocess
+    import sys
+
+    heavy = ("torch", "pybullet", "gymnasium", "stable_baselines3", "pyarrow", "matplotlib")
+    for command in ("align", "pipeline", "train-raw", "study", "record", "label"):
+        code = (f"import sys; sys.argv = ['enquery', {command!r}, '--help']; "
+                "from enquery.cli import main\ntry:\n    main()\nexcept SystemExit:\n    pass\n"
+                f"print('HEAVY', sorted(m for m in {heavy!r} if m in sys.modules))")
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             check=True)
+        assert out.stdout.strip().splitlines()[-1] == "HEAVY []", (command, out.stdout[-300:])
+
+
 def test_version_and_help_answer_without_loading_torch():
     import subprocess
     import sys

@@ -11,6 +11,7 @@ import enquery
 LAYERS = [
     {"__init__", "__version__", "errors", "limits", "hashing", "configuration", "recipes", "fileio",
      "paths", "locks"},
+    {"configs"},
     {"envs"}, {"rollouts"}, {"evaluate"}, {"checkpoints"}, {"datasets"}, {"agents"},
     {"queries"}, {"teachers"}, {"reward"}, {"active"}, {"align"}, {"explain"}, {"viz"}, {"jobs"},
     {"hub"}, {"runs"}, {"study"}, {"experiments"}, {"pipeline"}, {"cli"}, {"bench"},

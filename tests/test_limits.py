@@ -78,4 +78,6 @@ def test_a_stream_plot_grid_is_bounded_before_any_rollout():
 
     with pytest.raises(InvalidInputError, match="ENQUERY_LIMIT_STREAMPLOT_CELLS"):
         StreamPlotConfig(size=100.0, resolution=0.05)
-    assert StreamPlotConfig().grid().size == 12.0
+    from enquery.jobs.streamplot import grid_spec
+
+    assert grid_spec(StreamPlotConfig()).size == 12.0

@@ -12,9 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from enquery.configs.active import DESIGNS  # noqa: F401
 from enquery.errors import InvalidInputError
-
-DESIGNS = ("uniform", "d-optimal")
 
 
 def scaled_differences(differences: np.ndarray) -> np.ndarray:

@@ -10,52 +10,21 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, replace
-from typing import Any
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from enquery.active.selection import SELECTIONS, acquisition, preference_probabilities, top_k
+from enquery.active.selection import acquisition, preference_probabilities, top_k
+from enquery.configs.active import ActiveConfig
 from enquery.errors import InvalidInputError
-from enquery.limits import check_limits
 from enquery.queries.dataset import slice_trajectory
 from enquery.queries.types import QueryPair
-from enquery.recipes import section
 from enquery.reward.model import RewardModel
-from enquery.reward.train import LabelledPair, RewardTrainConfig, train_reward_model
+from enquery.reward.train import LabelledPair, train_reward_model
 from enquery.rollouts.trajectory import Trajectory
 
 Preference = float | None
 LabelFn = Callable[[Sequence[QueryPair], int], list[Preference]]  # pairs, round (0-based)
-
-
-@dataclass(frozen=True)
-class ActiveConfig:
-    """How queries are chosen, round by round, up to ``queries`` (N_Q) in ``rounds`` rounds."""
-
-    select: str = "disagreement"  # see enquery.active.selection.SELECTIONS
-    queries: int = 15  # N_Q after the last round
-    rounds: int = 5  # equal batches (the first drawn uniformly: no model yet)
-    reward_ensemble: int = 3  # nets of the selection model (different initialisations)
-    seed: int = 0
-    reward: RewardTrainConfig = section(RewardTrainConfig)  # the nets' recipe
-
-    def __post_init__(self) -> None:
-        check_limits(self)
-        if self.select not in SELECTIONS:
-            raise InvalidInputError(f"select must be one of {list(SELECTIONS)}, got {self.select!r}")
-        if self.queries < 1 or not 1 <= self.rounds <= self.queries or self.seed < 0:
-            raise InvalidInputError(f"queries >= 1, 1 <= rounds <= queries and seed >= 0: {self}")
-        if self.reward_ensemble < (2 if self.select == "disagreement" else 1):
-            raise InvalidInputError(f"reward_ensemble must be >= 2 for disagreement, >= 1 "
-                                    f"otherwise: {self.reward_ensemble}")
-
-    def targets(self) -> list[int]:
-        """Queries asked after each round (cumulative)."""
-        return [round(self.queries * (r + 1) / self.rounds) for r in range(self.rounds)]
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
 
 
 @dataclass(frozen=True)

@@ -20,13 +20,12 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
+from enquery.configs.active import SELECTIONS
 from enquery.errors import InvalidInputError
 from enquery.queries.ensemble import usable
 from enquery.queries.types import QueryPair, SegmentRef
 from enquery.reward.model import RewardModel
 from enquery.rollouts.trajectory import Trajectory
-
-SELECTIONS = ("uniform", "disagreement", "entropy")
 
 
 def enq_candidates(pool: Sequence[Trajectory], members: int) -> list[QueryPair]:

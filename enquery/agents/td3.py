@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -12,57 +10,8 @@ from stable_baselines3 import TD3
 from stable_baselines3.common.noise import NormalActionNoise
 
 from enquery.agents.networks import TwoStreamExtractor
+from enquery.configs.agents import TD3Config
 from enquery.errors import InvalidInputError
-from enquery.limits import check_limits
-
-
-@dataclass(frozen=True)
-class TD3Config:
-    """TD3 hyperparameters. Paper values: gamma 0.98, buffer 1e6, 64-unit streams, 400 x 300."""
-
-    gamma: float = 0.98
-    buffer_size: int = 1_000_000
-    learning_rate: float = 1e-3
-    batch_size: int = 128
-    tau: float = 0.005
-    policy_delay: int = 2
-    target_policy_noise: float = 0.2
-    target_noise_clip: float = 0.5
-    exploration_noise: float = 0.2
-    learning_starts: int = 1000
-    # Collect this many steps, then do as many gradient steps: one update per env step on
-    # average, with less per-step overhead than SB3's default of 1/1.
-    train_freq: int = 32
-    stream_width: int = 64
-    stream_layers: int = 2
-    net_arch: tuple[int, ...] = (400, 300)
-    # The actor's own learning rate (None: learning_rate). Adam moves every weight of the
-    # actor's last layer by about lr per step whatever the gradient's size, so 300 hidden units
-    # shift the pre-tanh output by ~300 * lr per update: at 1e-3 a young, uninformed critic
-    # saturates the tanh in an action corner within a few hundred updates, where its gradient
-    # vanishes. A small actor rate (1e-5) learns a trivial scene in 600 steps (tested).
-    actor_learning_rate: float | None = None
-
-    def __post_init__(self) -> None:
-        check_limits(self)
-        sizes = (self.buffer_size, self.batch_size, self.policy_delay, self.train_freq,
-                 self.stream_width, self.stream_layers, *self.net_arch)
-        if min(sizes) < 1 or self.learning_starts < 0:
-            raise InvalidInputError(f"TD3 sizes and widths must be >= 1: {self}")
-
-    def to_dict(self) -> dict[str, Any]:
-        """The hyperparameters as a JSON-able dict."""
-        d = dataclasses.asdict(self)
-        d["net_arch"] = list(self.net_arch)
-        return d
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> TD3Config:
-        """A config from ``to_dict``'s form."""
-        data = dict(data)
-        if "net_arch" in data:
-            data["net_arch"] = tuple(data["net_arch"])
-        return cls(**data)
 
 
 def policy_kwargs(config: TD3Config, polar_dim: int = 4) -> dict[str, Any]:

@@ -13,16 +13,10 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from enquery.agents.ensemble.batched_nets import StateDict
+from enquery.configs.align import EPOCH_RULES, MEASURES
 from enquery.errors import InvalidInputError
 
-EPOCH_RULES = ("success", "reward")
 RAW_EPOCH = 0  # "epoch 0": RAW's own weights, shipped when no epoch is safe
-# How aligned a record is: "return", the mean learned return over all its validation rollouts
-# (a timed-out rollout sums the learned term over every step to the time limit, so an epoch
-# that lingers where R_hat is high scores well for failing); "gain", the mean paired gain in
-# learned return over RAW on the scenes both finish (the win rate's and the improvement
-# check's scenes: failures are the SR floor's business).
-MEASURES = ("return", "gain")
 _MEASURE_KEYS = {"return": "learned_return", "gain": "learned_gain"}
 
 

@@ -10,6 +10,7 @@ import numpy as np
 import torch
 
 from enquery.agents.ensemble.ensemble_td3 import Batch
+from enquery.configs.align import FAILURE_VALUES
 from enquery.datasets.replay_buffer import Transitions
 from enquery.envs.config import OBS_GOAL_DISTANCE, EnvConfig
 from enquery.errors import InvalidInputError
@@ -31,11 +32,6 @@ def mix_rewards(task: np.ndarray, learned: np.ndarray, lam: float) -> np.ndarray
 # kept (a reward over features with a time feature has learnt what a step is worth);
 # "preferences": the model's own normalisation.
 NORMALISATIONS = ("buffer", "scale", "preferences")
-# What a failed episode's end (a collision) is worth in the learned term: "none" (the paper's
-# r*: nothing, so with a per-step cost a crash saves the cost of the steps it cuts short) or
-# "mean" (the buffer's mean learned term for every step it cut short: a crash buys no escape
-# from the learned cost; the absorbing-state fix of Kostrikov et al. 2019, DAC).
-FAILURE_VALUES = ("none", "mean")
 
 
 @dataclass(frozen=True)

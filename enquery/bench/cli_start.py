@@ -1,6 +1,7 @@
-"""How fast the command line answers: ``enquery --help``, ``--version`` and one command's
-``--help`` (which loads torch and the command modules), wall time and peak memory of each,
-median of five runs in fresh processes.
+"""How fast the command line answers: ``enquery --help``, ``--version`` and commands' own
+``--help`` (built from the import-light configs of :mod:`enquery.configs`, with the named
+command's module alone), wall time and peak memory of each, median of five runs in fresh
+processes; and, for reference in the same run, what importing torch alone costs.
 
     python -m enquery.bench.cli_start
 """
@@ -30,10 +31,19 @@ def _run(args: list[str]) -> tuple[float, float]:
 def main() -> None:
     print("| command | wall [s] (median of 5) | peak RSS [MiB] |")
     print("| --- | --- | --- |")
-    for args in (["--help"], ["--version"], ["evaluate", "--help"]):
+    for args in (["--help"], ["--version"], ["align", "--help"], ["evaluate", "--help"],
+                 ["pipeline", "--help"]):
         runs = [_run(args) for _ in range(5)]
         print(f"| enquery {' '.join(args)} | {statistics.median(w for w, _ in runs):.2f} | "
               f"{max(m for _, m in runs):.0f} |")
+    torch = [_python("import torch") for _ in range(5)]
+    print(f"| (reference) python -c 'import torch' | {statistics.median(torch):.2f} | |")
+
+
+def _python(code: str) -> float:
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+    return time.perf_counter() - t0
 
 
 if __name__ == "__main__":

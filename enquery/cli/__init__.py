@@ -23,13 +23,13 @@ def _interrupted_while_starting(signum: int, frame: Any) -> None:
     os._exit(130)
 
 
-def load_app() -> Any:
-    """The Typer app with every command module registered on it."""
+def load_app(modules: tuple[str, ...] = COMMAND_MODULES) -> Any:
+    """The Typer app with the command ``modules`` (default: all) registered on it."""
     import importlib
 
     from enquery.cli.common import app
 
-    for name in COMMAND_MODULES:
+    for name in modules:
         importlib.import_module(f"enquery.cli.{name}")
     return app
 
@@ -74,6 +74,26 @@ COMMANDS: tuple[tuple[str, str], ...] = (
 )
 
 
+# Which module defines each command, so that ``enquery COMMAND ...`` imports that module alone
+# (tests/test_cli.py checks it against the app).
+MODULE_OF = {
+    "align": "align", "alignment-table": "align", "preference-panel": "align", "demo": "core",
+    "label": "core", "artefacts": "core", "datasets": "core", "query": "core",
+    "streamplot": "explain", "record": "explain", "pipeline": "pipeline", "train-reward": "reward",
+    "score": "reward", "query-efficiency": "reward", "active-queries": "reward",
+    "reward-inputs": "reward", "train-raw": "train", "train-ensemble": "train",
+    "ensemble-grid": "train", "evaluate": "train", "study": "study",
+}
+
+
+def _modules_for(args: list[str]) -> tuple[str, ...]:
+    """The command modules ``args`` need: the named command's alone, else all (a misspelt
+    command gets Typer's "No such command" with the full listing)."""
+    words = [a for a in args if a != "--debug"]
+    module = MODULE_OF.get(words[0]) if words else None
+    return (module,) if module else COMMAND_MODULES
+
+
 def top_level_help() -> str:
     """The text of ``enquery --help`` (from the static listing)."""
     width = max(len(name) for name, _ in COMMANDS) + 2
@@ -99,13 +119,13 @@ def _fast_path(args: list[str]) -> bool:
     return False
 
 
-def _load_or_exit() -> Any:
+def _load_or_exit(modules: tuple[str, ...]) -> Any:
     """The app; a user error met while building it (the commands' options are made from default
     configs, which check ``ENQUERY_LIMIT_*`` and ``ENQUERY_NO_LIMITS``) is one line, exit 2."""
     from enquery.errors import EnqueryError
 
     try:
-        return load_app()
+        return load_app(modules)
     except EnqueryError as exc:
         sys.stderr.write(f"error: {exc}\n")
         sys.exit(2)
@@ -119,12 +139,13 @@ def main() -> None:
             return
     except BrokenPipeError:  # `enquery --help | head`
         os._exit(0)
+    modules = _modules_for(sys.argv[1:])
     if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:  # started with Ctrl-C ignored (nohup &)
-        app = _load_or_exit()
+        app = _load_or_exit(modules)
     else:
         previous = signal.signal(signal.SIGINT, _interrupted_while_starting)
         try:
-            app = _load_or_exit()
+            app = _load_or_exit(modules)
         finally:
             # From here Ctrl-C is a KeyboardInterrupt again: the error boundary turns it into
             # one line and exit code 130 after the command's own clean-up ran.
@@ -148,4 +169,4 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["COMMANDS", "COMMAND_MODULES", "load_app", "main", "top_level_help"]
+__all__ = ["COMMANDS", "COMMAND_MODULES", "MODULE_OF", "load_app", "main", "top_level_help"]

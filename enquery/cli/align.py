@@ -9,9 +9,9 @@ import typer
 
 from enquery.cli.common import OVERWRITE_HELP, app, command_line, named
 from enquery.cli.options import ConfigArgs, config_command
-from enquery.experiments.alignment_table import TableConfig
-from enquery.experiments.preference_panel import PanelConfig
-from enquery.jobs.align import AlignJob
+from enquery.configs.experiments import TableConfig
+from enquery.configs.jobs import AlignJob
+from enquery.experiments.panel_config import PanelConfig
 
 WORKERS_HELP = "Processes (0 = one per core)."
 RAY_HELP = "Ray cluster address (needs the 'ray' extra)."

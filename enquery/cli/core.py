@@ -10,9 +10,7 @@ import typer
 from enquery.cli.common import GuardedTyper, app, named
 from enquery.cli.common import command_line as _command_line
 from enquery.cli.options import ConfigArgs, config_command
-from enquery.jobs.active_queries import ActiveQueryJob
-from enquery.jobs.demo import DemoJob
-from enquery.jobs.queries import EnsembleQueryJob, LabelJob, SegmentQueryJob
+from enquery.configs.jobs import ActiveQueryJob, DemoJob, EnsembleQueryJob, LabelJob, SegmentQueryJob
 
 
 @config_command(app, "demo", DemoJob())

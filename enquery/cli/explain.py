@@ -8,8 +8,7 @@ import typer
 
 from enquery.cli.common import OVERWRITE_FILE_HELP, app, named
 from enquery.cli.options import ConfigArgs, config_command
-from enquery.jobs.record import RecordJob
-from enquery.jobs.streamplot import StreamPlotJob
+from enquery.configs.jobs import RecordJob, StreamPlotJob
 
 
 def _scene(spec: str, config: object) -> object:

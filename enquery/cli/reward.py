@@ -10,10 +10,8 @@ import typer
 from enquery.cli.common import OVERWRITE_FILE_HELP, OVERWRITE_HELP, app, check_json_out, named
 from enquery.cli.common import command_line as _command_line
 from enquery.cli.options import ConfigArgs, config_command
-from enquery.experiments.active_queries import ActiveExperimentConfig
-from enquery.experiments.query_efficiency import EfficiencyConfig
-from enquery.experiments.reward_inputs import RewardInputsConfig
-from enquery.jobs.reward import RewardJob
+from enquery.configs.experiments import ActiveExperimentConfig, EfficiencyConfig, RewardInputsConfig
+from enquery.configs.jobs import RewardJob
 
 
 @config_command(app, "train-reward", RewardJob())

@@ -9,8 +9,7 @@ import typer
 
 from enquery.cli.common import GuardedTyper, app, command_line, named
 from enquery.cli.options import ConfigArgs, config_command
-from enquery.study.config import SimulateJob, StudyAlignJob, StudyReportJob
-from enquery.study.store import StudySettings
+from enquery.study.config import SimulateJob, StudyAlignJob, StudyReportJob, StudySettings
 
 study_app = GuardedTyper(no_args_is_help=True,
                          help="A preference study with several people: serve, report, align.")

@@ -10,10 +10,8 @@ import typer
 from enquery.cli.common import OVERWRITE_FILE_HELP, OVERWRITE_HELP, app, check_json_out, named
 from enquery.cli.common import command_line as _command_line
 from enquery.cli.options import ConfigArgs, config_command
-from enquery.experiments.ensemble_grid import GridConfig
-from enquery.jobs.evaluate import EvaluateJob
-from enquery.jobs.train_ensemble import TrainEnsembleJob
-from enquery.jobs.train_raw import TrainRawJob
+from enquery.configs.experiments import GridConfig
+from enquery.configs.jobs import EvaluateJob, TrainEnsembleJob, TrainRawJob
 
 
 @config_command(app, "train-raw", TrainRawJob())

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from enquery.envs.config import EnvConfig
+from enquery.configs.env import LIDAR_BACKENDS, EnvConfig
 from enquery.envs.geometry import disc_box_distance, path_touches_itself, polar, unicycle_step
 from enquery.envs.lidar import planar_lidar_boxes
 from enquery.envs.scene import Scene, validate_scene
@@ -43,9 +43,6 @@ class StepInfo:
             "timeout": bool(self.timeout[i]),
             "steps": int(self.steps[i]),
         }
-
-
-LIDAR_BACKENDS = ("pybullet", "planar")
 
 
 class NavBatch:

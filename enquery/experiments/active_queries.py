@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import functools
 import json
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -23,14 +23,9 @@ import numpy as np
 
 from enquery import paths
 from enquery.active.rounds import ActiveConfig, RoundState, labelled_pairs, run_rounds
-from enquery.active.selection import SELECTIONS
-from enquery.align.trainer import AlignConfig
+from enquery.configs.experiments import ActiveExperimentConfig
 from enquery.configuration import from_dict
-from enquery.errors import InvalidInputError
 from enquery.fileio import atomic_write
-from enquery.limits import check_limits
-from enquery.recipes import section
-from enquery.reward.train import RewardTrainConfig
 from enquery.runs.cells import CellPlan
 
 # What a cell does not depend on: the aligned part, and which other cells the run has.
@@ -41,50 +36,6 @@ NOT_IN_CELL_KEY = ("align_cells", "align_queries", "align", "eval_seed", "eval_e
 def cell_settings(cfg: Any) -> dict[str, Any]:
     """The fields of the experiment's config an accuracy cell depends on."""
     return {k: v for k, v in asdict(cfg).items() if k not in NOT_IN_CELL_KEY}
-
-
-@dataclass(frozen=True)
-class ActiveExperimentConfig:
-    methods: tuple[str, ...] = ("enq", "bl")
-    selections: tuple[str, ...] = ("uniform", "disagreement")
-    counts: tuple[int, ...] = (3, 6, 9, 12, 15, 30, 60)  # the rounds' cumulative N_Q
-    repeats: int = 10
-    reward_ensemble: int = 3  # nets of the selection model
-    enq_scenes: int = 120
-    bl_episodes: int = 100
-    bl_pairs: int = 2_000
-    segment_length: int = 20
-    seed: int = 0
-    reward: RewardTrainConfig = section(RewardTrainConfig)
-    align_cells: tuple[str, ...] = ()  # e.g. ("enq-disagreement", "bl-uniform")
-    align_queries: int = 15
-    # The recipe (AlignConfig's defaults). The recorded cells of cards/experiments/active_queries
-    # ran 10 x 1,000 offline: read them with `--align.epochs 10 --align.online-steps 0
-    # --align.val-episodes 100 --align.blends ''`.
-    align: AlignConfig = section(AlignConfig)
-    eval_seed: int = 2026
-    eval_episodes: int = 100
-
-    def __post_init__(self) -> None:
-        check_limits(self)
-        bad = [s for s in self.selections if s not in SELECTIONS]
-        if bad or not self.selections:
-            raise InvalidInputError(f"selections must be some of {list(SELECTIONS)}: {bad}")
-        if not set(self.methods) <= {"enq", "bl"} or not self.methods:
-            raise InvalidInputError(f"methods must be some of ['enq', 'bl']: {self.methods}")
-        if (not self.counts or min(self.counts) < 1 or list(self.counts) != sorted(set(self.counts))
-                or self.repeats < 1):
-            raise InvalidInputError(f"counts must increase from >= 1 and repeats be >= 1: {self}")
-        for cell in self.align_cells:
-            m, _, s = cell.partition("-")
-            if m not in self.methods or s not in self.selections:
-                raise InvalidInputError(f"align cell {cell!r} is not METHOD-SELECTION of this run")
-        if "bl" in self.methods and max(self.counts) > self.bl_pairs:  # known before any work
-            raise InvalidInputError(f"counts reach N_Q = {max(self.counts)}, but BL draws only "
-                                    f"bl_pairs = {self.bl_pairs} candidate pairs; raise "
-                                    "--bl-pairs or lower --counts")
-        if self.align_cells and self.align_queries not in self.counts:
-            raise InvalidInputError(f"align_queries {self.align_queries} must be one of the counts")
 
 
 def _candidates(method: str, cfg: ActiveExperimentConfig, out: Path) -> Path:

@@ -12,48 +12,18 @@ change of any input reruns exactly the cells it touches.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from enquery import paths
-from enquery.align.trainer import AlignConfig
+from enquery.configs.experiments import TableConfig
 from enquery.configuration import from_dict, key_settings
 from enquery.errors import InvalidInputError
-from enquery.limits import check_limits
-from enquery.recipes import section
-from enquery.reward.train import RewardTrainConfig
 
 METHODS = {"EnQ": "enq_labels_oracle", "BL": "bl_labels_oracle"}
-
-
-@dataclass(frozen=True)
-class TableConfig:
-    methods: tuple[str, ...] = ("EnQ", "BL")
-    queries: tuple[int, ...] = (15, 60)
-    repeats: int = 10
-    runs_per_task: int = 5
-    # The recipe (AlignConfig's defaults, validated by this table and the panel); `--recipe
-    # paper` runs the paper's literal one.
-    align: AlignConfig = section(AlignConfig)
-    reward: RewardTrainConfig = section(RewardTrainConfig)  # seed set per repeat
-    eval_seed: int = 2026
-    eval_episodes: int = 100
-    seed: int = 0
-    # N_Q values at which every method also gets a control row: the same pairs with coin-flip
-    # labels, which carry no preference (what the recipe does by itself).
-    controls: tuple[int, ...] = (15,)
-
-    def __post_init__(self) -> None:
-        check_limits(self)
-        if self.controls and min(self.controls) < 1:
-            raise InvalidInputError(f"controls must be N_Q values >= 1: {self.controls}")
-        if (not self.queries or min(self.queries) < 1 or self.repeats < 1
-                or self.runs_per_task < 1 or self.eval_episodes < 1 or self.seed < 0):
-            raise InvalidInputError(f"queries, repeats, runs_per_task and eval_episodes must be "
-                                    f">= 1 and seed >= 0: {self}")
 
 
 def configurations(cfg: TableConfig) -> list[tuple[str, int]]:

@@ -8,8 +8,6 @@ same seed), so the grid costs one run per kappa. Runs go in parallel over a proc
 from __future__ import annotations
 
 import json
-import math
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -20,13 +18,11 @@ from enquery.agents.ensemble.ensemble_td3 import EnsembleTD3
 from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.ensemble.train import EnsembleConfig, action_diversity, train_ensemble
 from enquery.agents.policy_io import load_policy
+from enquery.configs.experiments import GridConfig
 from enquery.datasets.replay_buffer import load_transitions
-from enquery.errors import InvalidInputError
-from enquery.evaluate.config import EvaluateConfig
 from enquery.evaluate.runner import evaluate_policy
 from enquery.fileio import atomic_write
 from enquery.jobs.train_ensemble import diversity_states
-from enquery.limits import check_limits
 from enquery.runs.cells import CellPlan
 
 
@@ -53,26 +49,6 @@ def _grid_cell(name: str, raw_dir: str, buffer_path: str, kappa: float, steps: l
     train_ensemble(raw, buffer, EnsembleConfig(steps=max(steps), seed=seed),
                    GMDRConfig(kappa=kappa), progress=False, on_step=measure)
     return {"rows": rows}
-
-
-@dataclass(frozen=True)
-class GridConfig:
-    """Paper figure a1's grid: every kappa x T, each cell an ensemble trained from pi_raw."""
-    kappas: tuple[float, ...] = (0.0, 0.03, 0.05, 0.0625, 0.07, 0.1)  # GMDR weights
-    steps: tuple[int, ...] = (5_000, 10_000, 25_000)  # T: environment steps per member
-    seed: int = 0
-    # Validation scenes: the grid chooses kappa and T, so it must not see the reported ones.
-    val_seed: int = 1_000
-    val_episodes: int = 50
-
-    def __post_init__(self) -> None:
-        check_limits(self)
-        if not self.kappas or min(self.kappas) < 0 or not all(map(math.isfinite, self.kappas)):
-            raise InvalidInputError(f"kappas must be finite numbers >= 0: {self.kappas}")
-        if not self.steps or min(self.steps) < 1 or self.val_episodes < 1 or self.seed < 0:
-            raise InvalidInputError(f"steps and val_episodes must be >= 1, seed >= 0: {self}")
-        if self.val_seed == EvaluateConfig().seed:
-            raise InvalidInputError(f"val_seed {self.val_seed} is the reported scenes' seed")
 
 
 def run_grid(raw_dir: Path, buffer_path: Path, out: Path, cfg: GridConfig | None = None,

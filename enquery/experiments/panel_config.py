@@ -5,13 +5,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from enquery.align.trainer import AlignConfig
+from enquery.configs.active import DESIGNS
+from enquery.configs.align import AlignConfig
+from enquery.configs.reward import RewardTrainConfig
+from enquery.configs.teachers import PANEL, check_teacher_name, is_custom
 from enquery.configuration import added_field
 from enquery.errors import InvalidInputError
 from enquery.limits import check_limits
 from enquery.recipes import section
-from enquery.reward.train import RewardTrainConfig
-from enquery.teachers.simulated import PANEL
 
 CONTROL = "random"
 QUERIES = {"EnQ": "enq_queries", "BL": "bl_queries"}
@@ -44,16 +45,16 @@ class PanelConfig:
 
     def __post_init__(self) -> None:
         check_limits(self)
-        from enquery.teachers.simulated import make_teacher
-
         if not self.teachers:
             raise InvalidInputError("the panel needs at least one teacher")
         for name in (*self.teachers, *self.judges):
-            make_teacher(name)  # an unknown name, or a user's that fails to load, is refused here
+            check_teacher_name(name)  # an unknown name is refused here
+            if is_custom(name):
+                from enquery.teachers.simulated import make_teacher
+
+                make_teacher(name)  # and so is a user's teacher that fails to load
         if sorted(set(self.methods) - set(QUERIES)):
             raise InvalidInputError(f"methods must be among {sorted(QUERIES)}: {self.methods}")
-        from enquery.active.design import DESIGNS
-
         if self.design not in DESIGNS or self.design_candidates < self.queries:
             raise InvalidInputError(f"design must be one of {DESIGNS} over design_candidates >= "
                                     f"queries: {self.design!r}, {self.design_candidates}")

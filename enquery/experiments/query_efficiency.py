@@ -12,19 +12,18 @@ from __future__ import annotations
 
 import functools
 import json
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from enquery import paths
+from enquery.configs.experiments import EfficiencyConfig
 from enquery.configuration import from_dict
 from enquery.errors import InvalidInputError
 from enquery.fileio import atomic_write
-from enquery.limits import check_limits
 from enquery.queries.dataset import read_labels
-from enquery.recipes import section
 from enquery.reward.train import LabelledPair, RewardTrainConfig, evaluate, train_reward_model
 from enquery.runs.cells import CellPlan
 
@@ -71,20 +70,6 @@ def _cell(name: str, labels_json: str, seed: int, reward: dict[str, Any], method
     row.update(spearman_human_distance=diag.spearman_human_distance,
                speed_effect=diag.speed_effect)
     return row
-
-
-@dataclass(frozen=True)
-class EfficiencyConfig:
-    """Paper figure b2: reward models at each N_Q, ``repeats`` draws each, of one recipe."""
-    counts: tuple[int, ...] = (3, 6, 9, 12, 15, 18, 24, 30, 45, 60)  # N_Q values
-    repeats: int = 10
-    seed: int = 0
-    reward: RewardTrainConfig = section(RewardTrainConfig)
-
-    def __post_init__(self) -> None:
-        check_limits(self)
-        if not self.counts or min(self.counts) < 1 or self.repeats < 1 or self.seed < 0:
-            raise InvalidInputError(f"counts and repeats must be >= 1, seed >= 0: {self}")
 
 
 def run_query_efficiency(labels: dict[str, str], out: Path, cfg: EfficiencyConfig | None = None,

@@ -11,41 +11,16 @@ alignment's evidence gate. Held-out pairs only, never the reported scenes.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from enquery.errors import InvalidInputError
+from enquery.configs.experiments import RewardInputsConfig
 from enquery.fileio import atomic_write
 from enquery.hashing import slug
-from enquery.limits import check_limits
 from enquery.runs.cells import CellPlan
-
-TEACHERS = ("oracle", "shorter-path", "smoother-path", "pass-left", "pass-right",
-            "personal-space", "obstacle-clearance", "slow-near-human", "bpref-stoc", "random")
-# features: the all-feature model and test (single_features "off"; the default "test" has its
-# accuracy and the next one's gate pass rate); features+single: a one-feature model may be the
-# reward ("select"); human: the previous default.
-RECIPES = ("features", "features+single", "human")
-
-
-@dataclass(frozen=True)
-class RewardInputsConfig:
-    """Reward recipes scored on held-out pairs of every teacher."""
-    queries: int = 15  # N_Q per draw
-    repeats: int = 6  # draws per teacher and method
-    gate: float = 0.2  # the evidence gate whose pass rate is reported
-    recipes: tuple[str, ...] = ("features", "human")
-    teachers: tuple[str, ...] = TEACHERS
-
-    def __post_init__(self) -> None:
-        check_limits(self)
-        if self.queries < 2 or self.repeats < 1 or not 0 < self.gate <= 1:
-            raise InvalidInputError(f"queries >= 2, repeats >= 1, gate in (0, 1]: {self}")
-        if not self.recipes or set(self.recipes) - set(RECIPES):
-            raise InvalidInputError(f"recipes must be some of {list(RECIPES)}: {self.recipes}")
 
 
 def _cell(name: str, method: str, teacher: str, cfg_dict: dict[str, Any]) -> dict[str, Any]:

@@ -13,14 +13,15 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
 from enquery import paths
-from enquery.active.rounds import ActiveConfig, Preference, RoundState, next_batch
+from enquery.active.rounds import Preference, RoundState, next_batch
 from enquery.active.selection import enq_candidates
+from enquery.configs.jobs import METHODS, ActiveQueryConfig, ActiveQueryJob  # noqa: F401
 from enquery.datasets.pool import POOL_KIND, read_pool, write_pool
 from enquery.datasets.version_write import check_dataset_target
 from enquery.datasets.versions import Version, open_version, version_names
@@ -29,7 +30,6 @@ from enquery.envs.scene import sample_scene
 from enquery.errors import InvalidInputError
 from enquery.hashing import artefact_hash
 from enquery.jobs.queries import LabelConfig, query_teacher
-from enquery.limits import check_limits
 from enquery.queries.dataset import (
     LABEL_KIND,
     QUERY_KIND,
@@ -41,39 +41,8 @@ from enquery.queries.dataset import (
 )
 from enquery.queries.segments import segment_queries
 from enquery.queries.types import QueryPair, SegmentRef
-from enquery.recipes import section
 from enquery.rollouts.rollout import rollout
 from enquery.rollouts.trajectory import Trajectory
-
-METHODS = ("enq", "bl")
-
-
-@dataclass(frozen=True)
-class ActiveQueryConfig:
-    """Active queries of one method: candidates, then ``active.rounds`` rounds."""
-
-    method: str = "enq"  # "enq": member pairs of one scene; "bl": pi_raw segment pairs
-    scenes: int = 100  # EnQ: candidate scenes (every usable member pair); BL: pi_raw episodes
-    candidate_pairs: int = 2_000  # BL: uniform segment pairs to choose from
-    segment_length: int = 20  # BL: k
-    active: ActiveConfig = section(ActiveConfig)
-
-    def __post_init__(self) -> None:
-        check_limits(self)
-        if self.method not in METHODS:
-            raise InvalidInputError(f"method must be one of {list(METHODS)}, got {self.method!r}")
-        if min(self.scenes, self.candidate_pairs, self.segment_length) < 1:
-            raise InvalidInputError(f"scenes, candidate_pairs and segment_length must be >= 1: {self}")
-
-
-
-
-@dataclass(frozen=True)
-class ActiveQueryJob:
-    """The config of ``enquery query active``: the rounds and who labels them."""
-
-    queries: ActiveQueryConfig = section(ActiveQueryConfig)
-    labels: LabelConfig = section(LabelConfig)
 
 
 def candidates(source: Path, cfg: ActiveQueryConfig, seed: int

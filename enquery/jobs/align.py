@@ -20,6 +20,7 @@ from enquery.align.relabel import check_compatible, relabel
 from enquery.align.trainer import AlignConfig, align_policies
 from enquery.checkpoints.card import ModelCard, render_card
 from enquery.checkpoints.folder import check_target
+from enquery.configs.jobs import AlignJob
 from enquery.datasets.replay_buffer import load_transitions
 from enquery.errors import InvalidInputError
 from enquery.evaluate.config import EvaluateConfig
@@ -27,7 +28,6 @@ from enquery.evaluate.metrics import EvaluationResult
 from enquery.evaluate.preference import Judge, predicted_win_probability, win_rate
 from enquery.evaluate.runner import evaluate_policy
 from enquery.hashing import artefact_hash, file_sha256
-from enquery.recipes import section
 from enquery.reward.model import RewardModel
 from enquery.rollouts.trajectory import Trajectory
 
@@ -403,16 +403,6 @@ def warn(message: str) -> None:
     from tqdm import tqdm
 
     tqdm.write(message, file=sys.stderr)
-
-
-@dataclass(frozen=True)
-class AlignJob:
-    """The config of ``enquery align``: how pi_raw is aligned, and the reported scenes the
-    aligned policy is evaluated on."""
-
-    # The recipe; one alignment run on its own uses every core (0; the card records the count).
-    align: AlignConfig = section(AlignConfig, threads=0)
-    evaluation: EvaluateConfig = section(EvaluateConfig)
 
 
 def run_align(policy_dir: Path, buffer: str, reward_model_dir: Path, out: Path,

@@ -3,32 +3,10 @@
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from enquery.errors import InvalidInputError
-from enquery.limits import check_limits
-from enquery.recipes import section
-
-
-@dataclass(frozen=True)
-class DemoConfig:
-    """The demo's scenes."""
-    seed: int = 0  # of the demo scenes
-    scenes: int = 4  # scenes rolled out
-
-    def __post_init__(self) -> None:
-        check_limits(self)
-        if self.scenes < 1 or self.seed < 0:
-            raise InvalidInputError(f"scenes must be >= 1 and seed >= 0: {self}")
-
-
-@dataclass(frozen=True)
-class DemoJob:
-    """The config of ``enquery demo``."""
-
-    demo: DemoConfig = section(DemoConfig)
+from enquery.configs.jobs import DemoConfig, DemoJob  # noqa: F401
 
 
 def run_demo(policy: Path, out: Path, cfg: DemoConfig) -> dict[str, Any]:

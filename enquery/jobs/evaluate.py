@@ -3,28 +3,20 @@ one seed; an ensemble also reports its action diversity."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from enquery import paths
 from enquery.agents.ensemble.io import is_ensemble, load_ensemble
 from enquery.agents.policy_io import load_policy
+from enquery.configs.jobs import EvaluateJob
 from enquery.envs.batch import NavBatch
 from enquery.errors import InvalidInputError
 from enquery.evaluate.config import EvaluateConfig
 from enquery.evaluate.runner import evaluate_policy
 from enquery.jobs.train_ensemble import evaluate_members, members_diversity
-from enquery.recipes import section
 
 __all__ = ["EvaluateConfig", "EvaluateJob", "evaluate_checkpoint"]
-
-
-@dataclass(frozen=True)
-class EvaluateJob:
-    """The config of ``enquery evaluate``: the reported scenes."""
-
-    evaluation: EvaluateConfig = section(EvaluateConfig)
 
 
 def _ensemble_buffer(config: dict[str, Any]) -> Path:

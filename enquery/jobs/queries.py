@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -12,14 +11,20 @@ import numpy as np
 from enquery import paths
 from enquery.agents.ensemble.io import load_ensemble
 from enquery.agents.policy_io import load_policy
+from enquery.configs.jobs import (  # noqa: F401
+    EnsembleQueryConfig,
+    EnsembleQueryJob,
+    LabelConfig,
+    LabelJob,
+    SegmentQueryConfig,
+    SegmentQueryJob,
+)
 from enquery.datasets.pool import POOL_KIND, write_pool
 from enquery.datasets.version_write import check_dataset_target
 from enquery.datasets.versions import Version
-from enquery.envs.config import EnvConfig
 from enquery.envs.scene import sample_scene
 from enquery.errors import InvalidInputError
 from enquery.hashing import artefact_hash
-from enquery.limits import check_limits
 from enquery.queries.dataset import (
     LABEL_KIND,
     QUERY_KIND,
@@ -30,86 +35,13 @@ from enquery.queries.dataset import (
 from enquery.queries.ensemble import ensemble_queries
 from enquery.queries.segments import segment_queries
 from enquery.queries.types import QueryPair, SegmentRef
-from enquery.recipes import section
 from enquery.rollouts.rollout import rollout
 from enquery.rollouts.trajectory import Trajectory
 from enquery.teachers.protocol import QueryTeacher, SimulatedQueryTeacher
-from enquery.teachers.simulated import make_teacher
 
 
 class QueryGenerationError(InvalidInputError):
     """The policies do not produce the trajectories a query needs."""
-
-
-@dataclass(frozen=True)
-class EnsembleQueryConfig:
-    """EnQ: every ensemble member from the same start; two usable trajectories per query."""
-
-    queries: int = 200  # N_Q
-    seed: int = 0
-    max_scenes_per_query: int = 20  # give up when the members rarely give two usable runs
-
-    def __post_init__(self) -> None:
-        check_limits(self)
-        if self.queries < 1 or self.seed < 0 or self.max_scenes_per_query < 1:
-            raise InvalidInputError(f"queries must be >= 1, max_scenes_per_query >= 1 and "
-                                    f"seed >= 0: {self}")
-
-
-@dataclass(frozen=True)
-class SegmentQueryConfig:
-    """BL (Christiano et al. 2017): uniform k-step segment pairs of a pi_raw pool."""
-
-    queries: int = 200
-    segment_length: int = 20  # k
-    episodes: int = 100  # pi_raw trajectories on random scenes
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        check_limits(self)
-        if min(self.queries, self.segment_length, self.episodes) < 1 or self.seed < 0:
-            raise InvalidInputError(f"queries, segment length and episodes must be >= 1, seed >= 0: {self}")
-        longest = EnvConfig().max_steps
-        if self.segment_length > longest:
-            raise InvalidInputError(f"segment_length = {self.segment_length}: no episode is longer "
-                                    f"than max_steps = {longest} steps")
-
-
-@dataclass(frozen=True)
-class LabelConfig:
-    """Who labels the queries (a simulated teacher's name or "human") and the seed of stochastic
-    teachers."""
-    teacher: str = "oracle"  # see enquery.teachers.simulated.TEACHERS, or "human"
-    seed: int = 0  # of stochastic teachers
-
-    def __post_init__(self) -> None:
-        if self.teacher != "human":
-            make_teacher(self.teacher)  # an unknown name is refused here, before any work
-        if self.seed < 0:
-            raise InvalidInputError(f"seed must be >= 0, got {self.seed}")
-
-
-
-
-@dataclass(frozen=True)
-class EnsembleQueryJob:
-    """The config of ``enquery query ensemble``."""
-
-    enq: EnsembleQueryConfig = section(EnsembleQueryConfig)
-
-
-@dataclass(frozen=True)
-class SegmentQueryJob:
-    """The config of ``enquery query segments``."""
-
-    bl: SegmentQueryConfig = section(SegmentQueryConfig)
-
-
-@dataclass(frozen=True)
-class LabelJob:
-    """The config of ``enquery label``."""
-
-    labels: LabelConfig = section(LabelConfig)
 
 
 def make_ensemble_queries(ensemble_dir: Path, cfg: EnsembleQueryConfig, out: Path, pool_dir: Path,

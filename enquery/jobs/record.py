@@ -4,37 +4,13 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from enquery.configs.jobs import RecordConfig, RecordJob  # noqa: F401
 from enquery.datasets.replay_buffer import DatasetError
 from enquery.datasets.versions import open_version, parse_ref
-from enquery.errors import InvalidInputError
 from enquery.fileio import check_output_file
-from enquery.limits import check_limits
-from enquery.recipes import section
-
-
-@dataclass(frozen=True)
-class RecordConfig:
-    """What a recording holds: how many episodes (or query pairs), and the scenes of policy
-    rollouts."""
-    episodes: int = 10  # episodes, or query pairs of a query or label dataset
-    seed: int = 2026  # evaluation scenes of policy rollouts
-    streamplot: bool = False  # also log the stream plot (policies)
-
-    def __post_init__(self) -> None:
-        check_limits(self)
-        if self.episodes < 1 or self.seed < 0:
-            raise InvalidInputError(f"episodes must be >= 1 and seed >= 0: {self}")
-
-
-@dataclass(frozen=True)
-class RecordJob:
-    """The config of ``enquery record``."""
-
-    record: RecordConfig = section(RecordConfig)
 
 
 def _kind(source: Path, version: str | None) -> str:

@@ -14,12 +14,12 @@ import numpy as np
 from enquery import paths
 from enquery.checkpoints.card import ModelCard, render_card
 from enquery.checkpoints.folder import check_target
+from enquery.configs.jobs import RewardJob  # noqa: F401
 from enquery.datasets.pool import read_pool
 from enquery.datasets.replay_buffer import DatasetError
 from enquery.datasets.versions import parse_ref
 from enquery.errors import InvalidInputError
 from enquery.queries.dataset import read_labels
-from enquery.recipes import section
 from enquery.reward.diagnostics import diagnose
 from enquery.reward.features import PATH_COLUMN, feature_names
 from enquery.reward.model import REWARD_KIND, RewardModel
@@ -70,13 +70,6 @@ def diagnostic_states(buffer: str | Path | None, obs_dim: int, seed: int,
     act = np.concatenate([t.actions for t in fallback])
     d_h = np.concatenate([t.human_distance[:-1] for t in fallback])
     return obs, act, d_h, "the test segments"
-
-
-@dataclass(frozen=True)
-class RewardJob:
-    """The config of ``enquery train-reward``."""
-
-    reward: RewardTrainConfig = section(RewardTrainConfig)
 
 
 def _model_sections(model: RewardModel, cfg: RewardTrainConfig) -> tuple[str, dict[str, str]]:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -18,14 +17,13 @@ from enquery.agents.ensemble.train import EnsembleConfig, action_diversity, trai
 from enquery.agents.policy_io import LoadedPolicy, load_policy
 from enquery.checkpoints.card import ModelCard, render_card
 from enquery.checkpoints.folder import check_target
+from enquery.configs.jobs import TrainEnsembleJob  # noqa: F401
 from enquery.datasets.replay_buffer import Transitions, load_transitions
 from enquery.envs.batch import NavBatch
 from enquery.envs.config import EnvConfig
 from enquery.errors import InvalidInputError
-from enquery.evaluate.config import EvaluateConfig
 from enquery.evaluate.metrics import EvaluationResult
 from enquery.evaluate.runner import evaluate_policy
-from enquery.recipes import section
 
 
 def diversity_states(buffer: Transitions, count: int, seed: int) -> np.ndarray:
@@ -118,18 +116,6 @@ def _selection_text(selection: dict[str, Any] | None) -> str:
             f"steps; ties to the later one). Selected steps: {selection['best_step']}.\n\n"
             "| step | " + " | ".join(f"member {i}" for i in range(n)) + " |\n"
             "| --- |" + " --- |" * n + "\n" + rows)
-
-
-@dataclass(frozen=True)
-class TrainEnsembleJob:
-    """The config of ``enquery train-ensemble``: the ensemble's training, GMDR, per-member
-    selection on validation scenes, and the reported scenes of its card. One job uses every
-    core (``ensemble.threads`` 0; the card's training record holds ``threads_used``)."""
-
-    ensemble: EnsembleConfig = section(EnsembleConfig, threads=0)
-    gmdr: GMDRConfig = section(GMDRConfig)
-    selection: SelectionConfig = section(SelectionConfig)
-    evaluation: EvaluateConfig = section(EvaluateConfig)
 
 
 def run_train_ensemble(raw_dir: Path, buffer_path: str | Path, out: Path, cfg: EnsembleConfig,

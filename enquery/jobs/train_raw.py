@@ -17,9 +17,8 @@ import dataclasses
 import json
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any
 
 import torch
 from stable_baselines3 import TD3
@@ -32,15 +31,14 @@ from enquery.agents.td3 import TD3Config
 from enquery.agents.threads import resolve_threads, torch_threads
 from enquery.agents.training_state import load_training_state, save_training_state
 from enquery.checkpoints.folder import CheckpointError, claim_run_folder, folder_kind
-from enquery.configuration import added_field, key_settings
+from enquery.configs.jobs import TRAINERS, TrainRawConfig, TrainRawJob  # noqa: F401
+from enquery.configuration import key_settings
 from enquery.datasets.replay_buffer import Transitions, write_replay_buffer
-from enquery.envs.batch import LIDAR_BACKENDS, NavBatch
+from enquery.envs.batch import NavBatch
 from enquery.envs.config import EnvConfig
 from enquery.errors import InvalidInputError
 from enquery.evaluate.runner import evaluate_policy
 from enquery.jobs.raw_card import raw_policy_card, rewrite_raw_card
-from enquery.limits import check_limits
-from enquery.recipes import section
 from enquery.rollouts.rollout import PolicyFn
 from enquery.viz.learning_curve import plot_learning_curve
 
@@ -52,52 +50,6 @@ CURVE_COLUMNS = ["steps", "wall_s", "success_rate", "collision_rate", "timeout_r
 
 
 RAW_RUN_KIND = "train-raw-run"
-TRAINERS = ("sb3", "navbatch")
-
-
-@dataclass(frozen=True)
-class TrainRawConfig:
-    """How pi_raw is trained: steps, seed, the training reward's shaping, periodic validation,
-    threads."""
-    steps: int = 80_000  # the shipped pi_raw's budget
-    # Potential-based progress shaping of the training reward (RewardConfig.progress_shaping):
-    # 1 is the shipped pi_raw's setting; the paper trains on its sparse rewards only (0).
-    progress_shaping: float = 1.0
-    seed: int = 0
-    eval_every: int = 5_000
-    eval_episodes: int = 50
-    eval_seed: int = 1_000  # validation scenes for model selection; reports use another seed
-    # torch threads (0: every core this process may use; results are deterministic for a given
-    # count, recorded in the card as threads_used)
-    threads: int = 0
-    # "sb3": SB3's TD3.learn on one gymnasium env (the reference recipe, how the shipped pi_raw
-    # was trained); "navbatch": the project's TD3 update (fused Adam) with many robots
-    # collecting at once in one NavBatch, one gradient step per transition as in SB3's recipe
-    trainer: str = added_field("sb3")
-    # navbatch: robots collecting at once (steps and eval_every must be multiples of it). One
-    # robot is SB3's data stream; 40 at once collect 1.13x faster but learnt nothing in 30k
-    # steps where one robot reached validation SR 0.54-1.0 by 25k (cards/benchmarks.md)
-    robots: int = added_field(1)
-    # navbatch: the collection lidar ("pybullet", the reference; "planar": exact 2D casting,
-    # faster for many robots); evaluations always use pybullet
-    collect_lidar: str = added_field("pybullet")
-
-    RECIPES: ClassVar[dict[str, dict[str, Any]]] = {"paper": {"progress_shaping": 0.0}}
-
-    def __post_init__(self) -> None:
-        check_limits(self)
-        if self.progress_shaping < 0:
-            raise InvalidInputError(f"progress_shaping must be >= 0, got {self.progress_shaping}")
-        if min(self.steps, self.eval_every, self.eval_episodes, self.robots) < 1 or min(
-                self.seed, self.threads) < 0:
-            raise InvalidInputError(f"steps, eval_every, eval_episodes, robots >= 1 and seed, "
-                                    f"threads >= 0 needed: {self}")
-        if self.trainer not in TRAINERS or self.collect_lidar not in LIDAR_BACKENDS:
-            raise InvalidInputError(f"trainer must be one of {TRAINERS} and collect_lidar one of "
-                                    f"{LIDAR_BACKENDS}: {self}")
-        if self.trainer == "navbatch" and (self.steps % self.robots or self.eval_every % self.robots):
-            raise InvalidInputError(f"trainer navbatch: steps ({self.steps}) and eval_every "
-                                    f"({self.eval_every}) must be multiples of robots ({self.robots})")
 
 
 def training_env(cfg: TrainRawConfig, base: EnvConfig | None = None) -> EnvConfig:
@@ -105,14 +57,6 @@ def training_env(cfg: TrainRawConfig, base: EnvConfig | None = None) -> EnvConfi
     base = base or EnvConfig()
     return dataclasses.replace(base, rewards=dataclasses.replace(
         base.rewards, progress_shaping=cfg.progress_shaping))
-
-
-@dataclass(frozen=True)
-class TrainRawJob:
-    """The config of ``enquery train-raw``: the training run and SB3 TD3's settings."""
-
-    raw: TrainRawConfig = section(TrainRawConfig)
-    td3: TD3Config = section(TD3Config)
 
 
 class _Curve:

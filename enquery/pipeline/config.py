@@ -12,19 +12,22 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields, is_dataclass, replace
 from typing import Any
 
-from enquery.active.rounds import ActiveConfig
-from enquery.agents.ensemble.gmdr import GMDRConfig
-from enquery.agents.ensemble.train import EnsembleConfig
-from enquery.align.trainer import AlignConfig
+from enquery.configs.active import ActiveConfig
+from enquery.configs.agents import EnsembleConfig, GMDRConfig
+from enquery.configs.align import AlignConfig
+from enquery.configs.evaluate import EvaluateConfig
+from enquery.configs.jobs import (
+    EnsembleQueryConfig,
+    LabelConfig,
+    SegmentQueryConfig,
+    StreamPlotConfig,
+    TrainRawConfig,
+)
+from enquery.configs.reward import RewardTrainConfig
 from enquery.configuration import apply_overrides
 from enquery.errors import InvalidInputError
-from enquery.jobs.evaluate import EvaluateConfig
-from enquery.jobs.queries import EnsembleQueryConfig, LabelConfig, SegmentQueryConfig
-from enquery.jobs.streamplot import StreamPlotConfig
-from enquery.jobs.train_raw import TrainRawConfig
 from enquery.limits import check_limits
 from enquery.recipes import section, with_recipe
-from enquery.reward.train import RewardTrainConfig
 
 # models/policy_<method>: what each method ships, aligned or (its card and the report say so) RAW.
 POLICY_PREFIX = "policy_"

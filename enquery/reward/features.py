@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import torch
 
+from enquery.configs.reward import CLEARANCE_RADIUS, PATH_FEATURES, check_feature_options  # noqa: F401
 from enquery.envs.config import (
     OBS_GOAL_BEARING,
     OBS_GOAL_DISTANCE,
@@ -47,30 +48,11 @@ FEATURES: tuple[tuple[str, str], ...] = (
 )
 FEATURE_NAMES = tuple(name for name, _ in FEATURES)
 TIME_FEATURE = FEATURE_NAMES.index("time")
-# Column 8, the path's per-step measure: "speed" (v, whose sum is the path length) or "detour"
-# (v (1 - cos b_g), whose sum is the path length less the distance made towards the goal).
-# Both trajectories of an EnQ pair start together and, when both arrive, end at the same goal,
-# so the labels cannot tell the two apart (progress sums alike on both sides); as a per-step
-# reward, "speed" charges every metre, so a policy can pay less by driving slowly, while
-# "detour" charges only motion that does not head for the goal.
-PATH_FEATURES = ("speed", "detour")
 PATH_COLUMN = FEATURE_NAMES.index("speed")
 PROGRESS_COLUMN = FEATURE_NAMES.index("progress")
 
 
-# Column 14, the obstacle intrusion max(0, r - clearance): its radius r [m]. The default radius
-# is the one recorded checkpoints were trained with.
-CLEARANCE_RADIUS = 0.75
 CLEARANCE_COLUMN = FEATURE_NAMES.index("obstacle_within_0.75m")
-
-
-def check_feature_options(path: str, clearance_radius: float) -> None:
-    """Raise ``ValueError`` naming a bad path feature or clearance radius."""
-    if path not in PATH_FEATURES:
-        raise ValueError(f"path feature must be one of {PATH_FEATURES}, got {path!r}")
-    if not 0.0 < clearance_radius <= 6.0:
-        raise ValueError(f"clearance radius must lie in (0, 6] m (the lidar's range), got "
-                         f"{clearance_radius!r}")
 
 
 def feature_names(path: str = "speed", clearance_radius: float = CLEARANCE_RADIUS

@@ -30,7 +30,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-L2_GRID = (0.03, 0.3, 3.0, 30.0)  # on feature differences scaled to unit RMS, per pair
+from enquery.configs.reward import L2_GRID
 
 
 @dataclass(frozen=True)

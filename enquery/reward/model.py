@@ -31,6 +31,7 @@ from enquery.checkpoints.folder import (
     read_weights,
     write_checkpoint,
 )
+from enquery.configs.reward import INPUTS
 from enquery.errors import InvalidInputError
 from enquery.limits import check_limits
 from enquery.reward.features import (
@@ -43,14 +44,6 @@ from enquery.reward.features import (
 from enquery.rollouts.trajectory import Trajectory
 
 REWARD_KIND = "reward-model"
-
-
-# What reaches the net. "features": the navigation features phi(s, a) of
-# enquery.reward.features, scored by a linear reward w . phi (the default; its L2 strength is
-# chosen by cross-validation on the labels). The others keep the critic's shape and zero what
-# they leave out: "state-action" (the paper's), "state" (no action: no speed shortcut), "polar"
-# (goal and human distance and bearing), "human" (the human's distance and bearing only).
-INPUTS = ("features", "state-action", "state", "polar", "human")
 
 
 @dataclass(frozen=True)

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from enquery.align.trainer import AlignConfig
+from enquery.configs.align import AlignConfig
+from enquery.configs.evaluate import EvaluateConfig
+from enquery.configs.reward import RewardTrainConfig
 from enquery.errors import InvalidInputError
-from enquery.evaluate.config import EvaluateConfig
 from enquery.recipes import section
-from enquery.reward.train import RewardTrainConfig
 
 
 @dataclass(frozen=True)
@@ -50,3 +50,18 @@ class SimulateJob:
     def __post_init__(self) -> None:
         if not 0.0 <= self.noise <= 1.0 or self.seed < 0:
             raise InvalidInputError(f"noise must be in [0, 1] and seed >= 0: {self}")
+
+
+@dataclass(frozen=True)
+class StudySettings:
+    """The shape of a study: who takes part and which attention checks each one sees."""
+    participants: int = 3  # each gets their own link and order
+    repeats: int = 3  # queries shown twice (sides flipped): the consistency check
+    obvious: int = 3  # clean arrival against collision: the obvious check
+    seed: int = 0  # of the order, the sides and the check pairs
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.participants <= 999:
+            raise InvalidInputError(f"participants must be 1 to 999, got {self.participants}")
+        if self.repeats < 0 or self.obvious < 0 or self.seed < 0:
+            raise InvalidInputError(f"repeats, obvious and seed must be >= 0: {self}")

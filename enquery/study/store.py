@@ -31,25 +31,11 @@ from enquery.errors import InvalidInputError
 from enquery.fileio import atomic_write
 from enquery.locks import hold_folder
 from enquery.queries.dataset import QuerySet, read_queries
+from enquery.study.config import StudySettings
 from enquery.study.plan import ParticipantPlan, make_plan
 
 STUDY_FORMAT = 1
 PLAN_FILE, TOKENS_FILE, JOURNAL_FILE = "study.json", "tokens.json", "answers.journal.jsonl"
-
-
-@dataclass(frozen=True)
-class StudySettings:
-    """The shape of a study: who takes part and which attention checks each one sees."""
-    participants: int = 3  # each gets their own link and order
-    repeats: int = 3  # queries shown twice (sides flipped): the consistency check
-    obvious: int = 3  # clean arrival against collision: the obvious check
-    seed: int = 0  # of the order, the sides and the check pairs
-
-    def __post_init__(self) -> None:
-        if not 1 <= self.participants <= 999:
-            raise InvalidInputError(f"participants must be 1 to 999, got {self.participants}")
-        if self.repeats < 0 or self.obvious < 0 or self.seed < 0:
-            raise InvalidInputError(f"repeats, obvious and seed must be >= 0: {self}")
 
 
 @dataclass(frozen=True)

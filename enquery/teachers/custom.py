@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from enquery.configs.teachers import is_custom
 from enquery.errors import InvalidInputError
 from enquery.rollouts.trajectory import Trajectory
 
@@ -46,11 +47,6 @@ def utility_teacher(utility: Callable[[Trajectory], float],
                     equal_margin: float = 1e-6) -> UtilityTeacher:
     """A teacher preferring the higher ``utility``: write a preference as one function."""
     return UtilityTeacher(utility, equal_margin)
-
-
-def is_custom(name: str) -> bool:
-    """Whether ``name`` names a user's teacher (``FILE.py:NAME`` or ``module:NAME``)."""
-    return ":" in name
 
 
 def _module(spec: str, name: str) -> Any:

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from enquery.errors import InvalidInputError
+from enquery.configs.teachers import HELD_OUT_TEACHERS, PANEL, TEACHER_NAMES, check_teacher_name  # noqa: F401
 from enquery.rollouts.trajectory import Trajectory
 from enquery.teachers.custom import Preference, Teacher, UtilityTeacher, is_custom, load_custom_teacher
 
@@ -160,17 +160,6 @@ class BPrefTeacher:
         return label
 
 
-# Never used to choose a setting (see their statistics): the recipe's check on preferences
-# outside the panel.
-HELD_OUT_TEACHERS = ("sooner-arrival", "gentle-speed", "not-towards-human", "polite-and-efficient")
-
-# The preference panel's teachers: eight scripted preferences and the oracle's preference under
-# B-Pref's six noise models (the panel experiment, and the teachers a study's participants are
-# compared with).
-PANEL = ("oracle", "shorter-path", "smoother-path", "pass-left", "pass-right", "personal-space",
-         "obstacle-clearance", "slow-near-human", "bpref-oracle", "bpref-stoc", "bpref-mistake",
-         "bpref-myopic", "bpref-skip", "bpref-equal")
-
 TEACHERS: dict[str, Callable[[], Teacher]] = {
     "oracle": Oracle,
     "shorter-path": lambda: ScriptedTeacher("shorter-path"),
@@ -190,14 +179,15 @@ TEACHERS: dict[str, Callable[[], Teacher]] = {
     "bpref-equal": lambda: BPrefTeacher(equal_threshold=1.0),
 }
 
+if set(TEACHERS) != set(TEACHER_NAMES):  # the configs' list names every maker
+    raise ImportError(f"TEACHER_NAMES and TEACHERS differ: {set(TEACHERS) ^ set(TEACHER_NAMES)}")
+
 
 def make_teacher(name: str) -> Teacher:
     """A simulated teacher by name (see ``TEACHERS``), or a user's as ``FILE.py:NAME`` or
     ``module:NAME`` (:mod:`enquery.teachers.custom`); an unknown name is refused with the known
     ones."""
+    check_teacher_name(name)
     if is_custom(name):
         return load_custom_teacher(name)
-    if name not in TEACHERS:
-        raise InvalidInputError(f"unknown teacher {name!r}; known: {sorted(TEACHERS)}, 'human', "
-                                "or one of your own as FILE.py:NAME or module:NAME")
     return TEACHERS[name]()

@@ -23,6 +23,7 @@ from enquery.agents.ensemble.batched_nets import (
 )
 from enquery.agents.ensemble.gmdr import GMDRConfig, gmdr_loss
 from enquery.agents.td3 import TD3Config
+from enquery.configs.agents import OPTIMIZERS, PRECISIONS
 from enquery.errors import InvalidInputError
 
 if TYPE_CHECKING:
@@ -38,9 +39,6 @@ class Batch:
     rewards: torch.Tensor  # (E, B, 1)
     next_observations: torch.Tensor
     dones: torch.Tensor  # (E, B, 1), terminal and not a time limit
-
-
-PRECISIONS = ("fp32", "bf16", "auto")
 
 
 def bf16_is_fast() -> bool:
@@ -59,7 +57,6 @@ def resolve_precision(precision: str) -> str:
     if precision == "auto":
         return "bf16" if bf16_is_fast() else "fp32"
     return precision
-OPTIMIZERS = ("adam", "fused-adam")
 
 
 class _Bf16Copy:

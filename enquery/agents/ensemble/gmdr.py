@@ -7,31 +7,9 @@ a_j = pi_j(s) on the same states held fixed.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-
 import torch
 
-from enquery.errors import InvalidInputError
-
-
-@dataclass(frozen=True)
-class GMDRConfig:
-    """The goal-modulated diversity regularizer: its weight kappa and the goal-distance modulation."""
-    kappa: float = 0.0625
-    m_dist: float = 1.0 / 8.0
-    b_dist: float = 1.0 / 4.0
-    action_dim: int = 2
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.kappa) and self.kappa >= 0 and self.action_dim >= 1
-                and math.isfinite(self.m_dist) and math.isfinite(self.b_dist)):
-            raise InvalidInputError(f"kappa must be a finite number >= 0: {self}")
-
-    @property
-    def kappa_tilde(self) -> float:
-        """kappa divided by the squared action dimension (the per-entry weight)."""
-        return self.kappa / self.action_dim**2
+from enquery.configs.agents import GMDRConfig
 
 
 def goal_weight(goal_distance: torch.Tensor, config: GMDRConfig) -> torch.Tensor:

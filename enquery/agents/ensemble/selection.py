@@ -17,25 +17,10 @@ import torch
 
 from enquery.agents.ensemble.batched_nets import StateDict
 from enquery.agents.ensemble.ensemble_td3 import EnsembleTD3
+from enquery.configs.agents import SelectionConfig
 from enquery.envs.batch import NavBatch
 from enquery.envs.config import EnvConfig
-from enquery.errors import InvalidInputError
 from enquery.evaluate.runner import evaluate_policy
-from enquery.limits import check_limits
-
-
-@dataclass(frozen=True)
-class SelectionConfig:
-    """Per-member model selection: how often and on how many validation scenes the members are
-    evaluated."""
-    every: int = 2_500  # env steps between validations (0 = off: keep the final members)
-    episodes: int = 50
-    seed: int = 1_000  # validation scenes, as for pi_raw's model selection
-
-    def __post_init__(self) -> None:
-        check_limits(self)
-        if self.every < 0 or self.episodes < 1:
-            raise InvalidInputError(f"invalid selection config {self}")
 
 
 def member_policy(ens: EnsembleTD3, member: int) -> Any:

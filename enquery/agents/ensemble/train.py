@@ -10,42 +10,19 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import torch
 from tqdm import tqdm
 
-from enquery.agents.ensemble.ensemble_td3 import OPTIMIZERS, PRECISIONS, Batch, EnsembleTD3
+from enquery.agents.ensemble.ensemble_td3 import Batch, EnsembleTD3
 from enquery.agents.ensemble.gmdr import GMDRConfig
 from enquery.agents.policy_io import LoadedPolicy
 from enquery.agents.threads import torch_threads
+from enquery.configs.agents import EnsembleConfig
 from enquery.datasets.replay_buffer import Transitions
 from enquery.envs.social_nav import SocialNavEnv
-from enquery.errors import InvalidInputError
-from enquery.limits import check_limits
-
-
-@dataclass(frozen=True)
-class EnsembleConfig:
-    """How the EnQuery ensemble is trained from pi_raw: members, steps, GMDR, selection, threads
-    and seed."""
-    members: int = 4  # N_E
-    steps: int = 25_000  # T, environment steps per member
-    seed: int = 0
-    threads: int = 1  # torch threads (0: every core this process may use)
-    precision: str = "fp32"  # "bf16": matrix products in bfloat16 (EnsembleTD3)
-    optimizer: str = "adam"  # "fused-adam": one fused Adam kernel per network
-
-    def __post_init__(self) -> None:
-        check_limits(self)
-        if self.precision not in PRECISIONS or self.optimizer not in OPTIMIZERS:
-            raise InvalidInputError(f"precision must be one of {PRECISIONS}, optimizer one of "
-                                    f"{OPTIMIZERS}: {self}")
-        if self.members < 2 or self.steps < 1 or self.seed < 0 or self.threads < 0:
-            raise InvalidInputError(f"an ensemble needs members >= 2, steps >= 1, seed >= 0 and "
-                                    f"threads >= 0 (0: every core): {self}")
 
 
 class MemberBuffers:
