@@ -88,6 +88,71 @@ def test_saved_and_restored_training_equals_an_uninterrupted_run(tmp_path):
         learner.close()
 
 
+def test_fewer_updates_per_step_carry_their_fractions():
+    learner = NavBatchTD3(SHORT, SMALL_TD3, 0, 384, robots=8, updates_per_step=0.3)
+    learner.learn(384)
+    # 320 transitions past learning_starts at 0.3 updates each: 96, the fractions carried over
+    # from chunk to chunk instead of rounded away (32 * 0.3 = 9.6 per chunk).
+    assert learner.ens.n_updates == 96 and 0 <= learner.update_credit < 1
+    learner.close()
+
+
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_resume_is_exact_in_either_precision_at_a_fractional_update_rate(tmp_path, precision):
+    def make():
+        return NavBatchTD3(SHORT, SMALL_TD3, 0, 384, robots=8, updates_per_step=0.3,
+                           precision=precision)
+
+    whole = make()  # each learner seeds torch's global generator: made one after the other
+    whole.learn(384)
+    first = make()
+    first.learn(168)
+    first.save_state(tmp_path / "state", {"run": {}})
+    second = make()
+    second.load_state(tmp_path / "state")
+    second.learn(384 - 168)
+    for key, value in whole.state_dict().items():
+        assert torch.equal(value, second.state_dict()[key]), key
+    other = NavBatchTD3(SHORT, SMALL_TD3, 0, 384, robots=8,
+                        precision="fp32" if precision == "bf16" else "bf16")
+    with pytest.raises(ValueError, match="another precision"):
+        other.load_state(tmp_path / "state")
+    for learner in (whole, first, second, other):
+        learner.close()
+
+
+def test_train_raw_stops_at_the_first_evaluation_its_rule_accepts(tmp_path):
+    cfg = TrainRawConfig(steps=384, eval_every=96, eval_episodes=2, trainer="navbatch", robots=8,
+                         threads=1, stop_at_success=0.0)
+    seen = []
+
+    def rule(steps, result, policy):  # accepts the second evaluation it is shown
+        seen.append((steps, result.success_rate, policy(np.zeros((1, SHAPED.obs_dim))).shape))
+        return len(seen) == 2
+
+    policy = train_raw(tmp_path / "run", cfg, SHAPED, SMALL_TD3, should_stop=rule)
+    assert [s for s, *_ in seen] == [96, 192] and seen[0][2] == (1, 2)
+    meta = load_policy(policy).meta["run"]
+    assert meta["stopped_at"] == 192 and meta["updates"] == 192 - 64
+    with (tmp_path / "run" / "learning_curve.csv").open() as f:
+        assert [int(r["steps"]) for r in csv.DictReader(f)] == [96, 192]
+    assert len(read_replay_buffer(tmp_path / "run" / "replay_buffer.parquet")) == 192
+    # A bar no evaluation meets never asks the rule and trains to the end.
+    train_raw(tmp_path / "high", dataclasses.replace(cfg, stop_at_success=1.0, steps=192),
+              SHAPED, SMALL_TD3, should_stop=lambda *a: pytest.fail("asked"))
+
+
+def test_the_sb3_trainer_stops_too(tmp_path):
+    cfg = TrainRawConfig(steps=300, eval_every=100, eval_episodes=2, threads=1)
+    policy = train_raw(tmp_path / "run", cfg, SHAPED, SMALL_TD3,
+                       should_stop=lambda steps, *_: steps == 200)
+    meta = load_policy(policy).meta["run"]
+    # SB3 updates in chunks of train_freq (32) once past learning_starts: at 96, 128, 160, 192
+    assert meta["stopped_at"] == 200 and meta["updates"] == 4 * 32
+    # SB3's learn ends its train_freq chunk after the evaluation's step (as every chunk does)
+    assert 200 <= len(read_replay_buffer(tmp_path / "run" / "replay_buffer.parquet")) < 200 + 32
+
+
 def test_the_buffer_wraps_like_sb3s_and_exports_oldest_first():
     td3 = dataclasses.replace(SMALL_TD3, buffer_size=100)
     learner = NavBatchTD3(SHORT, td3, 0, 1000, robots=8)
@@ -128,6 +193,12 @@ def test_navbatch_trainer_settings_are_validated():
     with pytest.raises(InvalidInputError, match="trainer must be one of"):
         TrainRawConfig(trainer="fast")
     TrainRawConfig(steps=1000, robots=64)  # the SB3 trainer ignores robots
+    with pytest.raises(InvalidInputError, match="navbatch trainer's"):
+        TrainRawConfig(updates_per_step=0.5)
+    with pytest.raises(InvalidInputError, match="updates_per_step must be in"):
+        TrainRawConfig(trainer="navbatch", updates_per_step=0.0)
+    with pytest.raises(InvalidInputError, match="precision must be one of"):
+        TrainRawConfig(trainer="navbatch", precision="fp8")
 
 
 @pytest.mark.slow

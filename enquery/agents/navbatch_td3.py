@@ -18,8 +18,10 @@ same weights as an uninterrupted one for a given thread count.
 from __future__ import annotations
 
 import json
+import math
 import zipfile
 from collections.abc import Callable
+from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
@@ -117,16 +119,20 @@ class NavBatchTD3:
 
     def __init__(self, env_config: EnvConfig, td3_config: TD3Config, seed: int, total_steps: int,
                  robots: int = 1, lidar: str = "pybullet", optimizer: str = "fused-adam",
-                 scenes: SceneSampler | None = None) -> None:
-        if robots < 1:
-            raise InvalidInputError(f"robots must be >= 1, got {robots}")
+                 scenes: SceneSampler | None = None, updates_per_step: float = 1.0,
+                 precision: str = "fp32") -> None:
+        if robots < 1 or not updates_per_step > 0:
+            raise InvalidInputError(f"robots must be >= 1 and updates_per_step > 0, got {robots}, "
+                                    f"{updates_per_step}")
         self.env_config, self.td3, self.robots = env_config, td3_config, robots
+        # exact: a float credit would drift by an update over a long run
+        self.updates_per_step = Fraction(updates_per_step).limit_denominator(1000)
         self.sample_scene: SceneSampler = scenes or (lambda rng: sample_scene(rng, env_config))
         torch.manual_seed(seed)
         sb3 = build_model(env_config, td3_config, seed=seed, buffer_size=1)
         self.ens = EnsembleTD3(1, env_config.obs_dim, env_config.polar_dim, td3_config,
                                GMDRConfig(kappa=0.0), env_config.distance_scale,
-                               precision="fp32", optimizer=optimizer)
+                               precision=precision, optimizer=optimizer)
         self.ens.load_members([dict(sb3.policy.state_dict())])
         self.rng = np.random.default_rng(seed)  # exploration noise and batch indices
         self.scene_rng = np.random.default_rng([seed, _SCENE_STREAM])
@@ -134,6 +140,7 @@ class NavBatchTD3:
         self.nav = NavBatch(env_config, lidar=lidar)
         self.obs = self.nav.reset(self._new_scenes(robots))
         self.num_timesteps, self.owed_updates = 0, 0
+        self.update_credit = Fraction(0)  # the fraction of an update owed (updates_per_step < 1)
         self.episodes = {"success": 0, "collision": 0, "timeout": 0, "loops": 0}
         self.losses: dict[str, float] = {}
 
@@ -160,7 +167,9 @@ class NavBatchTD3:
             self.owed_updates += self.robots
             if self.owed_updates >= td3.train_freq:
                 if self.num_timesteps > td3.learning_starts:
-                    for _ in range(self.owed_updates):
+                    due = self.owed_updates * self.updates_per_step + self.update_credit
+                    self.update_credit = due - math.floor(due)
+                    for _ in range(math.floor(due)):
                         self.losses = self.ens.update(self.buffer.sample(self.rng, td3.batch_size))
                 self.owed_updates = 0
             if on_chunk is not None:
@@ -187,11 +196,11 @@ class NavBatchTD3:
     def save_state(self, folder: Path, progress: dict[str, Any]) -> None:
         """Everything the next step depends on, written atomically into ``folder``."""
         tensors: dict[str, torch.Tensor] = {"torch_rng": torch.get_rng_state()}
-        groups = {"actor": flatten_optimizer("actor", self._optimizer("actor"), tensors),
-                  "critic": flatten_optimizer("critic", self._optimizer("critic"), tensors)}
+        groups = {name: self._save_optimizer(name, tensors) for name in ("actor", "critic")}
         b = self.buffer
         record = {**progress, "num_timesteps": self.num_timesteps, "n_updates": self.ens.n_updates,
-                  "owed_updates": self.owed_updates, "episodes": self.episodes,
+                  "owed_updates": self.owed_updates, "update_credit": str(self.update_credit),
+                  "episodes": self.episodes,
                   "buffer_pos": b.pos, "buffer_size": b.size, "buffer_capacity": b.capacity,
                   "optimizer_groups": groups,
                   "rng": self.rng.bit_generator.state,
@@ -232,10 +241,8 @@ class NavBatchTD3:
                                   f"for {self.buffer.capacity}")
         self.buffer.restore(arrays, pos, capacity)
         self.ens.load_members([weights])
-        restore_optimizer("actor", self._optimizer("actor"), tensors,
-                          record["optimizer_groups"]["actor"])
-        restore_optimizer("critic", self._optimizer("critic"), tensors,
-                          record["optimizer_groups"]["critic"])
+        for name in ("actor", "critic"):
+            self._load_optimizer(name, tensors, record["optimizer_groups"][name])
         torch.set_rng_state(tensors["torch_rng"])
         self.rng.bit_generator.state = record["rng"]
         self.scene_rng.bit_generator.state = record["scene_rng"]
@@ -244,12 +251,27 @@ class NavBatchTD3:
         self.obs = last_obs
         self.num_timesteps, self.ens.n_updates = record["num_timesteps"], record["n_updates"]
         self.owed_updates, self.episodes = record["owed_updates"], record["episodes"]
+        self.update_credit = Fraction(record.get("update_credit", "0"))
         return dict(record)
 
-    def _optimizer(self, name: str) -> torch.optim.Optimizer:
-        opt = self.ens.actor_optimizer if name == "actor" else self.ens.critic_optimizer
-        assert isinstance(opt, torch.optim.Optimizer)  # fp32: PyTorch's Adam
-        return opt
+    def _optimizer(self, name: str) -> Any:
+        return self.ens.actor_optimizer if name == "actor" else self.ens.critic_optimizer
+
+    def _save_optimizer(self, name: str, tensors: dict[str, torch.Tensor]) -> Any:
+        opt = self._optimizer(name)
+        if isinstance(opt, torch.optim.Optimizer):  # fp32 (or bf16 without the kernels)
+            return flatten_optimizer(name, opt, tensors)
+        return opt.state_tensors(name, tensors)  # bf16: the kernels' Adam
+
+    def _load_optimizer(self, name: str, tensors: dict[str, torch.Tensor], saved: Any) -> None:
+        opt = self._optimizer(name)
+        if isinstance(opt, torch.optim.Optimizer) != isinstance(saved, list):
+            raise CheckpointError(f"the saved {name} optimiser is of another precision than "
+                                  "this run's")
+        if isinstance(opt, torch.optim.Optimizer):
+            restore_optimizer(name, opt, tensors, saved)
+        else:
+            opt.load_state_tensors(name, tensors, saved)
 
     def close(self) -> None:
         self.nav.close()

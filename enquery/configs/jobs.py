@@ -7,7 +7,13 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from enquery.configs.active import ActiveConfig
-from enquery.configs.agents import EnsembleConfig, GMDRConfig, SelectionConfig, TD3Config
+from enquery.configs.agents import (
+    PRECISIONS,
+    EnsembleConfig,
+    GMDRConfig,
+    SelectionConfig,
+    TD3Config,
+)
 from enquery.configs.align import AlignConfig
 from enquery.configs.env import LIDAR_BACKENDS, EnvConfig
 from enquery.configs.evaluate import EvaluateConfig
@@ -49,6 +55,14 @@ class TrainRawConfig:
     # navbatch: the collection lidar ("pybullet", the reference; "planar": exact 2D casting,
     # faster for many robots); evaluations always use pybullet
     collect_lidar: str = added_field("pybullet")
+    # navbatch: gradient steps per stored transition (SB3's recipe: 1). Below 1 with a larger
+    # batch is FastTD3's trade: many robots, few large updates (fractions carry over).
+    updates_per_step: float = added_field(1.0)
+    # navbatch: the update's matrix products ("auto": bf16 where the CPU has it in hardware)
+    precision: str = added_field("fp32")
+    # > 0: stop after the first validation evaluation whose success rate reaches this (the
+    # time-to-quality bar; the policy kept is that evaluation's)
+    stop_at_success: float = added_field(0.0)
 
     RECIPES: ClassVar[dict[str, dict[str, Any]]] = {"paper": {"progress_shaping": 0.0}}
 
@@ -60,6 +74,14 @@ class TrainRawConfig:
                 self.seed, self.threads) < 0:
             raise InvalidInputError(f"steps, eval_every, eval_episodes, robots >= 1 and seed, "
                                     f"threads >= 0 needed: {self}")
+        if not (0.0 < self.updates_per_step <= 64.0 and 0.0 <= self.stop_at_success <= 1.0):
+            raise InvalidInputError(f"updates_per_step must be in (0, 64] and stop_at_success in "
+                                    f"[0, 1]: {self}")
+        if self.precision not in PRECISIONS:
+            raise InvalidInputError(f"precision must be one of {PRECISIONS}: {self}")
+        if self.trainer == "sb3" and (self.updates_per_step != 1.0 or self.precision != "fp32"):
+            raise InvalidInputError("updates_per_step and precision are the navbatch trainer's "
+                                    f"(SB3's TD3.learn does one fp32 update per step): {self}")
         if self.trainer not in TRAINERS or self.collect_lidar not in LIDAR_BACKENDS:
             raise InvalidInputError(f"trainer must be one of {TRAINERS} and collect_lidar one of "
                                     f"{LIDAR_BACKENDS}: {self}")

@@ -45,6 +45,11 @@ from enquery.viz.learning_curve import plot_learning_curve
 __all__ = ["TrainRawConfig", "TrainRawJob", "raw_policy_card", "rewrite_raw_card", "train_raw",
            "training_env"]
 
+# Called after a validation evaluation that meets ``stop_at_success`` (or after every one where
+# that is 0): (env steps, the evaluation, the policy) -> stop here. The time-to-quality
+# benchmark checks its held-out bar with it.
+StopRule = Callable[[int, Any, PolicyFn], bool]
+
 CURVE_COLUMNS = ["steps", "wall_s", "success_rate", "collision_rate", "timeout_rate",
                  "mean_return", "min_human_distance"]
 
@@ -65,14 +70,15 @@ class _Curve:
     trained policy) replaces ``policy/``."""
 
     def __init__(self, out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg: TD3Config,
-                 bar: tqdm, run: dict[str, Any]) -> None:
+                 bar: tqdm, run: dict[str, Any], should_stop: StopRule | None = None) -> None:
         self.out, self.cfg, self.env_cfg, self.td3_cfg, self.bar, self.run = (
             out, cfg, env_cfg, td3_cfg, bar, run)
+        self.should_stop, self.stopped = should_stop, False
         self.nav = NavBatch(env_cfg)  # pybullet: the evaluation reference
         self.t0 = time.perf_counter() - run.get("wall_s", 0.0)
 
     def evaluate(self, policy: PolicyFn, steps: int,
-                 weights: Callable[[], dict[str, torch.Tensor]]) -> None:
+                 weights: Callable[[], dict[str, torch.Tensor]], updates: int) -> None:
         result, _ = evaluate_policy(policy, self.env_cfg, self.cfg.eval_seed,
                                     self.cfg.eval_episodes, batch=self.nav)
         wall = time.perf_counter() - self.t0
@@ -84,8 +90,16 @@ class _Curve:
         plot_learning_curve(self.out / "learning_curve.csv", self.out / "learning_curve.png",
                             "pi_raw training")
         self.bar.set_postfix(sr=result.success_rate, cr=result.collision_rate)
-        self.run["wall_s"] = wall
-        if result.success_rate >= self.run.get("best_success_rate", -1.0):
+        self.run["wall_s"], self.run["updates"] = wall, updates
+        bar_met = result.success_rate >= self.cfg.stop_at_success
+        self.stopped = bool(self.cfg.stop_at_success > 0 or self.should_stop) and bar_met and (
+            self.should_stop is None or self.should_stop(steps, result, policy))
+        if self.stopped:
+            self.run["stopped_at"] = steps
+            self.bar.write(f"train-raw: stopped at {steps} steps (validation SR "
+                           f"{result.success_rate:.2f} >= {self.cfg.stop_at_success})")
+        # A stopped run keeps the policy that met the bar, whatever came before it.
+        if self.stopped or result.success_rate >= self.run.get("best_success_rate", -1.0):
             self.run.update(best_step=steps, best_success_rate=result.success_rate, steps=steps)
             curve = (self.out / "learning_curve.png").read_bytes()
             save_policy_state(weights(), self.out / "policy", self.env_cfg, self.td3_cfg,
@@ -106,14 +120,14 @@ class _SB3Callback(BaseCallback):
     def _on_step(self) -> bool:
         self.curve.bar.update(1)
         if self.num_timesteps % self.curve.cfg.eval_every == 0:
-            self.evaluate()
+            self.evaluate()  # the chunk's last step: a stop takes effect after it is stored
         return True
 
     def evaluate(self) -> None:
         model = self.model
         assert isinstance(model, TD3)
         self.curve.evaluate(actor_fn(model), self.num_timesteps,
-                            lambda: dict(model.policy.state_dict()))
+                            lambda: dict(model.policy.state_dict()), model._n_updates)
 
 
 def _drop_curve_rows_after(path: Path, steps: int) -> None:
@@ -139,7 +153,7 @@ def _check_resume_steps(out: Path, cfg: TrainRawConfig, at: int) -> None:
 
 
 def _learn_sb3(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg: TD3Config,
-               run: dict[str, Any], resume: bool) -> Transitions:
+               run: dict[str, Any], resume: bool, should_stop: StopRule | None) -> Transitions:
     """SB3's ``TD3.learn`` in chunks that end after each evaluation point, the state saved
     between chunks."""
     model = build_model(env_cfg, td3_cfg, seed=cfg.seed)
@@ -151,7 +165,7 @@ def _learn_sb3(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg: TD3C
     remaining = cfg.steps - model.num_timesteps
     bar = tqdm(total=cfg.steps, initial=model.num_timesteps, desc="train-raw", mininterval=2)
     with bar:
-        curve = _Curve(out, cfg, env_cfg, td3_cfg, bar, run)
+        curve = _Curve(out, cfg, env_cfg, td3_cfg, bar, run, should_stop)
         callback = _SB3Callback(curve)
         if remaining <= 0:
             bar.write(f"{out}: already trained for {model.num_timesteps} steps; nothing to do")
@@ -160,7 +174,9 @@ def _learn_sb3(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg: TD3C
             target = min(cfg.steps, (t // cfg.eval_every + 1) * cfg.eval_every)
             model.learn(target - t, callback=callback, reset_num_timesteps=False)
             save_training_state(model, state, {"run": run})
-        if remaining > 0 and model.num_timesteps % cfg.eval_every:
+            if curve.stopped:
+                break
+        if remaining > 0 and model.num_timesteps % cfg.eval_every and not curve.stopped:
             callback.evaluate()
         curve.close()
     buf = model.replay_buffer
@@ -174,19 +190,21 @@ def _learn_sb3(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg: TD3C
 
 
 def _learn_navbatch(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg: TD3Config,
-                    run: dict[str, Any], resume: bool) -> Transitions:
+                    run: dict[str, Any], resume: bool, should_stop: StopRule | None) -> Transitions:
     """:class:`NavBatchTD3` up to each evaluation point, then the evaluation, then the state."""
     learner = NavBatchTD3(env_cfg, td3_cfg, cfg.seed, cfg.steps, robots=cfg.robots,
-                          lidar=cfg.collect_lidar)
+                          lidar=cfg.collect_lidar, updates_per_step=cfg.updates_per_step,
+                          precision=cfg.precision)
     try:  # the pybullet clients of the learner's batches, on any exit (a refused resume too)
-        _navbatch_loop(out, cfg, env_cfg, td3_cfg, run, resume, learner)
+        _navbatch_loop(out, cfg, env_cfg, td3_cfg, run, resume, learner, should_stop)
     finally:
         learner.close()
     return learner.buffer.transitions(env_cfg.to_dict())
 
 
 def _navbatch_loop(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg: TD3Config,
-                   run: dict[str, Any], resume: bool, learner: NavBatchTD3) -> None:
+                   run: dict[str, Any], resume: bool, learner: NavBatchTD3,
+                   should_stop: StopRule | None) -> None:
     state = out / "state"
     if resume and state.is_dir():
         run.update(learner.load_state(state)["run"])
@@ -194,7 +212,7 @@ def _navbatch_loop(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg: 
     run["steps"] = cfg.steps
     bar = tqdm(total=cfg.steps, initial=learner.num_timesteps, desc="train-raw (navbatch)",
                mininterval=2)
-    curve = _Curve(out, cfg, env_cfg, td3_cfg, bar, run)
+    curve = _Curve(out, cfg, env_cfg, td3_cfg, bar, run, should_stop)
     try:
         with bar:
             if learner.num_timesteps >= cfg.steps:
@@ -203,20 +221,24 @@ def _navbatch_loop(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg: 
                 t = learner.num_timesteps
                 target = min(cfg.steps, (t // cfg.eval_every + 1) * cfg.eval_every)
                 learner.learn(target - t, on_chunk=bar.update)
-                curve.evaluate(learner.act, learner.num_timesteps, learner.state_dict)
+                curve.evaluate(learner.act, learner.num_timesteps, learner.state_dict,
+                               learner.ens.n_updates)
                 run["episodes"] = dict(learner.episodes)
                 learner.save_state(state, {"run": run})
+                if curve.stopped:
+                    break
     finally:  # the evaluation batch's pybullet clients
         curve.close()
 
 
 def train_raw(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig | None = None,
               td3_cfg: TD3Config | None = None, resume: bool = False, command: str = "",
-              overwrite: bool = False) -> Path:
+              overwrite: bool = False, should_stop: StopRule | None = None) -> Path:
     """Train pi_raw into the run folder ``out``; with ``resume`` continue from ``out/state``.
     ``env_cfg`` defaults to :func:`training_env` (the paper's task with ``cfg``'s shaping); one
     given must carry that shaping. ``cfg.trainer`` picks SB3's ``TD3.learn`` or the NavBatch
-    trainer; both resume exactly and write the same folder layout.
+    trainer; both resume exactly and write the same folder layout. ``should_stop`` (see
+    :data:`StopRule`) may end the run at a validation evaluation.
 
     A folder holding anything but a train-raw run is refused; restarting an existing run from
     step 0 needs ``overwrite``."""
@@ -248,6 +270,6 @@ def train_raw(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig | None = None,
                            "threads_used": threads}
     learn = _learn_navbatch if cfg.trainer == "navbatch" else _learn_sb3
     with torch_threads(threads):
-        transitions = learn(out, cfg, env_cfg, td3_cfg, run, resuming)
+        transitions = learn(out, cfg, env_cfg, td3_cfg, run, resuming, should_stop)
     write_replay_buffer(out / "replay_buffer.parquet", transitions)
     return out / "policy"

@@ -141,6 +141,23 @@ class Bf16Adam:
         self._tail_steps = [torch.zeros((), dtype=torch.float32) for _ in self._tailed]
         self.steps = 0
 
+    def state_tensors(self, prefix: str, tensors: dict[str, torch.Tensor]) -> dict[str, Any]:
+        """Put the moments into ``tensors`` under ``prefix``; return the step count (JSON-able)
+        for :meth:`load_state_tensors`."""
+        for i, (avg, sq) in enumerate(zip(self.exp_avg, self.exp_avg_sq, strict=True)):
+            tensors[f"{prefix}.{i}.exp_avg"] = avg.clone()
+            tensors[f"{prefix}.{i}.exp_avg_sq"] = sq.clone()
+        return {"bf16_adam_steps": self.steps}
+
+    @torch.no_grad()
+    def load_state_tensors(self, prefix: str, tensors: dict[str, torch.Tensor],
+                           record: dict[str, Any]) -> None:
+        """Restore what :meth:`state_tensors` saved (in place: the kernels hold views)."""
+        for i, (avg, sq) in enumerate(zip(self.exp_avg, self.exp_avg_sq, strict=True)):
+            avg.copy_(tensors[f"{prefix}.{i}.exp_avg"])
+            sq.copy_(tensors[f"{prefix}.{i}.exp_avg_sq"])
+        self.steps = int(record["bf16_adam_steps"])
+
     @torch.no_grad()
     def step(self) -> None:
         """One step from the copies' ``.grad`` (then dropped, so the next backward writes fresh
