@@ -211,6 +211,24 @@ def test_an_ensemble_that_lists_a_member_twice_is_refused(tmp_path):
         load_ensemble(folder)
 
 
+def test_an_ensemble_whose_member_learned_another_env_is_refused(tmp_path):
+    """A member trained for other dynamics (here twice the top speed) loads as a policy, but
+    the ensemble rolls it out in its own env: refused, naming the member and the field."""
+    import json
+
+    from enquery.agents.ensemble.io import load_ensemble
+    from enquery.checkpoints import CheckpointError
+
+    folder, _ = _tiny_ensemble(tmp_path)
+    member = folder / "member_1" / "config.json"
+    config = json.loads(member.read_text())
+    config["env"]["max_linear_velocity"] *= 2
+    member.write_text(json.dumps(config))
+    with pytest.raises(CheckpointError, match=r"member_1/config\.json: the member's env differs "
+                                              r"from the ensemble's \(max_linear_velocity"):
+        load_ensemble(folder)
+
+
 def _tiny_raw_and_buffer(n):
     from enquery.agents.policy_io import LoadedPolicy
 

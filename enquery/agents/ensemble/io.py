@@ -86,5 +86,24 @@ def load_ensemble(folder: Path) -> tuple[list[LoadedPolicy], dict[str, Any]]:
             raise CheckpointError(
                 f"{folder / name / CONFIG_FILE}: member observation size "
                 f"{member.env_config.obs_dim} differs from the ensemble's {env_config.obs_dim}")
+        # Members roll out in the ensemble's env: one trained for other dynamics, sensor or
+        # rewards would make queries of a task it never learned.
+        mine, theirs = member.env_config.to_dict(), env_config.to_dict()
+        if mine != theirs:
+            differ = sorted(_differing(mine, theirs))
+            raise CheckpointError(f"{folder / name / CONFIG_FILE}: the member's env differs from "
+                                  f"the ensemble's ({', '.join(differ[:4])})")
         members.append(member)
     return members, config
+
+
+def _differing(a: dict[str, Any], b: dict[str, Any], prefix: str = "") -> list[str]:
+    """The dotted keys whose values differ between two nested dicts."""
+    out = []
+    for key in sorted(set(a) | set(b)):
+        x, y = a.get(key), b.get(key)
+        if isinstance(x, dict) and isinstance(y, dict):
+            out += _differing(x, y, f"{prefix}{key}.")
+        elif x != y:
+            out.append(f"{prefix}{key}: {x!r} against {y!r}")
+    return out
