@@ -2,6 +2,7 @@
 
     python -m enquery.bench.time_to_quality [--seeds 11,12,13] [--arms sb3,default]
         [--arm NAME:raw.robots=16,td3.batch_size=512,...] [--parallel 2] [--out runs/ttq]
+    python -m enquery.bench.time_to_quality --summarise runs/ttq/time_to_quality.json
 
 The bar (issue 55): validation SR >= 0.95 (the run's own evaluations: 50 scenes of seed 1000,
 every ``eval_every`` steps) and then SR >= 0.95 on 100 held-out scenes (seed 1001), checked at
@@ -120,7 +121,11 @@ def main() -> None:
     parser.add_argument("--eval-every", type=int, default=5_000)
     parser.add_argument("--parallel", type=int, default=2)
     parser.add_argument("--out", default="runs/time_to_quality")
+    parser.add_argument("--summarise", metavar="JSON", help="reprint a recorded run's figures")
     args = parser.parse_args()
+    if args.summarise:
+        print("\n".join(summarise(json.loads(Path(args.summarise).read_text())["results"])["lines"]))
+        return
     arms = {a: NAMED_ARMS[a] for a in filter(None, args.arms.split(","))}
     arms.update(parse_arm(a) for a in args.arm)
     seeds = [int(s) for s in args.seeds.split(",")]
@@ -141,16 +146,20 @@ def main() -> None:
         print(line)
     Path(args.out).mkdir(parents=True, exist_ok=True)
     record = {"machine": _cpu_kind(), "date": time.strftime("%Y-%m-%d"), "bar_sr": BAR_SR,
-              "max_steps": args.max_steps, "results": results, "ratios": summary["ratios"]}
+              "max_steps": args.max_steps, "results": results, "ratios": summary["ratios"],
+              "wall_per_success": summary["wall_per_success"]}
     (Path(args.out) / "time_to_quality.json").write_text(json.dumps(record, indent=1))
 
 
 def summarise(results: list[dict[str, Any]]) -> dict[str, Any]:
-    """Per arm: runs that met the bar, median wall, and the median over the seeds where both
-    met it of the reference's wall over the arm's (a missed bar has no time to compare)."""
+    """Per arm: runs that met the bar, median wall, the median over the seeds where both met
+    it of the reference's wall over the arm's (a missed bar has no time to compare), and the
+    wall per policy that meets the bar: all the arm's wall, missed runs counted in full up to
+    the step cap, over its runs that met it (what a user pays who restarts with a new seed
+    when a run misses; it depends on the cap)."""
     by_seed = {(r["arm"], r["seed"]): r for r in results}
     ref = {s: r for (a, s), r in by_seed.items() if a == REFERENCE}
-    lines, ratios = [], {}
+    lines, ratios, per_success = [], {}, {}
     for arm in dict.fromkeys(r["arm"] for r in results):
         runs = [r for r in results if r["arm"] == arm]
         met = sum(r["reached"] for r in runs)
@@ -162,8 +171,18 @@ def summarise(results: list[dict[str, Any]]) -> dict[str, Any]:
             ratios[arm] = round(statistics.median(pairs), 2)
             line += (f", {REFERENCE} / {arm} {ratios[arm]:.2f}x (median over the {len(pairs)} "
                      "seeds where both met the bar)")
+        elif arm != REFERENCE:
+            line += ", no seed where both met the bar"
+        if met:
+            per_success[arm] = round(sum(r["wall_s"] for r in runs) / met, 1)
+            line += f"; wall per policy that meets the bar {per_success[arm]:.0f} s"
         lines.append(line)
-    return {"lines": lines, "ratios": ratios}
+    if REFERENCE in per_success:
+        for arm, wall in per_success.items():
+            if arm != REFERENCE:
+                lines.append(f"{'':>12}  {REFERENCE} / {arm}, wall per policy that meets the bar: "
+                             f"{per_success[REFERENCE] / wall:.2f}x")
+    return {"lines": lines, "ratios": ratios, "wall_per_success": per_success}
 
 
 if __name__ == "__main__":
