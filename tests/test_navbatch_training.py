@@ -153,6 +153,26 @@ def test_the_sb3_trainer_stops_too(tmp_path):
     assert 200 <= len(read_replay_buffer(tmp_path / "run" / "replay_buffer.parquet")) < 200 + 32
 
 
+@pytest.mark.parametrize("penalty", [0.0, 1.0])
+def test_the_saturation_penalty_pulls_a_cornered_actor_back(penalty):
+    """An actor pushed deep into tanh's flat tail (pre-activations ~8) gets no gradient from
+    the critic and stays there; the hinge penalty brings it back under its threshold."""
+    learner = NavBatchTD3(SHORT, SMALL_TD3, 0, 400, robots=8, saturation_penalty=penalty)
+    learner.learn(96)
+    bias = [p for _, p in learner.ens.actor.mu.named_parameters()][-1]
+    with torch.no_grad():
+        bias.add_(8.0)
+    learner.ens._refresh_copies()
+    obs = torch.from_numpy(learner.buffer.observation[:64])[None]
+    before = learner.ens.actor.pre_tanh(obs).abs().mean().item()
+    for _ in range(100):  # 50 actor steps (policy delay 2)
+        learner.ens.update(learner.buffer.sample(learner.rng, 32))
+    after = learner.ens.actor.pre_tanh(obs).abs().mean().item()
+    assert before > 7
+    assert (after < 2.0) if penalty else (after > 7)
+    learner.close()
+
+
 def test_the_buffer_wraps_like_sb3s_and_exports_oldest_first():
     td3 = dataclasses.replace(SMALL_TD3, buffer_size=100)
     learner = NavBatchTD3(SHORT, td3, 0, 1000, robots=8)

@@ -120,7 +120,7 @@ class NavBatchTD3:
     def __init__(self, env_config: EnvConfig, td3_config: TD3Config, seed: int, total_steps: int,
                  robots: int = 1, lidar: str = "pybullet", optimizer: str = "fused-adam",
                  scenes: SceneSampler | None = None, updates_per_step: float = 1.0,
-                 precision: str = "fp32") -> None:
+                 precision: str = "fp32", saturation_penalty: float = 0.0) -> None:
         if robots < 1 or not updates_per_step > 0:
             raise InvalidInputError(f"robots must be >= 1 and updates_per_step > 0, got {robots}, "
                                     f"{updates_per_step}")
@@ -132,7 +132,8 @@ class NavBatchTD3:
         sb3 = build_model(env_config, td3_config, seed=seed, buffer_size=1)
         self.ens = EnsembleTD3(1, env_config.obs_dim, env_config.polar_dim, td3_config,
                                GMDRConfig(kappa=0.0), env_config.distance_scale,
-                               precision=precision, optimizer=optimizer)
+                               precision=precision, optimizer=optimizer,
+                               saturation_penalty=saturation_penalty)
         self.ens.load_members([dict(sb3.policy.state_dict())])
         self.rng = np.random.default_rng(seed)  # exploration noise and batch indices
         self.scene_rng = np.random.default_rng([seed, _SCENE_STREAM])

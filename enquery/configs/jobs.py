@@ -60,6 +60,9 @@ class TrainRawConfig:
     updates_per_step: float = added_field(1.0)
     # navbatch: the update's matrix products ("auto": bf16 where the CPU has it in hardware)
     precision: str = added_field("fp32")
+    # navbatch: the weight of a hinge penalty on the actor's pre-tanh outputs beyond 2
+    # (EnsembleTD3.saturation_penalty): keeps the tanh out of the corner where it stops learning
+    saturation_penalty: float = added_field(0.0)
     # > 0: stop after the first validation evaluation whose success rate reaches this (the
     # time-to-quality bar; the policy kept is that evaluation's)
     stop_at_success: float = added_field(0.0)
@@ -79,8 +82,12 @@ class TrainRawConfig:
                                     f"[0, 1]: {self}")
         if self.precision not in PRECISIONS:
             raise InvalidInputError(f"precision must be one of {PRECISIONS}: {self}")
-        if self.trainer == "sb3" and (self.updates_per_step != 1.0 or self.precision != "fp32"):
-            raise InvalidInputError("updates_per_step and precision are the navbatch trainer's "
+        if not 0.0 <= self.saturation_penalty < float("inf"):
+            raise InvalidInputError(f"saturation_penalty must be finite and >= 0: {self}")
+        if self.trainer == "sb3" and (self.updates_per_step != 1.0 or self.precision != "fp32"
+                                      or self.saturation_penalty):
+            raise InvalidInputError("updates_per_step, precision and saturation_penalty are the "
+                                    "navbatch trainer's "
                                     f"(SB3's TD3.learn does one fp32 update per step): {self}")
         if self.trainer not in TRAINERS or self.collect_lidar not in LIDAR_BACKENDS:
             raise InvalidInputError(f"trainer must be one of {TRAINERS} and collect_lidar one of "

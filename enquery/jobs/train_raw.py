@@ -194,7 +194,7 @@ def _learn_navbatch(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg:
     """:class:`NavBatchTD3` up to each evaluation point, then the evaluation, then the state."""
     learner = NavBatchTD3(env_cfg, td3_cfg, cfg.seed, cfg.steps, robots=cfg.robots,
                           lidar=cfg.collect_lidar, updates_per_step=cfg.updates_per_step,
-                          precision=cfg.precision)
+                          precision=cfg.precision, saturation_penalty=cfg.saturation_penalty)
     try:  # the pybullet clients of the learner's batches, on any exit (a refused resume too)
         _navbatch_loop(out, cfg, env_cfg, td3_cfg, run, resume, learner, should_stop)
     finally:

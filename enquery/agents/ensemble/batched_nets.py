@@ -135,6 +135,10 @@ class BatchedActor(nn.Module):
         """(E, N, obs_dim) -> (E, N, action_dim)."""
         return torch.tanh(self.mu(self.features(obs.transpose(1, 2)))).transpose(1, 2)
 
+    def pre_tanh(self, obs: torch.Tensor) -> torch.Tensor:
+        """The pre-activations whose tanh :meth:`forward` returns, (E, N, action_dim)."""
+        return self.mu(self.features(obs.transpose(1, 2))).transpose(1, 2)
+
     def views(self, prefix: str) -> list[MemberView]:
         return self.features.views(prefix) + self.mu.views(f"{prefix}.mu")
 

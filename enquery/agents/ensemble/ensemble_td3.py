@@ -97,6 +97,9 @@ class _Optimizer(Protocol):
     def step(self) -> Any: ...
 
 
+SATURATION_HINGE = 2.0  # pre-tanh size beyond which the saturation penalty acts
+
+
 class EnsembleTD3:
     """``precision="bf16"`` runs the networks' matrix products in bfloat16 (the CPU's AMX
     tiles), with fp32 master weights, fp32 losses and fp32 Adam state; ``optimizer=
@@ -112,7 +115,7 @@ class EnsembleTD3:
     def __init__(self, members: int, obs_dim: int, polar_dim: int, td3: TD3Config,
                  gmdr: GMDRConfig, distance_scale: float, bc_alpha: float = 0.0,
                  precision: str = "fp32", optimizer: str = "adam", bf16_kernels: bool = True,
-                 conservative: float = 0.0) -> None:
+                 conservative: float = 0.0, saturation_penalty: float = 0.0) -> None:
         if precision not in PRECISIONS or optimizer not in OPTIMIZERS:
             raise InvalidInputError(f"precision must be one of {PRECISIONS} and optimizer one of "
                                     f"{OPTIMIZERS}, got {precision!r}, {optimizer!r}")
@@ -128,6 +131,13 @@ class EnsembleTD3:
         # each critic's loss adds this weight times mean Q(s, pi(s)) - Q(s, a_buffer), which
         # lowers the value of actions the buffer does not hold, where offline TD3 extrapolates.
         self.conservative = conservative
+        # > 0: the actor's loss adds this weight times mean(relu(|u| - 2)^2) of its pre-tanh
+        # outputs u: a saturated tanh passes no gradient, so an actor driven into an action
+        # corner by a young critic stays there (circling in place); the hinge only acts
+        # beyond tanh(2) = 0.96 of full scale, so every action stays reachable.
+        if not saturation_penalty >= 0:
+            raise InvalidInputError(f"the saturation penalty must be >= 0, got {saturation_penalty}")
+        self.saturation_penalty = saturation_penalty
         self.distance_scale = distance_scale  # obs[..., 0] * scale = goal distance in metres
         args = (members, obs_dim, polar_dim, td3.stream_width, td3.stream_layers, td3.net_arch)
         self.actor, self.actor_target = BatchedActor(*args), BatchedActor(*args)
@@ -271,7 +281,13 @@ class EnsembleTD3:
         e, b, d = obs.shape
         actor, critic = self._pass_nets()
         obs_in = self._inputs(obs)
-        own = actor(obs_in).float()  # (E, B, A): member i on its own batch, with gradient
+        if self.saturation_penalty > 0:
+            pre = actor.pre_tanh(obs_in).float()
+            own = torch.tanh(pre)
+            saturation = ((pre.abs() - SATURATION_HINGE).clamp_min(0) ** 2).mean(dim=(1, 2))
+        else:
+            own = actor(obs_in).float()  # (E, B, A): member i on its own batch, with gradient
+            saturation = torch.zeros(e)
         if self.gmdr.kappa > 0:
             # The others' actions are fixed targets: one gradient-free pass of every actor
             # over every member's states, (E_j, E_i * B, D) -> (E_j, E_i, B, A).
@@ -289,6 +305,8 @@ class EnsembleTD3:
             loss = scale * q_loss + bc + diversity
         else:
             loss = q_loss + diversity
+        if self.saturation_penalty > 0:
+            loss = loss + self.saturation_penalty * saturation
         self._step(self.actor_optimizer, loss.sum(), copy=0)
         return {"actor_loss": float(q_loss.detach().mean()),
                 "gmdr_loss": float(diversity.detach().mean())}
