@@ -12,7 +12,7 @@ def test_arms_are_typed_by_their_fields_and_unknown_fields_refused():
     assert name == "fast" and overrides == {"raw.trainer": "navbatch", "raw.robots": 8,
                                             "raw.updates_per_step": 0.25,
                                             "td3.actor_learning_rate": 3e-4}
-    with pytest.raises(SystemExit, match="no field 'td3.bogus'"):
+    with pytest.raises(SystemExit, match=r"no field 'td3\.bogus'"):
         ttq.parse_arm("x:td3.bogus=1")
 
 

@@ -124,7 +124,9 @@ def main() -> None:
     parser.add_argument("--summarise", metavar="JSON", help="reprint a recorded run's figures")
     args = parser.parse_args()
     if args.summarise:
-        print("\n".join(summarise(json.loads(Path(args.summarise).read_text())["results"])["lines"]))
+        results = json.loads(Path(args.summarise).read_text())["results"]
+        print("\n".join(summarise(results)["lines"]))
+        plot(results, Path(args.summarise).with_suffix(".png"))
         return
     arms = {a: NAMED_ARMS[a] for a in filter(None, args.arms.split(","))}
     arms.update(parse_arm(a) for a in args.arm)
@@ -149,6 +151,40 @@ def main() -> None:
               "max_steps": args.max_steps, "results": results, "ratios": summary["ratios"],
               "wall_per_success": summary["wall_per_success"]}
     (Path(args.out) / "time_to_quality.json").write_text(json.dumps(record, indent=1))
+    plot(results, Path(args.out) / "time_to_quality.png")
+
+
+def plot(results: list[dict[str, Any]], path: Path) -> None:
+    """Validation SR against wall time, one line per run (from its folder's learning curve),
+    one colour per arm; a dot where the run met the bar."""
+    import csv
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    arms = list(dict.fromkeys(r["arm"] for r in results))
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for r in results:
+        curve = Path(r["folder"]) / "learning_curve.csv"
+        if not curve.is_file():
+            continue
+        rows = list(csv.DictReader(curve.open()))
+        wall = [float(x["wall_s"]) / 60 for x in rows]
+        sr = [float(x["success_rate"]) for x in rows]
+        colour = f"C{arms.index(r['arm'])}"
+        ax.plot(wall, sr, color=colour, alpha=0.8,
+                label=r["arm"] if r is next(x for x in results if x["arm"] == r["arm"]) else None)
+        if r["reached"]:
+            ax.plot(wall[-1], sr[-1], "o", color=colour)
+    ax.axhline(BAR_SR, color="grey", ls=":", lw=1)
+    ax.set(xlabel="wall time [min] (validation evaluations included)",
+           ylabel="validation success rate", title="time to a good pi_raw (dot: bar met)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def summarise(results: list[dict[str, Any]]) -> dict[str, Any]:
