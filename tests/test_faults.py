@@ -117,6 +117,30 @@ def test_ctrl_c_at_start_is_one_line_and_exit_130(delay, startup_s):
     assert "Traceback" not in err and "interrupted" in err.strip().splitlines()[-1]
 
 
+def test_ctrl_c_inside_a_string_eval_still_exits_130(tmp_path):
+    """A Ctrl-C that lands inside ``eval`` of a string (``namedtuple`` while torch imports) is
+    left marked unhandled by CPython, and ``python -m`` then killed itself with SIGINT (exit -2)
+    after our one line; the boundary clears the mark. Deterministic: the signal is raised there."""
+    (tmp_path / "ctrl_c_in_eval.py").write_text(
+        "import signal\n"
+        "from enquery.cli.common import _ErrorBoundary\n"
+        "import typer\n"
+        "app = typer.Typer(cls=_ErrorBoundary)\n"
+        "@app.command()\n"
+        "def run() -> None:\n"
+        "    eval('__import__(\"signal\").raise_signal(__import__(\"signal\").SIGINT)')\n"
+        "@app.command()\n"
+        "def other() -> None:\n"
+        "    pass\n"
+        "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+        "app()\n")
+    env = {**os.environ, "PYTHONPATH": f"{tmp_path}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    done = subprocess.run([sys.executable, "-m", "ctrl_c_in_eval", "run"], env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 130, done.stderr
+    assert done.stderr.strip().splitlines()[-1].startswith("interrupted")
+
+
 def test_writers_started_together_get_a_version_each(data, tmp_path):
     """Eight ``label`` runs into one new dataset at the same instant: every one succeeds with
     its own version, LATEST names the newest, and the dataset verifies."""

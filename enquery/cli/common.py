@@ -174,6 +174,14 @@ def _kebab(arg: str) -> str:
     return name.replace("_", "-") + eq + value
 
 
+def _forget_interrupt_inside_eval() -> None:
+    """CPython marks a Ctrl-C that lands inside ``eval`` of a string (``namedtuple`` does it
+    while torch imports) as unhandled even once caught, and ``python -m`` then ends by killing
+    itself with SIGINT (exit -2) instead of our 130. Every string eval clears that mark first
+    (pythonrun.c, ``run_eval_code_obj``), so a harmless one here clears it."""
+    eval("None")  # noqa: S307 - a constant, evaluated for its side effect on the flag
+
+
 class _ErrorBoundary(TyperGroup):
     """Every command runs inside this: a user error (a bad file, argument or artefact) ends in
     one ``error: ...`` line and exit code 2, Ctrl-C in exit code 130, anything else is reported
@@ -198,6 +206,7 @@ class _ErrorBoundary(TyperGroup):
         except KeyboardInterrupt:
             if _debug(ctx):
                 raise
+            _forget_interrupt_inside_eval()
             typer.echo("interrupted: finished artefacts are kept, nothing half-written is left",
                        err=True)
             raise typer.Exit(130) from None
