@@ -13,14 +13,13 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from tqdm import tqdm
-
 from enquery import paths
 from enquery.agents.threads import torch_threads
 from enquery.checkpoints.folder import RUN_MARKER, claim_run_folder
 from enquery.configuration import to_json
 from enquery.datasets.versions import parse_ref
 from enquery.fileio import atomic_write
+from enquery.pipeline import eta
 from enquery.pipeline import stages as s
 from enquery.pipeline.config import PipelineConfig
 from enquery.runs.stages import Stage, StageRunner, declared_stage
@@ -60,25 +59,36 @@ def run_pipeline(run_dir: Path, cfg: PipelineConfig, preferences: str | None = N
     runner = StageRunner(run_dir)
     t0 = time.perf_counter()
     stages = _stages(run_dir, cfg, preferences, from_scratch)
-    bar = tqdm(total=len(stages), desc="pipeline", disable=not progress, position=0)
+    costs = eta.load_costs()
+    bar = eta.WholeRunBar([(name, eta.expected_s(name, cfg, costs)) for name, _ in stages],
+                          enabled=progress)
     summaries: dict[str, Any] = {}
     # One thread: float results depend on the thread count, and a resumed run must reproduce an
     # uninterrupted one bit for bit.
-    with torch_threads(1):
-        for make in stages:
-            stage = make(summaries)
-            bar.set_postfix_str(stage.name)
-            summaries[stage.name] = runner.run(stage)
-            bar.update(1)
-            if stop_after == stage.name:
-                bar.close()
-                raise Interrupted(f"stopped after stage {stage.name}")
-    bar.close()
+    try:
+        with torch_threads(1):
+            for name, make in stages:
+                stage = make(summaries)
+                bar.start(name)
+                summaries[stage.name] = runner.run(stage)
+                bar.finish(skipped=stage.name in runner.skipped)
+                if stop_after == stage.name:
+                    raise Interrupted(f"stopped after stage {stage.name}")
+    finally:
+        bar.close()
+    # How good the ETA was (cards/benchmarks.md): what it said along the way, and each stage's
+    # wall time (also in stages/*.json, where `python -m enquery.pipeline.eta` reads it).
+    atomic_write(run_dir / "eta.json", json.dumps(
+        {"wall_s": round(time.perf_counter() - t0, 1), "stage_wall_s": bar.walls,
+         "trace": bar.trace}, indent=1) + "\n")
     return {"run_dir": str(run_dir), "wall_s": round(time.perf_counter() - t0, 1),
-            "ran": runner.ran, "skipped": runner.skipped, "stages": summaries}
+            "ran": runner.ran, "skipped": runner.skipped, "stages": summaries,
+            "stage_wall_s": bar.walls}
 
 
-StageFactory = Any  # Callable[[dict[str, Any]], Stage]: a stage built once earlier ones ran
+# (name, factory): the factory builds the stage once the earlier ones ran (it reads their
+# summaries); the name is known up front, for the whole-run bar's plan.
+StageFactory = tuple[str, Any]
 
 
 @dataclass(frozen=True)
@@ -119,12 +129,12 @@ def _stages(run_dir: Path, cfg: PipelineConfig, preferences: str | None,
 def _training_stages(p: _Plan) -> list[StageFactory]:
     run_dir = p.run_dir
     return [
-        lambda _: p.stage("train_raw", ("raw",), ("models/pi_raw",),
-                          lambda c: s.train_raw(run_dir / "models/pi_raw", c), clean=False),
-        lambda _: p.stage("train_ensemble", ("ensemble", "gmdr", "evaluation"),
+        ("train_raw", lambda _: p.stage("train_raw", ("raw",), ("models/pi_raw",),
+                          lambda c: s.train_raw(run_dir / "models/pi_raw", c), clean=False)),
+        ("train_ensemble", lambda _: p.stage("train_ensemble", ("ensemble", "gmdr", "evaluation"),
                           ("models/ensemble",),
                           lambda c: s.train_ensemble(p.raw_dir, p.buffer, p.ensemble_dir, c),
-                          inputs=(p.raw_dir, p.buffer)),
+                          inputs=(p.raw_dir, p.buffer))),
     ]
 
 
@@ -135,27 +145,27 @@ def _query_stages(p: _Plan) -> tuple[dict[str, str], list[StageFactory]]:
     run_dir, cfg, d = p.run_dir, p.cfg, p.run_dir / "datasets"
     out: list[StageFactory] = []
     if cfg.active.enabled:  # queries and labels come together, round by round
-        out.append(lambda _: p.stage(
+        out.append(("enq_active", lambda _: p.stage(
             "enq_active", ("enq", "active", "labels", "reward"),
             ("datasets/enq_pool", "datasets/enq_queries", "datasets/enq_labels"),
-            lambda c: s.enq_active(run_dir, p.ensemble_dir, c), inputs=(p.ensemble_dir,)))
+            lambda c: s.enq_active(run_dir, p.ensemble_dir, c), inputs=(p.ensemble_dir,))))
     else:
-        out.append(lambda _: p.stage(
+        out.append(("enq_queries", lambda _: p.stage(
             "enq_queries", ("enq",), ("datasets/enq_pool", "datasets/enq_queries"),
-            lambda c: s.enq_queries(run_dir, p.ensemble_dir, c), inputs=(p.ensemble_dir,)))
-    out.append(lambda _: p.stage(
+            lambda c: s.enq_queries(run_dir, p.ensemble_dir, c), inputs=(p.ensemble_dir,))))
+    out.append(("bl_queries", lambda _: p.stage(
         "bl_queries", ("bl",), ("datasets/bl_pool", "datasets/bl_queries"),
-        lambda c: s.bl_queries(run_dir, p.raw_dir, c), inputs=(p.raw_dir,)))
+        lambda c: s.bl_queries(run_dir, p.raw_dir, c), inputs=(p.raw_dir,))))
     for m in ("bl",) if cfg.active.enabled else ("enq", "bl"):
-        out.append(lambda _, m=m: p.stage(
+        out.append((f"{m}_labels", lambda _, m=m: p.stage(
             f"{m}_labels", ("labels",), (f"datasets/{m}_labels",),
-            lambda c: s.labels(run_dir, m, c), inputs=(d / f"{m}_queries", d / f"{m}_pool")))
+            lambda c: s.labels(run_dir, m, c), inputs=(d / f"{m}_queries", d / f"{m}_pool"))))
     labels = {"EnQ": str(d / "enq_labels"), "BL": str(d / "bl_labels")}
     if cfg.control:  # the EnQ pairs again, with coin-flip labels
-        out.append(lambda _: p.stage(
+        out.append(("control_labels", lambda _: p.stage(
             "control_labels", ("labels", "control"), ("datasets/control_labels",),
             lambda c: s.control_labels(run_dir, c),
-            inputs=(d / "enq_queries", d / "enq_pool")))
+            inputs=(d / "enq_queries", d / "enq_pool"))))
         labels[CONTROL] = str(d / "control_labels")
     return labels, out
 
@@ -169,11 +179,11 @@ def _reward_stages(p: _Plan, labels: dict[str, str]) -> list[StageFactory]:
     out: list[StageFactory] = []
     for name, spec in labels.items():
         others = [o for n, o in labels.items() if n != name]
-        out.append(lambda _, name=name, spec=spec, others=others: p.stage(
+        out.append((f"reward_{name}", lambda _, name=name, spec=spec, others=others: p.stage(
             f"reward_{name}", ("reward",), (f"models/reward_{name}",),
             lambda c: s.reward(p.run_dir, name, spec, others, c),
             inputs=tuple(f for n in (name, *(o for o in labels if o != name)) for f in files[n]()),
-            extra={"version": parse_ref(spec)[1], "tests": len(others)}))
+            extra={"version": parse_ref(spec)[1], "tests": len(others)})))
     return out
 
 
@@ -188,32 +198,32 @@ def _final_stages(p: _Plan, labels: dict[str, str]) -> list[StageFactory]:
     out: list[StageFactory] = []
     if cfg.table.enabled and not p.preferences:
         methods = {n: v for n, v in labels.items() if n != CONTROL}
-        out.append(lambda _: p.stage(
+        out.append(("table", lambda _: p.stage(
             "table", ("table", "align", "reward", "evaluation", "seed"), ("table",),
             lambda c: s.table(run_dir, p.raw_dir, p.buffer, methods, c),
-            inputs=(p.raw_dir, p.buffer, *(f for n in methods for f in files[n]()))))
+            inputs=(p.raw_dir, p.buffer, *(f for n in methods for f in files[n]())))))
     return [*out,
-        lambda _: p.stage("align", ("align", "evaluation", "runs", "labels", "name"),
+        ("align", lambda _: p.stage("align", ("align", "evaluation", "runs", "labels", "name"),
                           (*(f"models/{s.POLICY_PREFIX}{n}" for n in names), "models/align_runs"),
                           lambda c: s.align(run_dir, p.raw_dir, p.buffer, names, c, p.preferences,
                                             cfg.workers),
-                          inputs=(p.raw_dir, p.buffer, *rewards), extra=judged),
-        lambda _: p.stage("evaluate", ("evaluation", "labels"), ("evaluation.json",
+                          inputs=(p.raw_dir, p.buffer, *rewards), extra=judged)),
+        ("evaluate", lambda _: p.stage("evaluate", ("evaluation", "labels"), ("evaluation.json",
                                                                  "trajectories.png"),
                           lambda c: s.evaluate(run_dir, p.raw_dir, names, c, p.preferences),
-                          inputs=(*policies, *rewards), extra=judged),
-        lambda _: p.stage("streamplots", ("streamplot", "evaluation"), ("streamplots.png",),
+                          inputs=(*policies, *rewards), extra=judged)),
+        ("streamplots", lambda _: p.stage("streamplots", ("streamplot", "evaluation"), ("streamplots.png",),
                           lambda c: s.streamplots(run_dir, p.raw_dir, plotted, c),
-                          inputs=policies, extra={"policies": plotted}),
-        lambda _: p.stage("recording", ("record_episodes", "evaluation"), ("recording.rrd",),
+                          inputs=policies, extra={"policies": plotted})),
+        ("recording", lambda _: p.stage("recording", ("record_episodes", "evaluation"), ("recording.rrd",),
                           lambda c: s.recording(run_dir, p.raw_dir, names, c),
-                          inputs=policies, extra={"policies": names}),
-        lambda done: p.stage(
+                          inputs=policies, extra={"policies": names})),
+        ("report", lambda done: p.stage(
             "report", tuple(f.name for f in fields(cfg)), ("report.md",),
             lambda c: s.report(run_dir, cfg, names, done, p.source, p.preferences),
             inputs=(run_dir / "evaluation.json",
                     *((run_dir / "table/table.md",) if cfg.table.enabled else ())),
             extra={"source": p.source, "preferences": p.preferences,
                    "summaries": {k: v for k, v in done.items()
-                                 if k.startswith(("reward_", "align", "table"))}}),
+                                 if k.startswith(("reward_", "align", "table"))}})),
     ]

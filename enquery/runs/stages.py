@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -129,11 +130,14 @@ class StageRunner:
             elif path.exists():
                 path.unlink()
 
-    def commit(self, stage: Stage, key: str, summary: Summary) -> None:
+    def commit(self, stage: Stage, key: str, summary: Summary,
+               wall_s: float | None = None) -> None:
         summary = json.loads(json.dumps(summary, default=str))
         record = {"key": key, "settings": json.loads(json.dumps(stage.settings, default=str)),
                   "outputs": {o: tree_hash(self.run_dir / o) for o in stage.outputs},
                   "summary": summary, "summary_hash": json_hash(summary)}
+        if wall_s is not None:  # outside the summary: what later stages read stays the same
+            record["wall_s"] = round(wall_s, 1)
         atomic_write(self.marker(stage.name), json.dumps(record, indent=2, sort_keys=True) + "\n")
 
     def run(self, stage: Stage) -> Summary:
@@ -144,8 +148,9 @@ class StageRunner:
             return summary
         self.clear(stage, key)
         self._pending(stage.name).write_text(key)
+        started = time.perf_counter()
         summary = json.loads(json.dumps(stage.run(), default=str))  # as a resumed run reads it
-        self.commit(stage, key, summary)
+        self.commit(stage, key, summary, time.perf_counter() - started)
         self._pending(stage.name).unlink(missing_ok=True)
         self.ran.append(stage.name)
         return summary
