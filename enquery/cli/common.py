@@ -179,7 +179,7 @@ def _forget_interrupt_inside_eval() -> None:
     while torch imports) as unhandled even once caught, and ``python -m`` then ends by killing
     itself with SIGINT (exit -2) instead of our 130. Every string eval clears that mark first
     (pythonrun.c, ``run_eval_code_obj``), so a harmless one here clears it."""
-    eval("None")  # noqa: S307 - a constant, evaluated for its side effect on the flag
+    eval("None")  # a constant, evaluated for its side effect on the flag
 
 
 class _ErrorBoundary(TyperGroup):
