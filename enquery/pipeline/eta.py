@@ -81,7 +81,11 @@ def expected_s(stage: str, cfg: Any, costs: dict[str, float]) -> float:
 def _inner_fraction(own: tqdm, started: float) -> float | None:
     """The progress of the newest other bar opened since the stage started, if any."""
     newest, fraction = -1.0, None
-    for bar in list(getattr(tqdm, "_instances", ())):
+    try:  # another thread may open a bar meanwhile
+        bars = list(getattr(tqdm, "_instances", ()))
+    except RuntimeError:
+        return None
+    for bar in bars:
         if bar is own or getattr(bar, "disable", True) or not bar.total:
             continue
         opened = getattr(bar, "start_t", 0.0)
