@@ -69,6 +69,7 @@ def run_pipeline(run_dir: Path, cfg: PipelineConfig, preferences: str | None = N
         with torch_threads(1):
             for name, make in stages:
                 stage = make(summaries)
+                assert stage.name == name, (stage.name, name)  # the plan weighs what runs
                 bar.start(name)
                 summaries[stage.name] = runner.run(stage)
                 bar.finish(skipped=stage.name in runner.skipped)
