@@ -141,6 +141,39 @@ def test_ctrl_c_inside_a_string_eval_still_exits_130(tmp_path):
     assert done.stderr.strip().splitlines()[-1].startswith("interrupted")
 
 
+@pytest.mark.parametrize("where", ["import", "work"])
+def test_ctrl_c_inside_an_import_ends_at_once_with_130(tmp_path, where):
+    """A library that swallows a Ctrl-C during its import leaves a module half made (CI saw
+    numpy without ``logical_or``, reported later as an internal error): inside an import the
+    command's handler ends the process at once with 130; elsewhere it stays a KeyboardInterrupt,
+    so the command's clean-up runs. Deterministic: the signal is raised there."""
+    (tmp_path / "swallows.py").write_text(
+        "import signal\n"
+        "try:\n"
+        "    signal.raise_signal(signal.SIGINT)\n"
+        "except BaseException:\n"
+        "    pass\n")
+    trigger = ("import swallows" if where == "import"
+               else "signal.raise_signal(signal.SIGINT)")
+    (tmp_path / "run_it.py").write_text(
+        "import signal, sys\n"
+        "from enquery.cli import interrupt_outside_imports\n"
+        "signal.signal(signal.SIGINT, interrupt_outside_imports)\n"
+        "try:\n"
+        f"    {trigger}\n"
+        "except KeyboardInterrupt:\n"
+        "    sys.exit(3)\n"
+        "print('continued')\n")
+    env = {**os.environ, "PYTHONPATH": f"{tmp_path}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    done = subprocess.run([sys.executable, str(tmp_path / "run_it.py")], env=env,
+                          capture_output=True, text=True, timeout=120)
+    if where == "import":
+        assert done.returncode == 130 and "continued" not in done.stdout, done
+        assert done.stderr.strip().splitlines()[-1].startswith("interrupted")
+    else:
+        assert done.returncode == 3, done
+
+
 def test_writers_started_together_get_a_version_each(data, tmp_path):
     """Eight ``label`` runs into one new dataset at the same instant: every one succeeds with
     its own version, LATEST names the newest, and the dataset verifies."""

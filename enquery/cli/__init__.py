@@ -23,6 +23,25 @@ def _interrupted_while_starting(signum: int, frame: Any) -> None:
     os._exit(130)
 
 
+def interrupt_outside_imports(signum: int, frame: Any) -> None:
+    """Ctrl-C once a command runs: a KeyboardInterrupt (the command's clean-up runs, then the
+    error boundary's one line and exit 130), except while a module is being imported (a command
+    imports torch and pybullet when it starts). A library may swallow the interrupt there and
+    leave a module half made (numpy without ``logical_or``: a baffling error later), so there
+    the process ends at once with 130, as a kill would; every writer is kill-safe
+    (tests/test_faults.py kills them at many points)."""
+    f = frame
+    while f is not None:
+        if f.f_code.co_filename.startswith("<frozen importlib"):
+            sys.stdout.flush()
+            sys.stderr.write("\ninterrupted: finished artefacts are kept, nothing half-written "
+                             "is left\n")
+            sys.stderr.flush()
+            os._exit(130)
+        f = f.f_back
+    raise KeyboardInterrupt
+
+
 def load_app(modules: tuple[str, ...] = COMMAND_MODULES) -> Any:
     """The Typer app with the command ``modules`` (default: all) registered on it."""
     import importlib
@@ -147,10 +166,12 @@ def main() -> None:
         try:
             app = _load_or_exit(modules)
         finally:
-            # From here Ctrl-C is a KeyboardInterrupt again: the error boundary turns it into
-            # one line and exit code 130 after the command's own clean-up ran.
-            signal.signal(signal.SIGINT,
-                          previous if callable(previous) else signal.default_int_handler)
+            # From here Ctrl-C is a KeyboardInterrupt again (outside imports): the error
+            # boundary turns it into one line and exit code 130 after the command's own
+            # clean-up ran.
+            signal.signal(signal.SIGINT, interrupt_outside_imports
+                          if previous in (signal.default_int_handler, signal.SIG_DFL)
+                          or not callable(previous) else previous)
     try:
         app()
     except BrokenPipeError:  # raised outside a command (Typer's own help and usage output)
