@@ -2,6 +2,7 @@
 
 import csv
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -140,6 +141,37 @@ def test_train_raw_stops_at_the_first_evaluation_its_rule_accepts(tmp_path):
     # A bar no evaluation meets never asks the rule and trains to the end.
     train_raw(tmp_path / "high", dataclasses.replace(cfg, stop_at_success=1.0, steps=192),
               SHAPED, SMALL_TD3, should_stop=lambda *a: pytest.fail("asked"))
+
+
+def test_a_stop_waits_for_its_second_look_on_fresh_scenes(tmp_path, monkeypatch):
+    """With ``stop_confirm_episodes`` a validation evaluation that meets the bar stops the run
+    only when the policy meets it again on the confirmation scenes; each look is recorded.
+    (The evaluator's success rates are set here so that the bar is met by a tiny run: the
+    first confirmation fails, the second passes.)"""
+    import enquery.jobs.train_raw as job
+
+    cfg = TrainRawConfig(steps=384, eval_every=96, eval_episodes=2, trainer="navbatch", robots=8,
+                         threads=1, stop_at_success=0.95, stop_confirm_episodes=3,
+                         stop_confirm_seed=77, actor_learning_rate=3e-4)
+    real, looks = job.evaluate_policy, []
+
+    def evaluate(policy, env_cfg, seed, episodes, batch=None):
+        result, rollouts = real(policy, env_cfg, seed, episodes, batch=batch)
+        if seed == cfg.stop_confirm_seed:
+            looks.append(episodes)
+        sr = 0.5 if seed == cfg.stop_confirm_seed and len(looks) == 1 else 1.0
+        return dataclasses.replace(result, success_rate=sr), rollouts
+
+    monkeypatch.setattr(job, "evaluate_policy", evaluate)
+    policy = train_raw(tmp_path / "run", cfg, SHAPED, SMALL_TD3)
+    meta = load_policy(policy)
+    assert looks == [3, 3] and meta.meta["run"]["stopped_at"] == 192
+    assert [c["success_rate"] for c in meta.meta["run"]["stop_confirmations"]] == [0.5, 1.0]
+    # the run trained its actor at its own rate; the policy keeps the td3 section it was given
+    assert meta.td3_config.actor_learning_rate is None and meta.meta["run"][
+        "actor_learning_rate"] == 3e-4
+    groups = json.loads((tmp_path / "run/state/progress.json").read_text())["optimizer_groups"]
+    assert groups["actor"][0]["lr"] == 3e-4 and groups["critic"][0]["lr"] == SMALL_TD3.learning_rate
 
 
 def test_the_sb3_trainer_stops_too(tmp_path):

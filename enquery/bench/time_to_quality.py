@@ -15,7 +15,9 @@ Arms: ``sb3`` is the reference, SB3's ``TD3.learn`` with the shipped recipe (wha
 cards/pi_raw); ``default`` is what ``enquery train-raw`` runs today; ``--arm`` adds a recipe
 by its overrides of ``TrainRawConfig`` (``raw.*``) and ``TD3Config`` (``td3.*``). Jobs run
 seed by seed, the arms of a seed at the same time (``--parallel`` processes of one thread
-each), so every ratio compares runs that shared the machine. Seeds are validation seeds: the
+each), so every ratio compares runs that shared the machine; ``--order arm`` runs an arm's
+seeds in a row instead, so the slow reference starts first and each job has one beside it for
+longer (only the last jobs run alone). Seeds are validation seeds: the
 reports use the scenes of seed 2026, which no arm sees here.
 """
 
@@ -70,8 +72,10 @@ def _configs(overrides: dict[str, Any], seed: int, max_steps: int, eval_every: i
 
     raw = {k[4:]: v for k, v in overrides.items() if k.startswith("raw.")}
     td3 = {k[4:]: v for k, v in overrides.items() if k.startswith("td3.")}
+    # The bar's second part is the benchmark's own held-out check (timed apart), not the
+    # trainer's confirmation, which would look at other scenes first.
     raw = {"steps": max_steps, "eval_every": eval_every, **raw, "seed": seed, "threads": 1,
-           "stop_at_success": BAR_SR}
+           "stop_at_success": BAR_SR, "stop_confirm_episodes": 0}
     return TrainRawConfig(**raw), TD3Config(**td3)
 
 
@@ -120,6 +124,9 @@ def main() -> None:
     parser.add_argument("--max-steps", type=int, default=120_000)
     parser.add_argument("--eval-every", type=int, default=5_000)
     parser.add_argument("--parallel", type=int, default=2)
+    parser.add_argument("--order", choices=("seed", "arm"), default="seed",
+                        help="seed: the arms of a seed together; arm: an arm's seeds in a row "
+                             "(the slow reference starts first and the pool stays full longer)")
     parser.add_argument("--out", default="runs/time_to_quality")
     parser.add_argument("--summarise", metavar="JSON", help="reprint a recorded run's figures")
     args = parser.parse_args()
@@ -133,6 +140,8 @@ def main() -> None:
     seeds = [int(s) for s in args.seeds.split(",")]
     jobs = [(a, o, s, args.max_steps, args.eval_every, args.out) for s in seeds
             for a, o in arms.items()]
+    if args.order == "arm":
+        jobs.sort(key=lambda job: list(arms).index(job[0]))  # stable: seeds stay in order
     print(f"time to quality: {len(arms)} arms x {len(seeds)} seeds on {_cpu_kind()}; bar: "
           f"validation SR >= {BAR_SR}, then >= {BAR_SR} on {HELD_OUT_EPISODES} scenes of seed "
           f"{HELD_OUT_SEED}; at most {args.max_steps} env steps", flush=True)

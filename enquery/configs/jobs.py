@@ -66,6 +66,15 @@ class TrainRawConfig:
     # > 0: stop after the first validation evaluation whose success rate reaches this (the
     # time-to-quality bar; the policy kept is that evaluation's)
     stop_at_success: float = added_field(0.0)
+    # With stop_at_success: a validation evaluation that meets it stops the run only when the
+    # same policy meets it again on this many fresh scenes of ``stop_confirm_seed`` (50 scenes
+    # admit a lucky 0.95; the time-to-quality bar's second part). 0: no second look.
+    stop_confirm_episodes: int = added_field(0)
+    stop_confirm_seed: int = added_field(1_001)
+    # The actor's learning rate while pi_raw trains (None: the td3 section's). The policy's td3
+    # section stays what the ensemble and the alignment fine-tune it with, which their recipes
+    # were validated on.
+    actor_learning_rate: float | None = added_field(None)
 
     RECIPES: ClassVar[dict[str, dict[str, Any]]] = {"paper": {"progress_shaping": 0.0}}
 
@@ -82,6 +91,10 @@ class TrainRawConfig:
                                     f"[0, 1]: {self}")
         if self.precision not in PRECISIONS:
             raise InvalidInputError(f"precision must be one of {PRECISIONS}: {self}")
+        if self.stop_confirm_episodes < 0 or self.stop_confirm_seed < 0 or not (
+                self.actor_learning_rate is None or 0.0 < self.actor_learning_rate < 1.0):
+            raise InvalidInputError(f"stop_confirm_episodes and stop_confirm_seed must be >= 0 "
+                                    f"and actor_learning_rate in (0, 1) or None: {self}")
         if not 0.0 <= self.saturation_penalty < float("inf"):
             raise InvalidInputError(f"saturation_penalty must be finite and >= 0: {self}")
         if self.trainer == "sb3" and (self.updates_per_step != 1.0 or self.precision != "fp32"

@@ -93,6 +93,7 @@ class _Curve:
         self.run["wall_s"], self.run["updates"] = wall, updates
         bar_met = result.success_rate >= self.cfg.stop_at_success
         self.stopped = bool(self.cfg.stop_at_success > 0 or self.should_stop) and bar_met and (
+            self._confirmed(steps, policy)) and (
             self.should_stop is None or self.should_stop(steps, result, policy))
         if self.stopped:
             self.run["stopped_at"] = steps
@@ -105,6 +106,18 @@ class _Curve:
             save_policy_state(weights(), self.out / "policy", self.env_cfg, self.td3_cfg,
                               raw_policy_card(self.run, self.env_cfg, self.td3_cfg),
                               meta={"run": self.run}, extra_files={"learning_curve.png": curve})
+
+    def _confirmed(self, steps: int, policy: PolicyFn) -> bool:
+        """The stop's second look: the policy meets the bar on fresh scenes too (recorded)."""
+        cfg = self.cfg
+        if cfg.stop_at_success <= 0 or cfg.stop_confirm_episodes == 0:
+            return True
+        check, _ = evaluate_policy(policy, self.env_cfg, cfg.stop_confirm_seed,
+                                   cfg.stop_confirm_episodes, batch=self.nav)
+        self.run.setdefault("stop_confirmations", []).append(
+            {"steps": steps, "success_rate": check.success_rate,
+             "min_human_distance": round(check.min_human_distance, 4)})
+        return check.success_rate >= cfg.stop_at_success
 
     def close(self) -> None:
         self.nav.close()
@@ -128,6 +141,14 @@ class _SB3Callback(BaseCallback):
         assert isinstance(model, TD3)
         self.curve.evaluate(actor_fn(model), self.num_timesteps,
                             lambda: dict(model.policy.state_dict()), model._n_updates)
+
+
+def _training_td3(cfg: TrainRawConfig, td3_cfg: TD3Config) -> TD3Config:
+    """The TD3 settings pi_raw trains with: ``td3_cfg`` with the run's own actor rate, if any.
+    What is saved with the policy stays ``td3_cfg``, the settings its fine-tuning uses."""
+    if cfg.actor_learning_rate is None:
+        return td3_cfg
+    return dataclasses.replace(td3_cfg, actor_learning_rate=cfg.actor_learning_rate)
 
 
 def _drop_curve_rows_after(path: Path, steps: int) -> None:
@@ -156,7 +177,7 @@ def _learn_sb3(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg: TD3C
                run: dict[str, Any], resume: bool, should_stop: StopRule | None) -> Transitions:
     """SB3's ``TD3.learn`` in chunks that end after each evaluation point, the state saved
     between chunks."""
-    model = build_model(env_cfg, td3_cfg, seed=cfg.seed)
+    model = build_model(env_cfg, _training_td3(cfg, td3_cfg), seed=cfg.seed)
     state = out / "state"
     if resume and state.is_dir():
         run.update(load_training_state(model, state)["run"])
@@ -192,7 +213,7 @@ def _learn_sb3(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg: TD3C
 def _learn_navbatch(out: Path, cfg: TrainRawConfig, env_cfg: EnvConfig, td3_cfg: TD3Config,
                     run: dict[str, Any], resume: bool, should_stop: StopRule | None) -> Transitions:
     """:class:`NavBatchTD3` up to each evaluation point, then the evaluation, then the state."""
-    learner = NavBatchTD3(env_cfg, td3_cfg, cfg.seed, cfg.steps, robots=cfg.robots,
+    learner = NavBatchTD3(env_cfg, _training_td3(cfg, td3_cfg), cfg.seed, cfg.steps, robots=cfg.robots,
                           lidar=cfg.collect_lidar, updates_per_step=cfg.updates_per_step,
                           precision=cfg.precision, saturation_penalty=cfg.saturation_penalty)
     try:  # the pybullet clients of the learner's batches, on any exit (a refused resume too)
