@@ -16,7 +16,6 @@ from typing import Any
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from enquery.agents.ensemble.batched_nets import StateDict
 from enquery.agents.ensemble.ensemble_td3 import EnsembleTD3
@@ -40,6 +39,7 @@ from enquery.configs.align import AlignConfig
 from enquery.envs.batch import NavBatch
 from enquery.errors import InvalidInputError
 from enquery.evaluate.runner import evaluate_policy, evaluate_stacked
+from enquery.progress import ReportingBar
 from enquery.reward.improvement import improvement
 
 
@@ -75,8 +75,9 @@ def _align(raw: LoadedPolicy, buffer: RelabelledBuffer, cfg: AlignConfig, nav: N
     history: list[list[dict[str, float]]] = [[] for _ in range(k)]
     t0 = time.perf_counter()
     # ``position`` > 0: one bar per process of a pool, each on its own line.
-    bar = tqdm(total=cfg.epochs * cfg.updates_per_epoch, desc=desc, disable=not progress,
-               mininterval=2, unit="upd", position=position, leave=position == 0)
+    bar = ReportingBar(total=cfg.epochs * cfg.updates_per_epoch, desc=desc,
+                       disable=not progress, mininterval=2, unit="upd", position=position,
+                       leave=position == 0)  # a pool worker's bar the pipeline's bar follows
     collector = _collector(buffer, cfg, env_cfg, td3.exploration_noise)
     source = collector.buffer if collector is not None else buffer
     schedule = collect_schedule(cfg.updates_per_epoch, cfg.online_steps)

@@ -4,8 +4,9 @@ Each stage is weighed by the seconds it is expected to take: its work in its own
 steps of pi_raw, member steps of the ensemble, alignment updates, evaluation episodes, ...)
 times the seconds per unit measured on the reference machine (``stage_costs.json``, written by
 ``python -m enquery.pipeline.eta RUN_DIR ...`` from finished run folders, which record each
-stage's wall time). The bar advances through a stage by that stage's own progress bar where it
-has one in this process, else by its elapsed time (capped short of its weight), so that the ETA
+stage's wall time). The bar advances through a stage by the bars of the stage's pool workers
+(:mod:`enquery.progress`), else by that stage's own progress bar in this process, else by its
+elapsed time (capped short of its weight), so that the ETA
 moves during a 20-minute stage instead of jumping after it. tqdm divides the weight still to go
 by the weight done per second so far, so a machine twice as slow as the reference sees an ETA
 twice as long after the first minutes. Stages a resumed run skips leave the total.
@@ -18,10 +19,13 @@ import json
 import threading
 import time
 from collections.abc import Callable
+from contextlib import AbstractContextManager
 from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
+
+from enquery.progress import following, stage_fraction
 
 COSTS_FILE = Path(__file__).with_name("stage_costs.json")
 FALLBACK_S = 10.0  # a stage the cost table does not know yet
@@ -108,6 +112,8 @@ class WholeRunBar:
         self.current: tuple[str, float, float] | None = None  # stage, weight, start
         self.walls: dict[str, float] = {}
         self.trace: list[tuple[float, float]] = []  # (elapsed s, predicted s still to go)
+        self._following: AbstractContextManager[Path] | None = None
+        self._reports: Path | None = None
         self._t0 = time.time()
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -118,6 +124,8 @@ class WholeRunBar:
     def start(self, stage: str) -> None:
         with self._lock:
             self.current = (stage, self.weights.get(stage, FALLBACK_S), time.time())
+            self._following = following()  # the stage's pool workers report into it
+            self._reports = self._following.__enter__()
             self.bar.set_description_str(f"pipeline: {stage}", refresh=True)
 
     def finish(self, skipped: bool) -> None:
@@ -125,6 +133,9 @@ class WholeRunBar:
             assert self.current is not None
             stage, weight, started = self.current
             self.current = None
+            if self._following is not None:
+                self._following.__exit__(None, None, None)
+                self._following, self._reports = None, None
             if skipped:  # done before: neither work this run did nor work left
                 self.bar.total = round(max(self.done, self.bar.total - weight), 1)
             else:
@@ -139,8 +150,10 @@ class WholeRunBar:
                 if self.current is None:
                     continue
                 _, weight, started = self.current
-                fraction = _inner_fraction(self.bar, started)
-                if fraction is None:  # no bar here (a worker process): by time, kept short
+                fraction = stage_fraction(self._reports) if self._reports else None
+                if fraction is None:  # no worker reports: this process's own newest bar
+                    fraction = _inner_fraction(self.bar, started)
+                if fraction is None:  # no bar at all: by time, kept short
                     fraction = min(0.9, (time.time() - started) / weight)
                 self.bar.n = round(self.done + min(0.99, fraction) * weight, 1)
                 self.bar.refresh()
@@ -156,6 +169,9 @@ class WholeRunBar:
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout=5)
+        if self._following is not None:  # a stage that raised
+            self._following.__exit__(None, None, None)
+            self._following = None
         self.bar.close()
 
 

@@ -19,6 +19,7 @@ from multiprocessing import get_context
 from typing import Any
 
 from enquery.errors import InvalidInputError
+from enquery.progress import expect_tasks
 
 Task = tuple[Any, ...]
 
@@ -28,6 +29,7 @@ def run_tasks(fn: Callable[..., Any], tasks: dict[Hashable, Task], workers: int 
     """Yield ``(key, fn(*tasks[key]))`` in completion order."""
     if not tasks:
         return
+    expect_tasks(len(tasks))  # for a whole-run bar that follows the workers' bars
     if ray_address:
         yield from _run_ray(fn, tasks, ray_address)
         return
