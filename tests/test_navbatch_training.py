@@ -16,10 +16,12 @@ from enquery.envs import EnvConfig, RewardConfig
 from enquery.envs.batch import NavBatch
 from enquery.envs.scene import sample_scenes
 from enquery.errors import InvalidInputError
+from enquery.configs.jobs import SB3_REFERENCE
 from enquery.jobs.train_raw import TrainRawConfig, train_raw
 
 SHAPED = dataclasses.replace(EnvConfig(), rewards=RewardConfig(progress_shaping=1.0))
 SHORT = dataclasses.replace(SHAPED, max_steps=20)  # episodes end (and restart) within the tests
+SB3_TRAINER = {k: v for k, v in SB3_REFERENCE.items() if k != "steps"}  # SB3's TD3.learn
 SMALL_TD3 = TD3Config(buffer_size=2000, learning_starts=64, batch_size=32, train_freq=32)
 
 
@@ -175,7 +177,7 @@ def test_a_stop_waits_for_its_second_look_on_fresh_scenes(tmp_path, monkeypatch)
 
 
 def test_the_sb3_trainer_stops_too(tmp_path):
-    cfg = TrainRawConfig(steps=300, eval_every=100, eval_episodes=2, threads=1)
+    cfg = TrainRawConfig(**SB3_TRAINER, steps=300, eval_every=100, eval_episodes=2, threads=1)
     policy = train_raw(tmp_path / "run", cfg, SHAPED, SMALL_TD3,
                        should_stop=lambda steps, *_: steps == 200)
     meta = load_policy(policy).meta["run"]
@@ -236,7 +238,7 @@ def test_train_raw_with_the_navbatch_trainer_resumes_exactly(tmp_path):
     assert "8 robots collected at once in a NavBatch" in card and "1 torch thread" in card
     assert a.meta["run"]["trainer"] == "navbatch" and a.meta["run"]["threads_used"] == 1
     with pytest.raises(ValueError, match="other settings"):
-        train_raw(parts, dataclasses.replace(cfg, trainer="sb3"), SHAPED, SMALL_TD3, resume=True)
+        train_raw(parts, dataclasses.replace(cfg, **SB3_TRAINER), SHAPED, SMALL_TD3, resume=True)
 
 
 def test_navbatch_trainer_settings_are_validated():
@@ -244,9 +246,13 @@ def test_navbatch_trainer_settings_are_validated():
         TrainRawConfig(steps=1000, robots=64, trainer="navbatch")
     with pytest.raises(InvalidInputError, match="trainer must be one of"):
         TrainRawConfig(trainer="fast")
-    TrainRawConfig(steps=1000, robots=64)  # the SB3 trainer ignores robots
+    TrainRawConfig(**SB3_TRAINER, steps=1000, robots=64)  # the SB3 trainer ignores robots
     with pytest.raises(InvalidInputError, match="navbatch trainer's"):
-        TrainRawConfig(updates_per_step=0.5)
+        TrainRawConfig(**{**SB3_TRAINER, "updates_per_step": 0.5})
+    # the default recipe is the navbatch trainer's: asking for SB3 alone says what else to set
+    assert TrainRawConfig().trainer == "navbatch"
+    with pytest.raises(InvalidInputError, match="--raw.precision fp32 --raw.saturation-penalty 0"):
+        TrainRawConfig(trainer="sb3")
     with pytest.raises(InvalidInputError, match="updates_per_step must be in"):
         TrainRawConfig(trainer="navbatch", updates_per_step=0.0)
     with pytest.raises(InvalidInputError, match="precision must be one of"):

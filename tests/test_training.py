@@ -16,9 +16,12 @@ from enquery.datasets.replay_buffer import (
     write_replay_buffer,
 )
 from enquery.envs import EnvConfig, RewardConfig
+from enquery.configs.jobs import SB3_REFERENCE
 from enquery.jobs.train_raw import TrainRawConfig, train_raw
 
 SHAPED = dataclasses.replace(EnvConfig(), rewards=RewardConfig(progress_shaping=1.0))
+# SB3's TD3.learn (the reference trainer), at a test's own steps
+SB3_TRAINER = {k: v for k, v in SB3_REFERENCE.items() if k != "steps"}
 
 
 def test_train_raw_runs_resumes_and_writes_artefacts(tmp_path):
@@ -152,7 +155,7 @@ def _weights(folder):
 EXACT_TD3 = TD3Config(buffer_size=2000, learning_starts=64, batch_size=32, train_freq=32)
 # One torch thread: the job's default (every core) would give each xdist worker two threads on
 # two cores, and these runs took 177 s in CI against 23 s alone.
-EXACT_CFG = TrainRawConfig(steps=384, eval_every=96, eval_episodes=2, threads=1)
+EXACT_CFG = TrainRawConfig(**SB3_TRAINER, steps=384, eval_every=96, eval_episodes=2, threads=1)
 
 
 @pytest.mark.slow

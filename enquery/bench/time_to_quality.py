@@ -11,14 +11,14 @@ wall time is what the user waits for, ``train_raw`` from its call to its return 
 updates, validation evaluations, the buffer's file), less the held-out checks, which are the
 benchmark's and are timed apart.
 
-Arms: ``sb3`` is the reference, SB3's ``TD3.learn`` with the shipped recipe (what made
-cards/pi_raw); ``default`` is what ``enquery train-raw`` runs today; ``--arm`` adds a recipe
-by its overrides of ``TrainRawConfig`` (``raw.*``) and ``TD3Config`` (``td3.*``). Jobs run
-seed by seed, the arms of a seed at the same time (``--parallel`` processes of one thread
-each), so every ratio compares runs that shared the machine; ``--order arm`` runs an arm's
-seeds in a row instead, so the slow reference starts first and each job has one beside it for
-longer (only the last jobs run alone). Seeds are validation seeds: the
-reports use the scenes of seed 2026, which no arm sees here.
+Arms: ``sb3`` is the reference, SB3's ``TD3.learn`` with the recipe that made the shipped
+pi_raw before issue 55 (``SB3_REFERENCE``); ``default`` is what ``enquery train-raw`` runs;
+``--arm`` adds a recipe by its overrides of ``TrainRawConfig`` (``raw.*``) and ``TD3Config``
+(``td3.*``). Jobs run seed by seed, the arms of a seed at the same time (``--parallel``
+processes of one thread each), so every ratio compares runs that shared the machine;
+``--order arm`` runs an arm's seeds in a row instead, so the slow reference starts first and
+each job has one beside it for longer (only the last jobs run alone). Seeds are validation
+seeds: the reports use the scenes of seed 2026, which no arm sees here.
 """
 
 from __future__ import annotations
@@ -33,11 +33,16 @@ import time
 from pathlib import Path
 from typing import Any
 
+from enquery.configs.jobs import SB3_REFERENCE
+
 BAR_SR = 0.95
 HELD_OUT_SEED, HELD_OUT_EPISODES = 1001, 100
 REFERENCE = "sb3"
+# The reference: SB3's TD3.learn as it trained the shipped pi_raw (its steps and stop are the
+# benchmark's, as for every arm).
 NAMED_ARMS: dict[str, dict[str, Any]] = {
-    REFERENCE: {"raw.trainer": "sb3"},  # the shipped recipe on SB3's TD3.learn
+    REFERENCE: {f"raw.{k}": v for k, v in SB3_REFERENCE.items()
+                if k not in ("steps", "stop_at_success", "stop_confirm_episodes")},
     "default": {},  # enquery train-raw's defaults
 }
 

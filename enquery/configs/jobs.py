@@ -26,6 +26,12 @@ from enquery.recipes import section
 
 TRAINERS = ("sb3", "navbatch")
 
+# SB3's TD3.learn as the shipped pi_raw before issue 55 was trained (the time-to-quality
+# reference and, with the sparse rewards, the paper's recipe): TrainRawConfig's fields.
+SB3_REFERENCE: dict[str, Any] = {
+    "trainer": "sb3", "precision": "fp32", "saturation_penalty": 0.0, "stop_at_success": 0.0,
+    "stop_confirm_episodes": 0, "actor_learning_rate": None, "steps": 80_000}
+
 METHODS = ("enq", "bl")
 
 
@@ -33,7 +39,9 @@ METHODS = ("enq", "bl")
 class TrainRawConfig:
     """How pi_raw is trained: steps, seed, the training reward's shaping, periodic validation,
     threads."""
-    steps: int = 80_000  # the shipped pi_raw's budget
+    # At most this many env steps; the default run stops at the bar first (stop_at_success).
+    # 120,000: 1.5x the budget of the SB3 reference, which trained the shipped pi_raw in 80,000.
+    steps: int = 120_000
     # Potential-based progress shaping of the training reward (RewardConfig.progress_shaping):
     # 1 is the shipped pi_raw's setting; the paper trains on its sparse rewards only (0).
     progress_shaping: float = 1.0
@@ -44,10 +52,15 @@ class TrainRawConfig:
     # torch threads (0: every core this process may use; results are deterministic for a given
     # count, recorded in the card as threads_used)
     threads: int = 0
-    # "sb3": SB3's TD3.learn on one gymnasium env (the reference recipe, how the shipped pi_raw
-    # was trained); "navbatch": the project's TD3 update (fused Adam) with many robots
-    # collecting at once in one NavBatch, one gradient step per transition as in SB3's recipe
-    trainer: str = added_field("sb3")
+    # THE RECIPE (issue 55; cards/experiments/time_to_quality): the NavBatch trainer, bf16
+    # where the CPU has it, the actor at 3e-4 with the saturation penalty, stopping at the bar.
+    # On validation seeds 11-13 side by side with SB3's recipe it met the bar in 3 of 3 seeds
+    # where SB3's met it in 1 of 3. The paper's recipe (``--recipe paper``) is SB3's.
+    # "sb3": SB3's TD3.learn on one gymnasium env (the reference; precision fp32 and no
+    # saturation penalty, which are the navbatch trainer's); "navbatch": the project's TD3
+    # update (fused Adam) with robots collecting at once in one NavBatch, one gradient step per
+    # transition as in SB3's recipe
+    trainer: str = added_field("navbatch", recorded="sb3")
     # navbatch: robots collecting at once (steps and eval_every must be multiples of it). One
     # robot is SB3's data stream; 40 at once collect 1.13x faster but learnt nothing in 30k
     # steps where one robot reached validation SR 0.54-1.0 by 25k (cards/benchmarks.md)
@@ -59,24 +72,26 @@ class TrainRawConfig:
     # batch is FastTD3's trade: many robots, few large updates (fractions carry over).
     updates_per_step: float = added_field(1.0)
     # navbatch: the update's matrix products ("auto": bf16 where the CPU has it in hardware)
-    precision: str = added_field("fp32")
+    precision: str = added_field("auto", recorded="fp32")
     # navbatch: the weight of a hinge penalty on the actor's pre-tanh outputs beyond 2
     # (EnsembleTD3.saturation_penalty): keeps the tanh out of the corner where it stops learning
-    saturation_penalty: float = added_field(0.0)
+    saturation_penalty: float = added_field(1.0, recorded=0.0)
     # > 0: stop after the first validation evaluation whose success rate reaches this (the
     # time-to-quality bar; the policy kept is that evaluation's)
-    stop_at_success: float = added_field(0.0)
+    stop_at_success: float = added_field(0.95, recorded=0.0)
     # With stop_at_success: a validation evaluation that meets it stops the run only when the
     # same policy meets it again on this many fresh scenes of ``stop_confirm_seed`` (50 scenes
     # admit a lucky 0.95; the time-to-quality bar's second part). 0: no second look.
-    stop_confirm_episodes: int = added_field(0)
+    stop_confirm_episodes: int = added_field(100, recorded=0)
     stop_confirm_seed: int = added_field(1_001)
     # The actor's learning rate while pi_raw trains (None: the td3 section's). The policy's td3
     # section stays what the ensemble and the alignment fine-tune it with, which their recipes
     # were validated on.
-    actor_learning_rate: float | None = added_field(None)
+    actor_learning_rate: float | None = added_field(3e-4, recorded=None)
 
-    RECIPES: ClassVar[dict[str, dict[str, Any]]] = {"paper": {"progress_shaping": 0.0}}
+    # The paper's: SB3's TD3 (its section III) on the sparse rewards, for the reference budget.
+    RECIPES: ClassVar[dict[str, dict[str, Any]]] = {"paper": {
+        "progress_shaping": 0.0, **SB3_REFERENCE}}
 
     def __post_init__(self) -> None:
         check_limits(self)
@@ -99,9 +114,11 @@ class TrainRawConfig:
             raise InvalidInputError(f"saturation_penalty must be finite and >= 0: {self}")
         if self.trainer == "sb3" and (self.updates_per_step != 1.0 or self.precision != "fp32"
                                       or self.saturation_penalty):
-            raise InvalidInputError("updates_per_step, precision and saturation_penalty are the "
-                                    "navbatch trainer's "
-                                    f"(SB3's TD3.learn does one fp32 update per step): {self}")
+            raise InvalidInputError(
+                "updates_per_step, precision and saturation_penalty are the navbatch trainer's "
+                "(SB3's TD3.learn does one fp32 update per step): with --raw.trainer sb3 also "
+                "pass --raw.precision fp32 --raw.saturation-penalty 0 (and keep "
+                f"--raw.updates-per-step 1); got {self}")
         if self.trainer not in TRAINERS or self.collect_lidar not in LIDAR_BACKENDS:
             raise InvalidInputError(f"trainer must be one of {TRAINERS} and collect_lidar one of "
                                     f"{LIDAR_BACKENDS}: {self}")
