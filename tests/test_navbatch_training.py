@@ -154,7 +154,8 @@ def test_a_stop_waits_for_its_second_look_on_fresh_scenes(tmp_path, monkeypatch)
 
     cfg = TrainRawConfig(steps=384, eval_every=96, eval_episodes=2, trainer="navbatch", robots=8,
                          threads=1, stop_at_success=0.95, stop_confirm_episodes=3,
-                         stop_confirm_seed=77, actor_learning_rate=3e-4)
+                         stop_confirm_seed=77, actor_learning_rate=3e-4,
+                         precision="fp32")  # whose saved optimiser groups name their rates
     real, looks = job.evaluate_policy, []
 
     def evaluate(policy, env_cfg, seed, episodes, batch=None):
