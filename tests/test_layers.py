@@ -10,7 +10,7 @@ import enquery
 
 LAYERS = [
     {"__init__", "__version__", "errors", "limits", "hashing", "configuration", "recipes", "fileio",
-     "paths", "locks"},
+     "paths", "locks", "progress"},
     {"configs"},
     {"envs"}, {"rollouts"}, {"evaluate"}, {"checkpoints"}, {"datasets"}, {"agents"},
     {"queries"}, {"teachers"}, {"reward"}, {"active"}, {"align"}, {"explain"}, {"viz"}, {"jobs"},
