@@ -116,8 +116,10 @@ def _stages(run_dir: Path, cfg: PipelineConfig, preferences: str | None,
     if from_scratch:
         plan = _Plan(run_dir, cfg, preferences, run_dir / "models/pi_raw/policy",
                      run_dir / "models/ensemble", run_dir / "models/pi_raw/replay_buffer.parquet",
-                     {"policy": f"pi_raw trained in this run ({cfg.raw.steps} steps, "
-                                "models/pi_raw)", "buffer": "its replay buffer"})
+                     {"policy": "pi_raw trained in this run (" + (
+                         f"stopped at the bar, at most {cfg.raw.steps} steps" if
+                         cfg.raw.stop_at_success else f"{cfg.raw.steps} steps")
+                      + "; models/pi_raw)", "buffer": "its replay buffer"})
     else:
         plan = _Plan(run_dir, cfg, preferences, paths.RAW_POLICY, paths.ENSEMBLE,
                      paths.RAW_BUFFER_DATASET, {"policy": "the shipped pi_raw (cards/pi_raw)",
