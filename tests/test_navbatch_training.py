@@ -11,12 +11,12 @@ import torch
 from enquery.agents.navbatch_td3 import NavBatchTD3
 from enquery.agents.policy_io import load_policy
 from enquery.agents.td3 import TD3Config
+from enquery.configs.jobs import SB3_REFERENCE
 from enquery.datasets.replay_buffer import FIELDS, read_replay_buffer
 from enquery.envs import EnvConfig, RewardConfig
 from enquery.envs.batch import NavBatch
 from enquery.envs.scene import sample_scenes
 from enquery.errors import InvalidInputError
-from enquery.configs.jobs import SB3_REFERENCE
 from enquery.jobs.train_raw import TrainRawConfig, train_raw
 
 SHAPED = dataclasses.replace(EnvConfig(), rewards=RewardConfig(progress_shaping=1.0))
@@ -252,7 +252,7 @@ def test_navbatch_trainer_settings_are_validated():
         TrainRawConfig(**{**SB3_TRAINER, "updates_per_step": 0.5})
     # the default recipe is the navbatch trainer's: asking for SB3 alone says what else to set
     assert TrainRawConfig().trainer == "navbatch"
-    with pytest.raises(InvalidInputError, match="--raw.precision fp32 --raw.saturation-penalty 0"):
+    with pytest.raises(InvalidInputError, match=r"--raw\.precision fp32 --raw\.saturation-penalty 0"):
         TrainRawConfig(trainer="sb3")
     with pytest.raises(InvalidInputError, match="updates_per_step must be in"):
         TrainRawConfig(trainer="navbatch", updates_per_step=0.0)

@@ -75,3 +75,20 @@ def test_each_card_folder_holds_at_most_one_script():
     crowded = {str(f): sorted(s.name for s in f.glob("*.py")) for f in folders
                if len(list(f.glob("*.py"))) > 1}
     assert crowded == {}
+
+
+def test_the_shipped_pi_raw_command_still_runs_the_recipe_that_made_it():
+    """train-raw's default recipe changed after the shipped pi_raw was trained: its command
+    names every setting of SB3's reference, so it resolves (no refusal) to what made it."""
+    from enquery.configs.jobs import SB3_REFERENCE, TrainRawJob
+    from enquery.configuration import apply_overrides
+
+    words = shlex.split(COMMANDS["pi_raw"])[2:]
+    flags = dict(zip(words[::2], words[1::2], strict=True))
+    overrides = {k[2:].replace("-", "_"): v for k, v in flags.items() if k.startswith("--raw.")}
+    raw = apply_overrides(TrainRawJob(), overrides).raw
+    inert = {"stop_confirm_episodes"}  # the stop's second look, without a stop
+    assert {k: getattr(raw, k) for k in SB3_REFERENCE if k not in inert} == {
+        k: v for k, v in SB3_REFERENCE.items() if k not in inert}
+    assert raw.stop_at_success == 0
+    assert raw.seed == 0 and raw.threads == 1

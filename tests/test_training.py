@@ -8,6 +8,7 @@ import pytest
 from enquery.agents.ensemble.ensemble_td3 import bf16_is_fast
 from enquery.agents.policy_io import build_model, load_policy
 from enquery.agents.td3 import TD3Config
+from enquery.configs.jobs import SB3_REFERENCE
 from enquery.datasets.replay_buffer import (
     FIELDS,
     DatasetError,
@@ -16,7 +17,6 @@ from enquery.datasets.replay_buffer import (
     write_replay_buffer,
 )
 from enquery.envs import EnvConfig, RewardConfig
-from enquery.configs.jobs import SB3_REFERENCE
 from enquery.jobs.train_raw import TrainRawConfig, train_raw
 
 SHAPED = dataclasses.replace(EnvConfig(), rewards=RewardConfig(progress_shaping=1.0))

@@ -25,8 +25,10 @@ from enquery.fileio import atomic_write
 # Today's spelling of the recorded command of each shipped checkpoint (the options renamed
 # since: --steps -> --raw.steps / --ensemble.steps, --kappa -> --gmdr.kappa, ...).
 COMMANDS = {
+    # SB3's TD3.learn (SB3_REFERENCE), which train-raw's default recipe no longer is
     "pi_raw": ("enquery train-raw --out cards/pi_raw --raw.steps 80000 --raw.seed 0 "
-               "--raw.trainer sb3 --raw.threads 1"),
+               "--raw.trainer sb3 --raw.precision fp32 --raw.saturation-penalty 0 "
+               "--raw.actor-learning-rate None --raw.stop-at-success 0 --raw.threads 1"),
     "enquery_ensemble": ("enquery train-ensemble --out cards/enquery_ensemble --ensemble.steps "
                          "25000 --gmdr.kappa 0.0625 --ensemble.seed 0"),
     "reward_enq_oracle": ("enquery train-reward --preferences enq_labels_oracle@v0002 --out "
