@@ -19,7 +19,7 @@ import json
 import threading
 import time
 from collections.abc import Callable
-from contextlib import AbstractContextManager
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
@@ -112,7 +112,7 @@ class WholeRunBar:
         self.current: tuple[str, float, float] | None = None  # stage, weight, start
         self.walls: dict[str, float] = {}
         self.trace: list[tuple[float, float]] = []  # (elapsed s, predicted s still to go)
-        self._following: AbstractContextManager[Path] | None = None
+        self._following = ExitStack()  # the current stage's worker-report folder
         self._reports: Path | None = None
         self._t0 = time.time()
         self._lock = threading.Lock()
@@ -124,8 +124,7 @@ class WholeRunBar:
     def start(self, stage: str) -> None:
         with self._lock:
             self.current = (stage, self.weights.get(stage, FALLBACK_S), time.time())
-            self._following = following()  # the stage's pool workers report into it
-            self._reports = self._following.__enter__()
+            self._reports = self._following.enter_context(following())  # its workers report here
             self.bar.set_description_str(f"pipeline: {stage}", refresh=True)
 
     def finish(self, skipped: bool) -> None:
@@ -133,9 +132,8 @@ class WholeRunBar:
             assert self.current is not None
             stage, weight, started = self.current
             self.current = None
-            if self._following is not None:
-                self._following.__exit__(None, None, None)
-                self._following, self._reports = None, None
+            self._following.close()
+            self._reports = None
             if skipped:  # done before: neither work this run did nor work left
                 self.bar.total = round(max(self.done, self.bar.total - weight), 1)
             else:
@@ -169,9 +167,7 @@ class WholeRunBar:
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout=5)
-        if self._following is not None:  # a stage that raised
-            self._following.__exit__(None, None, None)
-            self._following = None
+        self._following.close()  # a stage that raised
         self.bar.close()
 
 
